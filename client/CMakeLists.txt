@@ -1,0 +1,6 @@
+# `quadcloud`: the command-line tool (local commands and the service client).
+add_executable(quadcloud
+  main.cpp
+)
+target_link_libraries(quadcloud PRIVATE quadcloud_core nlohmann_json::nlohmann_json)
+target_compile_definitions(quadcloud PRIVATE QUADCLOUD_VERSION="${PROJECT_VERSION}")

@@ -1,0 +1,48 @@
+// quadcloud: point clouds to quad meshes, locally or through a quadcloud server.
+#include <cstdio>
+#include <cstring>
+#include <string_view>
+
+#include "commands.h"
+
+namespace {
+
+struct Command {
+  std::string_view name;
+  int (*run)(int argc, char** argv);
+  std::string_view summary;
+};
+
+int run_version(int, char**) {
+  std::printf("{\"name\":\"quadcloud\",\"version\":\"%s\"}\n", QUADCLOUD_VERSION);
+  return quadcloud::cli::kExitOk;
+}
+
+// One row per subcommand.
+constexpr Command kCommands[] = {
+    {"version", run_version, "print the version as JSON"},
+};
+
+void print_usage(std::FILE* out) {
+  std::fprintf(out, "usage: quadcloud <command> [options]\n\ncommands:\n");
+  for (const Command& c : kCommands) {
+    std::fprintf(out, "  %-10.*s %.*s\n", static_cast<int>(c.name.size()), c.name.data(),
+                 static_cast<int>(c.summary.size()), c.summary.data());
+  }
+  std::fprintf(out, "\nRun 'quadcloud <command> --help' for a command's options.\n");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2 || std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0) {
+    print_usage(argc < 2 ? stderr : stdout);
+    return argc < 2 ? quadcloud::cli::kExitUsage : quadcloud::cli::kExitOk;
+  }
+  for (const Command& c : kCommands) {
+    if (c.name == argv[1]) return c.run(argc - 1, argv + 1);
+  }
+  std::fprintf(stderr, "quadcloud: unknown command '%s'\n", argv[1]);
+  print_usage(stderr);
+  return quadcloud::cli::kExitUsage;
+}

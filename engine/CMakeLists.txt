@@ -1,0 +1,24 @@
+# The engine: point cloud -> quad and triangle meshes. Links nothing of the server, proto or client.
+# Each area lists its own sources explicitly.
+
+# Core types, status and mesh metrics.
+add_library(quadcloud_core
+  src/status.cpp
+  src/metrics.cpp
+)
+target_include_directories(quadcloud_core PUBLIC include PRIVATE src)
+target_link_libraries(quadcloud_core PUBLIC Eigen3::Eigen nanoflann::nanoflann)
+
+# Geometry I/O: the only code that parses bytes or includes Draco.
+add_library(quadcloud_io
+  # src/io/*.cpp
+)
+target_include_directories(quadcloud_io PUBLIC include PRIVATE src)
+target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco)
+
+# The pipeline stages and quadrangulate().
+add_library(quadcloud_engine
+  # src/stages/*.cpp, src/quadrangulate.cpp
+)
+target_include_directories(quadcloud_engine PUBLIC include PRIVATE src)
+target_link_libraries(quadcloud_engine PUBLIC quadcloud_core PRIVATE Threads::Threads)

@@ -1,0 +1,37 @@
+// quadrangulate(): the engine's one entry point, point cloud -> quad mesh + triangle mesh.
+//
+// Li, Levy et al., "Meshless quadrangulation by global parameterization" (2011); see
+// ../shared/docs/ENGINE.md for the stages.
+#pragma once
+
+#include <cstdint>
+
+#include "quadcloud/engine/diagnostics.h"
+#include "quadcloud/engine/mesh.h"
+#include "quadcloud/engine/point_cloud.h"
+#include "quadcloud/engine/progress.h"
+#include "quadcloud/engine/status.h"
+
+namespace quadcloud {
+
+struct QuadrangulateOptions {
+  double target_edge_length = 0;  // input units; 0 = derive from target_faces
+  int target_faces = 5000;        // wanted number of quads, used when target_edge_length == 0
+  bool pure_quad = false;         // true: every face a quad; false: quad-dominant
+  double alignment = 1.0;         // weight of principal-direction alignment vs smoothness; 0 = smooth only
+  uint64_t seed = 0;              // same input + options + seed => byte-identical output
+  int threads = 0;                // worker threads for parallel stages; 0 = all cores
+};
+
+struct QuadrangulateResult {
+  Mesh quads;        // quad-dominant (or pure quad) mesh, input units
+  Mesh triangles;    // triangle mesh from the same parameterization
+  Diagnostics diagnostics;
+};
+
+// Point cloud -> quad and triangle meshes. Never throws; `progress` may be null and is polled for
+// cancellation in every stage.
+StatusOr<QuadrangulateResult> quadrangulate(const PointCloud& cloud, const QuadrangulateOptions& options,
+                                            Progress* progress = nullptr);
+
+}  // namespace quadcloud

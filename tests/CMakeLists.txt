@@ -1,0 +1,18 @@
+include(GoogleTest)
+
+# Shapes generated in code (sphere, torus, cylinder, plane, double torus), seeded.
+add_library(quadcloud_test_support support/shapes.cpp)
+target_include_directories(quadcloud_test_support PUBLIC .)
+target_link_libraries(quadcloud_test_support PUBLIC quadcloud_core)
+
+# quadcloud_add_test(NAME SOURCES a.cpp b.cpp LIBS lib1 lib2)
+function(quadcloud_add_test name)
+  cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_link_libraries(${name} PRIVATE ${T_LIBS} quadcloud_test_support GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE
+    QUADCLOUD_SHARED_DATA="${PROJECT_SOURCE_DIR}/../shared/data")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${name})
+endfunction()
+
+quadcloud_add_test(core_test SOURCES engine/status_test.cpp engine/metrics_test.cpp LIBS quadcloud_core)

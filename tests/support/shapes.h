@@ -23,7 +23,7 @@ PointCloud sample_plane(int n, double width, double height, uint64_t seed);
 // x = +1, blended smoothly where they meet. Roughly uniform (projected, then thinned).
 PointCloud sample_double_torus(int n, uint64_t seed);
 
-// Gaussian noise along random directions, sigma = `fraction` of the bounding-box diagonal.
+// Isotropic Gaussian noise, per-coordinate sigma = `fraction` of the bounding-box diagonal.
 void add_noise(PointCloud& cloud, double fraction, uint64_t seed);
 // Flip each normal with probability `probability`.
 void flip_normals(PointCloud& cloud, double probability, uint64_t seed);

@@ -1,0 +1,218 @@
+#include "support/shapes.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <map>
+#include <random>
+#include <utility>
+
+namespace quadcloud::testing {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+Vec3 random_unit(std::mt19937_64& rng) {
+  std::normal_distribution<double> g(0.0, 1.0);
+  for (;;) {
+    Vec3 v(g(rng), g(rng), g(rng));
+    double n = v.norm();
+    if (n > 1e-12) return v / n;
+  }
+}
+
+// Signed distance to a torus around the z axis through `centre`.
+double torus_sdf(const Vec3& p, const Vec3& centre, double R, double r) {
+  Vec3 q = p - centre;
+  double ring = std::hypot(q.x(), q.y()) - R;
+  return std::hypot(ring, q.z()) - r;
+}
+
+// Polynomial smooth minimum (Quilez), blend width k.
+double smooth_min(double a, double b, double k) {
+  double h = std::clamp(0.5 + 0.5 * (b - a) / k, 0.0, 1.0);
+  return b * (1 - h) + a * h - k * h * (1 - h);
+}
+
+constexpr double kDtR = 1.0, kDtr = 0.35, kDtBlend = 0.1;
+const Vec3 kDtLeft(-1.0, 0.0, 0.0), kDtRight(1.0, 0.0, 0.0);
+
+double double_torus_f(const Vec3& p) {
+  return smooth_min(torus_sdf(p, kDtLeft, kDtR, kDtr), torus_sdf(p, kDtRight, kDtR, kDtr), kDtBlend);
+}
+
+Vec3 double_torus_grad(const Vec3& p) {
+  const double e = 1e-6;
+  Vec3 g;
+  for (int i = 0; i < 3; ++i) {
+    Vec3 a = p, b = p;
+    a[i] += e;
+    b[i] -= e;
+    g[i] = (double_torus_f(a) - double_torus_f(b)) / (2 * e);
+  }
+  return g;
+}
+
+// A uniform point of the torus (R, r) around z through `centre`, with its outward normal.
+std::pair<Vec3, Vec3> torus_point(std::mt19937_64& rng, const Vec3& centre, double R, double r) {
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  for (;;) {
+    double phi = 2 * kPi * u01(rng);
+    double theta = 2 * kPi * u01(rng);
+    // Area element is proportional to R + r cos(theta): accept with that probability.
+    if (u01(rng) * (R + r) > R + r * std::cos(theta)) continue;
+    Vec3 n(std::cos(theta) * std::cos(phi), std::cos(theta) * std::sin(phi), std::sin(theta));
+    Vec3 ring(R * std::cos(phi), R * std::sin(phi), 0.0);
+    return {centre + ring + r * n, n};
+  }
+}
+
+}  // namespace
+
+PointCloud sample_sphere(int n, double radius, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  PointCloud c;
+  c.positions.reserve(n);
+  c.normals.reserve(n);
+  for (int i = 0; i < n; ++i) {
+    Vec3 d = random_unit(rng);
+    c.positions.push_back(radius * d);
+    c.normals.push_back(d);
+  }
+  return c;
+}
+
+PointCloud sample_torus(int n, double R, double r, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  PointCloud c;
+  for (int i = 0; i < n; ++i) {
+    auto [p, nrm] = torus_point(rng, Vec3::Zero(), R, r);
+    c.positions.push_back(p);
+    c.normals.push_back(nrm);
+  }
+  return c;
+}
+
+PointCloud sample_cylinder(int n, double radius, double height, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  PointCloud c;
+  for (int i = 0; i < n; ++i) {
+    double phi = 2 * kPi * u01(rng);
+    double z = (u01(rng) - 0.5) * height;
+    Vec3 nrm(std::cos(phi), std::sin(phi), 0.0);
+    c.positions.push_back(Vec3(radius * nrm.x(), radius * nrm.y(), z));
+    c.normals.push_back(nrm);
+  }
+  return c;
+}
+
+PointCloud sample_plane(int n, double width, double height, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  PointCloud c;
+  for (int i = 0; i < n; ++i) {
+    c.positions.push_back(Vec3((u01(rng) - 0.5) * width, (u01(rng) - 0.5) * height, 0.0));
+    c.normals.push_back(Vec3::UnitZ());
+  }
+  return c;
+}
+
+PointCloud sample_double_torus(int n, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  PointCloud c;
+  c.positions.reserve(n);
+  c.normals.reserve(n);
+  // Sample each torus uniformly, keep what lies outside the other one, project onto the blend.
+  for (int i = 0; static_cast<int>(c.size()) < n; ++i) {
+    const bool left = (i % 2) == 0;
+    auto [p, nrm] = torus_point(rng, left ? kDtLeft : kDtRight, kDtR, kDtr);
+    if (torus_sdf(p, left ? kDtRight : kDtLeft, kDtR, kDtr) < 0) continue;
+    for (int it = 0; it < 8; ++it) {
+      Vec3 g = double_torus_grad(p);
+      p -= double_torus_f(p) * g / g.squaredNorm();
+    }
+    c.positions.push_back(p);
+    c.normals.push_back(double_torus_grad(p).normalized());
+  }
+  return c;
+}
+
+void add_noise(PointCloud& cloud, double fraction, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  const double sigma = fraction * bounding_box(cloud.positions).diagonal();
+  std::normal_distribution<double> g(0.0, sigma);
+  for (Vec3& p : cloud.positions) p += Vec3(g(rng), g(rng), g(rng));
+}
+
+void flip_normals(PointCloud& cloud, double probability, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::bernoulli_distribution flip(probability);
+  for (Vec3& n : cloud.normals) {
+    if (flip(rng)) n = -n;
+  }
+}
+
+void transform(PointCloud& cloud, const Eigen::Matrix3d& rotation, const Vec3& translation, double scale) {
+  for (Vec3& p : cloud.positions) p = scale * (rotation * p) + translation;
+  for (Vec3& n : cloud.normals) n = rotation * n;
+}
+
+Mesh make_torus_mesh(int nu, int nv, double R, double r) {
+  Mesh m;
+  for (int i = 0; i < nu; ++i) {
+    double phi = 2 * kPi * i / nu;
+    for (int j = 0; j < nv; ++j) {
+      double theta = 2 * kPi * j / nv;
+      m.vertices.push_back(Vec3((R + r * std::cos(theta)) * std::cos(phi),
+                                (R + r * std::cos(theta)) * std::sin(phi), r * std::sin(theta)));
+    }
+  }
+  auto id = [&](int i, int j) { return static_cast<int32_t>(((i + nu) % nu) * nv + (j + nv) % nv); };
+  for (int i = 0; i < nu; ++i) {
+    for (int j = 0; j < nv; ++j) {
+      // d(phi) x d(theta) points outward, so (i,j) -> (i+1,j) -> (i+1,j+1) is counter-clockwise.
+      m.add_face({id(i, j), id(i + 1, j), id(i + 1, j + 1)});
+      m.add_face({id(i, j), id(i + 1, j + 1), id(i, j + 1)});
+    }
+  }
+  return m;
+}
+
+Mesh make_icosphere(int subdivisions, double radius) {
+  const double t = (1.0 + std::sqrt(5.0)) / 2.0;
+  std::vector<Vec3> v = {{-1, t, 0}, {1, t, 0}, {-1, -t, 0}, {1, -t, 0}, {0, -1, t}, {0, 1, t},
+                         {0, -1, -t}, {0, 1, -t}, {t, 0, -1}, {t, 0, 1}, {-t, 0, -1}, {-t, 0, 1}};
+  std::vector<std::array<int32_t, 3>> f = {{0, 11, 5}, {0, 5, 1},  {0, 1, 7},   {0, 7, 10}, {0, 10, 11},
+                                           {1, 5, 9},  {5, 11, 4}, {11, 10, 2}, {10, 7, 6}, {7, 1, 8},
+                                           {3, 9, 4},  {3, 4, 2},  {3, 2, 6},   {3, 6, 8},  {3, 8, 9},
+                                           {4, 9, 5},  {2, 4, 11}, {6, 2, 10},  {8, 6, 7},  {9, 8, 1}};
+  for (Vec3& p : v) p.normalize();
+  for (int s = 0; s < subdivisions; ++s) {
+    std::map<std::pair<int32_t, int32_t>, int32_t> mid;
+    auto midpoint = [&](int32_t a, int32_t b) {
+      auto key = std::minmax(a, b);
+      auto it = mid.find(key);
+      if (it != mid.end()) return it->second;
+      v.push_back((v[a] + v[b]).normalized());
+      int32_t id = static_cast<int32_t>(v.size() - 1);
+      mid.emplace(key, id);
+      return id;
+    };
+    std::vector<std::array<int32_t, 3>> next;
+    for (const auto& tri : f) {
+      int32_t a = midpoint(tri[0], tri[1]), b = midpoint(tri[1], tri[2]), c = midpoint(tri[2], tri[0]);
+      next.push_back({tri[0], a, c});
+      next.push_back({tri[1], b, a});
+      next.push_back({tri[2], c, b});
+      next.push_back({a, b, c});
+    }
+    f = std::move(next);
+  }
+  Mesh m;
+  for (const Vec3& p : v) m.vertices.push_back(radius * p);
+  for (const auto& tri : f) m.add_face({tri[0], tri[1], tri[2]});
+  return m;
+}
+
+}  // namespace quadcloud::testing

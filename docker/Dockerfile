@@ -1,0 +1,11 @@
+# quadcloud server image: a thin wrapper over the same setup script the README uses.
+#   docker build -f docker/Dockerfile -t quadcloud .
+#   docker run -p 8080:8080 -v quadcloud-data:/data quadcloud
+FROM debian:12
+RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends ca-certificates sudo && rm -rf /var/lib/apt/lists/*
+WORKDIR /src
+COPY . /src
+RUN scripts/setup.sh build && rm -rf /var/lib/apt/lists/*
+EXPOSE 8080
+VOLUME /data
+ENTRYPOINT ["/src/build/server/quadcloud-server", "--listen", "0.0.0.0:8080", "--data-dir", "/data"]

@@ -19,6 +19,7 @@ target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco)
 # The pipeline stages and quadrangulate().
 add_library(quadcloud_engine
   # src/stages/*.cpp, src/quadrangulate.cpp
+  src/stages/knn_graph.cpp
 )
 target_include_directories(quadcloud_engine PUBLIC include PRIVATE src)
 target_link_libraries(quadcloud_engine PUBLIC quadcloud_core PRIVATE Threads::Threads)

@@ -1,0 +1,278 @@
+#include "stages/knn_graph.h"
+
+#include <algorithm>
+#include <cmath>
+#include <exception>
+#include <nanoflann.hpp>
+#include <numeric>
+#include <utility>
+
+#include "parallel.h"
+
+namespace quadcloud {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+// nanoflann's dataset adaptor over a std::vector<Vec3>.
+struct PointAdaptor {
+  const std::vector<Vec3>* points = nullptr;
+  std::size_t kdtree_get_point_count() const { return points->size(); }
+  double kdtree_get_pt(std::size_t i, std::size_t dim) const { return (*points)[i][static_cast<int>(dim)]; }
+  template <class Box>
+  bool kdtree_get_bbox(Box&) const { return false; }
+};
+
+using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, PointAdaptor>, PointAdaptor,
+                                                 3, uint32_t>;
+
+}  // namespace
+
+struct KnnIndex::Impl {
+  std::vector<Vec3> points;
+  PointAdaptor adaptor;
+  std::unique_ptr<Tree> tree;
+};
+
+KnnIndex::KnnIndex(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+KnnIndex::KnnIndex(KnnIndex&&) noexcept = default;
+KnnIndex& KnnIndex::operator=(KnnIndex&&) noexcept = default;
+KnnIndex::~KnnIndex() = default;
+
+StatusOr<KnnIndex> KnnIndex::build(std::vector<Vec3> points) {
+  for (const Vec3& p : points) {
+    if (!p.allFinite()) return Status(StatusCode::kInvalidArgument, "neighborhoods", "non-finite point coordinate");
+  }
+  if (points.size() >= std::size_t{1} << 31) {
+    return Status(StatusCode::kTooLarge, "neighborhoods", "more than 2^31 points");
+  }
+  try {
+    auto impl = std::make_unique<Impl>();
+    impl->points = std::move(points);
+    impl->adaptor.points = &impl->points;
+    // Leaves of 16: nanoflann 1.4 splits a run of identical points at its midpoint, so duplicates
+    // only make leaves deeper, never loop; larger leaves keep such trees shallow.
+    impl->tree = std::make_unique<Tree>(3, impl->adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(16));
+    if (!impl->points.empty()) impl->tree->buildIndex();
+    return KnnIndex(std::move(impl));
+  } catch (const std::exception& e) {
+    return Status(StatusCode::kInternal, "neighborhoods", std::string("kd-tree build failed: ") + e.what());
+  }
+}
+
+std::size_t KnnIndex::size() const { return impl_->points.size(); }
+const std::vector<Vec3>& KnnIndex::points() const { return impl_->points; }
+
+int KnnIndex::knn(const Vec3& query, int k, int32_t* out_indices, double* out_sqdist) const {
+  if (k <= 0 || impl_->points.empty()) return 0;
+  const std::size_t want = std::min<std::size_t>(static_cast<std::size_t>(k), impl_->points.size());
+  // nanoflann writes uint32_t indices; int32_t has the same layout for indices < 2^31.
+  static_assert(sizeof(int32_t) == sizeof(uint32_t));
+  nanoflann::KNNResultSet<double, uint32_t> result(want);
+  result.init(reinterpret_cast<uint32_t*>(out_indices), out_sqdist);
+  impl_->tree->findNeighbors(result, query.data(), nanoflann::SearchParams());
+  const int count = static_cast<int>(result.size());
+  // Order ties by index so results do not depend on the tree's traversal.
+  for (int a = 1; a < count; ++a) {
+    for (int b = a; b > 0 && out_sqdist[b] == out_sqdist[b - 1] && out_indices[b] < out_indices[b - 1]; --b) {
+      std::swap(out_indices[b], out_indices[b - 1]);
+    }
+  }
+  return count;
+}
+
+void KnnIndex::knn(const Vec3& query, int k, std::vector<int32_t>& out_indices, std::vector<double>& out_sqdist) const {
+  out_indices.resize(std::max(k, 0));
+  out_sqdist.resize(std::max(k, 0));
+  const int count = knn(query, k, out_indices.data(), out_sqdist.data());
+  out_indices.resize(count);
+  out_sqdist.resize(count);
+}
+
+void KnnIndex::radius(const Vec3& query, double r, std::vector<int32_t>& out_indices) const {
+  out_indices.clear();
+  if (impl_->points.empty() || !(r >= 0)) return;
+  std::vector<std::pair<uint32_t, double>> found;
+  impl_->tree->radiusSearch(query.data(), r * r * (1 + 1e-12), found, nanoflann::SearchParams(32, 0, true));
+  std::stable_sort(found.begin(), found.end(), [](const auto& a, const auto& b) {
+    return a.second < b.second || (a.second == b.second && a.first < b.first);
+  });
+  out_indices.reserve(found.size());
+  for (const auto& [index, sqdist] : found) out_indices.push_back(static_cast<int32_t>(index));
+}
+
+StatusOr<Neighborhoods> compute_neighborhoods(const KnnIndex& index, int k, Progress* progress) {
+  const std::size_t n = index.size();
+  if (k <= 0) return Status(StatusCode::kInvalidArgument, "neighborhoods", "k must be positive");
+  Neighborhoods nb;
+  nb.k = k;
+  nb.indices.assign(n * k, -1);
+  nb.sqdist.assign(n * k, 0.0);
+  const std::vector<Vec3>& pts = index.points();
+  constexpr int64_t kBlock = 1 << 15;
+  for (int64_t start = 0; start < static_cast<int64_t>(n); start += kBlock) {
+    QC_RETURN_IF_ERROR(check_progress(progress, "neighborhoods", static_cast<double>(start) / n));
+    const int64_t end = std::min<int64_t>(n, start + kBlock);
+    parallel_for_chunks(end - start, [&](int64_t b, int64_t e) {
+      std::vector<int32_t> idx(k + 1);
+      std::vector<double> d2(k + 1);
+      for (int64_t t = b; t < e; ++t) {
+        const int64_t i = start + t;
+        const int count = index.knn(pts[i], k + 1, idx.data(), d2.data());
+        int w = 0;
+        for (int c = 0; c < count && w < k; ++c) {
+          if (idx[c] == i) continue;  // the point itself (a duplicate of it stays)
+          nb.indices[i * k + w] = idx[c];
+          nb.sqdist[i * k + w] = d2[c];
+          ++w;
+        }
+      }
+    }, 256);
+  }
+  return nb;
+}
+
+std::vector<double> local_spacing(const Neighborhoods& nb, int m) {
+  const std::size_t n = nb.k == 0 ? 0 : nb.indices.size() / nb.k;
+  std::vector<double> spacing(n, 0.0);
+  m = std::clamp(m, 1, std::max(nb.k, 1));
+  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+    double sum = 0;
+    int count = 0;
+    for (int c = 0; c < m; ++c) {
+      if (nb.indices[i * nb.k + c] < 0) break;
+      sum += std::sqrt(nb.sqdist[i * nb.k + c]);
+      ++count;
+    }
+    spacing[i] = count > 0 ? sum / count : 0.0;
+  });
+  return spacing;
+}
+
+int64_t KnnGraph::find_edge(int32_t i, int32_t j) const {
+  const auto begin = neighbors.begin() + offsets[i];
+  const auto end = neighbors.begin() + offsets[i + 1];
+  const auto it = std::lower_bound(begin, end, j);
+  return (it != end && *it == j) ? static_cast<int64_t>(it - neighbors.begin()) : -1;
+}
+
+namespace {
+
+// Label connected components by BFS over the CSR rows; returns the component sizes.
+std::vector<int64_t> label_components(const std::vector<int32_t>& offsets, const std::vector<int32_t>& neighbors,
+                                      std::vector<int32_t>& label) {
+  const std::size_t n = offsets.size() - 1;
+  label.assign(n, -1);
+  std::vector<int64_t> sizes;
+  std::vector<int32_t> queue;
+  for (std::size_t s = 0; s < n; ++s) {
+    if (label[s] >= 0) continue;
+    const int32_t id = static_cast<int32_t>(sizes.size());
+    queue.assign(1, static_cast<int32_t>(s));
+    label[s] = id;
+    for (std::size_t q = 0; q < queue.size(); ++q) {
+      const int32_t v = queue[q];
+      for (int32_t e = offsets[v]; e < offsets[v + 1]; ++e) {
+        if (label[neighbors[e]] < 0) {
+          label[neighbors[e]] = id;
+          queue.push_back(neighbors[e]);
+        }
+      }
+    }
+    sizes.push_back(static_cast<int64_t>(queue.size()));
+  }
+  return sizes;
+}
+
+}  // namespace
+
+StatusOr<KnnGraph> build_knn_graph(const std::vector<Vec3>& points, const Neighborhoods& nb,
+                                   const std::vector<Vec3>& normals, const std::vector<double>& spacing,
+                                   const KnnGraphOptions& options, Progress* progress) {
+  const std::size_t n = points.size();
+  if (normals.size() != n || spacing.size() != n || nb.indices.size() != n * static_cast<std::size_t>(nb.k)) {
+    return Status(StatusCode::kInvalidArgument, "knn_graph", "points, normals, spacing and neighbourhoods differ in size");
+  }
+  if (options.k <= 0) return Status(StatusCode::kInvalidArgument, "knn_graph", "k must be positive");
+  QC_RETURN_IF_ERROR(check_progress(progress, "knn_graph", 0.0));
+  const int k = std::min(options.k, nb.k);
+  const double cos_normal = std::cos(options.max_normal_angle_deg * kPi / 180.0);
+  const double sin_tangent = std::sin(options.max_tangent_angle_deg * kPi / 180.0);
+
+  // Candidate directed edges that pass every rule; 0 = kept, 1/2/3 = pruned by normal/length/tangent.
+  std::vector<uint8_t> verdict(n * k, 4);
+  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+    for (int c = 0; c < k; ++c) {
+      const int32_t j = nb.indices[i * nb.k + c];
+      if (j < 0) break;
+      const Vec3 d = points[j] - points[i];
+      const double len = d.norm();
+      const double dot = normals[i].dot(normals[j]);
+      uint8_t v = 0;
+      if ((options.normals_oriented ? dot : std::abs(dot)) < cos_normal) {
+        v = 1;
+      } else if (len > options.max_length_spacings * std::max(spacing[i], spacing[j])) {
+        v = 2;
+      } else if (len > 0 && (std::abs(d.dot(normals[i])) > sin_tangent * len ||
+                             std::abs(d.dot(normals[j])) > sin_tangent * len)) {
+        v = 3;
+      }
+      verdict[i * k + c] = v;
+    }
+  });
+  KnnGraph g;
+  std::vector<std::pair<int32_t, int32_t>> edges;
+  edges.reserve(n * k);
+  for (std::size_t i = 0; i < n; ++i) {
+    for (int c = 0; c < k; ++c) {
+      const uint8_t v = verdict[i * k + c];
+      if (v == 4) break;
+      if (v == 1) ++g.pruned_normal;
+      if (v == 2) ++g.pruned_length;
+      if (v == 3) ++g.pruned_tangent;
+      if (v != 0) continue;
+      const int32_t j = nb.indices[i * nb.k + c];
+      if (j == static_cast<int32_t>(i)) continue;
+      edges.emplace_back(static_cast<int32_t>(i), j);
+      edges.emplace_back(j, static_cast<int32_t>(i));
+    }
+  }
+  QC_RETURN_IF_ERROR(check_progress(progress, "knn_graph", 0.5));
+  std::sort(edges.begin(), edges.end());
+  edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
+  std::vector<int32_t> offsets(n + 1, 0);
+  for (const auto& e : edges) ++offsets[e.first + 1];
+  for (std::size_t i = 0; i < n; ++i) offsets[i + 1] += offsets[i];
+  std::vector<int32_t> neighbors(edges.size());
+  for (std::size_t e = 0; e < edges.size(); ++e) neighbors[e] = edges[e].second;
+  edges.clear();
+  edges.shrink_to_fit();
+
+  // Drop tiny components by rebuilding the rows without their points.
+  std::vector<int32_t> label;
+  const std::vector<int64_t> sizes = label_components(offsets, neighbors, label);
+  const int64_t min_size = std::max<int64_t>(options.min_component_points,
+                                             static_cast<int64_t>(options.min_component_fraction * n));
+  std::vector<int32_t> remap(sizes.size(), -1);
+  for (std::size_t c = 0; c < sizes.size(); ++c) {
+    if (sizes[c] >= min_size) {
+      remap[c] = g.num_components++;
+    } else {
+      ++g.dropped_components;
+      g.dropped_points += sizes[c];
+    }
+  }
+  g.component.resize(n);
+  g.offsets.assign(n + 1, 0);
+  g.neighbors.reserve(neighbors.size());
+  for (std::size_t i = 0; i < n; ++i) {
+    g.component[i] = remap[label[i]];
+    if (g.component[i] >= 0) {
+      g.neighbors.insert(g.neighbors.end(), neighbors.begin() + offsets[i], neighbors.begin() + offsets[i + 1]);
+    }
+    g.offsets[i + 1] = static_cast<int32_t>(g.neighbors.size());
+  }
+  return g;
+}
+
+}  // namespace quadcloud

@@ -184,7 +184,7 @@ DistanceStats points_to_mesh(const Mesh& mesh, const PointCloud& cloud, double s
   tree.buildIndex();
   const std::size_t k = std::min<std::size_t>(12, tris.size());
   std::vector<double> dist(cloud.size());
-  std::vector<std::vector<std::size_t>> idx(16, std::vector<std::size_t>(k));
+  std::vector<std::vector<uint32_t>> idx(16, std::vector<uint32_t>(k));
   std::vector<std::vector<double>> d2(16, std::vector<double>(k));
   parallel_for(cloud.size(), [&](std::size_t i, std::size_t t) {
     const Vec3& p = cloud.positions[i];
@@ -215,7 +215,7 @@ DistanceStats mesh_to_points(const Mesh& mesh, const PointCloud& cloud, double s
   tree.buildIndex();
   std::vector<double> dist(samples.size());
   parallel_for(samples.size(), [&](std::size_t i, std::size_t) {
-    std::size_t id = 0;
+    uint32_t id = 0;
     double d2 = 0;
     tree.knnSearch(samples[i].data(), 1, &id, &d2);
     dist[i] = std::sqrt(d2);

@@ -111,8 +111,10 @@ TEST(Metrics, RegularTorusQuadsAreAllValenceFour) {
   EXPECT_DOUBLE_EQ(m.quad_fraction, 1.0);
   EXPECT_EQ(m.irregular_vertices, 0);
   EXPECT_EQ(m.valence_defect_sum, 0);
-  EXPECT_LT(m.angle_rms_deviation_deg, 1.0);  // grid of a surface of revolution: right angles
-  EXPECT_GT(m.scaled_jacobian_mean, 0.99);
+  // Parallels differ in length from one ring to the next: isosceles trapezoids, a few degrees off.
+  EXPECT_LT(m.angle_rms_deviation_deg, 5.0);
+  EXPECT_GT(m.angle_rms_deviation_deg, 0.5);
+  EXPECT_GT(m.scaled_jacobian_mean, 0.98);
 }
 
 TEST(Metrics, SquareGridAnglesJacobianAndEdges) {
@@ -160,7 +162,9 @@ TEST(Shapes, SamplersLieOnTheirSurfaces) {
   EXPECT_EQ(dt.size(), 3000u);
   BoundingBox box = bounding_box(dt.positions);
   EXPECT_NEAR(box.max.x(), 2.35, 0.01);
-  EXPECT_NEAR(box.max.z(), 0.35, 0.01);
+  // The smooth union bulges by at most a quarter of its blend width (0.1) where the tubes meet.
+  EXPECT_GE(box.max.z(), 0.349);
+  EXPECT_LE(box.max.z(), 0.376);
 }
 
 }  // namespace

@@ -20,6 +20,9 @@ target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco)
 add_library(quadcloud_engine
   # src/stages/*.cpp, src/quadrangulate.cpp
   src/stages/knn_graph.cpp
+  src/stages/subsample.cpp
+  src/stages/surrogate_mesh.cpp
+  src/stages/surface_projection.cpp
 )
 target_include_directories(quadcloud_engine PUBLIC include PRIVATE src)
 target_link_libraries(quadcloud_engine PUBLIC quadcloud_core PRIVATE Threads::Threads)

@@ -1,0 +1,102 @@
+#include "stages/subsample.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <string>
+#include <unordered_map>
+#include <utility>
+
+namespace quadcloud {
+namespace {
+
+constexpr const char* kStage = "subsample";
+constexpr int64_t kMaxCellsPerAxis = int64_t{1} << 21;  // Morton code: 21 bits per axis
+constexpr std::size_t kProgressEvery = 1 << 16;
+
+// Interleave the low 21 bits of x, y, z.
+uint64_t spread_bits(uint64_t x) {
+  x &= 0x1fffff;
+  x = (x | x << 32) & 0x1f00000000ffffULL;
+  x = (x | x << 16) & 0x1f0000ff0000ffULL;
+  x = (x | x << 8) & 0x100f00f00f00f00fULL;
+  x = (x | x << 4) & 0x10c30c30c30c30c3ULL;
+  x = (x | x << 2) & 0x1249249249249249ULL;
+  return x;
+}
+uint64_t morton_code(uint64_t x, uint64_t y, uint64_t z) {
+  return spread_bits(x) | spread_bits(y) << 1 | spread_bits(z) << 2;
+}
+
+struct Cell {
+  int64_t x, y, z;
+};
+
+}  // namespace
+
+StatusOr<std::vector<int32_t>> subsample_poisson(const PointCloud& cloud, const SubsampleOptions& options,
+                                                 Progress* progress) {
+  const double s = options.spacing;
+  if (!(s > 0) || !std::isfinite(s)) {
+    return Status(StatusCode::kInvalidArgument, kStage, "spacing must be a positive finite length");
+  }
+  if (cloud.empty()) return Status(StatusCode::kDegenerateInput, kStage, "empty point cloud");
+  const BoundingBox box = bounding_box(cloud.positions);
+  const Vec3 extent = (box.max - box.min) / s;
+  if (!(extent.maxCoeff() < static_cast<double>(kMaxCellsPerAxis - 2))) {
+    return Status(StatusCode::kInvalidArgument, kStage,
+                  "spacing " + std::to_string(s) + " is too small for the cloud's extent");
+  }
+  const bool use_normals = cloud.has_normals() && options.max_normal_angle_deg < 180;
+  const double min_cos = std::cos(options.max_normal_angle_deg * std::numbers::pi / 180);
+
+  // Visit points in Morton order of their grid cell, ties by index.
+  const std::size_t n = cloud.size();
+  std::vector<Cell> cells(n);
+  std::vector<std::pair<uint64_t, int32_t>> order(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const Vec3 g = (cloud.positions[i] - box.min) / s;
+    cells[i] = {static_cast<int64_t>(g.x()), static_cast<int64_t>(g.y()), static_cast<int64_t>(g.z())};
+    order[i] = {morton_code(cells[i].x, cells[i].y, cells[i].z), static_cast<int32_t>(i)};
+  }
+  std::sort(order.begin(), order.end());
+  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.1));
+
+  // Kept samples by grid cell (cell size = spacing, so conflicts are in the 27 cells around).
+  auto key = [](int64_t x, int64_t y, int64_t z) {
+    return static_cast<uint64_t>(x + 1) | static_cast<uint64_t>(y + 1) << 22 | static_cast<uint64_t>(z + 1) << 44;
+  };
+  std::unordered_map<uint64_t, std::vector<int32_t>> kept_by_cell;
+  std::vector<int32_t> samples;
+  const double s2 = s * s;
+  for (std::size_t k = 0; k < n; ++k) {
+    if (k % kProgressEvery == 0 && k > 0) {
+      QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.1 + 0.9 * static_cast<double>(k) / n));
+    }
+    const int32_t i = order[k].second;
+    const Vec3& p = cloud.positions[i];
+    const Cell c = cells[i];
+    bool suppressed = false;
+    for (int64_t dz = -1; dz <= 1 && !suppressed; ++dz) {
+      for (int64_t dy = -1; dy <= 1 && !suppressed; ++dy) {
+        for (int64_t dx = -1; dx <= 1 && !suppressed; ++dx) {
+          auto it = kept_by_cell.find(key(c.x + dx, c.y + dy, c.z + dz));
+          if (it == kept_by_cell.end()) continue;
+          for (int32_t j : it->second) {
+            if ((cloud.positions[j] - p).squaredNorm() >= s2) continue;
+            if (use_normals && cloud.normals[j].dot(cloud.normals[i]) < min_cos) continue;
+            suppressed = true;
+            break;
+          }
+        }
+      }
+    }
+    if (suppressed) continue;
+    kept_by_cell[key(c.x, c.y, c.z)].push_back(i);
+    samples.push_back(i);
+  }
+  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 1.0));
+  return samples;
+}
+
+}  // namespace quadcloud

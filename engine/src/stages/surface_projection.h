@@ -1,0 +1,31 @@
+// Projection onto the point-set surface: where the final mesh vertices go (ENGINE.md stage 9,
+// "Positions: interpolate, then project onto the point-set surface (MLS or jet)").
+#pragma once
+
+#include <vector>
+
+#include "quadcloud/engine/point_cloud.h"
+#include "quadcloud/engine/progress.h"
+#include "quadcloud/engine/status.h"
+#include "stages/knn_graph.h"
+
+namespace quadcloud {
+
+struct SurfaceProjectionOptions {
+  int k = 20;             // nearest cloud points in each local fit (>= 3; >= 6 for the quadric)
+  int iterations = 3;     // fit-and-project rounds per point (>= 1); stops early once it moves < 1e-7 h
+  bool quadric = true;    // true: fit a height quadric over the tangent plane (a 2-jet); false: the plane
+};
+
+// Moves every point of `points` onto the local surface of the cloud indexed by `index` (a KnnIndex
+// over the cloud's positions): fit a Gaussian-weighted plane (PCA) to its k nearest cloud points,
+// then a weighted height quadric over that plane, and take the point of the fit above the point's
+// projection; repeat from there. Points farther than the fit's radius from its centre fall back to
+// the plane. Returns one position per input point, input units. Parallel; deterministic.
+// Errors: kInvalidArgument (bad options, empty index, non-finite point), kCancelled
+// (stage "surface_projection").
+StatusOr<std::vector<Vec3>> project_to_surface(const KnnIndex& index, const std::vector<Vec3>& points,
+                                               const SurfaceProjectionOptions& options = {},
+                                               Progress* progress = nullptr);
+
+}  // namespace quadcloud

@@ -1,0 +1,593 @@
+#include "stages/surrogate_mesh.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <limits>
+#include <numbers>
+#include <numeric>
+#include <string>
+#include <unordered_map>
+#include <utility>
+
+#include <Eigen/Geometry>
+
+#include "parallel.h"
+#include "stages/knn_graph.h"
+
+namespace quadcloud {
+namespace {
+
+constexpr const char* kStage = "surrogate_mesh";
+using Tri = std::array<int32_t, 3>;
+using Vec2 = Eigen::Vector2d;
+
+double radians(double degrees) { return degrees * std::numbers::pi / 180; }
+
+// Rotate so the smallest index comes first, keeping the cyclic order (and so the orientation).
+Tri canonical(Tri t) {
+  const int m = t[0] < t[1] ? (t[0] < t[2] ? 0 : 2) : (t[1] < t[2] ? 1 : 2);
+  return {t[m], t[(m + 1) % 3], t[(m + 2) % 3]};
+}
+
+uint64_t edge_key(int32_t u, int32_t v) {
+  return static_cast<uint64_t>(static_cast<uint32_t>(u)) << 32 | static_cast<uint32_t>(v);
+}
+
+// Neighbours of every sample within `radius`, nearest first (ties by index), at most `max_k`.
+StatusOr<std::vector<std::vector<int32_t>>> gather_neighbours(const std::vector<Vec3>& points, double radius,
+                                                              int max_k) {
+  QC_ASSIGN_OR_RETURN(const KnnIndex index, KnnIndex::build(points));
+  std::vector<std::vector<int32_t>> result(points.size());
+  parallel_for(static_cast<int64_t>(points.size()), [&](int64_t i) {
+    std::vector<int32_t> found;
+    index.radius(points[i], radius, found);
+    std::vector<std::pair<double, int32_t>> ranked;
+    ranked.reserve(found.size());
+    for (int32_t j : found) {
+      if (j != i) ranked.emplace_back((points[j] - points[i]).squaredNorm(), j);
+    }
+    std::sort(ranked.begin(), ranked.end());
+    if (static_cast<int>(ranked.size()) > max_k) ranked.resize(max_k);
+    result[i].reserve(ranked.size());
+    for (const auto& [d2, j] : ranked) result[i].push_back(j);
+  }, 256);
+  return result;
+}
+
+// Convex polygon whose edge k runs from vertex k to vertex k+1 and lies on the bisector of
+// neighbour label[k] (or on the bounding square when label[k] < 0).
+struct Cell {
+  std::vector<Vec2> vertex;
+  std::vector<int32_t> label;
+};
+
+// Clip `cell` by the half-plane of points closer to the origin than to q (bisector of label `j`).
+void clip_cell(Cell& cell, const Vec2& q, int32_t j, Cell& scratch) {
+  scratch.vertex.clear();
+  scratch.label.clear();
+  const double c = 0.5 * q.squaredNorm();
+  const std::size_t n = cell.vertex.size();
+  for (std::size_t k = 0; k < n; ++k) {
+    const Vec2& p0 = cell.vertex[k];
+    const Vec2& p1 = cell.vertex[(k + 1) % n];
+    const double h0 = p0.dot(q) - c, h1 = p1.dot(q) - c;
+    if (h0 <= 0) {
+      scratch.vertex.push_back(p0);
+      scratch.label.push_back(cell.label[k]);
+      if (h1 > 0) {
+        scratch.vertex.push_back(p0 + (p1 - p0) * (h0 / (h0 - h1)));
+        scratch.label.push_back(j);
+      }
+    } else if (h1 <= 0) {
+      scratch.vertex.push_back(p0 + (p1 - p0) * (h0 / (h0 - h1)));
+      scratch.label.push_back(cell.label[k]);
+    }
+  }
+  std::swap(cell, scratch);
+}
+
+// Triangles of sample i's Delaunay umbrella in its tangent plane, counter-clockwise about its normal.
+// They are the corners of i's Voronoi cell among its (filtered, projected) neighbours; the corner's
+// distance from i is the triangle's circumradius, so corners beyond `max_circumradius` are skipped.
+void propose_fan(int32_t i, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm,
+                 const std::vector<int32_t>& neighbours, const SurrogateOptions& options, double s,
+                 std::vector<Tri>& out) {
+  const Vec3& p = pos[i];
+  const Vec3& n = nrm[i];
+  const Vec3 e1 = n.unitOrthogonal();
+  const Vec3 e2 = n.cross(e1);
+  const double rho = options.max_circumradius * s;
+  const double min_normal_cos = std::cos(radians(options.max_normal_angle_deg));
+  const double max_plane_sin = std::sin(radians(options.max_plane_angle_deg));
+  const double half = rho * 1.01;
+  Cell cell{{Vec2(-half, -half), Vec2(half, -half), Vec2(half, half), Vec2(-half, half)}, {-1, -1, -1, -1}};
+  Cell scratch;
+  double reach = half * std::sqrt(2.0);  // farthest cell corner from the origin
+  for (int32_t j : neighbours) {
+    const Vec3 d = pos[j] - p;
+    const double len = d.norm();
+    if (len >= 2 * reach) break;  // its bisector cannot cut the cell any more
+    if (len <= 0 || nrm[j].dot(n) < min_normal_cos) continue;
+    if (std::abs(d.dot(n)) > max_plane_sin * len) continue;
+    Vec2 q(d.dot(e1), d.dot(e2));
+    const double qlen = q.norm();
+    if (qlen <= 1e-12 * len) continue;
+    q *= len / qlen;  // keep the 3D distance: less distortion on curved parts
+    clip_cell(cell, q, j, scratch);
+    reach = 0;
+    for (const Vec2& v : cell.vertex) reach = std::max(reach, v.norm());
+  }
+  const std::size_t m = cell.vertex.size();
+  for (std::size_t k = 0; k < m; ++k) {
+    const int32_t a = cell.label[(k + m - 1) % m], b = cell.label[k];
+    if (a < 0 || b < 0 || a == b || cell.vertex[k].norm() > rho) continue;
+    out.push_back({i, a, b});
+  }
+}
+
+struct Candidate {
+  Tri tri;
+  int votes;
+  double shape;  // circumradius / shortest edge, >= 1/sqrt(3); smaller is better
+};
+
+double shape_ratio(const Vec3& a, const Vec3& b, const Vec3& c) {
+  const double la = (b - c).norm(), lb = (c - a).norm(), lc = (a - b).norm();
+  const double area2 = (b - a).cross(c - a).norm();
+  if (area2 <= 0) return std::numeric_limits<double>::infinity();
+  const double circumradius = la * lb * lc / (2 * area2);
+  return circumradius / std::min({la, lb, lc});
+}
+
+// Triangles with their vote counts (how many of their vertices proposed them, same orientation).
+std::vector<Candidate> count_votes(std::vector<Tri> proposals, const std::vector<Vec3>& pos) {
+  for (Tri& t : proposals) t = canonical(t);
+  std::sort(proposals.begin(), proposals.end());
+  std::vector<Candidate> result;
+  for (std::size_t k = 0; k < proposals.size();) {
+    std::size_t e = k;
+    while (e < proposals.size() && proposals[e] == proposals[k]) ++e;
+    const Tri& t = proposals[k];
+    result.push_back({t, static_cast<int>(e - k), shape_ratio(pos[t[0]], pos[t[1]], pos[t[2]])});
+    k = e;
+  }
+  return result;
+}
+
+// A triangle set with at most one face per directed edge, so every edge has one or two faces and
+// two faces on an edge are consistently oriented.
+class TriangleSet {
+ public:
+  explicit TriangleSet(std::size_t vertices) : vertex_faces_(vertices) {}
+
+  bool can_add(const Tri& t) const {
+    if (t[0] == t[1] || t[1] == t[2] || t[2] == t[0]) return false;
+    for (int k = 0; k < 3; ++k) {
+      if (half_edges_.count(edge_key(t[k], t[(k + 1) % 3])) != 0) return false;
+    }
+    return true;
+  }
+  int32_t add(const Tri& t) {
+    const auto f = static_cast<int32_t>(faces_.size());
+    faces_.push_back(t);
+    alive_.push_back(1);
+    for (int k = 0; k < 3; ++k) {
+      half_edges_[edge_key(t[k], t[(k + 1) % 3])] = f;
+      vertex_faces_[t[k]].push_back(f);
+    }
+    ++alive_count_;
+    return f;
+  }
+  void remove(int32_t f) {
+    if (!alive_[f]) return;
+    alive_[f] = 0;
+    const Tri& t = faces_[f];
+    for (int k = 0; k < 3; ++k) {
+      half_edges_.erase(edge_key(t[k], t[(k + 1) % 3]));
+      auto& vf = vertex_faces_[t[k]];
+      vf.erase(std::find(vf.begin(), vf.end(), f));
+    }
+    --alive_count_;
+  }
+  // Face using the directed edge u -> v, or -1.
+  int32_t face_of(int32_t u, int32_t v) const {
+    auto it = half_edges_.find(edge_key(u, v));
+    return it == half_edges_.end() ? -1 : it->second;
+  }
+  bool has_edge(int32_t u, int32_t v) const { return face_of(u, v) >= 0 || face_of(v, u) >= 0; }
+  bool alive(int32_t f) const { return alive_[f] != 0; }
+  const Tri& face(int32_t f) const { return faces_[f]; }
+  std::size_t face_slots() const { return faces_.size(); }
+  std::size_t alive_count() const { return alive_count_; }
+  std::size_t vertex_count() const { return vertex_faces_.size(); }
+  const std::vector<int32_t>& faces_at(int32_t v) const { return vertex_faces_[v]; }
+
+ private:
+  std::vector<Tri> faces_;
+  std::vector<char> alive_;
+  std::unordered_map<uint64_t, int32_t> half_edges_;
+  std::vector<std::vector<int32_t>> vertex_faces_;  // alive faces only
+  std::size_t alive_count_ = 0;
+};
+
+// Accept candidates in tiers of decreasing votes, better shapes first; returns faces rejected.
+int64_t accept_by_votes(std::vector<Candidate>& candidates, int min_votes, TriangleSet& set) {
+  std::sort(candidates.begin(), candidates.end(), [](const Candidate& a, const Candidate& b) {
+    if (a.votes != b.votes) return a.votes > b.votes;
+    if (a.shape != b.shape) return a.shape < b.shape;
+    return a.tri < b.tri;
+  });
+  int64_t rejected = 0;
+  for (const Candidate& c : candidates) {
+    if (c.votes < min_votes) break;
+    if (set.can_add(c.tri)) {
+      set.add(c.tri);
+    } else {
+      ++rejected;
+    }
+  }
+  return rejected;
+}
+
+// The faces around v split into fans (connected through edges at v); index of each face's fan.
+int fans_at(const TriangleSet& set, int32_t v, std::vector<int>& fan_of) {
+  const std::vector<int32_t>& faces = set.faces_at(v);
+  const int n = static_cast<int>(faces.size());
+  std::vector<int> parent(n);
+  std::iota(parent.begin(), parent.end(), 0);
+  auto find = [&](int x) {
+    while (parent[x] != x) x = parent[x] = parent[parent[x]];
+    return x;
+  };
+  for (int a = 0; a < n; ++a) {
+    const Tri& ta = set.face(faces[a]);
+    for (int b = a + 1; b < n; ++b) {
+      const Tri& tb = set.face(faces[b]);
+      int shared = 0;
+      for (int x : ta) shared += (x != v && (x == tb[0] || x == tb[1] || x == tb[2]));
+      if (shared > 0) parent[find(a)] = find(b);
+    }
+  }
+  fan_of.assign(n, -1);
+  int fans = 0;
+  std::vector<int> id(n, -1);
+  for (int a = 0; a < n; ++a) {
+    const int r = find(a);
+    if (id[r] < 0) id[r] = fans++;
+    fan_of[a] = id[r];
+  }
+  return fans;
+}
+
+// Make every vertex a single fan by removing all but its largest fan; returns faces removed.
+int64_t fix_nonmanifold_vertices(TriangleSet& set) {
+  int64_t removed = 0;
+  std::vector<int32_t> work(set.vertex_count());
+  std::iota(work.begin(), work.end(), 0);
+  std::vector<char> queued(set.vertex_count(), 1);
+  std::vector<int> fan_of;
+  while (!work.empty()) {
+    const int32_t v = work.back();
+    work.pop_back();
+    queued[v] = 0;
+    const int fans = fans_at(set, v, fan_of);
+    if (fans <= 1) continue;
+    const std::vector<int32_t> faces = set.faces_at(v);
+    std::vector<int> size(fans, 0);
+    for (int f : fan_of) ++size[f];
+    const int keep = static_cast<int>(std::max_element(size.begin(), size.end()) - size.begin());
+    for (std::size_t a = 0; a < faces.size(); ++a) {
+      if (fan_of[a] == keep) continue;
+      for (int32_t u : set.face(faces[a])) {
+        if (!queued[u]) {
+          queued[u] = 1;
+          work.push_back(u);
+        }
+      }
+      set.remove(faces[a]);
+      ++removed;
+    }
+  }
+  return removed;
+}
+
+// Boundary loops as vertex sequences following the boundary half-edges (vertices must be single fans).
+std::vector<std::vector<int32_t>> boundary_loops(const TriangleSet& set) {
+  std::vector<int32_t> next(set.vertex_count(), -1);
+  std::vector<int32_t> starts;
+  for (std::size_t f = 0; f < set.face_slots(); ++f) {
+    if (!set.alive(static_cast<int32_t>(f))) continue;
+    const Tri& t = set.face(static_cast<int32_t>(f));
+    for (int k = 0; k < 3; ++k) {
+      const int32_t u = t[k], v = t[(k + 1) % 3];
+      if (set.face_of(v, u) < 0) {
+        next[u] = v;
+        starts.push_back(u);
+      }
+    }
+  }
+  std::sort(starts.begin(), starts.end());
+  std::vector<char> seen(set.vertex_count(), 0);
+  std::vector<std::vector<int32_t>> loops;
+  for (int32_t s : starts) {
+    if (seen[s]) continue;
+    std::vector<int32_t> loop;
+    for (int32_t v = s; v >= 0 && !seen[v]; v = next[v]) {
+      seen[v] = 1;
+      loop.push_back(v);
+    }
+    loops.push_back(std::move(loop));
+  }
+  return loops;
+}
+
+// Close a boundary loop by the triangulation of least total shape cost (dynamic programming over
+// the polygon), never adding an edge the mesh already has. False when no such triangulation exists.
+bool fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm,
+               TriangleSet& set, int64_t& faces_added) {
+  const int n = static_cast<int>(loop.size());
+  if (n < 3) return false;
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  // Face (i, j, k) for i < k < j is emitted as loop[i], loop[j], loop[k]: opposite to the boundary.
+  auto cost = [&](int i, int k, int j) {
+    const Vec3 &a = pos[loop[i]], &b = pos[loop[j]], &c = pos[loop[k]];
+    const Vec3 normal = (b - a).cross(c - a);
+    const double area2 = normal.norm();
+    if (area2 <= 0) return kInf;
+    const double ratio = ((b - a).squaredNorm() + (c - b).squaredNorm() + (a - c).squaredNorm()) /
+                         (2 * std::sqrt(3.0) * area2);
+    const Vec3 vertex_normal = nrm[loop[i]] + nrm[loop[j]] + nrm[loop[k]];
+    return normal.dot(vertex_normal) > 0 ? ratio : ratio + 1e3;
+  };
+  auto chord_ok = [&](int i, int j) {
+    return j - i == 1 || (i == 0 && j == n - 1) || !set.has_edge(loop[i], loop[j]);
+  };
+  std::vector<double> w(static_cast<std::size_t>(n) * n, 0);
+  std::vector<int> split(static_cast<std::size_t>(n) * n, -1);
+  for (int len = 2; len < n; ++len) {
+    for (int i = 0; i + len < n; ++i) {
+      const int j = i + len;
+      double best = kInf;
+      int arg = -1;
+      if (chord_ok(i, j)) {
+        for (int k = i + 1; k < j; ++k) {
+          const double c = w[i * n + k] + w[k * n + j] + cost(i, k, j);
+          if (c < best) {
+            best = c;
+            arg = k;
+          }
+        }
+      }
+      w[i * n + j] = best;
+      split[i * n + j] = arg;
+    }
+  }
+  if (!(w[n - 1] < kInf)) return false;
+  std::vector<Tri> tris;
+  std::vector<std::pair<int, int>> stack{{0, n - 1}};
+  while (!stack.empty()) {
+    const auto [i, j] = stack.back();
+    stack.pop_back();
+    if (j - i < 2) continue;
+    const int k = split[i * n + j];
+    tris.push_back({loop[i], loop[j], loop[k]});
+    stack.emplace_back(i, k);
+    stack.emplace_back(k, j);
+  }
+  for (const Tri& t : tris) {
+    if (!set.can_add(t)) return false;  // cannot happen for a simple loop; checked before changing anything
+  }
+  for (const Tri& t : tris) set.add(t);
+  faces_added += static_cast<int64_t>(tris.size());
+  return true;
+}
+
+// Loop length in input units.
+double perimeter(const std::vector<int32_t>& loop, const std::vector<Vec3>& pos) {
+  double total = 0;
+  for (std::size_t k = 0; k < loop.size(); ++k) total += (pos[loop[(k + 1) % loop.size()]] - pos[loop[k]]).norm();
+  return total;
+}
+
+// Connected components through shared edges; component id per face slot (-1 for dead faces).
+int face_components(const TriangleSet& set, std::vector<int>& component) {
+  component.assign(set.face_slots(), -1);
+  int count = 0;
+  std::vector<int32_t> stack;
+  for (std::size_t f0 = 0; f0 < set.face_slots(); ++f0) {
+    if (!set.alive(static_cast<int32_t>(f0)) || component[f0] >= 0) continue;
+    component[f0] = count;
+    stack.assign(1, static_cast<int32_t>(f0));
+    while (!stack.empty()) {
+      const int32_t f = stack.back();
+      stack.pop_back();
+      const Tri& t = set.face(f);
+      for (int k = 0; k < 3; ++k) {
+        const int32_t g = set.face_of(t[(k + 1) % 3], t[k]);
+        if (g >= 0 && component[g] < 0) {
+          component[g] = count;
+          stack.push_back(g);
+        }
+      }
+    }
+    ++count;
+  }
+  return count;
+}
+
+// Remove components with fewer than `min_share` of all faces; returns {components, faces} removed.
+std::pair<int64_t, int64_t> drop_small_components(TriangleSet& set, double min_share) {
+  std::vector<int> component;
+  const int count = face_components(set, component);
+  std::vector<int64_t> size(count, 0);
+  for (int c : component) {
+    if (c >= 0) ++size[c];
+  }
+  const int64_t largest = count > 0 ? *std::max_element(size.begin(), size.end()) : 0;
+  const double limit = min_share * static_cast<double>(set.alive_count());
+  std::vector<char> drop(count, 0);
+  int64_t dropped = 0, faces = 0;
+  for (int c = 0; c < count; ++c) {
+    if (size[c] < limit && size[c] < largest) {
+      drop[c] = 1;
+      ++dropped;
+      faces += size[c];
+    }
+  }
+  for (std::size_t f = 0; f < component.size(); ++f) {
+    if (component[f] >= 0 && drop[component[f]]) set.remove(static_cast<int32_t>(f));
+  }
+  return {dropped, faces};
+}
+
+double corner_angle(const Vec3& at, const Vec3& a, const Vec3& b) {
+  const Vec3 u = a - at, v = b - at;
+  return std::atan2(u.cross(v).norm(), u.dot(v));
+}
+
+// Flip interior edges whose opposite angles sum past pi (Delaunay), when the flip keeps the mesh
+// manifold and unfolded; returns the number of flips.
+int64_t flip_edges(TriangleSet& set, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm, int passes) {
+  const double min_cos = std::cos(radians(60));
+  auto agrees = [&](const Tri& t) {
+    const Vec3 fn = (pos[t[1]] - pos[t[0]]).cross(pos[t[2]] - pos[t[0]]);
+    const double len = fn.norm();
+    if (len <= 0) return false;
+    const Vec3 vn = (nrm[t[0]] + nrm[t[1]] + nrm[t[2]]).normalized();
+    return fn.dot(vn) > min_cos * len;
+  };
+  int64_t flips = 0;
+  for (int pass = 0; pass < passes; ++pass) {
+    int64_t flips_this_pass = 0;
+    const std::size_t slots = set.face_slots();
+    for (std::size_t f1 = 0; f1 < slots; ++f1) {
+      for (int k = 0; k < 3 && set.alive(static_cast<int32_t>(f1)); ++k) {
+        const Tri t1 = set.face(static_cast<int32_t>(f1));
+        const int32_t a = t1[k], b = t1[(k + 1) % 3], c = t1[(k + 2) % 3];
+        const int32_t f2 = set.face_of(b, a);
+        if (f2 < 0 || f2 < static_cast<int32_t>(f1)) continue;  // each interior edge once per pass
+        const Tri& t2 = set.face(f2);
+        const int32_t d = t2[0] != a && t2[0] != b ? t2[0] : (t2[1] != a && t2[1] != b ? t2[1] : t2[2]);
+        if (c == d || set.has_edge(c, d)) continue;
+        if (set.faces_at(a).size() < 4 || set.faces_at(b).size() < 4) continue;
+        const double opposite = corner_angle(pos[c], pos[a], pos[b]) + corner_angle(pos[d], pos[b], pos[a]);
+        if (opposite <= std::numbers::pi + 1e-9) continue;
+        const Tri n1{a, d, c}, n2{d, b, c};
+        if (!agrees(n1) || !agrees(n2)) continue;
+        set.remove(static_cast<int32_t>(f1));
+        set.remove(f2);
+        set.add(n1);
+        set.add(n2);
+        ++flips_this_pass;
+      }
+    }
+    flips += flips_this_pass;
+    if (flips_this_pass == 0) break;
+  }
+  return flips;
+}
+
+Status check_options(const PointCloud& cloud, const std::vector<int32_t>& samples, const SurrogateOptions& o) {
+  if (!cloud.has_normals()) return Status(StatusCode::kInvalidArgument, kStage, "oriented normals required");
+  if (!(o.spacing > 0) || !std::isfinite(o.spacing)) {
+    return Status(StatusCode::kInvalidArgument, kStage, "spacing must be a positive finite length");
+  }
+  if (!(o.neighbour_radius > 0) || !(o.max_circumradius > 0) || o.max_neighbours < 3 || o.min_votes < 1 ||
+      o.min_votes > 3 || !(o.max_hole_perimeter >= 0) || !(o.min_component_share >= 0) || o.flip_passes < 0) {
+    return Status(StatusCode::kInvalidArgument, kStage, "invalid surrogate options");
+  }
+  for (int32_t i : samples) {
+    if (i < 0 || static_cast<std::size_t>(i) >= cloud.size()) {
+      return Status(StatusCode::kInvalidArgument, kStage, "sample index out of range");
+    }
+  }
+  return Status::ok();
+}
+
+// Compact the alive faces into `out.mesh` over the vertices they use; checks the guarantees.
+Status emit_mesh(const TriangleSet& set, const std::vector<Vec3>& pos, const std::vector<int32_t>& samples,
+                 SurrogateMesh& out) {
+  std::vector<int32_t> remap(set.vertex_count(), -1);
+  std::vector<int> fan_of;
+  for (std::size_t v = 0; v < set.vertex_count(); ++v) {
+    if (set.faces_at(static_cast<int32_t>(v)).empty()) continue;
+    if (fans_at(set, static_cast<int32_t>(v), fan_of) != 1) {
+      return Status(StatusCode::kInternal, kStage, "non-manifold vertex left after repair");
+    }
+    remap[v] = static_cast<int32_t>(out.mesh.vertices.size());
+    out.mesh.vertices.push_back(pos[v]);
+    out.source.push_back(samples[v]);
+  }
+  out.samples_unused = static_cast<int64_t>(set.vertex_count() - out.mesh.vertices.size());
+  for (std::size_t f = 0; f < set.face_slots(); ++f) {
+    if (!set.alive(static_cast<int32_t>(f))) continue;
+    const Tri& t = set.face(static_cast<int32_t>(f));
+    out.mesh.add_face({remap[t[0]], remap[t[1]], remap[t[2]]});
+  }
+  out.boundary_loops = static_cast<int>(boundary_loops(set).size());
+  std::vector<int> component;
+  out.components = face_components(set, component);
+  return Status::ok();
+}
+
+}  // namespace
+
+StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const std::vector<int32_t>& samples,
+                                             const SurrogateOptions& options, Progress* progress) {
+  QC_RETURN_IF_ERROR(check_options(cloud, samples, options));
+  const double s = options.spacing;
+  const std::size_t m = samples.size();
+  std::vector<Vec3> pos(m), nrm(m);
+  for (std::size_t i = 0; i < m; ++i) {
+    pos[i] = cloud.positions[samples[i]];
+    nrm[i] = cloud.normals[samples[i]].normalized();
+  }
+  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.0));
+
+  // Each sample proposes the triangles of its tangent-plane Delaunay umbrella.
+  QC_ASSIGN_OR_RETURN(const std::vector<std::vector<int32_t>> neighbours,
+                      gather_neighbours(pos, options.neighbour_radius * s, options.max_neighbours));
+  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.2));
+  std::vector<std::vector<Tri>> fans(m);
+  parallel_for(static_cast<int64_t>(m), [&](int64_t i) {
+    propose_fan(static_cast<int32_t>(i), pos, nrm, neighbours[i], options, s, fans[i]);
+  }, 256);
+  std::vector<Tri> proposals;
+  for (const auto& fan : fans) proposals.insert(proposals.end(), fan.begin(), fan.end());
+  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.4));
+
+  // Keep triangles the vertices agree on, then repair to a manifold and close small holes.
+  SurrogateMesh out;
+  std::vector<Candidate> candidates = count_votes(std::move(proposals), pos);
+  out.faces_proposed = static_cast<int64_t>(candidates.size());
+  TriangleSet set(m);
+  out.faces_dropped = accept_by_votes(candidates, options.min_votes, set);
+  out.faces_voted_in = static_cast<int64_t>(set.alive_count());
+  if (set.alive_count() == 0) {
+    return Status(StatusCode::kDegenerateInput, kStage, "no triangle was agreed on; spacing too small or too large?");
+  }
+  out.nonmanifold_fixes = fix_nonmanifold_vertices(set);
+  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.6));
+
+  for (const std::vector<int32_t>& loop : boundary_loops(set)) {
+    if (perimeter(loop, pos) > options.max_hole_perimeter * s) continue;
+    if (fill_loop(loop, pos, nrm, set, out.hole_faces_added)) {
+      ++out.holes_filled;
+    } else {
+      ++out.holes_unfillable;
+    }
+  }
+  const auto [components, faces] = drop_small_components(set, options.min_component_share);
+  out.components_dropped = components;
+  out.faces_in_dropped_components = faces;
+  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.8));
+
+  out.edge_flips = flip_edges(set, pos, nrm, options.flip_passes);
+  if (set.alive_count() == 0) return Status(StatusCode::kDegenerateInput, kStage, "no faces left after repair");
+  QC_RETURN_IF_ERROR(emit_mesh(set, pos, samples, out));
+  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 1.0));
+  return out;
+}
+
+}  // namespace quadcloud

@@ -1,0 +1,62 @@
+// Surrogate triangulation: an oriented manifold triangle mesh over the subsamples of a point cloud.
+//
+// ENGINE.md stage 7 ("local surrogate triangulation"): meshless, no global implicit reconstruction.
+// Each sample proposes the triangles of its own Delaunay umbrella in its tangent plane; triangles
+// that two or three of their vertices agree on are kept, what breaks manifoldness is removed, small
+// holes are closed, and the result is checked. The cut (stage 7), the seamless parameterization
+// (stage 8) and the extraction (stage 9) run on this mesh, at the resolution of the samples.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "quadcloud/engine/mesh.h"
+#include "quadcloud/engine/point_cloud.h"
+#include "quadcloud/engine/progress.h"
+#include "quadcloud/engine/status.h"
+
+namespace quadcloud {
+
+struct SurrogateOptions {
+  double spacing = 0;                // input units: the spacing s the samples were drawn at; must be > 0
+  double neighbour_radius = 3.0;     // units of s: neighbours considered in a sample's tangent-plane fan
+  int max_neighbours = 32;           // at most this many nearest of them
+  double max_circumradius = 1.8;     // units of s: fan triangles with a larger circumcircle are not proposed
+  double max_normal_angle_deg = 100; // neighbours whose normal differs more are ignored (thin parts)
+  double max_plane_angle_deg = 60;   // neighbours whose offset leaves the tangent plane more are ignored
+  int min_votes = 2;                 // triangles need at least this many of their 3 vertices to agree (1..3)
+  double max_hole_perimeter = 12;    // units of s: boundary loops up to this length are filled as holes,
+                                     // longer ones are kept as real boundaries; 0 fills nothing
+  double min_component_share = 0.01; // components with fewer faces than this share of all are dropped
+  int flip_passes = 4;               // passes of Delaunay edge flips to improve triangle shapes; 0 = none
+};
+
+// The surrogate mesh and what building it did.
+struct SurrogateMesh {
+  Mesh mesh;                    // triangles, counter-clockwise seen from the side the normals point to
+  std::vector<int32_t> source;  // V: vertex i is cloud point source[i]
+  int64_t faces_proposed = 0;   // distinct triangles proposed by the fans
+  int64_t faces_voted_in = 0;   // of those, accepted by votes
+  int64_t faces_dropped = 0;    // proposed with enough votes but rejected (would overlap a kept face)
+  int64_t nonmanifold_fixes = 0;  // faces removed to make vertices manifold
+  int64_t holes_filled = 0;       // boundary loops closed
+  int64_t hole_faces_added = 0;   // faces added by closing them
+  int64_t holes_unfillable = 0;   // small loops that could not be closed without breaking manifoldness
+  int64_t edge_flips = 0;         // Delaunay flips done
+  int64_t components_dropped = 0; // small components removed
+  int64_t faces_in_dropped_components = 0;
+  int64_t samples_unused = 0;     // samples no kept face uses (not vertices of `mesh`)
+  int boundary_loops = 0;         // of the final mesh
+  int components = 0;             // of the final mesh
+};
+
+// Build the surrogate triangle mesh over `samples` (indices into `cloud`, e.g. from
+// subsample_poisson at options.spacing). `cloud` must have oriented unit normals.
+// Guarantees on success: every edge used by one or two faces, in opposite directions; every vertex
+// a single disk or half-disk fan; no face with a repeated vertex; faces oriented by the normals.
+// Errors: kInvalidArgument (no normals, bad indices or options), kDegenerateInput (no faces could be
+// made), kInternal (a verification failed), kCancelled (stage "surrogate_mesh").
+StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const std::vector<int32_t>& samples,
+                                             const SurrogateOptions& options, Progress* progress = nullptr);
+
+}  // namespace quadcloud

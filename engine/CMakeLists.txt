@@ -20,6 +20,12 @@ target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco)
 add_library(quadcloud_engine
   # src/stages/*.cpp, src/quadrangulate.cpp
   src/stages/knn_graph.cpp
+  src/stages/normals.cpp
+  src/stages/curvature.cpp
+  src/stages/cross_field.cpp
+  src/stages/singularities.cpp
+  src/stages/field_pipeline.cpp
+  src/stages/field_debug.cpp
   src/stages/subsample.cpp
   src/stages/surrogate_mesh.cpp
   src/stages/surface_projection.cpp

@@ -1,0 +1,99 @@
+#include "stages/field_pipeline.h"
+
+#include <chrono>
+#include <cmath>
+#include <exception>
+#include <utility>
+
+namespace quadcloud {
+namespace {
+
+class Stopwatch {
+ public:
+  double lap() {
+    const auto now = std::chrono::steady_clock::now();
+    const double s = std::chrono::duration<double>(now - last_).count();
+    last_ = now;
+    return s;
+  }
+
+ private:
+  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
+};
+
+StatusOr<FieldResult> run_stages(const PointCloud& cloud, const FieldOptions& options, Progress* progress) {
+  const std::size_t n = cloud.size();
+  if (n < 10) return Status(StatusCode::kDegenerateInput, "neighborhoods", "fewer than 10 points");
+  const BoundingBox box = bounding_box(cloud.positions);
+  const double diag = box.diagonal();
+  if (!(diag > 0) || !std::isfinite(diag)) {
+    return Status(StatusCode::kDegenerateInput, "neighborhoods", "all points coincide or are not finite");
+  }
+  const Vec3 center = 0.5 * (box.min + box.max);
+  std::vector<Vec3> pts(n);
+  for (std::size_t i = 0; i < n; ++i) pts[i] = (cloud.positions[i] - center) / diag;
+
+  FieldResult r;
+  Stopwatch clock;
+  const auto total_start = std::chrono::steady_clock::now();
+  auto timed = [&](const char* stage) { r.timings.push_back({stage, clock.lap()}); };
+
+  QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(pts));
+  QC_ASSIGN_OR_RETURN(Neighborhoods nb, compute_neighborhoods(index, options.fit_k, progress));
+  std::vector<double> spacing = local_spacing(nb, 6);
+  timed("neighborhoods");
+
+  QC_ASSIGN_OR_RETURN(std::vector<Vec3> normals, estimate_normals(pts, nb, options.normals, progress));
+  KnnGraphOptions unoriented = options.graph;
+  unoriented.normals_oriented = false;
+  QC_ASSIGN_OR_RETURN(KnnGraph first, build_knn_graph(pts, nb, normals, spacing, unoriented, progress));
+  QC_RETURN_IF_ERROR(orient_normals(pts, first, spacing, cloud.has_normals() ? cloud.normals : std::vector<Vec3>{},
+                                    options.normals, normals, &r.orientation, progress));
+  timed("normals");
+
+  KnnGraphOptions oriented = options.graph;
+  oriented.normals_oriented = true;
+  QC_ASSIGN_OR_RETURN(r.graph, build_knn_graph(pts, nb, normals, spacing, oriented, progress));
+  if (r.graph.num_components == 0) return Status(StatusCode::kDegenerateInput, "knn_graph", "no graph component left");
+  timed("knn_graph");
+
+  QC_ASSIGN_OR_RETURN(std::vector<PrincipalCurvature> curvature,
+                      estimate_curvature(pts, nb, normals, options.curvature, progress));
+  timed("curvature");
+
+  QC_ASSIGN_OR_RETURN(r.field, solve_cross_field(pts, normals, r.graph, curvature, spacing, options.field, progress));
+  timed("cross_field");
+
+  QC_ASSIGN_OR_RETURN(r.singularities,
+                      find_singularities(pts, normals, r.graph, r.field, spacing, options.singularities, progress));
+  timed("singularities");
+
+  // Back to the input's units.
+  for (Singularity& s : r.singularities.singularities) s.position = s.position * diag + center;
+  for (PrincipalCurvature& c : curvature) {
+    c.kappa1 /= diag;
+    c.kappa2 /= diag;
+  }
+  for (double& s : spacing) s *= diag;
+  for (std::size_t i = 0; i < n; ++i) r.points_used += r.graph.active(i) ? 1 : 0;
+  r.normals = std::move(normals);
+  r.curvature = std::move(curvature);
+  r.spacing = std::move(spacing);
+  r.d1 = r.field.d1;
+  r.total_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - total_start).count();
+  return r;
+}
+
+}  // namespace
+
+StatusOr<FieldResult> compute_field(const PointCloud& cloud, const FieldOptions& options, Progress* progress) {
+  try {
+    return run_stages(cloud, options, progress);
+  } catch (const std::bad_alloc&) {
+    return Status(StatusCode::kTooLarge, "field", "out of memory");
+  } catch (const std::exception& e) {
+    return Status(StatusCode::kInternal, "field", e.what());
+  }
+}
+
+}  // namespace quadcloud

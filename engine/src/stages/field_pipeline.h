@@ -1,0 +1,60 @@
+// Stages 2-6 in order on a cleaned point cloud: neighbourhoods and the pruned kNN graph, normals,
+// curvature and principal directions, the cross field, its singularities. What the
+// parameterization (stage 7 on) consumes.
+#pragma once
+
+#include "quadcloud/engine/diagnostics.h"
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "quadcloud/engine/point_cloud.h"
+#include "quadcloud/engine/progress.h"
+#include "quadcloud/engine/status.h"
+#include "stages/cross_field.h"
+#include "stages/curvature.h"
+#include "stages/knn_graph.h"
+#include "stages/normals.h"
+#include "stages/singularities.h"
+
+namespace quadcloud {
+
+struct FieldOptions {
+  int fit_k = 20;                    // neighbours queried per point for the fits (normals, curvature)
+  KnnGraphOptions graph;             // the pruned graph (k = 10 of the fit neighbours by default)
+  NormalOptions normals;
+  CurvatureOptions curvature;
+  CrossFieldOptions field;
+  SingularityOptions singularities;
+};
+
+// Per-stage wall-clock seconds use StageTiming of quadcloud/engine/diagnostics.h; stage names are
+// "neighborhoods", "knn_graph", "normals", "curvature", "cross_field", "singularities".
+
+// Everything stages 2-6 produce. N = the input cloud's size; every per-point array is indexed like
+// the input's points (dropped points keep their slot and are marked by graph.component[i] == -1).
+// Lengths are in the input's units (the stages work internally on the cloud centred and scaled to a
+// unit bounding-box diagonal; results are invariant under rigid motion and uniform scale).
+struct FieldResult {
+  int64_t points_used = 0;               // points in kept graph components
+  KnnGraph graph;                        // pruned symmetric CSR graph, built with the oriented normals
+  std::vector<Vec3> normals;             // N unit normals, consistently oriented, outward on closed parts
+  std::vector<double> spacing;           // N local spacing (mean distance to the 6 nearest), input units
+  std::vector<PrincipalCurvature> curvature;  // N; kappa in 1 / input units, kappa1 >= kappa2
+  std::vector<Vec3> d1;                  // N unit tangents (d1 . n = 0), the cross field's representative;
+                                         // the cross is {d1, n x d1, -d1, -n x d1}
+  CrossField field;                      // angles, alignment weights, per-CSR-entry matchings and transport
+  SingularityResult singularities;       // positions in input units
+  OrientationReport orientation;
+  std::vector<StageTiming> timings;      // in order of execution
+  double total_seconds = 0;
+};
+
+// Runs stages 2-6. `cloud` should be cleaned (no NaN, no duplicates: io's clean_point_cloud); its
+// normals, if any, are used when consistent. Errors: kDegenerateInput (fewer than 10 points, or no
+// component left), kInvalidArgument, kCancelled (through `progress`).
+StatusOr<FieldResult> compute_field(const PointCloud& cloud, const FieldOptions& options = {},
+                                    Progress* progress = nullptr);
+
+}  // namespace quadcloud

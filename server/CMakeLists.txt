@@ -1,1 +1,23 @@
-# server/: see README.md
+# server/: the HTTP job server (Boost.Beast/Asio 1.81, header-only), its durable job store and queue.
+# quadcloud_server_lib holds everything but main(): the router and job manager are unit-tested
+# without sockets (tests/server), and integration tests link a server with a test engine.
+add_library(quadcloud_server_lib
+  config.cpp
+  http_server.cpp
+  job_manager.cpp
+  job_store.cpp
+  log.cpp
+  metrics.cpp
+  multipart.cpp
+  router.cpp
+  run_server.cpp
+  sha256.cpp
+)
+target_include_directories(quadcloud_server_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(quadcloud_server_lib
+  PUBLIC quadcloud_proto quadcloud_io quadcloud_core Boost::headers Threads::Threads)
+target_compile_definitions(quadcloud_server_lib PUBLIC BOOST_ASIO_NO_DEPRECATED)
+
+add_executable(quadcloud-server main.cpp)
+target_link_libraries(quadcloud-server PRIVATE quadcloud_server_lib quadcloud_engine)
+install(TARGETS quadcloud-server RUNTIME DESTINATION bin)

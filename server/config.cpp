@@ -1,0 +1,85 @@
+#include "config.h"
+
+#include <CLI/CLI.hpp>
+#include <charconv>
+#include <cstdlib>
+#include <iostream>
+
+namespace quadcloud::server {
+
+StatusOr<ServerConfig> parse_server_config(int argc, char** argv, int* exit_code) {
+  ServerConfig c;
+  CLI::App app{"quadcloud-server: point clouds in, quad meshes out, over HTTP"};
+  app.option_defaults()->always_capture_default();
+  app.add_option("--listen", c.listen, "HOST:PORT to listen on (port 0 picks a free one)")->envname("QUADCLOUD_LISTEN");
+  app.add_option("--data-dir", c.data_dir, "durable job store directory")->envname("QUADCLOUD_DATA_DIR");
+  app.add_option("--workers", c.workers, "engine worker threads")->envname("QUADCLOUD_WORKERS")->check(CLI::Range(1, 256));
+  app.add_option("--io-threads", c.io_threads, "HTTP I/O threads")->envname("QUADCLOUD_IO_THREADS")->check(CLI::Range(1, 64));
+  app.add_option("--queue-length", c.queue_length, "queued jobs before POST answers 503")
+      ->envname("QUADCLOUD_QUEUE_LENGTH")->check(CLI::Range(1, 1000000));
+  app.add_option("--max-upload-bytes", c.max_upload_bytes, "request body limit (413 above)")
+      ->envname("QUADCLOUD_MAX_UPLOAD_BYTES")->check(CLI::PositiveNumber);
+  app.add_option("--max-header-bytes", c.max_header_bytes, "request header limit (431 above)")
+      ->envname("QUADCLOUD_MAX_HEADER_BYTES")->check(CLI::Range(int64_t{1024}, int64_t{1} << 24));
+  app.add_option("--max-points", c.max_points, "most points an input may declare (413 above)")
+      ->envname("QUADCLOUD_MAX_POINTS")->check(CLI::PositiveNumber);
+  app.add_option("--max-connections", c.max_connections, "open connections; more get 503 and are closed")
+      ->envname("QUADCLOUD_MAX_CONNECTIONS")->check(CLI::Range(1, 1000000));
+  app.add_option("--header-timeout", c.header_timeout_s, "seconds for a whole request header")
+      ->envname("QUADCLOUD_HEADER_TIMEOUT")->check(CLI::PositiveNumber);
+  app.add_option("--idle-timeout", c.idle_timeout_s, "seconds any single read or write may stall")
+      ->envname("QUADCLOUD_IDLE_TIMEOUT")->check(CLI::PositiveNumber);
+  app.add_option("--body-timeout", c.body_timeout_s, "seconds for a whole request body")
+      ->envname("QUADCLOUD_BODY_TIMEOUT")->check(CLI::PositiveNumber);
+  app.add_option("--keepalive-timeout", c.keepalive_timeout_s, "seconds an idle keep-alive connection stays open")
+      ->envname("QUADCLOUD_KEEPALIVE_TIMEOUT")->check(CLI::PositiveNumber);
+  app.add_option("--job-deadline", c.job_deadline_s, "seconds one job may run before it fails")
+      ->envname("QUADCLOUD_JOB_DEADLINE")->check(CLI::PositiveNumber);
+  app.add_option("--retention", c.retention_s, "seconds results are kept after a job ends (then 410)")
+      ->envname("QUADCLOUD_RETENTION")->check(CLI::PositiveNumber);
+  app.add_option("--grace", c.grace_s, "SIGTERM: seconds running jobs may finish before they are requeued")
+      ->envname("QUADCLOUD_GRACE")->check(CLI::NonNegativeNumber);
+  app.add_option("--heartbeat", c.heartbeat_s, "seconds between heartbeats on progress streams")
+      ->envname("QUADCLOUD_HEARTBEAT")->check(CLI::PositiveNumber);
+  app.add_option("--max-wait", c.max_wait_s, "cap of the ?wait= long-poll, seconds")
+      ->envname("QUADCLOUD_MAX_WAIT")->check(CLI::NonNegativeNumber);
+  app.add_option("--max-attempts", c.max_attempts, "runs a job may start (restarts mid-run) before it fails")
+      ->envname("QUADCLOUD_MAX_ATTEMPTS")->check(CLI::Range(1, 100));
+  app.add_option("--log-level", c.log_level, "debug, info, warn or error")
+      ->envname("QUADCLOUD_LOG_LEVEL")->check(CLI::IsMember({"debug", "info", "warn", "error"}));
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    *exit_code = app.exit(e);
+    return Status(StatusCode::kCancelled, "config", "help printed");
+  } catch (const CLI::ParseError& e) {
+    *exit_code = app.exit(e);
+    return Status(StatusCode::kInvalidArgument, "config", e.what());
+  }
+  std::string host;
+  uint16_t port = 0;
+  QC_RETURN_IF_ERROR(split_host_port(c.listen, &host, &port));
+  return c;
+}
+
+Status split_host_port(const std::string& listen, std::string* host, uint16_t* port) {
+  size_t colon = listen.rfind(':');
+  if (colon == std::string::npos || colon + 1 >= listen.size()) {
+    return Status(StatusCode::kInvalidArgument, "config", "--listen wants HOST:PORT, got '" + listen + "'");
+  }
+  std::string h = listen.substr(0, colon);
+  if (h.size() >= 2 && h.front() == '[' && h.back() == ']') h = h.substr(1, h.size() - 2);
+  if (h.empty()) return Status(StatusCode::kInvalidArgument, "config", "--listen: empty host in '" + listen + "'");
+  unsigned value = 0;
+  const char* first = listen.data() + colon + 1;
+  const char* last = listen.data() + listen.size();
+  auto [ptr, ec] = std::from_chars(first, last, value);
+  if (ec != std::errc() || ptr != last || value > 65535) {
+    return Status(StatusCode::kInvalidArgument, "config", "--listen: bad port in '" + listen + "'");
+  }
+  *host = h;
+  *port = static_cast<uint16_t>(value);
+  return Status::ok();
+}
+
+}  // namespace quadcloud::server

@@ -1,0 +1,160 @@
+// JobManager: admission, the bounded job queue, the engine worker pool, cancellation, deadlines,
+// retention and recovery after a restart. Engine work runs only on its own worker threads, never on
+// the HTTP I/O threads. All public functions are thread-safe.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "job_store.h"
+#include "log.h"
+#include "metrics.h"
+#include "quadcloud/engine/quadrangulate.h"
+#include "quadcloud/proto/wire.h"
+
+namespace quadcloud::server {
+
+// The engine as the job runner sees it; the server binary passes quadcloud::quadrangulate.
+using EngineFn =
+    std::function<StatusOr<QuadrangulateResult>(const PointCloud&, const QuadrangulateOptions&, Progress*)>;
+
+struct JobManagerOptions {
+  int workers = 2;              // engine threads
+  int queue_length = 64;        // queued jobs; one more is kQueueFull
+  double job_deadline_s = 900;  // a run past this is cancelled and fails with deadline_exceeded
+  double retention_s = 86400;   // results deleted this long after the job ends (then 410)
+  int max_attempts = 3;         // a job found "running" after this many starts fails as interrupted
+  int64_t max_points = 50'000'000;  // passed to the reader (kTooLarge above)
+};
+
+// Progress of one run: what the engine reports, and whether it must stop (user cancel, drain
+// requeue, deadline). Thread-safe; the engine polls it from any thread.
+class RunProgress final : public Progress {
+ public:
+  RunProgress(std::chrono::steady_clock::time_point deadline, uint64_t first_seq)
+      : deadline_(deadline), seq_(first_seq) {}
+  void report(std::string_view stage, double fraction) override;
+  bool cancelled() const override;
+
+  proto::JobProgress snapshot() const;
+  void cancel_by_user() { user_cancel_ = true; }
+  void cancel_for_requeue() { requeue_ = true; }
+  bool user_cancelled() const { return user_cancel_; }
+  bool requeue_requested() const { return requeue_; }
+  bool deadline_passed() const { return std::chrono::steady_clock::now() >= deadline_; }
+
+ private:
+  const std::chrono::steady_clock::time_point deadline_;
+  std::atomic<bool> user_cancel_{false};
+  std::atomic<bool> requeue_{false};
+  mutable std::mutex mu_;
+  std::string stage_;
+  double fraction_ = 0;
+  uint64_t seq_;
+};
+
+class JobManager {
+ public:
+  JobManager(JobStore& store, JobManagerOptions options, EngineFn engine, const Logger& logger, Metrics& metrics);
+  ~JobManager();
+  JobManager(const JobManager&) = delete;
+  JobManager& operator=(const JobManager&) = delete;
+
+  // Recover the store (queued and interrupted jobs run again, or fail after max_attempts), expire
+  // old results, start the workers and the retention sweeper.
+  Status start();
+
+  struct Submission {
+    std::string spool_path;       // the uploaded geometry, spooled under the store's tmp/
+    proto::JobOptions options;
+    std::string idempotency_key;  // "" = none
+    std::string request_id;       // for the logs
+  };
+  enum class SubmitOutcome { kCreated, kExisting, kQueueFull, kKeyConflict, kDraining, kRejected };
+  struct SubmitResult {
+    SubmitOutcome outcome = SubmitOutcome::kRejected;
+    proto::JobRecord record;  // kCreated, kExisting
+    Status status;            // kRejected: why (sniffing, empty body, store failure)
+  };
+  // Durable before it returns kCreated: the input and the record are fsynced in the job directory.
+  // The spool file is consumed (moved or deleted) in every case.
+  SubmitResult submit(Submission submission);
+
+  // The job with its live progress merged in; nullopt if unknown.
+  std::optional<proto::JobRecord> get(const std::string& id) const;
+
+  struct Page {
+    std::vector<proto::JobRecord> jobs;  // newest first
+    std::string next_cursor;             // "" on the last page
+  };
+  Page list(std::optional<proto::JobState> state, size_t limit, const std::string& after) const;
+
+  enum class CancelOutcome { kNotFound, kCancelled, kCancelRequested, kDeleted };
+  // Queued: cancelled now. Running: cancellation requested (the engine stops at its next check).
+  // Finished: the job and its files deleted.
+  CancelOutcome cancel_or_delete(const std::string& id, proto::JobRecord* record);
+
+  bool draining() const;
+  bool queue_full() const;
+  int queue_depth() const;
+  int running() const;
+
+  // SIGTERM: refuse new jobs, workers take no more from the queue.
+  void begin_drain();
+  // Wait up to `grace_s` for running jobs; then cancel them for requeue (they go back to "queued"
+  // on disk) and wait up to `requeue_wait_s` more. Joins the workers. False if a run did not stop.
+  bool drain(double grace_s, double requeue_wait_s = 10);
+
+  // Delete results of jobs past retention (marks them expired). Run periodically and at start.
+  void sweep_expired();
+
+  // Stop the workers and the sweeper (after drain, or in tests). Running jobs are cancelled for requeue.
+  void stop();
+
+ private:
+  struct Entry {
+    proto::JobRecord record;
+    std::shared_ptr<RunProgress> progress;  // set while running
+  };
+
+  void worker_loop();
+  void sweeper_loop();
+  // Run one job to its end state (or back to queued when requeued); returns the final record.
+  proto::JobRecord run_job(proto::JobRecord record, RunProgress& progress);
+  Status write_results(const proto::JobRecord& record, const QuadrangulateResult& result,
+                       const nlohmann::json& input_info);
+  void finish(proto::JobRecord& record, proto::JobState state, std::optional<proto::JobError> error);
+  void save_logged(const proto::JobRecord& record);
+  std::string new_job_id();
+
+  JobStore& store_;
+  const JobManagerOptions options_;
+  EngineFn engine_;
+  const Logger& logger_;
+  Metrics& metrics_;
+
+  mutable std::mutex mu_;
+  std::condition_variable cv_;          // queue changes, stop, running count changes
+  std::map<std::string, Entry> jobs_;
+  std::deque<std::string> queue_;
+  std::map<std::string, std::string> idempotency_;  // key -> job id
+  int running_ = 0;
+  bool draining_ = false;
+  bool stopping_ = false;
+
+  std::mutex submit_mu_;  // serializes admission (idempotency check + durable create)
+  std::vector<std::thread> workers_;
+  std::thread sweeper_;
+};
+
+}  // namespace quadcloud::server

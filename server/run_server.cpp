@@ -1,0 +1,105 @@
+#include "run_server.h"
+
+#include <csignal>
+#include <cstdio>
+#include <cstdlib>
+#include <thread>
+
+#include "config.h"
+#include "http_server.h"
+#include "router.h"
+
+namespace quadcloud::server {
+namespace {
+
+LogLevel parse_level(const std::string& name) {
+  if (name == "debug") return LogLevel::kDebug;
+  if (name == "warn") return LogLevel::kWarn;
+  if (name == "error") return LogLevel::kError;
+  return LogLevel::kInfo;
+}
+
+}  // namespace
+
+int run_server(int argc, char** argv, EngineFn engine) {
+  int exit_code = 0;
+  StatusOr<ServerConfig> parsed = parse_server_config(argc, argv, &exit_code);
+  if (!parsed.is_ok()) return exit_code;
+  const ServerConfig config = *parsed;
+  Logger logger(parse_level(config.log_level));
+  std::signal(SIGPIPE, SIG_IGN);
+
+  JobStore store(config.data_dir);
+  if (Status s = store.init(); !s.is_ok()) {
+    logger.error("cannot open the data directory", {{"error", s.to_string()}});
+    return 1;
+  }
+  Metrics metrics;
+  JobManagerOptions job_options;
+  job_options.workers = config.workers;
+  job_options.queue_length = config.queue_length;
+  job_options.job_deadline_s = config.job_deadline_s;
+  job_options.retention_s = config.retention_s;
+  job_options.max_attempts = config.max_attempts;
+  job_options.max_points = config.max_points;
+  JobManager jobs(store, job_options, std::move(engine), logger, metrics);
+
+  boost::asio::io_context io(config.io_threads);
+  Router router(jobs, store, metrics, config);
+  HttpServer http(io, config, router, jobs, store, metrics, logger);
+  std::string host;
+  uint16_t port = 0;
+  split_host_port(config.listen, &host, &port);
+  if (Status s = http.listen(host, port); !s.is_ok()) {
+    logger.error("cannot listen", {{"error", s.to_string()}});
+    return 1;
+  }
+  if (Status s = jobs.start(); !s.is_ok()) {
+    logger.error("cannot start the job manager", {{"error", s.to_string()}});
+    return 1;
+  }
+  http.start();
+  const auto endpoint = http.local_endpoint();
+  const std::string address = endpoint.address().is_v6() ? "[" + endpoint.address().to_string() + "]"
+                                                          : endpoint.address().to_string();
+  std::printf("listening on http://%s:%u\n", address.c_str(), static_cast<unsigned>(endpoint.port()));
+  std::fflush(stdout);
+  logger.info("listening", {{"address", address + ":" + std::to_string(endpoint.port())},
+                            {"data_dir", config.data_dir},
+                            {"workers", config.workers},
+                            {"queue_length", config.queue_length},
+                            {"max_upload_bytes", config.max_upload_bytes}});
+
+  // SIGTERM/SIGINT: drain on a separate thread while the I/O threads keep answering (readyz 503).
+  std::thread drainer;
+  bool clean_drain = true;
+  boost::asio::signal_set signals(io, SIGTERM, SIGINT);
+  auto on_signal = [&](const boost::system::error_code& ec, int signal_number) {
+    if (ec) return;
+    logger.info("draining", {{"signal", signal_number}, {"grace_s", config.grace_s}, {"running", jobs.running()},
+                             {"queued", jobs.queue_depth()}});
+    jobs.begin_drain();
+    auto drain = [&] {
+      clean_drain = jobs.drain(config.grace_s);
+      http.stop_accepting();
+      io.stop();
+    };
+    drainer = std::thread(drain);
+  };
+  signals.async_wait(on_signal);
+
+  std::vector<std::thread> io_threads;
+  for (int i = 1; i < config.io_threads; ++i) io_threads.emplace_back([&io] { io.run(); });
+  io.run();
+  for (std::thread& t : io_threads) t.join();
+  if (drainer.joinable()) drainer.join();
+  logger.info("stopped", {{"clean", clean_drain}, {"queued_on_disk", jobs.queue_depth()}});
+  if (!clean_drain) {
+    // A run did not stop in time; its record says "running" and the next start requeues it.
+    std::fflush(nullptr);
+    std::_Exit(0);
+  }
+  return 0;
+}
+
+}  // namespace quadcloud::server

@@ -19,6 +19,11 @@ target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco)
 # The pipeline stages and quadrangulate().
 add_library(quadcloud_engine
   # src/stages/*.cpp, src/quadrangulate.cpp
+  src/stages/mesh_field.cpp
+  src/stages/cut.cpp
+  src/stages/rounding.cpp
+  src/stages/parameterize.cpp
+  src/stages/extract_quads.cpp
   src/stages/knn_graph.cpp
   src/stages/normals.cpp
   src/stages/curvature.cpp

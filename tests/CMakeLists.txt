@@ -19,3 +19,6 @@ quadcloud_add_test(core_test SOURCES engine/status_test.cpp engine/metrics_test.
 quadcloud_add_test(surrogate_test SOURCES engine/subsample_test.cpp engine/surrogate_mesh_test.cpp
   engine/surface_projection_test.cpp LIBS quadcloud_engine)
 target_include_directories(surrogate_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+quadcloud_add_test(param_test SOURCES engine/mesh_field_test.cpp engine/cut_test.cpp engine/parameterize_test.cpp
+  engine/extract_quads_test.cpp LIBS quadcloud_engine)
+target_include_directories(param_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)

@@ -1,0 +1,381 @@
+#include "stages/parameterize.h"
+
+#include <Eigen/Sparse>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <deque>
+#include <exception>
+#include <string>
+
+#include "stages/cut.h"
+#include "stages/extract_quads.h"
+#include "stages/mesh_field.h"
+
+namespace quadcloud {
+namespace param {
+namespace {
+
+constexpr char kStage[] = "parameterize";
+
+// R^k applied to (x, y): k quarter turns counter-clockwise.
+template <typename T>
+std::array<T, 2> rotate(int k, const std::array<T, 2>& p) {
+  switch (((k % 4) + 4) % 4) {
+    case 1: return {-p[1], p[0]};
+    case 2: return {-p[0], -p[1]};
+    case 3: return {p[1], -p[0]};
+    default: return p;
+  }
+}
+
+// Rows of the 2x2 matrix R^k.
+std::array<std::array<double, 2>, 2> rotation_matrix(int k) {
+  const auto c0 = rotate<double>(k, {1, 0}), c1 = rotate<double>(k, {0, 1});
+  return {{{c0[0], c1[0]}, {c0[1], c1[1]}}};
+}
+
+// Variables: wedge w has u = 2w, v = 2w + 1; seam s has its translation at 2W + 2s, 2W + 2s + 1.
+void add_constraints(const Mesh& mesh, const TriTopology& topo, const CrossField& field,
+                     const CutMesh& cut, MixedIntegerSolver& mi) {
+  const int w0 = 2 * cut.num_wedges;
+  for (int c = 0; c < 3 * topo.num_faces; ++c) {
+    const int w = cut.corner_wedge[c];
+    if (field.index4[cut.wedge_vertex[w]] != 0) {
+      mi.set_integer(2 * w);
+      mi.set_integer(2 * w + 1);
+    }
+  }
+  for (int s = 0; s < static_cast<int>(cut.seams.size()); ++s) {
+    mi.set_integer(w0 + 2 * s);
+    mi.set_integer(w0 + 2 * s + 1);
+  }
+  // Boundary: the coordinate across each boundary edge is constant and integer.
+  std::vector<LinearConstraint> boundary;
+  for (int h = 0; h < 3 * topo.num_faces; ++h) {
+    if (topo.twin[h] >= 0) continue;
+    const int f = h / 3;
+    const Vec3 e = mesh.vertices[topo.to(h)] - mesh.vertices[topo.from(h)];
+    const Vec3 d1 = field_direction(field, f), d2 = field.normal[f].cross(d1);
+    const int comp = std::abs(e.dot(d1)) >= std::abs(e.dot(d2)) ? 1 : 0;
+    const int wa = cut.corner_wedge[h], wb = cut.corner_wedge[TriTopology::next(h)];
+    mi.set_integer(2 * wa + comp);
+    mi.set_integer(2 * wb + comp);
+    boundary.push_back({{{2 * wa + comp, 1.0}, {2 * wb + comp, -1.0}}, 0.0});
+  }
+  for (int s = 0; s < static_cast<int>(cut.seams.size()); ++s) {
+    const CutMesh::Seam& seam = cut.seams[s];
+    const auto r = rotation_matrix(seam.k);
+    for (int j = 0; j < 2; ++j) {
+      const int wf = seam.wedge_f[j], wg = seam.wedge_g[j];
+      for (int row = 0; row < 2; ++row) {
+        LinearConstraint lc;
+        lc.terms.emplace_back(2 * wg + row, 1.0);
+        if (r[row][0] != 0) lc.terms.emplace_back(2 * wf, -r[row][0]);
+        if (r[row][1] != 0) lc.terms.emplace_back(2 * wf + 1, -r[row][1]);
+        lc.terms.emplace_back(w0 + 2 * s + row, -1.0);
+        mi.add_constraint(lc);
+      }
+    }
+  }
+  for (const LinearConstraint& lc : boundary) mi.add_constraint(lc);
+}
+
+// Energy sum_f area weight (|G u - d1/h|^2 + |G v - d2/h|^2) as x^T A x - 2 b^T x.
+void assemble_energy(const Mesh& mesh, const TriTopology& topo, const CrossField& field,
+                     const CutMesh& cut, double h, const std::vector<double>& weight, int n,
+                     Eigen::SparseMatrix<double>& a, Eigen::VectorXd& b) {
+  std::vector<Eigen::Triplet<double>> trip;
+  b = Eigen::VectorXd::Zero(n);
+  for (int f = 0; f < topo.num_faces; ++f) {
+    const double area = field.area[f];
+    if (!(area > 1e-20)) continue;
+    const Vec3& x = field.frame_x[f];
+    const Vec3 y = field.normal[f].cross(x);
+    std::array<Eigen::Vector2d, 3> p;
+    for (int k = 0; k < 3; ++k) {
+      const Vec3 d = mesh.vertices[topo.faces[f][k]] - mesh.vertices[topo.faces[f][0]];
+      p[k] = Eigen::Vector2d(d.dot(x), d.dot(y));
+    }
+    std::array<Eigen::Vector2d, 3> g;  // gradients of the barycentric coordinates
+    for (int k = 0; k < 3; ++k) {
+      const Eigen::Vector2d e = p[(k + 2) % 3] - p[(k + 1) % 3];
+      g[k] = Eigen::Vector2d(-e.y(), e.x()) / (2 * area);
+    }
+    const double th = field.angle[f];
+    const Eigen::Vector2d t1(std::cos(th) / h, std::sin(th) / h), t2(-std::sin(th) / h, std::cos(th) / h);
+    const double s = area * weight[f];
+    for (int i = 0; i < 3; ++i) {
+      const int wi = cut.corner_wedge[3 * f + i];
+      for (int j = 0; j < 3; ++j) {
+        const int wj = cut.corner_wedge[3 * f + j];
+        const double kij = s * g[i].dot(g[j]);
+        trip.emplace_back(2 * wi, 2 * wj, kij);
+        trip.emplace_back(2 * wi + 1, 2 * wj + 1, kij);
+      }
+      b[2 * wi] += s * g[i].dot(t1);
+      b[2 * wi + 1] += s * g[i].dot(t2);
+    }
+  }
+  a.resize(n, n);
+  a.setFromTriplets(trip.begin(), trip.end());
+}
+
+std::vector<std::array<double, 2>> corner_values(const TriTopology& topo, const CutMesh& cut,
+                                                 const Eigen::VectorXd& x) {
+  std::vector<std::array<double, 2>> uv(3 * topo.num_faces);
+  for (int c = 0; c < 3 * topo.num_faces; ++c) {
+    const int w = cut.corner_wedge[c];
+    uv[c] = {x[2 * w], x[2 * w + 1]};
+  }
+  return uv;
+}
+
+// Fixed-point wedge values with the seam relations enforced exactly, and the transitions.
+ExactParam make_exact(const TriTopology& topo, const CutMesh& cut, const Eigen::VectorXd& x,
+                      int& off_integer) {
+  constexpr int64_t kS = ExactParam::kUvScale;
+  const int nw = cut.num_wedges;
+  ExactParam ex;
+  ex.transition.assign(3 * topo.num_faces, Transition{});
+  struct Link { int other; int k; std::array<int64_t, 2> t; };  // x(other) = R^k x(this) + t
+  std::vector<std::vector<Link>> links(nw);
+  off_integer = 0;
+  for (int s = 0; s < static_cast<int>(cut.seams.size()); ++s) {
+    const CutMesh::Seam& seam = cut.seams[s];
+    const double tu = x[2 * nw + 2 * s], tv = x[2 * nw + 2 * s + 1];
+    if (std::abs(tu - std::round(tu)) > 1e-3 || std::abs(tv - std::round(tv)) > 1e-3) ++off_integer;
+    const std::array<int64_t, 2> t = {std::llround(tu) * kS, std::llround(tv) * kS};
+    const auto rt = rotate<int64_t>(-seam.k, t);
+    const std::array<int64_t, 2> tinv = {-rt[0], -rt[1]};
+    ex.transition[seam.halfedge] = {seam.k, t[0], t[1]};
+    ex.transition[topo.twin[seam.halfedge]] = {(4 - seam.k) % 4, tinv[0], tinv[1]};
+    for (int j = 0; j < 2; ++j) {
+      links[seam.wedge_f[j]].push_back({seam.wedge_g[j], seam.k, t});
+      links[seam.wedge_g[j]].push_back({seam.wedge_f[j], (4 - seam.k) % 4, tinv});
+    }
+  }
+  std::vector<std::array<int64_t, 2>> wedge(nw);
+  std::vector<char> done(nw, 0);
+  std::deque<int> queue;
+  for (int w = 0; w < nw; ++w) {
+    if (done[w]) continue;
+    wedge[w] = {std::llround(x[2 * w] * kS), std::llround(x[2 * w + 1] * kS)};
+    done[w] = 1;
+    queue.push_back(w);
+    while (!queue.empty()) {
+      const int a = queue.front();
+      queue.pop_front();
+      for (const Link& l : links[a]) {
+        if (done[l.other]) continue;
+        const auto r = rotate<int64_t>(l.k, wedge[a]);
+        wedge[l.other] = {r[0] + l.t[0], r[1] + l.t[1]};
+        done[l.other] = 1;
+        queue.push_back(l.other);
+      }
+    }
+  }
+  ex.corner_uv.resize(3 * topo.num_faces);
+  ex.face_valid.assign(topo.num_faces, 0);
+  for (int c = 0; c < 3 * topo.num_faces; ++c) ex.corner_uv[c] = wedge[cut.corner_wedge[c]];
+  for (int f = 0; f < topo.num_faces; ++f) {
+    const auto& p0 = ex.corner_uv[3 * f];
+    const auto& p1 = ex.corner_uv[3 * f + 1];
+    const auto& p2 = ex.corner_uv[3 * f + 2];
+    const __int128 o = static_cast<__int128>(p1[0] - p0[0]) * (p2[1] - p0[1]) -
+                       static_cast<__int128>(p2[0] - p0[0]) * (p1[1] - p0[1]);
+    ex.face_valid[f] = o > 0;
+  }
+  return ex;
+}
+
+// Multiply the weight of flipped faces and of their edge neighbours.
+void stiffen(const TriTopology& topo, const std::vector<char>& flipped, double factor,
+             std::vector<double>& weight) {
+  std::vector<char> mark(topo.num_faces, 0);
+  for (int f = 0; f < topo.num_faces; ++f) {
+    if (!flipped[f]) continue;
+    mark[f] = 1;
+    for (int k = 0; k < 3; ++k) {
+      if (topo.twin[3 * f + k] >= 0) mark[topo.twin[3 * f + k] / 3] = 1;
+    }
+  }
+  for (int f = 0; f < topo.num_faces; ++f) {
+    if (mark[f]) weight[f] *= factor;
+  }
+}
+
+}  // namespace
+
+int count_foldovers(const std::vector<std::array<double, 2>>& corner_uv, const std::vector<double>& area,
+                    double edge_length, std::vector<char>* flipped) {
+  const int nf = static_cast<int>(area.size());
+  if (flipped) flipped->assign(nf, 0);
+  int count = 0;
+  for (int f = 0; f < nf; ++f) {
+    const auto& p0 = corner_uv[3 * f];
+    const auto& p1 = corner_uv[3 * f + 1];
+    const auto& p2 = corner_uv[3 * f + 2];
+    const double o = 0.5 * ((p1[0] - p0[0]) * (p2[1] - p0[1]) - (p2[0] - p0[0]) * (p1[1] - p0[1]));
+    const double expected = area[f] / (edge_length * edge_length);
+    if (o <= 1e-3 * expected) {
+      ++count;
+      if (flipped) (*flipped)[f] = 1;
+    }
+  }
+  return count;
+}
+
+StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& topo, const CrossField& field,
+                                        const CutMesh& cut, const SeamlessOptions& options,
+                                        Progress* progress) {
+  if (!(options.edge_length > 0)) {
+    return Status(StatusCode::kInvalidArgument, kStage, "target edge length must be > 0");
+  }
+  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.0));
+  const int n = 2 * cut.num_wedges + 2 * static_cast<int>(cut.seams.size());
+  MixedIntegerSolver mi(n);
+  add_constraints(mesh, topo, field, cut, mi);
+  std::vector<double> weight(topo.num_faces, 1.0);
+  Eigen::SparseMatrix<double> a;
+  Eigen::VectorXd b;
+  assemble_energy(mesh, topo, field, cut, options.edge_length, weight, n, a, b);
+  QC_ASSIGN_OR_RETURN(Eigen::VectorXd x, mi.solve(a, b, true, options.rounding, progress));
+  SeamlessResult result;
+  result.corner_uv = corner_values(topo, cut, x);
+  std::vector<char> flipped;
+  result.foldovers_before = count_foldovers(result.corner_uv, field.area, options.edge_length, &flipped);
+  result.foldovers_after = result.foldovers_before;
+  Eigen::VectorXd best = x;
+  for (int round = 0; round < options.repair_rounds && result.foldovers_after > 0; ++round) {
+    QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.9));
+    stiffen(topo, flipped, options.stiffening, weight);
+    assemble_energy(mesh, topo, field, cut, options.edge_length, weight, n, a, b);
+    QC_ASSIGN_OR_RETURN(x, mi.solve(a, b, false, options.rounding, progress));
+    const auto uv = corner_values(topo, cut, x);
+    std::vector<char> now;
+    const int count = count_foldovers(uv, field.area, options.edge_length, &now);
+    ++result.repair_rounds;
+    // Stiffen the faces flipped in any round so far.
+    for (int f = 0; f < topo.num_faces; ++f) flipped[f] = now[f];
+    if (count < result.foldovers_after) {
+      result.foldovers_after = count;
+      result.corner_uv = uv;
+      best = x;
+    }
+  }
+  result.rounding = mi.stats();
+  result.exact = make_exact(topo, cut, best, result.translations_off_integer);
+  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 1.0));
+  return result;
+}
+
+}  // namespace param
+
+namespace {
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+StatusOr<ParamResult> run_param(const Mesh& tri, const std::vector<Vec3>& guide_dirs,
+                                const std::vector<double>& guide_weights, const ParamOptions& options,
+                                Progress* progress) {
+  using namespace param;
+  if (!(options.target_edge_length > 0)) {
+    return Status(StatusCode::kInvalidArgument, "parameterize", "target_edge_length must be > 0");
+  }
+  ParamResult out;
+  auto t0 = std::chrono::steady_clock::now();
+  QC_ASSIGN_OR_RETURN(TriTopology topo, build_tri_topology(tri));
+  MeshFieldOptions field_options;
+  field_options.alignment = options.alignment;
+  field_options.boundary_alignment = options.boundary_alignment;
+  QC_ASSIGN_OR_RETURN(CrossField field,
+                      solve_mesh_field(tri, topo, guide_dirs, guide_weights, field_options, progress));
+  out.timings.push_back({"mesh_field", seconds_since(t0)});
+
+  t0 = std::chrono::steady_clock::now();
+  QC_ASSIGN_OR_RETURN(CutMesh cut, cut_to_disk(tri, topo, field, progress));
+  out.timings.push_back({"cut", seconds_since(t0)});
+  ParamCounts& counts = out.counts;
+  for (int v = 0; v < topo.num_vertices; ++v) {
+    if (field.index4[v] == 0) continue;
+    out.singularities.push_back({v, field.index4[v]});
+    (field.index4[v] > 0 ? counts.singularities_plus : counts.singularities_minus) += 1;
+  }
+  counts.cut_edges = cut.cut_edges;
+  counts.wedges = cut.num_wedges;
+  for (int e = 0; e < topo.num_edges; ++e) {
+    if (!cut.edge_cut[e]) continue;
+    const int h = topo.edge_halfedge[e];
+    counts.cut_length += (tri.vertices[topo.to(h)] - tri.vertices[topo.from(h)]).norm();
+  }
+
+  t0 = std::chrono::steady_clock::now();
+  SeamlessOptions seamless;
+  seamless.edge_length = options.pure_quad ? 2 * options.target_edge_length : options.target_edge_length;
+  seamless.repair_rounds = options.foldover_repair_rounds;
+  seamless.stiffening = options.stiffening;
+  seamless.rounding = options.rounding;
+  QC_ASSIGN_OR_RETURN(SeamlessResult param, solve_seamless(tri, topo, field, cut, seamless, progress));
+  out.timings.push_back({"parameterize", seconds_since(t0)});
+  out.corner_uv = param.corner_uv;
+  counts.integer_variables = param.rounding.integer_variables;
+  counts.rounded_integers = param.rounding.rounded;
+  counts.rounding_solves = param.rounding.solves;
+  counts.max_rounding_offset = param.rounding.max_rounding_offset;
+  counts.inconsistent_constraints = param.rounding.inconsistent_constraints;
+  counts.foldovers_before = param.foldovers_before;
+  counts.foldovers_after = param.foldovers_after;
+  counts.repair_rounds = param.repair_rounds;
+  if (param.translations_off_integer > 0) {
+    out.warnings.push_back(std::to_string(param.translations_off_integer) +
+                           " seam translations were not integer after rounding");
+  }
+  if (param.rounding.inconsistent_constraints > 0) {
+    out.warnings.push_back(std::to_string(param.rounding.inconsistent_constraints) +
+                           " contradictory parameterization constraints were ignored");
+  }
+  if (param.foldovers_after > 0) {
+    out.warnings.push_back(std::to_string(param.foldovers_after) +
+                           " flipped or degenerate parameter triangles remain after repair");
+  }
+
+  t0 = std::chrono::steady_clock::now();
+  ExtractStats stats;
+  QC_ASSIGN_OR_RETURN(Mesh quads, extract_quads(tri, topo, param.exact, &stats, progress));
+  counts.grid_vertices = stats.grid_vertices;
+  counts.traces_failed = stats.traces_failed;
+  counts.faces_dropped = stats.faces_dropped;
+  for (std::size_t f = 0; f < quads.face_count(); ++f) {
+    (quads.face_size(f) == 4 ? counts.quads : counts.non_quads) += 1;
+  }
+  if (quads.face_count() == 0) {
+    return Status(StatusCode::kDegenerateInput, "extract_quads",
+                  "no quads extracted: target edge length too large for the mesh?");
+  }
+  if (stats.traces_failed > 0) {
+    out.warnings.push_back(std::to_string(stats.traces_failed) + " iso-line traces failed");
+  }
+  out.quads = options.pure_quad ? split_into_quads(quads) : std::move(quads);
+  out.triangles = triangulate_polygons(out.quads);
+  out.timings.push_back({"extract_quads", seconds_since(t0)});
+  return out;
+}
+
+}  // namespace
+
+StatusOr<ParamResult> parameterize_and_extract(const Mesh& tri, const std::vector<Vec3>& vertex_normals,
+                                               const std::vector<Vec3>& guide_dirs,
+                                               const std::vector<double>& guide_weights,
+                                               const ParamOptions& options, Progress* progress) {
+  (void)vertex_normals;
+  try {
+    return run_param(tri, guide_dirs, guide_weights, options, progress);
+  } catch (const std::exception& e) {
+    return Status(StatusCode::kInternal, "parameterize", std::string("exception: ") + e.what());
+  }
+}
+
+}  // namespace quadcloud

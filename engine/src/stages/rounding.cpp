@@ -1,0 +1,217 @@
+#include "stages/rounding.h"
+
+#include <Eigen/SparseCholesky>
+#include <algorithm>
+#include <cmath>
+#include <map>
+
+namespace quadcloud::param {
+namespace {
+
+constexpr char kStage[] = "rounding";
+constexpr double kZero = 1e-12;
+
+}  // namespace
+
+MixedIntegerSolver::MixedIntegerSolver(int variables)
+    : n_(variables),
+      is_integer_(variables, 0),
+      eliminated_(variables, 0),
+      expr_(variables),
+      constant_(variables, 0.0),
+      occurrences_(variables) {
+  stats_.variables = variables;
+}
+
+void MixedIntegerSolver::add_constraint(const LinearConstraint& constraint) {
+  // Express the constraint in the current free variables.
+  std::map<int, double> acc;
+  double cst = 0;
+  for (const auto& [var, coef] : constraint.terms) {
+    if (eliminated_[var]) {
+      for (const auto& [j, c] : expr_[var]) acc[j] += coef * c;
+      cst += coef * constant_[var];
+    } else {
+      acc[var] += coef;
+    }
+  }
+  Expr row;
+  for (const auto& [j, c] : acc) {
+    if (std::abs(c) > kZero) row.emplace_back(j, c);
+  }
+  const double rhs = constraint.rhs - cst;
+  if (row.empty()) {
+    if (std::abs(rhs) > 1e-9) {
+      ++stats_.inconsistent_constraints;
+    } else {
+      ++stats_.redundant_constraints;
+    }
+    return;
+  }
+  // Pivot: the real variable with the largest coefficient, else an integer with a unit one.
+  int pivot = -1;
+  double best = 0;
+  for (const auto& [j, c] : row) {
+    if (!is_integer_[j] && std::abs(c) > best + kZero) {
+      pivot = j;
+      best = std::abs(c);
+    }
+  }
+  if (pivot < 0) {
+    for (const auto& [j, c] : row) {
+      if (std::abs(std::abs(c) - 1.0) < kZero) pivot = j;  // the last one: translations come last
+    }
+  }
+  if (pivot < 0) {
+    ++stats_.integrality_lost;
+    for (const auto& [j, c] : row) {
+      if (std::abs(c) > best) {
+        pivot = j;
+        best = std::abs(c);
+      }
+    }
+  }
+  double a_p = 0;
+  for (const auto& [j, c] : row) {
+    if (j == pivot) a_p = c;
+  }
+  Expr e;
+  for (const auto& [j, c] : row) {
+    if (j != pivot) e.emplace_back(j, -c / a_p);
+  }
+  eliminated_[pivot] = 1;
+  constant_[pivot] = rhs / a_p;
+  expr_[pivot] = std::move(e);
+  for (const auto& [j, c] : expr_[pivot]) occurrences_[j].push_back(pivot);
+  substitute(pivot);
+}
+
+void MixedIntegerSolver::substitute(int pivot) {
+  std::vector<int> users;
+  users.swap(occurrences_[pivot]);
+  std::sort(users.begin(), users.end());
+  users.erase(std::unique(users.begin(), users.end()), users.end());
+  const Expr& ep = expr_[pivot];
+  for (int q : users) {
+    Expr& eq = expr_[q];
+    auto it = std::find_if(eq.begin(), eq.end(), [&](const auto& t) { return t.first == pivot; });
+    if (it == eq.end()) continue;
+    const double factor = it->second;
+    eq.erase(it);
+    constant_[q] += factor * constant_[pivot];
+    std::map<int, double> acc(eq.begin(), eq.end());
+    for (const auto& [j, c] : ep) {
+      if (acc.find(j) == acc.end()) occurrences_[j].push_back(q);
+      acc[j] += factor * c;
+    }
+    eq.clear();
+    for (const auto& [j, c] : acc) {
+      if (std::abs(c) > kZero) eq.emplace_back(j, c);
+    }
+  }
+}
+
+void MixedIntegerSolver::build_reduction() {
+  column_.assign(n_, -1);
+  column_var_.clear();
+  for (int i = 0; i < n_; ++i) {
+    if (eliminated_[i]) continue;
+    column_[i] = static_cast<int>(column_var_.size());
+    column_var_.push_back(i);
+  }
+  const int m = static_cast<int>(column_var_.size());
+  std::vector<Eigen::Triplet<double>> trip;
+  c_ = Eigen::VectorXd::Zero(n_);
+  for (int i = 0; i < n_; ++i) {
+    if (!eliminated_[i]) {
+      trip.emplace_back(i, column_[i], 1.0);
+      continue;
+    }
+    c_[i] = constant_[i];
+    for (const auto& [j, c] : expr_[i]) trip.emplace_back(i, column_[j], c);
+  }
+  p_.resize(n_, m);
+  p_.setFromTriplets(trip.begin(), trip.end());
+  fixed_.assign(m, 0);
+  fixed_value_.assign(m, 0.0);
+  stats_.free_variables = m;
+  stats_.integer_variables = 0;
+  for (int col = 0; col < m; ++col) stats_.integer_variables += is_integer_[column_var_[col]] ? 1 : 0;
+  reduced_ = true;
+}
+
+StatusOr<Eigen::VectorXd> MixedIntegerSolver::solve(const Eigen::SparseMatrix<double>& a,
+                                                    const Eigen::VectorXd& b, bool round_integers,
+                                                    const RoundingOptions& options,
+                                                    Progress* progress) {
+  using SpMat = Eigen::SparseMatrix<double>;
+  if (!reduced_) build_reduction();
+  const int m = static_cast<int>(column_var_.size());
+  const SpMat pt = p_.transpose();
+  SpMat k = pt * a * p_;
+  const Eigen::VectorXd r = pt * (b - a * c_);
+  double mean_diag = m > 0 ? k.diagonal().cwiseAbs().sum() / m : 1.0;
+  if (!(mean_diag > 0)) mean_diag = 1.0;
+  SpMat identity(m, m);
+  identity.setIdentity();
+  k += (1e-9 * mean_diag) * identity;
+  k.makeCompressed();
+
+  Eigen::SimplicialLDLT<SpMat> ldlt;
+  bool analysed = false;
+  Eigen::VectorXd y;
+  int remaining = 0;
+  for (int col = 0; col < m; ++col) remaining += is_integer_[column_var_[col]] && !fixed_[col];
+  const int total = std::max(1, remaining);
+  for (;;) {
+    SpMat km = k;
+    Eigen::VectorXd yfix = Eigen::VectorXd::Zero(m);
+    for (int col = 0; col < m; ++col) {
+      if (fixed_[col]) yfix[col] = fixed_value_[col];
+    }
+    Eigen::VectorXd rm = r - k * yfix;
+    for (int outer = 0; outer < km.outerSize(); ++outer) {
+      for (SpMat::InnerIterator it(km, outer); it; ++it) {
+        if (fixed_[it.row()] || fixed_[it.col()]) it.valueRef() = it.row() == it.col() ? 1.0 : 0.0;
+      }
+    }
+    for (int col = 0; col < m; ++col) {
+      if (fixed_[col]) rm[col] = fixed_value_[col];
+    }
+    if (!analysed) {
+      ldlt.analyzePattern(km);
+      analysed = true;
+    }
+    ldlt.factorize(km);
+    ++stats_.solves;
+    if (ldlt.info() != Eigen::Success) {
+      return Status(StatusCode::kInternal, kStage, "factorization of the parameterization system failed");
+    }
+    y = ldlt.solve(rm);
+    if (!y.allFinite()) return Status(StatusCode::kInternal, kStage, "the parameterization solve diverged");
+    if (!round_integers || remaining == 0) break;
+    QC_RETURN_IF_ERROR(check_progress(progress, kStage, 1.0 - static_cast<double>(remaining) / total));
+    // Fix the batch of integers nearest to an integer value.
+    std::vector<std::pair<double, int>> cand;
+    for (int col = 0; col < m; ++col) {
+      if (is_integer_[column_var_[col]] && !fixed_[col]) {
+        cand.emplace_back(std::abs(y[col] - std::round(y[col])), col);
+      }
+    }
+    std::sort(cand.begin(), cand.end());
+    const int batch = std::max(1, static_cast<int>(std::ceil(options.batch_fraction * remaining)));
+    for (int i = 0; i < static_cast<int>(cand.size()); ++i) {
+      if (i >= batch && cand[i].first > options.snap_distance) break;
+      const int col = cand[i].second;
+      fixed_[col] = 1;
+      fixed_value_[col] = std::round(y[col]);
+      stats_.max_rounding_offset = std::max(stats_.max_rounding_offset, cand[i].first);
+      ++stats_.rounded;
+      --remaining;
+    }
+  }
+  Eigen::VectorXd x = p_ * y + c_;
+  return x;
+}
+
+}  // namespace quadcloud::param

@@ -1,0 +1,3 @@
+#include "stages/cut.h"
+
+#include <gtest/gtest.h>

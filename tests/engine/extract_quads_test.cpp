@@ -1,0 +1,3 @@
+#include "stages/extract_quads.h"
+
+#include <gtest/gtest.h>

@@ -1,0 +1,168 @@
+#include "stages/parameterize.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+
+#include "engine/param_test_meshes.h"
+#include "quadcloud/engine/metrics.h"
+#include "support/shapes.h"
+
+namespace quadcloud {
+namespace {
+
+using testing::kParamPi;
+
+// Principal direction of the torus around z: along the big circle.
+std::vector<Vec3> ring_directions(const Mesh& mesh) {
+  std::vector<Vec3> d;
+  for (const Vec3& p : mesh.vertices) d.push_back(Vec3(-p.y(), p.x(), 0).normalized());
+  return d;
+}
+
+struct ParamRun {
+  ParamResult result;
+  MeshMetrics metrics;
+};
+
+ParamRun run(const Mesh& tri, const std::vector<Vec3>& dirs, double weight, const ParamOptions& options,
+        const std::string& name) {
+  std::vector<double> weights(dirs.empty() ? 0 : tri.vertex_count(), weight);
+  auto r = parameterize_and_extract(tri, {}, dirs, weights, options, nullptr);
+  EXPECT_TRUE(r.is_ok()) << r.status().to_string();
+  if (!r.is_ok()) return {};
+  ParamRun out{std::move(r).value(), {}};
+  out.metrics = compute_metrics(out.result.quads);
+  testing::maybe_write_obj(out.result.quads, name);
+  const auto& m = out.metrics;
+  const auto& c = out.result.counts;
+  std::printf(
+      "[%s] V %d F %d chi %d loops %d quads %.4f irregular %d defect %d angle_rms %.2f sj_mean %.3f "
+      "sj_min %.3f edge %.4f cv %.3f | sing +%d -%d cut %d ints %d solves %d fold %d->%d traces_failed %d "
+      "dropped %d | field %.3fs cut %.3fs param %.3fs extract %.3fs\n",
+      name.c_str(), m.topology.vertices, m.topology.faces, m.topology.euler, m.topology.boundary_loops,
+      m.quad_fraction, m.irregular_vertices, m.valence_defect_sum, m.angle_rms_deviation_deg,
+      m.scaled_jacobian_mean, m.scaled_jacobian_min, m.edge_length_mean, m.edge_length_cv,
+      c.singularities_plus, c.singularities_minus, c.cut_edges, c.integer_variables, c.rounding_solves,
+      c.foldovers_before, c.foldovers_after, c.traces_failed, c.faces_dropped,
+      out.result.timings[0].seconds, out.result.timings[1].seconds, out.result.timings[2].seconds,
+      out.result.timings[3].seconds);
+  return out;
+}
+
+void expect_closed_manifold(const TopologyReport& t, int chi) {
+  EXPECT_TRUE(t.manifold()) << "nonmanifold edges " << t.nonmanifold_edges << " vertices "
+                            << t.nonmanifold_vertices << " degenerate " << t.degenerate_faces;
+  EXPECT_TRUE(t.closed()) << t.boundary_edges << " boundary edges";
+  EXPECT_TRUE(t.consistently_oriented);
+  EXPECT_EQ(t.components, 1);
+  EXPECT_EQ(t.euler, chi);
+}
+
+TEST(Parameterize, TorusGivesRegularQuadMesh) {
+  const Mesh tri = testing::make_torus_mesh(72, 28, 1.0, 0.4);
+  ParamOptions options;
+  options.target_edge_length = 0.15;
+  const ParamRun r = run(tri, ring_directions(tri), 1.0, options, "torus");
+  const auto& m = r.metrics;
+  expect_closed_manifold(m.topology, 0);
+  EXPECT_LE(m.irregular_vertices, 0.01 * m.topology.vertices);
+  EXPECT_LT(m.angle_rms_deviation_deg, 10.0);
+  EXPECT_GT(m.scaled_jacobian_mean, 0.9);
+  EXPECT_NEAR(m.edge_length_mean, options.target_edge_length, 0.15 * options.target_edge_length);
+  EXPECT_EQ(m.quad_fraction, 1.0);
+}
+
+TEST(Parameterize, IcosphereHasEightValenceThreeCorners) {
+  const Mesh tri = testing::make_icosphere(4, 1.0);
+  ParamOptions options;
+  options.target_edge_length = 0.2;
+  const ParamRun r = run(tri, {}, 0.0, options, "icosphere");
+  const auto& m = r.metrics;
+  expect_closed_manifold(m.topology, 2);
+  EXPECT_EQ(m.valence_defect_sum, 8);
+  EXPECT_GE(m.quad_fraction, 0.95);
+  EXPECT_NEAR(m.edge_length_mean, options.target_edge_length, 0.15 * options.target_edge_length);
+}
+
+TEST(Parameterize, Genus2MeshKeepsItsGenus) {
+  const Mesh tri = testing::make_genus2_mesh(48, 20, 1.0, 0.4, 0.3);
+  ParamOptions options;
+  options.target_edge_length = 0.15;
+  const ParamRun r = run(tri, {}, 0.0, options, "genus2");
+  const auto& m = r.metrics;
+  expect_closed_manifold(m.topology, -2);
+  EXPECT_EQ(m.valence_defect_sum, -8);
+  EXPECT_GE(m.quad_fraction, 0.9);
+}
+
+TEST(Parameterize, OpenCylinderKeepsTwoBoundaryLoops) {
+  const Mesh tri = testing::make_open_cylinder(60, 30, 1.0, 2.0);
+  ParamOptions options;
+  options.target_edge_length = 0.2;
+  const ParamRun r = run(tri, ring_directions(tri), 1.0, options, "cylinder");
+  const auto& t = r.metrics.topology;
+  EXPECT_TRUE(t.manifold());
+  EXPECT_TRUE(t.consistently_oriented);
+  EXPECT_EQ(t.components, 1);
+  EXPECT_EQ(t.boundary_loops, 2);
+  EXPECT_EQ(t.euler, 0);
+  EXPECT_EQ(r.metrics.quad_fraction, 1.0);
+  EXPECT_EQ(r.metrics.irregular_vertices, 0);
+}
+
+TEST(Parameterize, PureQuadOptionGivesOnlyQuads) {
+  const Mesh tri = testing::make_icosphere(4, 1.0);
+  ParamOptions options;
+  options.target_edge_length = 0.15;
+  options.pure_quad = true;
+  const ParamRun r = run(tri, {}, 0.0, options, "icosphere_pure");
+  expect_closed_manifold(r.metrics.topology, 2);
+  EXPECT_EQ(r.metrics.quad_fraction, 1.0);
+  EXPECT_NEAR(r.metrics.edge_length_mean, options.target_edge_length, 0.2 * options.target_edge_length);
+}
+
+TEST(Parameterize, SameInputSameOutput) {
+  const Mesh tri = testing::make_icosphere(3, 1.0);
+  ParamOptions options;
+  options.target_edge_length = 0.3;
+  auto a = parameterize_and_extract(tri, {}, {}, {}, options, nullptr);
+  auto b = parameterize_and_extract(tri, {}, {}, {}, options, nullptr);
+  ASSERT_TRUE(a.is_ok() && b.is_ok());
+  EXPECT_EQ(a->quads.vertices, b->quads.vertices);
+  EXPECT_EQ(a->quads.face_indices, b->quads.face_indices);
+  EXPECT_EQ(a->corner_uv, b->corner_uv);
+}
+
+TEST(Parameterize, RejectsBadInput) {
+  const Mesh tri = testing::make_icosphere(2, 1.0);
+  ParamOptions options;  // no edge length
+  auto r = parameterize_and_extract(tri, {}, {}, {}, options, nullptr);
+  ASSERT_FALSE(r.is_ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+  Mesh broken = tri;
+  broken.face_indices[1] = broken.face_indices[0];  // a face repeating a vertex
+  options.target_edge_length = 0.3;
+  auto s = parameterize_and_extract(broken, {}, {}, {}, options, nullptr);
+  ASSERT_FALSE(s.is_ok());
+  EXPECT_EQ(s.status().code(), StatusCode::kDegenerateInput) << s.status().to_string();
+}
+
+class CancelAtOnce : public Progress {
+ public:
+  bool cancelled() const override { return true; }
+};
+
+TEST(Parameterize, HonoursCancellation) {
+  const Mesh tri = testing::make_icosphere(2, 1.0);
+  ParamOptions options;
+  options.target_edge_length = 0.3;
+  CancelAtOnce cancel;
+  auto r = parameterize_and_extract(tri, {}, {}, {}, options, &cancel);
+  ASSERT_FALSE(r.is_ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kCancelled);
+}
+
+}  // namespace
+}  // namespace quadcloud

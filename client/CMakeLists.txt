@@ -1,6 +1,9 @@
 # `quadcloud`: the command-line tool (local commands and the service client).
 add_executable(quadcloud
   main.cpp
+  cmd_remote.cpp
+  http_client.cpp
 )
 target_link_libraries(quadcloud PRIVATE quadcloud_core nlohmann_json::nlohmann_json)
 target_compile_definitions(quadcloud PRIVATE QUADCLOUD_VERSION="${PROJECT_VERSION}")
+target_link_libraries(quadcloud PRIVATE quadcloud_proto Boost::headers Threads::Threads)

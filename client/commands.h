@@ -12,4 +12,12 @@ inline constexpr int kExitBadInput = 3;     // the input file cannot be read / w
 inline constexpr int kExitTimeout = 4;      // gave up waiting
 inline constexpr int kExitUnavailable = 5;  // server unreachable or overloaded after retries
 
+// Remote (cmd_remote.cpp, against a server; --server URL or QUADCLOUD_SERVER): `submit FILE` prints
+// the job id, `status ID`, `wait ID` (progress; resumable), `get ID` (mesh + diagnostics), `cancel ID`.
+int run_submit(int argc, char** argv);
+int run_status(int argc, char** argv);
+int run_wait(int argc, char** argv);
+int run_get(int argc, char** argv);
+int run_cancel(int argc, char** argv);
+
 }  // namespace quadcloud::cli

@@ -21,6 +21,11 @@ int run_version(int, char**) {
 // One row per subcommand.
 constexpr Command kCommands[] = {
     {"version", run_version, "print the version as JSON"},
+    {"submit", quadcloud::cli::run_submit, "upload a point cloud to a server as a job; prints the job id"},
+    {"status", quadcloud::cli::run_status, "print a job's state and progress"},
+    {"wait", quadcloud::cli::run_wait, "wait for a job, with progress (Ctrl-C, then run again to resume)"},
+    {"get", quadcloud::cli::run_get, "download a finished job's mesh and diagnostics"},
+    {"cancel", quadcloud::cli::run_cancel, "cancel a queued or running job, or delete a finished one"},
 };
 
 void print_usage(std::FILE* out) {

@@ -22,3 +22,7 @@ target_include_directories(surrogate_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/s
 quadcloud_add_test(param_test SOURCES engine/mesh_field_test.cpp engine/cut_test.cpp engine/parameterize_test.cpp
   engine/extract_quads_test.cpp LIBS quadcloud_engine)
 target_include_directories(param_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+
+# The service (issue 5): router, job manager and store without sockets.
+quadcloud_add_test(server_test SOURCES server/router_test.cpp LIBS quadcloud_server_lib)
+target_include_directories(server_test PRIVATE server)

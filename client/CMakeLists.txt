@@ -3,7 +3,11 @@ add_executable(quadcloud
   main.cpp
   cmd_remote.cpp
   http_client.cpp
+  cmd_info.cpp
+  cmd_convert.cpp
+  cmd_mesh.cpp
 )
-target_link_libraries(quadcloud PRIVATE quadcloud_core nlohmann_json::nlohmann_json)
+target_link_libraries(quadcloud PRIVATE quadcloud_core quadcloud_io quadcloud_engine quadcloud_proto
+  nlohmann_json::nlohmann_json)
 target_compile_definitions(quadcloud PRIVATE QUADCLOUD_VERSION="${PROJECT_VERSION}")
 target_link_libraries(quadcloud PRIVATE quadcloud_proto Boost::headers Threads::Threads)

@@ -12,6 +12,12 @@ inline constexpr int kExitBadInput = 3;     // the input file cannot be read / w
 inline constexpr int kExitTimeout = 4;      // gave up waiting
 inline constexpr int kExitUnavailable = 5;  // server unreachable or overloaded after retries
 
+// Geometry files (engine/src/io): `info FILE` prints what a file holds as JSON; `convert IN OUT`
+// converts between .ply, .drc, .obj and .xyz by extension.
+int run_info(int argc, char** argv);
+int run_convert(int argc, char** argv);
+int run_mesh(int argc, char** argv);  // cmd_mesh.cpp: the engine locally
+
 // Remote (cmd_remote.cpp, against a server; --server URL or QUADCLOUD_SERVER): `submit FILE` prints
 // the job id, `status ID`, `wait ID` (progress; resumable), `get ID` (mesh + diagnostics), `cancel ID`.
 int run_submit(int argc, char** argv);

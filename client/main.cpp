@@ -26,6 +26,9 @@ constexpr Command kCommands[] = {
     {"wait", quadcloud::cli::run_wait, "wait for a job, with progress (Ctrl-C, then run again to resume)"},
     {"get", quadcloud::cli::run_get, "download a finished job's mesh and diagnostics"},
     {"cancel", quadcloud::cli::run_cancel, "cancel a queued or running job, or delete a finished one"},
+    {"info", quadcloud::cli::run_info, "describe a point cloud or mesh file as JSON"},
+    {"convert", quadcloud::cli::run_convert, "convert IN OUT between .ply, .drc, .obj, .xyz"},
+    {"mesh", quadcloud::cli::run_mesh, "point cloud -> quad mesh, locally (no server)"},
 };
 
 void print_usage(std::FILE* out) {

@@ -11,14 +11,20 @@ target_link_libraries(quadcloud_core PUBLIC Eigen3::Eigen nanoflann::nanoflann)
 
 # Geometry I/O: the only code that parses bytes or includes Draco.
 add_library(quadcloud_io
-  # src/io/*.cpp
+  src/io/io.cpp
+  src/io/ply.cpp
+  src/io/draco.cpp
+  src/io/draco_preflight.cpp
+  src/io/allocation_budget.cpp
+  src/io/obj.cpp
+  src/io/xyz.cpp
 )
 target_include_directories(quadcloud_io PUBLIC include PRIVATE src)
 target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco)
 
 # The pipeline stages and quadrangulate().
 add_library(quadcloud_engine
-  # src/stages/*.cpp, src/quadrangulate.cpp
+  src/quadrangulate.cpp
   src/stages/mesh_field.cpp
   src/stages/cut.cpp
   src/stages/rounding.cpp
@@ -36,4 +42,4 @@ add_library(quadcloud_engine
   src/stages/surface_projection.cpp
 )
 target_include_directories(quadcloud_engine PUBLIC include PRIVATE src)
-target_link_libraries(quadcloud_engine PUBLIC quadcloud_core PRIVATE Threads::Threads)
+target_link_libraries(quadcloud_engine PUBLIC quadcloud_core PRIVATE quadcloud_io Threads::Threads)

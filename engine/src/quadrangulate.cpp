@@ -1,0 +1,231 @@
+// quadrangulate(): the stages of ENGINE.md in order, each timed, each polled for cancellation.
+#include "quadcloud/engine/quadrangulate.h"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <exception>
+#include <string>
+
+#include "quadcloud/engine/io.h"
+#include "quadcloud/engine/metrics.h"
+#include "stages/field_pipeline.h"
+#include "stages/knn_graph.h"
+#include "stages/parameterize.h"
+#include "stages/subsample.h"
+#include "stages/surface_projection.h"
+#include "stages/surrogate_mesh.h"
+
+namespace quadcloud {
+namespace {
+
+constexpr int kMinPoints = 10;
+// A target edge shorter than this many point spacings aliases the grid (ENGINE.md pitfalls).
+constexpr double kMinEdgeInSpacings = 3.0;
+// The surrogate mesh is sampled at this fraction of the target edge length.
+constexpr double kSurrogateSpacingPerEdge = 0.5;
+// Area per point of a uniform random sample, in units of its mean distance to 6 neighbours squared
+// (2D Poisson process: E[mean d_1..6] = 1.733 / sqrt(pi rho)).
+constexpr double kAreaPerSpacingSquared = 1.046;
+
+using Clock = std::chrono::steady_clock;
+
+class StageClock {
+ public:
+  explicit StageClock(Diagnostics& d) : d_(d), start_(Clock::now()) {}
+  void lap(const std::string& stage) {
+    const Clock::time_point now = Clock::now();
+    d_.timings.push_back({stage, std::chrono::duration<double>(now - start_).count()});
+    start_ = now;
+  }
+  // Restart after a sub-pipeline that timed its own stages.
+  void restart() { start_ = Clock::now(); }
+
+ private:
+  Diagnostics& d_;
+  Clock::time_point start_;
+};
+
+// Centre the cloud on its bounding box and scale it to a unit diagonal; `to_input` maps back.
+struct Normalization {
+  Vec3 centre = Vec3::Zero();
+  double scale = 1;  // input units per normalized unit (the bounding-box diagonal)
+  Vec3 to_input(const Vec3& p) const { return centre + scale * p; }
+};
+
+Status check_geometry(const PointCloud& cloud) {
+  if (cloud.size() < static_cast<std::size_t>(kMinPoints)) {
+    return Status(StatusCode::kDegenerateInput, "input",
+                  "need at least " + std::to_string(kMinPoints) + " distinct finite points, got " +
+                      std::to_string(cloud.size()));
+  }
+  Vec3 mean = Vec3::Zero();
+  for (const Vec3& p : cloud.positions) mean += p;
+  mean /= static_cast<double>(cloud.size());
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const Vec3& p : cloud.positions) cov += (p - mean) * (p - mean).transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+  const Vec3 ev = eig.eigenvalues();  // ascending
+  if (!(ev(2) > 0)) return Status(StatusCode::kDegenerateInput, "input", "all points are identical");
+  if (ev(1) < 1e-12 * ev(2)) return Status(StatusCode::kDegenerateInput, "input", "the points are collinear");
+  return Status::ok();
+}
+
+double estimate_area(const std::vector<double>& spacing, const KnnGraph& graph) {
+  double area = 0;
+  for (std::size_t i = 0; i < spacing.size(); ++i) {
+    if (graph.active(i)) area += kAreaPerSpacingSquared * spacing[i] * spacing[i];
+  }
+  return area;
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+
+StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOptions& options, Progress* progress) {
+  QuadrangulateResult result;
+  Diagnostics& diag = result.diagnostics;
+  StageClock clock(diag);
+
+  // Stage 1: clean, check, normalize to a unit bounding-box diagonal.
+  PointCloud cloud = input;
+  diag.cleaning = clean_point_cloud(cloud);
+  QC_RETURN_IF_ERROR(check_geometry(cloud));
+  const BoundingBox box = bounding_box(cloud.positions);
+  Normalization norm{(box.min + box.max) / 2, box.diagonal()};
+  for (Vec3& p : cloud.positions) p = (p - norm.centre) / norm.scale;
+  QC_RETURN_IF_ERROR(check_progress(progress, "clean", 1.0));
+  clock.lap("clean");
+
+  // Stages 2-6: neighbourhoods, normals, curvature, cross field, singularities on the whole cloud.
+  QC_ASSIGN_OR_RETURN(FieldResult field, compute_field(cloud, FieldOptions{}, progress));
+  for (const StageTiming& t : field.timings) diag.timings.push_back(t);
+  clock.restart();
+  diag.counts["points_used"] = static_cast<double>(field.points_used);
+  diag.counts["graph_edges"] = static_cast<double>(field.graph.num_edges());
+  diag.counts["graph_components_dropped"] = field.graph.dropped_components;
+  diag.counts["graph_points_dropped"] = static_cast<double>(field.graph.dropped_points);
+  diag.counts["field_singularities_plus"] = field.singularities.count_plus;
+  diag.counts["field_singularities_minus"] = field.singularities.count_minus;
+  diag.counts["field_singularities_other"] = field.singularities.count_other;
+
+  // The target edge length h (normalized units), never below a few point spacings.
+  const double spacing = median(field.spacing);
+  double h = options.target_edge_length / norm.scale;
+  if (!(h > 0)) {
+    const double area = estimate_area(field.spacing, field.graph);
+    h = std::sqrt(area / std::max(1, options.target_faces));
+    diag.counts["surface_area_estimate"] = area * norm.scale * norm.scale;
+  }
+  if (h < kMinEdgeInSpacings * spacing) {
+    diag.warnings.push_back("target edge length raised to " + std::to_string(kMinEdgeInSpacings) +
+                            " point spacings (" + std::to_string(kMinEdgeInSpacings * spacing * norm.scale) +
+                            "): a shorter edge aliases on this sampling density");
+    h = kMinEdgeInSpacings * spacing;
+  }
+  diag.counts["target_edge_length"] = h * norm.scale;
+  diag.counts["point_spacing_median"] = spacing * norm.scale;
+
+  // Stage 7 structure: the surrogate triangulation at a resolution set by h, not by the input size.
+  PointCloud oriented;
+  oriented.positions = cloud.positions;
+  oriented.normals = field.normals;
+  const double s = std::max(kSurrogateSpacingPerEdge * h, spacing);
+  SubsampleOptions sub_options;
+  sub_options.spacing = s;
+  QC_ASSIGN_OR_RETURN(std::vector<int32_t> samples, subsample_poisson(oriented, sub_options, progress));
+  clock.lap("subsample");
+  SurrogateOptions sur_options;
+  sur_options.spacing = s;
+  QC_ASSIGN_OR_RETURN(SurrogateMesh surrogate, build_surrogate_mesh(oriented, samples, sur_options, progress));
+  clock.lap("surrogate_mesh");
+  diag.counts["surrogate_vertices"] = static_cast<double>(surrogate.mesh.vertex_count());
+  diag.counts["surrogate_faces"] = static_cast<double>(surrogate.mesh.face_count());
+  diag.counts["surrogate_holes_filled"] = static_cast<double>(surrogate.holes_filled);
+  diag.counts["surrogate_nonmanifold_fixes"] = static_cast<double>(surrogate.nonmanifold_fixes);
+  diag.counts["surrogate_components_dropped"] = static_cast<double>(surrogate.components_dropped);
+
+  // The guide of the parameterization: each surrogate vertex takes its cloud point's cross
+  // direction, which the kNN-graph field already made smooth everywhere (flat regions included).
+  const std::size_t nv = surrogate.mesh.vertex_count();
+  std::vector<Vec3> normals(nv), guide(nv);
+  std::vector<double> weights(nv, 1.0);
+  for (std::size_t v = 0; v < nv; ++v) {
+    const int32_t i = surrogate.source[v];
+    normals[v] = field.normals[i];
+    guide[v] = field.d1[i];
+  }
+
+  // Stages 7-9: cut, seamless parameterization, mixed-integer rounding, quad extraction.
+  // They run in grid units (the target edge is 1), which keeps their tolerances scale-free.
+  Mesh grid_mesh = surrogate.mesh;
+  for (Vec3& p : grid_mesh.vertices) p /= h;
+  ParamOptions param_options;
+  param_options.target_edge_length = 1.0;
+  param_options.pure_quad = options.pure_quad;
+  param_options.alignment *= options.alignment;
+  QC_ASSIGN_OR_RETURN(ParamResult param,
+                      parameterize_and_extract(grid_mesh, normals, guide, weights, param_options, progress));
+  for (Vec3& p : param.quads.vertices) p *= h;
+  for (const StageTiming& t : param.timings) diag.timings.push_back(t);
+  for (const std::string& w : param.warnings) diag.warnings.push_back(w);
+  const ParamCounts& pc = param.counts;
+  diag.counts["singularities_plus"] = pc.singularities_plus;
+  diag.counts["singularities_minus"] = pc.singularities_minus;
+  diag.counts["cut_edges"] = pc.cut_edges;
+  diag.counts["integer_variables"] = pc.integer_variables;
+  diag.counts["rounded_integers"] = pc.rounded_integers;
+  diag.counts["foldovers_before_repair"] = pc.foldovers_before;
+  diag.counts["foldovers_after_repair"] = pc.foldovers_after;
+  diag.counts["traces_failed"] = pc.traces_failed;
+  diag.counts["faces_dropped"] = pc.faces_dropped;
+  clock.restart();
+
+  // Vertices onto the point-set surface, then back to input units. The triangle mesh shares them.
+  QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(cloud.positions));
+  QC_ASSIGN_OR_RETURN(std::vector<Vec3> projected, project_to_surface(index, param.quads.vertices, {}, progress));
+  for (Vec3& p : projected) p = norm.to_input(p);
+  result.quads = std::move(param.quads);
+  result.quads.vertices = projected;
+  result.triangles = std::move(param.triangles);
+  if (result.triangles.vertices.size() != projected.size()) {
+    return Status(StatusCode::kInternal, "extract_quads", "triangle and quad meshes do not share vertices");
+  }
+  result.triangles.vertices = std::move(projected);
+  clock.lap("project");
+
+  // Stage 10: the metrics of both meshes against the input.
+  diag.quad_metrics = compute_metrics(result.quads, &input);
+  diag.triangle_metrics = compute_metrics(result.triangles, &input);
+  QC_RETURN_IF_ERROR(check_progress(progress, "metrics", 1.0));
+  clock.lap("metrics");
+  return result;
+}
+
+}  // namespace
+
+StatusOr<QuadrangulateResult> quadrangulate(const PointCloud& cloud, const QuadrangulateOptions& options,
+                                            Progress* progress) {
+  if (options.target_edge_length < 0 || !std::isfinite(options.target_edge_length)) {
+    return Status(StatusCode::kInvalidArgument, "options", "target_edge_length must be >= 0 and finite");
+  }
+  if (options.target_edge_length == 0 && options.target_faces <= 0) {
+    return Status(StatusCode::kInvalidArgument, "options", "target_faces must be positive");
+  }
+  if (options.alignment < 0 || !std::isfinite(options.alignment)) {
+    return Status(StatusCode::kInvalidArgument, "options", "alignment must be >= 0 and finite");
+  }
+  try {
+    return run(cloud, options, progress);
+  } catch (const std::bad_alloc&) {
+    return Status(StatusCode::kTooLarge, "engine", "out of memory");
+  } catch (const std::exception& e) {
+    return Status(StatusCode::kInternal, "engine", e.what());
+  }
+}
+
+}  // namespace quadcloud

@@ -1,0 +1,206 @@
+#include "quadcloud/engine/quadrangulate.h"
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <set>
+#include <string>
+
+#include "quadcloud/engine/metrics.h"
+#include "support/shapes.h"
+
+namespace quadcloud {
+namespace {
+
+std::string describe(const MeshMetrics& m) {
+  const TopologyReport& t = m.topology;
+  return "faces " + std::to_string(t.faces) + ", quads " + std::to_string(m.quad_fraction) + ", chi " +
+         std::to_string(t.euler) + ", loops " + std::to_string(t.boundary_loops) + ", components " +
+         std::to_string(t.components) + ", non-manifold e/v " + std::to_string(t.nonmanifold_edges) + "/" +
+         std::to_string(t.nonmanifold_vertices) + ", irregular " + std::to_string(m.irregular_vertices) +
+         ", angle rms " + std::to_string(m.angle_rms_deviation_deg) + ", SJ mean " +
+         std::to_string(m.scaled_jacobian_mean);
+}
+
+QuadrangulateResult mesh_or_die(const PointCloud& cloud, const QuadrangulateOptions& options = {}) {
+  StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+  EXPECT_TRUE(r.is_ok()) << r.status().to_string();
+  if (!r.is_ok()) return {};
+  return std::move(r).value();
+}
+
+void expect_closed_manifold(const MeshMetrics& m, int chi) {
+  const TopologyReport& t = m.topology;
+  EXPECT_EQ(t.boundary_edges, 0) << describe(m);
+  EXPECT_EQ(t.nonmanifold_edges, 0) << describe(m);
+  EXPECT_EQ(t.nonmanifold_vertices, 0) << describe(m);
+  EXPECT_EQ(t.degenerate_faces, 0) << describe(m);
+  EXPECT_EQ(t.components, 1) << describe(m);
+  EXPECT_TRUE(t.consistently_oriented) << describe(m);
+  EXPECT_EQ(t.euler, chi) << describe(m);
+}
+
+TEST(Quadrangulate, SphereCloudGivesClosedGenusZeroQuadMesh) {
+  PointCloud cloud = testing::sample_sphere(12000, 1.0, 11);
+  cloud.normals.clear();
+  QuadrangulateOptions options;
+  options.target_faces = 800;
+  QuadrangulateResult r = mesh_or_die(cloud, options);
+  const MeshMetrics& q = r.diagnostics.quad_metrics;
+  expect_closed_manifold(q, 2);
+  EXPECT_EQ(q.valence_defect_sum, 8) << describe(q);
+  EXPECT_GE(q.quad_fraction, 0.95) << describe(q);
+  EXPECT_LT(q.angle_rms_deviation_deg, 10.0) << describe(q);
+  EXPECT_GT(q.scaled_jacobian_mean, 0.9) << describe(q);
+  ASSERT_TRUE(q.points_to_mesh_rms.has_value());
+  EXPECT_LT(*q.points_to_mesh_rms, 0.002) << describe(q);
+  // The requested size is met on average: faces within 25% of the target.
+  EXPECT_NEAR(q.topology.faces, 800, 200) << describe(q);
+  // Vertices lie on the unit sphere.
+  for (const Vec3& v : r.quads.vertices) ASSERT_NEAR(v.norm(), 1.0, 0.01);
+  expect_closed_manifold(r.diagnostics.triangle_metrics, 2);
+  EXPECT_DOUBLE_EQ(r.diagnostics.triangle_metrics.quad_fraction, 0.0);
+}
+
+TEST(Quadrangulate, TorusCloudGivesClosedGenusOneQuadMeshWithFewIrregularVertices) {
+  PointCloud cloud = testing::sample_torus(15000, 1.0, 0.4, 12);
+  cloud.normals.clear();
+  QuadrangulateOptions options;
+  options.target_edge_length = 0.12;
+  QuadrangulateResult r = mesh_or_die(cloud, options);
+  const MeshMetrics& q = r.diagnostics.quad_metrics;
+  expect_closed_manifold(q, 0);
+  EXPECT_LE(q.irregular_vertices, 0.01 * q.topology.vertices) << describe(q);
+  EXPECT_LT(q.angle_rms_deviation_deg, 10.0) << describe(q);
+  EXPECT_GT(q.scaled_jacobian_mean, 0.9) << describe(q);
+  EXPECT_NEAR(q.edge_length_mean / 0.12, 1.0, 0.15) << describe(q);
+}
+
+TEST(Quadrangulate, DoubleTorusKeepsGenusTwo) {
+  PointCloud cloud = testing::sample_double_torus(20000, 13);
+  cloud.normals.clear();
+  QuadrangulateOptions options;
+  options.target_edge_length = 0.12;
+  QuadrangulateResult r = mesh_or_die(cloud, options);
+  expect_closed_manifold(r.diagnostics.quad_metrics, -2);
+}
+
+TEST(Quadrangulate, OpenCylinderKeepsItsTwoBoundaryLoops) {
+  PointCloud cloud = testing::sample_cylinder(12000, 1.0, 2.0, 14);
+  cloud.normals.clear();
+  QuadrangulateOptions options;
+  options.target_edge_length = 0.15;
+  QuadrangulateResult r = mesh_or_die(cloud, options);
+  const TopologyReport& t = r.diagnostics.quad_metrics.topology;
+  EXPECT_EQ(t.boundary_loops, 2) << describe(r.diagnostics.quad_metrics);
+  EXPECT_EQ(t.euler, 0) << describe(r.diagnostics.quad_metrics);
+  EXPECT_TRUE(t.manifold()) << describe(r.diagnostics.quad_metrics);
+  EXPECT_EQ(t.components, 1);
+}
+
+TEST(Quadrangulate, PureQuadOptionGivesOnlyQuads) {
+  PointCloud cloud = testing::sample_sphere(8000, 1.0, 15);
+  cloud.normals.clear();
+  QuadrangulateOptions options;
+  options.target_faces = 600;
+  options.pure_quad = true;
+  QuadrangulateResult r = mesh_or_die(cloud, options);
+  EXPECT_DOUBLE_EQ(r.diagnostics.quad_metrics.quad_fraction, 1.0) << describe(r.diagnostics.quad_metrics);
+  expect_closed_manifold(r.diagnostics.quad_metrics, 2);
+}
+
+TEST(Quadrangulate, SameInputOptionsAndSeedGiveIdenticalOutput) {
+  PointCloud cloud = testing::sample_torus(6000, 1.0, 0.4, 16);
+  cloud.normals.clear();
+  QuadrangulateOptions options;
+  options.target_faces = 400;
+  QuadrangulateResult a = mesh_or_die(cloud, options);
+  QuadrangulateResult b = mesh_or_die(cloud, options);
+  ASSERT_EQ(a.quads.vertices.size(), b.quads.vertices.size());
+  for (std::size_t i = 0; i < a.quads.vertices.size(); ++i) ASSERT_EQ(a.quads.vertices[i], b.quads.vertices[i]);
+  EXPECT_EQ(a.quads.face_indices, b.quads.face_indices);
+  EXPECT_EQ(a.quads.face_offsets, b.quads.face_offsets);
+}
+
+TEST(Quadrangulate, ScaleAndMotionDoNotChangeTheTopology) {
+  PointCloud cloud = testing::sample_torus(8000, 1.0, 0.4, 17);
+  cloud.normals.clear();
+  QuadrangulateOptions options;
+  options.target_faces = 500;
+  QuadrangulateResult a = mesh_or_die(cloud, options);
+  testing::transform(cloud, Eigen::AngleAxisd(0.7, Vec3(1, 2, 3).normalized()).toRotationMatrix(),
+                     Vec3(100, -50, 3), 250.0);
+  QuadrangulateResult b = mesh_or_die(cloud, options);
+  EXPECT_EQ(a.diagnostics.quad_metrics.topology.euler, b.diagnostics.quad_metrics.topology.euler);
+  EXPECT_NEAR(a.quads.face_count(), b.quads.face_count(), 0.1 * a.quads.face_count());
+  EXPECT_NEAR(b.diagnostics.quad_metrics.edge_length_mean / a.diagnostics.quad_metrics.edge_length_mean, 250.0,
+              25.0);
+}
+
+class CancelAtStage : public Progress {
+ public:
+  explicit CancelAtStage(std::string stage) : stage_(std::move(stage)) {}
+  void report(std::string_view stage, double) override {
+    seen_.insert(std::string(stage));
+    if (stage == stage_) hit_ = true;
+  }
+  bool cancelled() const override { return hit_; }
+  const std::set<std::string>& seen() const { return seen_; }
+
+ private:
+  std::string stage_;
+  std::atomic<bool> hit_{false};
+  std::set<std::string> seen_;
+};
+
+TEST(Quadrangulate, CancellationStopsTheRunWithCancelled) {
+  PointCloud cloud = testing::sample_sphere(5000, 1.0, 18);
+  for (const char* stage : {"normals", "cross_field", "parameterize"}) {
+    CancelAtStage progress(stage);
+    StatusOr<QuadrangulateResult> r = quadrangulate(cloud, {}, &progress);
+    ASSERT_FALSE(r.is_ok()) << stage;
+    EXPECT_EQ(r.status().code(), StatusCode::kCancelled) << stage << ": " << r.status().to_string();
+  }
+}
+
+TEST(Quadrangulate, ReportsProgressOfEveryStage) {
+  PointCloud cloud = testing::sample_sphere(5000, 1.0, 19);
+  CancelAtStage progress("never");
+  ASSERT_TRUE(quadrangulate(cloud, {}, &progress).is_ok());
+  for (const char* stage : {"normals", "curvature", "cross_field", "surrogate_mesh", "parameterize", "metrics"}) {
+    EXPECT_TRUE(progress.seen().count(stage)) << "no progress from " << stage;
+  }
+}
+
+TEST(Quadrangulate, RefusesDegenerateCloudsWithAReason) {
+  PointCloud identical;
+  identical.positions.assign(100, Vec3(1, 2, 3));
+  PointCloud collinear;
+  for (int i = 0; i < 100; ++i) collinear.positions.push_back(Vec3(i, 2 * i, 3 * i));
+  PointCloud tiny;
+  for (int i = 0; i < 3; ++i) tiny.positions.push_back(Vec3(i, i * i, 0));
+  PointCloud empty;
+  for (const PointCloud* c : {&identical, &collinear, &tiny, &empty}) {
+    StatusOr<QuadrangulateResult> r = quadrangulate(*c, {});
+    ASSERT_FALSE(r.is_ok());
+    EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
+    EXPECT_FALSE(r.status().message().empty());
+  }
+}
+
+TEST(Quadrangulate, RejectsBadOptions) {
+  PointCloud cloud = testing::sample_sphere(500, 1.0, 20);
+  QuadrangulateOptions o;
+  o.target_edge_length = -1;
+  EXPECT_EQ(quadrangulate(cloud, o).status().code(), StatusCode::kInvalidArgument);
+  o = {};
+  o.target_faces = 0;
+  EXPECT_EQ(quadrangulate(cloud, o).status().code(), StatusCode::kInvalidArgument);
+  o = {};
+  o.alignment = std::nan("");
+  EXPECT_EQ(quadrangulate(cloud, o).status().code(), StatusCode::kInvalidArgument);
+}
+
+}  // namespace
+}  // namespace quadcloud

@@ -118,20 +118,24 @@ void build_frames(const Mesh& mesh, const TriTopology& topo, CrossField& field) 
 using SpMat = Eigen::SparseMatrix<double>;
 
 // Smoothness matrix on the power vectors (2 reals per face): sum |z_g - rot(4 transport) z_f|^2.
-SpMat smoothness_matrix(const TriTopology& topo, const CrossField& field) {
+// Edge weight 3 |e|^2 / (A_f + A_g), the dual-edge weight of a face-based Dirichlet energy.
+SpMat smoothness_matrix(const Mesh& mesh, const TriTopology& topo, const CrossField& field) {
   std::vector<Eigen::Triplet<double>> trip;
   for (int h = 0; h < 3 * topo.num_faces; ++h) {
     const int t = topo.twin[h];
     if (t < 0 || t < h) continue;
     const int f = h / 3, g = t / 3;
+    const double len2 = (mesh.vertices[topo.to(h)] - mesh.vertices[topo.from(h)]).squaredNorm();
+    const double area = field.area[f] + field.area[g];
+    const double w = area > 0 ? std::min(3 * len2 / area, 1e3) : 1.0;
     const double c = std::cos(4 * field.transport[h]), s = std::sin(4 * field.transport[h]);
     const double m[2][2] = {{c, -s}, {s, c}};
     for (int i = 0; i < 2; ++i) {
-      trip.emplace_back(2 * f + i, 2 * f + i, 1.0);
-      trip.emplace_back(2 * g + i, 2 * g + i, 1.0);
+      trip.emplace_back(2 * f + i, 2 * f + i, w);
+      trip.emplace_back(2 * g + i, 2 * g + i, w);
       for (int j = 0; j < 2; ++j) {
-        trip.emplace_back(2 * g + i, 2 * f + j, -m[i][j]);
-        trip.emplace_back(2 * f + j, 2 * g + i, -m[i][j]);
+        trip.emplace_back(2 * g + i, 2 * f + j, -w * m[i][j]);
+        trip.emplace_back(2 * f + j, 2 * g + i, -w * m[i][j]);
       }
     }
   }
@@ -256,17 +260,25 @@ StatusOr<CrossField> solve_mesh_field(const Mesh& mesh, const TriTopology& topo,
   CrossField field;
   build_frames(mesh, topo, field);
   const int nf = topo.num_faces;
-  SpMat a = smoothness_matrix(topo, field);
+  SpMat a = smoothness_matrix(mesh, topo, field);
   Eigen::VectorXd q;
   std::vector<double> w;
   alignment_targets(mesh, topo, field, guide_dirs, guide_weights, options, q, w);
   double total_w = 0;
   for (double x : w) total_w += x;
-  // A tiny shift keeps the system definite on closed meshes with no guide.
+  // Mass: face area over the mean face area. A tiny shift keeps the system definite on closed
+  // meshes with no guide.
+  double mean_area = 0;
+  for (double x : field.area) mean_area += x / nf;
+  if (!(mean_area > 0)) return degenerate("the triangle mesh has zero area");
+  Eigen::VectorXd mass(2 * nf);
+  for (int f = 0; f < nf; ++f) mass[2 * f] = mass[2 * f + 1] = field.area[f] / mean_area;
   const double shift = 1e-8 * (a.diagonal().sum() / std::max(1, 2 * nf) + 1.0);
   for (int f = 0; f < nf; ++f) {
-    a.coeffRef(2 * f, 2 * f) += w[f] + shift;
-    a.coeffRef(2 * f + 1, 2 * f + 1) += w[f] + shift;
+    for (int i = 0; i < 2; ++i) {
+      a.coeffRef(2 * f + i, 2 * f + i) += (w[f] + shift) * mass[2 * f];
+      q[2 * f + i] *= mass[2 * f];
+    }
   }
   Eigen::SimplicialLDLT<SpMat> solver(a);
   if (solver.info() != Eigen::Success) {
@@ -280,9 +292,15 @@ StatusOr<CrossField> solve_mesh_field(const Mesh& mesh, const TriTopology& topo,
     // Smoothest field: inverse iteration toward the smallest eigenvector.
     z = Eigen::VectorXd::Zero(2 * nf);
     for (int f = 0; f < nf; ++f) z[2 * f] = 1.0;
-    for (int it = 0; it < 30; ++it) {
-      z = solver.solve(z);
-      z /= z.norm();
+    // Stop on a small eigen-residual |A z - lambda M z| relative to |A z|: the gap between the
+    // smallest eigenvalues can be small (spheres), so a small step alone does not mean converged.
+    for (int it = 0; it < 500; ++it) {
+      z = solver.solve(mass.cwiseProduct(z));
+      z /= std::sqrt(z.dot(mass.cwiseProduct(z)));
+      const Eigen::VectorXd az = a * z;
+      const double lambda = z.dot(az);
+      const double residual = (az - lambda * mass.cwiseProduct(z)).norm();
+      if (residual <= 1e-4 * az.norm()) break;
     }
   }
   if (!z.allFinite()) return Status(StatusCode::kInternal, kStage, "the field solve diverged");

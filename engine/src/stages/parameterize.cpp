@@ -239,22 +239,42 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
   std::vector<double> weight(topo.num_faces, 1.0);
   Eigen::SparseMatrix<double> a;
   Eigen::VectorXd b;
-  assemble_energy(mesh, topo, field, cut, options.edge_length, weight, n, a, b);
-  QC_ASSIGN_OR_RETURN(Eigen::VectorXd x, mi.solve(a, b, true, options.rounding, progress));
   SeamlessResult result;
+  // The least-squares gradients of a curled field come out shorter than the target: measure the
+  // shrinkage on the relaxed solution and compensate, so the quads meet the requested size.
+  double h = options.edge_length;
+  if (options.compensate_scale) {
+    assemble_energy(mesh, topo, field, cut, h, weight, n, a, b);
+    QC_ASSIGN_OR_RETURN(Eigen::VectorXd relaxed, mi.solve(a, b, false, options.rounding, progress));
+    const auto uv = corner_values(topo, cut, relaxed);
+    double uv_area = 0, target_area = 0;
+    for (int f = 0; f < topo.num_faces; ++f) {
+      const auto& p0 = uv[3 * f];
+      const auto& p1 = uv[3 * f + 1];
+      const auto& p2 = uv[3 * f + 2];
+      uv_area += 0.5 * ((p1[0] - p0[0]) * (p2[1] - p0[1]) - (p2[0] - p0[0]) * (p1[1] - p0[1]));
+      target_area += field.area[f] / (h * h);
+    }
+    if (uv_area > 0 && target_area > 0) {
+      result.scale_compensation = std::clamp(std::sqrt(uv_area / target_area), 0.5, 1.0);
+      h *= result.scale_compensation;
+    }
+  }
+  assemble_energy(mesh, topo, field, cut, h, weight, n, a, b);
+  QC_ASSIGN_OR_RETURN(Eigen::VectorXd x, mi.solve(a, b, true, options.rounding, progress));
   result.corner_uv = corner_values(topo, cut, x);
   std::vector<char> flipped;
-  result.foldovers_before = count_foldovers(result.corner_uv, field.area, options.edge_length, &flipped);
+  result.foldovers_before = count_foldovers(result.corner_uv, field.area, h, &flipped);
   result.foldovers_after = result.foldovers_before;
   Eigen::VectorXd best = x;
   for (int round = 0; round < options.repair_rounds && result.foldovers_after > 0; ++round) {
     QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.9));
     stiffen(topo, flipped, options.stiffening, weight);
-    assemble_energy(mesh, topo, field, cut, options.edge_length, weight, n, a, b);
+    assemble_energy(mesh, topo, field, cut, h, weight, n, a, b);
     QC_ASSIGN_OR_RETURN(x, mi.solve(a, b, false, options.rounding, progress));
     const auto uv = corner_values(topo, cut, x);
     std::vector<char> now;
-    const int count = count_foldovers(uv, field.area, options.edge_length, &now);
+    const int count = count_foldovers(uv, field.area, h, &now);
     ++result.repair_rounds;
     // Stiffen the faces flipped in any round so far.
     for (int f = 0; f < topo.num_faces; ++f) flipped[f] = now[f];

@@ -87,6 +87,9 @@ struct SeamlessOptions {
   double edge_length = 1;  // h, mesh units
   int repair_rounds = 4;
   double stiffening = 4.0;
+  // Shrink h by the ratio measured on a relaxed solve (sqrt of uv area over target area, clamped
+  // to [0.5, 1]) so that curl in the field does not make the quads larger than asked.
+  bool compensate_scale = true;
   RoundingOptions rounding;
 };
 
@@ -96,6 +99,7 @@ struct SeamlessResult {
   RoundingStats rounding;
   int foldovers_before = 0, foldovers_after = 0, repair_rounds = 0;
   int translations_off_integer = 0;  // seam translations not within 1e-3 of an integer
+  double scale_compensation = 1.0;   // factor applied to h (see compensate_scale)
 };
 
 // Seamless parameterization of the cut mesh with mixed-integer rounding and foldover repair.

@@ -2,11 +2,20 @@
 
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
 #include <functional>
+#include <map>
+#include <optional>
+#include <sstream>
 #include <string>
 
 #include "quadcloud/engine/metrics.h"
+#include "stages/knn_graph.h"
+#include "stages/normals.h"
 #include "stages/subsample.h"
 #include "support/shapes.h"
 
@@ -66,22 +75,43 @@ double sliver_share(const Mesh& mesh) {
   return static_cast<double>(slivers) / mesh.face_count();
 }
 
+// Largest angle between the normals of two faces sharing an edge, degrees (a fold shows as ~180).
+double max_dihedral_deg(const Mesh& mesh) {
+  std::map<std::pair<int32_t, int32_t>, Vec3> first;
+  double worst = 0;
+  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+    auto v = mesh.face(f);
+    const Vec3 n = (mesh.vertices[v[1]] - mesh.vertices[v[0]]).cross(mesh.vertices[v[2]] - mesh.vertices[v[0]]).normalized();
+    for (int k = 0; k < 3; ++k) {
+      const auto key = std::minmax(v[k], v[(k + 1) % 3]);
+      auto [it, inserted] = first.emplace(key, n);
+      if (!inserted) worst = std::max(worst, std::acos(std::clamp(it->second.dot(n), -1.0, 1.0)) * 180 / M_PI);
+    }
+  }
+  return worst;
+}
+
 class SurrogateMeshTest : public ::testing::TestWithParam<std::tuple<ShapeCase, double>> {};
 
 TEST_P(SurrogateMeshTest, ManifoldOrientedWithTheInputsTopology) {
   const auto& [shape, noise] = GetParam();
   PointCloud cloud = shape.make();
   if (noise > 0) testing::add_noise(cloud, noise, 11);
+  const double noise_sigma = noise * bounding_box(cloud.positions).diagonal();
   StatusOr<std::vector<int32_t>> samples = subsample_poisson(cloud, {.spacing = shape.spacing});
   ASSERT_TRUE(samples.is_ok()) << samples.status().to_string();
-  StatusOr<SurrogateMesh> built = build_surrogate_mesh(cloud, *samples, {.spacing = shape.spacing});
+  SurrogateOptions dbg_options{.spacing = shape.spacing};
+  if (const char* e = std::getenv("SURR_FLIPS")) dbg_options.flip_passes = std::atoi(e);
+  if (const char* e = std::getenv("SURR_HOLE")) dbg_options.max_hole_perimeter = std::atof(e);
+  if (const char* e = std::getenv("SURR_VOTES")) dbg_options.min_votes = std::atoi(e);
+  StatusOr<SurrogateMesh> built = build_surrogate_mesh(cloud, *samples, dbg_options);
   ASSERT_TRUE(built.is_ok()) << built.status().to_string();
   const SurrogateMesh& s = *built;
   const TopologyReport topo = compute_topology(s.mesh);
   const std::string what = "proposed " + std::to_string(s.faces_proposed) + " voted " +
                            std::to_string(s.faces_voted_in) + " dropped " + std::to_string(s.faces_dropped) +
                            " nm-fixes " + std::to_string(s.nonmanifold_fixes) + " holes " +
-                           std::to_string(s.holes_filled) + " unfillable " + std::to_string(s.holes_unfillable) +
+                           std::to_string(s.holes_filled) + " kept-open " + std::to_string(s.holes_kept_open) +
                            " comps-dropped " + std::to_string(s.components_dropped) + " flips " +
                            std::to_string(s.edge_flips);
   EXPECT_TRUE(topo.manifold()) << what << " nm-edges " << topo.nonmanifold_edges << " nm-verts "
@@ -95,7 +125,7 @@ TEST_P(SurrogateMeshTest, ManifoldOrientedWithTheInputsTopology) {
   EXPECT_EQ(s.components, topo.components);
   ASSERT_EQ(s.source.size(), s.mesh.vertex_count());
   for (std::size_t i = 0; i < s.source.size(); ++i) {
-    ASSERT_EQ(s.mesh.vertices[i], cloud.positions[s.source[i]]);
+    ASSERT_LT((s.mesh.vertices[i] - cloud.positions[s.source[i]]).norm(), 0.3 * shape.spacing + 5 * noise_sigma);
   }
   EXPECT_GT(share_along_normals(s, cloud), 0.999) << what;
   // F = 2V - 2 chi - (boundary vertices): about 2 on closed shapes, a bit less with a boundary.
@@ -105,9 +135,10 @@ TEST_P(SurrogateMeshTest, ManifoldOrientedWithTheInputsTopology) {
   EXPECT_GT(edge, 1.0) << what;
   EXPECT_LT(edge, 1.6) << what;
   EXPECT_LT(sliver_share(s.mesh), 0.03) << what;
+  EXPECT_LT(max_dihedral_deg(s.mesh), 90) << what;
   // Small repairs only.
   EXPECT_LT(s.hole_faces_added, s.faces_voted_in / 20) << what;
-  EXPECT_EQ(s.holes_unfillable, 0) << what;
+  EXPECT_LE(s.holes_kept_open, shape.boundary_loops) << what;
 }
 
 const ShapeCase kShapes[] = {
@@ -199,3 +230,140 @@ TEST(SurrogateMeshBasics, RejectsBadInput) {
 
 }  // namespace
 }  // namespace quadcloud
+
+// The benchmark clouds of ../shared/data with estimated normals (or the file's), at spacings of
+// 3 and 6 times their median point spacing. Slow (all models: about a minute), so it runs only when
+// QUADCLOUD_SURROGATE_MODELS names a directory for its OBJs and its summary, e.g.
+//   QUADCLOUD_SURROGATE_MODELS=/tmp/surr ./surrogate_test --gtest_filter='SurrogateMeshModels.*'
+namespace quadcloud::models {
+
+struct Model {
+  const char* name;
+  const char* path;  // under QUADCLOUD_SHARED_DATA
+  int euler;         // expected chi of the closed or open surface; 99 = unknown (raw scans)
+  int loops;
+};
+
+// A binary little-endian PLY of float vertex properties (the derived clouds: x y z [nx ny nz]).
+// Kept here so this test does not depend on the I/O library.
+std::optional<PointCloud> read_float_ply(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::string line;
+  std::vector<std::string> props;
+  std::size_t count = 0;
+  bool binary_le = false;
+  while (std::getline(in, line) && line != "end_header") {
+    std::istringstream words(line);
+    std::string a, b, c;
+    words >> a >> b >> c;
+    if (a == "format") binary_le = b == "binary_little_endian";
+    if (a == "element" && b == "vertex") count = std::stoul(c);
+    if (a == "property") {
+      if (b != "float") return std::nullopt;
+      props.push_back(c);
+    }
+  }
+  if (!binary_le || props.size() < 3) return std::nullopt;
+  PointCloud cloud;
+  const bool normals = props.size() >= 6 && props[3] == "nx";
+  std::vector<float> row(props.size());
+  for (std::size_t i = 0; i < count; ++i) {
+    if (!in.read(reinterpret_cast<char*>(row.data()), static_cast<std::streamsize>(row.size() * 4))) {
+      return std::nullopt;
+    }
+    cloud.positions.emplace_back(row[0], row[1], row[2]);
+    if (normals) cloud.normals.push_back(Vec3(row[3], row[4], row[5]).normalized());
+  }
+  return cloud;
+}
+
+void write_obj(const Mesh& mesh, const std::string& path) {
+  std::ofstream out(path);
+  for (const Vec3& v : mesh.vertices) out << "v " << v.x() << ' ' << v.y() << ' ' << v.z() << '\n';
+  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+    out << 'f';
+    for (int32_t v : mesh.face(f)) out << ' ' << v + 1;
+    out << '\n';
+  }
+}
+
+// Oriented normals by the engine's own stages 2-3 (PCA, MST propagation), or the file's.
+StatusOr<std::vector<Vec3>> oriented_normals(const PointCloud& cloud, std::vector<double>& spacing) {
+  QC_ASSIGN_OR_RETURN(const KnnIndex index, KnnIndex::build(cloud.positions));
+  QC_ASSIGN_OR_RETURN(const Neighborhoods nb, compute_neighborhoods(index, 16));
+  spacing = local_spacing(nb);
+  QC_ASSIGN_OR_RETURN(std::vector<Vec3> normals, estimate_normals(cloud.positions, nb, {}));
+  QC_ASSIGN_OR_RETURN(const KnnGraph graph, build_knn_graph(cloud.positions, nb, normals, spacing, {}));
+  QC_RETURN_IF_ERROR(orient_normals(cloud.positions, graph, spacing, cloud.normals, {}, normals));
+  return normals;
+}
+
+TEST(SurrogateMeshModels, BenchmarkClouds) {
+  const char* out_dir = std::getenv("QUADCLOUD_SURROGATE_MODELS");
+  if (out_dir == nullptr) GTEST_SKIP() << "set QUADCLOUD_SURROGATE_MODELS=<dir> to run on the benchmark clouds";
+  const std::string data = QUADCLOUD_SHARED_DATA;
+  if (!std::filesystem::exists(data)) GTEST_SKIP() << "no benchmark data at " << data;
+  const Model kModels[] = {
+      {"spot", "spot/derived/spot_20k.ply", 2, 0},
+      {"rocker-arm", "rocker-arm/derived/rocker-arm_30k.ply", 0, 0},
+      {"kitten", "kitten/derived/kitten.ply", 0, 0},
+      {"fertility", "fertility/derived/fertility_50k.ply", -6, 0},
+      {"anchor", "anchor/derived/anchor_30k.ply", -6, 0},
+      {"fandisk", "fandisk/derived/fandisk_30k.ply", 2, 0},
+      {"camelhead", "camelhead/derived/camelhead_30k.ply", 1, 1},
+      {"armadillo_100k", "armadillo/derived/armadillo_100k.ply", 2, 0},
+      {"sphere_20k_noisy", "sphere-20k-noisy/derived/sphere_20k.ply", 2, 0},
+      {"bunny_merged", "bunny-scans/derived/bunny_merged.ply", 99, 99},
+  };
+  std::ofstream summary(std::string(out_dir) + "/summary.txt");
+  const char* only = std::getenv("SURR_ONLY");
+  for (const Model& model : kModels) {
+    if (only != nullptr && std::string(model.name).find(only) == std::string::npos) continue;
+    std::optional<PointCloud> loaded = read_float_ply(data + "/" + model.path);
+    ASSERT_TRUE(loaded.has_value()) << model.name << ": cannot read " << model.path;
+    PointCloud cloud = std::move(*loaded);
+    const auto t0 = std::chrono::steady_clock::now();
+    std::vector<double> spacing;
+    StatusOr<std::vector<Vec3>> normals = oriented_normals(cloud, spacing);
+    ASSERT_TRUE(normals.is_ok()) << model.name << ": " << normals.status().to_string();
+    cloud.normals = *normals;
+    std::nth_element(spacing.begin(), spacing.begin() + spacing.size() / 2, spacing.end());
+    const double h = spacing[spacing.size() / 2];
+    const auto t1 = std::chrono::steady_clock::now();
+    for (double factor : {3.0, 6.0}) {
+      const double s = factor * h;
+      const auto t2 = std::chrono::steady_clock::now();
+      StatusOr<std::vector<int32_t>> samples = subsample_poisson(cloud, {.spacing = s});
+      ASSERT_TRUE(samples.is_ok()) << samples.status().to_string();
+      const auto t3 = std::chrono::steady_clock::now();
+      SurrogateOptions options{.spacing = s};
+      if (const char* e = std::getenv("SURR_HOLE")) options.max_hole_perimeter = std::atof(e);
+      if (const char* e = std::getenv("SURR_NORMAL")) options.max_normal_angle_deg = std::atof(e);
+      if (const char* e = std::getenv("SURR_PLANE")) options.max_plane_angle_deg = std::atof(e);
+      if (const char* e = std::getenv("SURR_VOTES")) options.min_votes = std::atoi(e);
+      if (const char* e = std::getenv("SURR_CIRC")) options.max_circumradius = std::atof(e);
+      StatusOr<SurrogateMesh> built = build_surrogate_mesh(cloud, *samples, options);
+      ASSERT_TRUE(built.is_ok()) << model.name << ": " << built.status().to_string();
+      const auto t4 = std::chrono::steady_clock::now();
+      const TopologyReport topo = compute_topology(built->mesh);
+      const std::string tag = std::string(model.name) + "_s" + std::to_string(static_cast<int>(factor));
+      write_obj(built->mesh, std::string(out_dir) + "/" + tag + ".obj");
+      auto secs = [](auto a, auto b) { return std::chrono::duration<double>(b - a).count(); };
+      const SurrogateMesh& m = *built;
+      summary << tag << ": points " << cloud.size() << " h " << h << " s " << s << " samples " << samples->size()
+              << " V " << topo.vertices << " F " << topo.faces << " chi " << topo.euler << " (want "
+              << model.euler << ") loops " << topo.boundary_loops << " (want " << model.loops << ") comps "
+              << topo.components << " manifold " << topo.manifold() << " oriented " << topo.consistently_oriented
+              << " | voted " << m.faces_voted_in << " dropped " << m.faces_dropped << " nm-fixes "
+              << m.nonmanifold_fixes << " holes " << m.holes_filled << " (+" << m.hole_faces_added
+              << " faces) kept-open " << m.holes_kept_open << " comps-dropped " << m.components_dropped << " ("
+              << m.faces_in_dropped_components << " faces) flips " << m.edge_flips << " unused "
+              << m.samples_unused << " sliver " << sliver_share(m.mesh) << " | normals " << secs(t0, t1)
+              << " s, subsample " << secs(t2, t3) << " s, surrogate " << secs(t3, t4) << " s\n";
+      EXPECT_TRUE(topo.manifold()) << tag;
+      EXPECT_TRUE(topo.consistently_oriented) << tag;
+    }
+  }
+}
+
+}  // namespace quadcloud::models

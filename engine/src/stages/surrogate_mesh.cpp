@@ -212,7 +212,29 @@ class TriangleSet {
 };
 
 // Accept candidates in tiers of decreasing votes, better shapes first; returns faces rejected.
-int64_t accept_by_votes(std::vector<Candidate>& candidates, int min_votes, TriangleSet& set) {
+// Unit normal of a triangle, or zero when degenerate.
+Vec3 face_normal(const Tri& t, const std::vector<Vec3>& pos) {
+  const Vec3 n = (pos[t[1]] - pos[t[0]]).cross(pos[t[2]] - pos[t[0]]);
+  const double len = n.norm();
+  return len > 0 ? Vec3(n / len) : Vec3::Zero();
+}
+
+// A face fits when it faces along its vertices' normals and folds by less than `max_fold` (radians)
+// against the faces already on its edges.
+bool fits(const Tri& t, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm, const TriangleSet& set,
+          double max_fold) {
+  const Vec3 n = face_normal(t, pos);
+  if (n.dot((nrm[t[0]] + nrm[t[1]] + nrm[t[2]]).normalized()) < 0.5) return false;
+  const double min_cos = std::cos(max_fold);
+  for (int k = 0; k < 3; ++k) {
+    const int32_t g = set.face_of(t[(k + 1) % 3], t[k]);
+    if (g >= 0 && face_normal(set.face(g), pos).dot(n) < min_cos) return false;
+  }
+  return true;
+}
+
+int64_t accept_by_votes(std::vector<Candidate>& candidates, int min_votes, const std::vector<Vec3>& pos,
+                        const std::vector<Vec3>& nrm, TriangleSet& set) {
   std::sort(candidates.begin(), candidates.end(), [](const Candidate& a, const Candidate& b) {
     if (a.votes != b.votes) return a.votes > b.votes;
     if (a.shape != b.shape) return a.shape < b.shape;
@@ -221,7 +243,9 @@ int64_t accept_by_votes(std::vector<Candidate>& candidates, int min_votes, Trian
   int64_t rejected = 0;
   for (const Candidate& c : candidates) {
     if (c.votes < min_votes) break;
-    if (set.can_add(c.tri)) {
+    // Faces all three vertices agree on only need to fit the normals; the others also must not fold.
+    const double max_fold = radians(c.votes == 3 ? 120 : 90);
+    if (set.can_add(c.tri) && fits(c.tri, pos, nrm, set, max_fold)) {
       set.add(c.tri);
     } else {
       ++rejected;
@@ -322,12 +346,15 @@ std::vector<std::vector<int32_t>> boundary_loops(const TriangleSet& set) {
   return loops;
 }
 
+enum class FillResult { kFilled, kImpossible, kUncovered };
+
 // Close a boundary loop by the triangulation of least total shape cost (dynamic programming over
-// the polygon), never adding an edge the mesh already has. False when no such triangulation exists.
-bool fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm,
-               TriangleSet& set, int64_t& faces_added) {
+// the polygon), never adding an edge the mesh already has, and only where the cloud covers the fill
+// (every face centre and new edge midpoint within `max_gap` of a cloud point).
+FillResult fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm,
+                     const KnnIndex& cloud_index, double max_gap, TriangleSet& set, int64_t& faces_added) {
   const int n = static_cast<int>(loop.size());
-  if (n < 3) return false;
+  if (n < 3) return FillResult::kImpossible;
   constexpr double kInf = std::numeric_limits<double>::infinity();
   // Face (i, j, k) for i < k < j is emitted as loop[i], loop[j], loop[k]: opposite to the boundary.
   auto cost = [&](int i, int k, int j) {
@@ -338,7 +365,13 @@ bool fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& pos, c
     const double ratio = ((b - a).squaredNorm() + (c - b).squaredNorm() + (a - c).squaredNorm()) /
                          (2 * std::sqrt(3.0) * area2);
     const Vec3 vertex_normal = nrm[loop[i]] + nrm[loop[j]] + nrm[loop[k]];
-    return normal.dot(vertex_normal) > 0 ? ratio : ratio + 1e3;
+    if (normal.dot(vertex_normal) <= 0) return kInf;  // a fill facing against the normals is no hole
+    // No fold against the face already on a loop edge (i, k) or (k, j): its half-edge runs forward.
+    for (const auto& [p, q] : {std::pair{i, k}, std::pair{k, j}, std::pair{j, i}}) {
+      const int32_t g = set.face_of(loop[p], loop[q]);
+      if (g >= 0 && face_normal(set.face(g), pos).dot(normal) < 0) return kInf;
+    }
+    return ratio;
   };
   auto chord_ok = [&](int i, int j) {
     return j - i == 1 || (i == 0 && j == n - 1) || !set.has_edge(loop[i], loop[j]);
@@ -363,8 +396,9 @@ bool fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& pos, c
       split[i * n + j] = arg;
     }
   }
-  if (!(w[n - 1] < kInf)) return false;
+  if (!(w[n - 1] < kInf)) return FillResult::kImpossible;
   std::vector<Tri> tris;
+  std::vector<Vec3> probes;
   std::vector<std::pair<int, int>> stack{{0, n - 1}};
   while (!stack.empty()) {
     const auto [i, j] = stack.back();
@@ -372,15 +406,22 @@ bool fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& pos, c
     if (j - i < 2) continue;
     const int k = split[i * n + j];
     tris.push_back({loop[i], loop[j], loop[k]});
+    probes.push_back((pos[loop[i]] + pos[loop[j]] + pos[loop[k]]) / 3);
+    if (!(i == 0 && j == n - 1)) probes.push_back((pos[loop[i]] + pos[loop[j]]) / 2);
     stack.emplace_back(i, k);
     stack.emplace_back(k, j);
   }
   for (const Tri& t : tris) {
-    if (!set.can_add(t)) return false;  // cannot happen for a simple loop; checked before changing anything
+    if (!set.can_add(t)) return FillResult::kImpossible;  // not for a simple loop; checked before any change
+  }
+  int32_t nearest = 0;
+  double d2 = 0;
+  for (const Vec3& q : probes) {
+    if (cloud_index.knn(q, 1, &nearest, &d2) < 1 || d2 > max_gap * max_gap) return FillResult::kUncovered;
   }
   for (const Tri& t : tris) set.add(t);
   faces_added += static_cast<int64_t>(tris.size());
-  return true;
+  return FillResult::kFilled;
 }
 
 // Loop length in input units.
@@ -488,13 +529,45 @@ int64_t flip_edges(TriangleSet& set, const std::vector<Vec3>& pos, const std::ve
   return flips;
 }
 
+// Fill the boundary loops up to options.max_hole_perimeter that the cloud covers. A loop with no
+// valid fill (it would fold or repeat an edge) and at most options.max_regrow_perimeter long loses
+// the faces along it and is tried again, up to kHoleRounds times.
+void close_holes(TriangleSet& set, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm,
+                 const KnnIndex& cloud_index, const SurrogateOptions& options, SurrogateMesh& out) {
+  constexpr int kHoleRounds = 3;
+  const double s = options.spacing;
+  for (int round = 0; round < kHoleRounds; ++round) {
+    bool grown = false;
+    for (const std::vector<int32_t>& loop : boundary_loops(set)) {
+      if (perimeter(loop, pos) > options.max_hole_perimeter * s) continue;
+      const FillResult r = fill_loop(loop, pos, nrm, cloud_index, options.max_hole_gap * s, set, out.hole_faces_added);
+      if (r == FillResult::kFilled) ++out.holes_filled;
+      if (r != FillResult::kImpossible || round + 1 == kHoleRounds) continue;
+      if (perimeter(loop, pos) > options.max_regrow_perimeter * s) continue;
+      for (std::size_t k = 0; k < loop.size(); ++k) {
+        const int32_t f = set.face_of(loop[k], loop[(k + 1) % loop.size()]);
+        if (f >= 0) {
+          set.remove(f);
+          ++out.hole_faces_removed;
+        }
+      }
+      grown = true;
+    }
+    if (!grown) break;
+    out.nonmanifold_fixes += fix_nonmanifold_vertices(set);
+  }
+  for (const std::vector<int32_t>& loop : boundary_loops(set)) {
+    out.holes_kept_open += perimeter(loop, pos) <= options.max_hole_perimeter * s;
+  }
+}
+
 Status check_options(const PointCloud& cloud, const std::vector<int32_t>& samples, const SurrogateOptions& o) {
   if (!cloud.has_normals()) return Status(StatusCode::kInvalidArgument, kStage, "oriented normals required");
   if (!(o.spacing > 0) || !std::isfinite(o.spacing)) {
     return Status(StatusCode::kInvalidArgument, kStage, "spacing must be a positive finite length");
   }
   if (!(o.neighbour_radius > 0) || !(o.max_circumradius > 0) || o.max_neighbours < 3 || o.min_votes < 1 ||
-      o.min_votes > 3 || !(o.max_hole_perimeter >= 0) || !(o.min_component_share >= 0) || o.flip_passes < 0) {
+      o.min_votes > 3 || !(o.max_hole_perimeter >= 0) || !(o.max_hole_gap >= 0) || !(o.min_component_share >= 0) || o.flip_passes < 0) {
     return Status(StatusCode::kInvalidArgument, kStage, "invalid surrogate options");
   }
   for (int32_t i : samples) {
@@ -536,12 +609,26 @@ Status emit_mesh(const TriangleSet& set, const std::vector<Vec3>& pos, const std
 StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const std::vector<int32_t>& samples,
                                              const SurrogateOptions& options, Progress* progress) {
   QC_RETURN_IF_ERROR(check_options(cloud, samples, options));
+  QC_ASSIGN_OR_RETURN(const KnnIndex cloud_index, KnnIndex::build(cloud.positions));
+  return build_surrogate_mesh(cloud, cloud_index, samples, options, progress);
+}
+
+StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnIndex& cloud_index,
+                                             const std::vector<int32_t>& samples, const SurrogateOptions& options,
+                                             Progress* progress) {
+  QC_RETURN_IF_ERROR(check_options(cloud, samples, options));
+  if (cloud_index.size() != cloud.size()) {
+    return Status(StatusCode::kInvalidArgument, kStage, "cloud_index is not over the cloud's points");
+  }
   const double s = options.spacing;
   const std::size_t m = samples.size();
   std::vector<Vec3> pos(m), nrm(m);
   for (std::size_t i = 0; i < m; ++i) {
     pos[i] = cloud.positions[samples[i]];
     nrm[i] = cloud.normals[samples[i]].normalized();
+  }
+  if (options.project_samples) {
+    QC_ASSIGN_OR_RETURN(pos, project_to_surface(cloud_index, pos, options.projection));
   }
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.0));
 
@@ -562,7 +649,7 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const std:
   std::vector<Candidate> candidates = count_votes(std::move(proposals), pos);
   out.faces_proposed = static_cast<int64_t>(candidates.size());
   TriangleSet set(m);
-  out.faces_dropped = accept_by_votes(candidates, options.min_votes, set);
+  out.faces_dropped = accept_by_votes(candidates, options.min_votes, pos, nrm, set);
   out.faces_voted_in = static_cast<int64_t>(set.alive_count());
   if (set.alive_count() == 0) {
     return Status(StatusCode::kDegenerateInput, kStage, "no triangle was agreed on; spacing too small or too large?");
@@ -570,14 +657,7 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const std:
   out.nonmanifold_fixes = fix_nonmanifold_vertices(set);
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.6));
 
-  for (const std::vector<int32_t>& loop : boundary_loops(set)) {
-    if (perimeter(loop, pos) > options.max_hole_perimeter * s) continue;
-    if (fill_loop(loop, pos, nrm, set, out.hole_faces_added)) {
-      ++out.holes_filled;
-    } else {
-      ++out.holes_unfillable;
-    }
-  }
+  close_holes(set, pos, nrm, cloud_index, options, out);
   const auto [components, faces] = drop_small_components(set, options.min_component_share);
   out.components_dropped = components;
   out.faces_in_dropped_components = faces;

@@ -2,7 +2,7 @@
 //
 // ENGINE.md stage 7 ("local surrogate triangulation"): meshless, no global implicit reconstruction.
 // Each sample proposes the triangles of its own Delaunay umbrella in its tangent plane; triangles
-// that two or three of their vertices agree on are kept, what breaks manifoldness is removed, small
+// are kept by how many of their vertices agree on them, what breaks manifoldness is removed, small
 // holes are closed, and the result is checked. The cut (stage 7), the seamless parameterization
 // (stage 8) and the extraction (stage 9) run on this mesh, at the resolution of the samples.
 #pragma once
@@ -14,6 +14,8 @@
 #include "quadcloud/engine/point_cloud.h"
 #include "quadcloud/engine/progress.h"
 #include "quadcloud/engine/status.h"
+#include "stages/knn_graph.h"
+#include "stages/surface_projection.h"
 
 namespace quadcloud {
 
@@ -24,24 +26,35 @@ struct SurrogateOptions {
   double max_circumradius = 1.8;     // units of s: fan triangles with a larger circumcircle are not proposed
   double max_normal_angle_deg = 100; // neighbours whose normal differs more are ignored (thin parts)
   double max_plane_angle_deg = 60;   // neighbours whose offset leaves the tangent plane more are ignored
-  int min_votes = 2;                 // triangles need at least this many of their 3 vertices to agree (1..3)
-  double max_hole_perimeter = 12;    // units of s: boundary loops up to this length are filled as holes,
+  int min_votes = 1;                 // triangles are taken by votes (3, then 2, then 1) down to this (1..3)
+  double max_hole_perimeter = 40;    // units of s: boundary loops up to this length may be filled as holes,
                                      // longer ones are kept as real boundaries; 0 fills nothing
+  double max_hole_gap = 0.5;         // units of s: a hole is filled only if every centre and new edge
+                                     // midpoint of its fill lies this close to a cloud point (the cloud
+                                     // covers it); else it is a real boundary (scan edge, open end)
+  double max_regrow_perimeter = 12;  // units of s: a loop up to this length with no valid fill (it would fold)
+                                     // loses the faces along it and is tried again
   double min_component_share = 0.01; // components with fewer faces than this share of all are dropped
+  bool project_samples = true;       // move the samples onto the cloud's local surface fit first (denoise;
+                                     // surface_projection.h with `projection`); false: keep them as they are
+  SurfaceProjectionOptions projection{.k = 20, .iterations = 2, .quadric = true};
   int flip_passes = 4;               // passes of Delaunay edge flips to improve triangle shapes; 0 = none
 };
 
 // The surrogate mesh and what building it did.
 struct SurrogateMesh {
   Mesh mesh;                    // triangles, counter-clockwise seen from the side the normals point to
-  std::vector<int32_t> source;  // V: vertex i is cloud point source[i]
+  std::vector<int32_t> source;  // V: vertex i is cloud point source[i] (at its position, or projected onto
+                                // the surface fit with project_samples; its normal is the cloud's)
   int64_t faces_proposed = 0;   // distinct triangles proposed by the fans
   int64_t faces_voted_in = 0;   // of those, accepted by votes
   int64_t faces_dropped = 0;    // proposed with enough votes but rejected (would overlap a kept face)
   int64_t nonmanifold_fixes = 0;  // faces removed to make vertices manifold
   int64_t holes_filled = 0;       // boundary loops closed
   int64_t hole_faces_added = 0;   // faces added by closing them
-  int64_t holes_unfillable = 0;   // small loops that could not be closed without breaking manifoldness
+  int64_t hole_faces_removed = 0; // faces removed around loops that had no valid fill, before a retry
+  int64_t holes_kept_open = 0;    // loops within max_hole_perimeter left open: no fill that the cloud covers,
+                                  // faces along the normals and adds no edge the mesh already has
   int64_t edge_flips = 0;         // Delaunay flips done
   int64_t components_dropped = 0; // small components removed
   int64_t faces_in_dropped_components = 0;
@@ -58,5 +71,10 @@ struct SurrogateMesh {
 // made), kInternal (a verification failed), kCancelled (stage "surrogate_mesh").
 StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const std::vector<int32_t>& samples,
                                              const SurrogateOptions& options, Progress* progress = nullptr);
+// Same with a KnnIndex over cloud.positions the caller already has (else one is built for the
+// hole test).
+StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnIndex& cloud_index,
+                                             const std::vector<int32_t>& samples, const SurrogateOptions& options,
+                                             Progress* progress = nullptr);
 
 }  // namespace quadcloud

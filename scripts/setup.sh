@@ -17,6 +17,8 @@ packages=(
   libgtest-dev libbenchmark-dev libsuitesparse-dev libopenblas0-pthread libcli11-dev
   clang libclang-rt-14-dev curl python3-numpy
 )
+# jq: the README's curl workflow picks fields out of the JSON answers (its test runs those commands).
+packages+=(jq)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

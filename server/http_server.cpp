@@ -107,8 +107,20 @@ asio::awaitable<void> Session::run() {
     const bool again = co_await serve_one(first);
     if (!again) break;
   }
+  // Lingering close: stop sending, then read and discard what the client still sends for a moment,
+  // so an early answer (413, 503) is not destroyed by a reset before the client reads it.
   beast::error_code ec;
   stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
+  if (stream_.socket().is_open()) {
+    std::vector<char> sink(16 * 1024);
+    size_t discarded = 0;
+    stream_.expires_after(std::chrono::seconds(1));
+    while (discarded < (4u << 20)) {
+      auto [read_ec, n] = co_await stream_.async_read_some(asio::buffer(sink), kTok);
+      if (read_ec) break;
+      discarded += n;
+    }
+  }
   stream_.close();
 }
 

@@ -1,0 +1,574 @@
+// Integration tests against real server processes on 127.0.0.1 port 0, through curl, the quadcloud
+// client, an in-process HTTP client and raw sockets.
+//
+// Most tests run `quadcloud-test-server` (the real server program with the box test engine, see
+// test_server_main.cpp). RealEngine.* runs `quadcloud-server` itself, with quadrangulate().
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <atomic>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <numeric>
+#include <regex>
+#include <set>
+
+#include "harness.h"
+#include "http_client.h"
+#include "quadcloud/engine/io.h"
+#include "support/shapes.h"
+
+namespace quadcloud::testing {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using namespace std::chrono_literals;
+
+const std::string kTestServer = QUADCLOUD_TEST_SERVER_BIN;
+const std::string kRealServer = QUADCLOUD_SERVER_BIN;
+const std::string kClient = QUADCLOUD_CLIENT_BIN;
+const std::string kSourceDir = QUADCLOUD_SOURCE_DIR;
+
+std::string ply_text(const PointCloud& cloud) {
+  std::string out = "ply\nformat ascii 1.0\nelement vertex " + std::to_string(cloud.size()) +
+                    "\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
+  char line[96];
+  for (const Vec3& p : cloud.positions) {
+    std::snprintf(line, sizeof line, "%.6f %.6f %.6f\n", p.x(), p.y(), p.z());
+    out += line;
+  }
+  return out;
+}
+
+class Service : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = make_temp_dir();
+    ASSERT_FALSE(dir_.empty());
+    data_dir_ = dir_ + "/data";
+    log_ = dir_ + "/server.log";
+    std::ofstream(dir_ + "/sphere.ply") << ply_text(sample_sphere(400, 1.0, 7));
+    std::ofstream(dir_ + "/torus.ply") << ply_text(sample_torus(400, 1.0, 0.3, 8));
+  }
+  void TearDown() override {
+    server_.kill_now();
+    if (HasFailure()) std::fprintf(stderr, "--- server log (tail) ---\n%s\n", tail(slurp(log_), 4000).c_str());
+    std::error_code ec;
+    fs::remove_all(dir_, ec);
+  }
+  static std::string tail(const std::string& s, size_t n) { return s.size() > n ? s.substr(s.size() - n) : s; }
+
+  void start(std::vector<std::string> extra = {}, std::vector<std::string> env = {}, const std::string& binary = kTestServer) {
+    std::vector<std::string> args = {"--listen", "127.0.0.1:0", "--data-dir", data_dir_, "--log-level", "info"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    std::string error;
+    ASSERT_TRUE(server_.start(binary, args, log_, env, &error)) << error;
+    client_.emplace(*cli::parse_server_url(server_.url()));
+  }
+
+  cli::HttpResult http(const std::string& method, const std::string& target, const std::string& body = "",
+                       std::map<std::string, std::string> headers = {}) {
+    cli::HttpCall call;
+    call.method = method;
+    call.target = target;
+    call.body = body;
+    call.headers = std::move(headers);
+    call.timeout_s = 30;
+    auto r = client_->send(call);
+    EXPECT_TRUE(r.is_ok()) << method << " " << target << ": " << r.status().to_string();
+    return r.is_ok() ? *r : cli::HttpResult{};
+  }
+
+  std::string submit(const std::string& file, const std::string& query = "") {
+    cli::HttpCall call;
+    call.method = "POST";
+    call.target = "/v1/jobs" + query;
+    call.upload_path = file;
+    auto r = client_->send(call);
+    EXPECT_TRUE(r.is_ok() && r->status == 202) << (r.is_ok() ? r->body : r.status().to_string());
+    return r.is_ok() ? json::parse(r->body, nullptr, false).value("id", "") : "";
+  }
+
+  json wait_end(const std::string& id, double timeout_s = 20) {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+    json job;
+    while (std::chrono::steady_clock::now() < end) {
+      job = json::parse(http("GET", "/v1/jobs/" + id + "?wait=2").body, nullptr, false);
+      const std::string state = job.is_object() ? job.value("state", "") : "";
+      if (state == "succeeded" || state == "failed" || state == "cancelled") return job;
+    }
+    return job;
+  }
+
+  std::string curl(const std::string& args) {
+    return run_command("curl -sS " + args, dir_ + "/curl.err").out;
+  }
+
+  std::string dir_, data_dir_, log_;
+  ServerProcess server_;
+  std::optional<cli::HttpClient> client_;
+};
+
+TEST_F(Service, CurlHappyPathPlyAndDracoEveryFormat) {
+  start();
+  // PLY uploads of two shapes, raw body; Draco upload encoded from a generated cylinder.
+  std::vector<std::string> ids;
+  for (const char* shape : {"sphere", "torus"}) {
+    json job = json::parse(curl("--data-binary @" + dir_ + "/" + shape + ".ply '" + server_.url() +
+                                "/v1/jobs?target_faces=300'"),
+                           nullptr, false);
+    ASSERT_TRUE(job.is_object() && job.contains("id")) << job.dump();
+    ids.push_back(job["id"]);
+  }
+  StatusOr<std::vector<uint8_t>> drc = encode_point_cloud(sample_cylinder(500, 0.5, 1.0, 9), FileFormat::kDraco);
+  ASSERT_TRUE(drc.is_ok()) << drc.status().to_string();
+  std::ofstream(dir_ + "/cylinder.drc", std::ios::binary).write(reinterpret_cast<const char*>(drc->data()), drc->size());
+  json draco_job = json::parse(curl("-T " + dir_ + "/cylinder.drc -X POST '" + server_.url() + "/v1/jobs'"), nullptr, false);
+  ASSERT_TRUE(draco_job.contains("id")) << draco_job.dump();
+  EXPECT_EQ(draco_job["input"]["format"], "draco");
+  ids.push_back(draco_job["id"]);
+
+  for (const std::string& id : ids) {
+    json done = wait_end(id);
+    ASSERT_EQ(done["state"], "succeeded") << done.dump();
+    for (const char* fmt : {"ply", "obj", "draco"}) {
+      for (const char* mesh : {"quads", "triangles"}) {
+        const std::string out = dir_ + "/" + id + "-" + mesh + "." + fmt;
+        const std::string headers = curl("-D - -o " + out + " '" + server_.url() + "/v1/jobs/" + id +
+                                         "/result?format=" + fmt + "&mesh=" + mesh + "'");
+        EXPECT_NE(headers.find("Transfer-Encoding: chunked"), std::string::npos) << headers;
+        StatusOr<Mesh> m = read_mesh_file(out);
+        ASSERT_TRUE(m.is_ok()) << out << ": " << m.status().to_string();
+        EXPECT_EQ(m->face_count(), std::string(mesh) == "quads" ? 6u : 12u) << out;
+        if (std::string(mesh) == "quads") {
+          for (size_t f = 0; f < m->face_count(); ++f) EXPECT_EQ(m->face_size(f), 4) << out << " face " << f;
+        }
+      }
+    }
+    json diag = json::parse(curl("'" + server_.url() + "/v1/jobs/" + id + "/diagnostics'"), nullptr, false);
+    EXPECT_GT(diag["input"]["points"].get<int>(), 300) << diag.dump();
+  }
+}
+
+TEST_F(Service, ClientSubmitWaitGetCancelAndExitCodes) {
+  start();
+  const std::string env = "QUADCLOUD_SERVER=" + server_.url() + " ";
+  const std::string err = dir_ + "/client.err";
+  CommandResult sub = run_command(env + kClient + " submit " + dir_ + "/sphere.ply --target-faces 300", err);
+  ASSERT_EQ(sub.exit_code, 0) << slurp(err);
+  const std::string id = trim_newline(sub.out);
+  ASSERT_EQ(id.size(), 25u) << sub.out;
+  CommandResult wait = run_command(env + kClient + " wait " + id, err);
+  EXPECT_EQ(wait.exit_code, 0) << slurp(err);
+  EXPECT_EQ(trim_newline(wait.out), "succeeded");
+  CommandResult get = run_command(env + kClient + " get " + id + " --format obj -o " + dir_ + "/out.obj", err);
+  ASSERT_EQ(get.exit_code, 0) << slurp(err);
+  EXPECT_TRUE(read_mesh_file(dir_ + "/out.obj").is_ok());
+  EXPECT_TRUE(fs::exists(dir_ + "/out.diagnostics.json"));
+  CommandResult status = run_command(env + kClient + " status " + id, err);
+  EXPECT_EQ(json::parse(status.out)["state"], "succeeded");
+  // Distinct exit codes: usage 2, rejected input 3, unreachable 5.
+  EXPECT_EQ(run_command(env + kClient + " submit", err).exit_code, 2);
+  std::ofstream(dir_ + "/garbage.bin") << "not a point cloud";
+  EXPECT_EQ(run_command(env + kClient + " submit " + dir_ + "/garbage.bin", err).exit_code, 3);
+  EXPECT_EQ(run_command(env + kClient + " status jffffffffffffffffffffffff", err).exit_code, 3);
+  EXPECT_EQ(run_command(kClient + " status " + id + " --retries 2 --server http://127.0.0.1:1", err).exit_code, 5);
+  EXPECT_EQ(run_command(env + kClient + " cancel " + id, err).exit_code, 0);
+  EXPECT_EQ(run_command(env + kClient + " status " + id, err).exit_code, 3);
+}
+
+TEST_F(Service, ClientWaitTimesOutAndFailedJobExitsOne) {
+  start({}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=400"});
+  const std::string env = "QUADCLOUD_SERVER=" + server_.url() + " ";
+  const std::string err = dir_ + "/client.err";
+  const std::string id = trim_newline(run_command(env + kClient + " submit " + dir_ + "/sphere.ply", err).out);
+  EXPECT_EQ(run_command(env + kClient + " wait " + id + " --timeout 0.5", err).exit_code, 4);
+  EXPECT_EQ(run_command(env + kClient + " cancel " + id, err).out, "cancelling\n");
+  EXPECT_EQ(run_command(env + kClient + " wait " + id, err).exit_code, 1);
+}
+
+TEST_F(Service, ConcurrentJobsAllSucceed) {
+  start({"--workers", "3"});
+  std::vector<std::string> ids(8);
+  std::vector<std::thread> threads;
+  for (int i = 0; i < 8; ++i) {
+    threads.emplace_back([&, i] { ids[i] = submit(dir_ + (i % 2 ? "/sphere.ply" : "/torus.ply"), "?seed=" + std::to_string(i)); });
+  }
+  for (auto& t : threads) t.join();
+  EXPECT_EQ(std::set<std::string>(ids.begin(), ids.end()).size(), 8u);
+  for (const std::string& id : ids) EXPECT_EQ(wait_end(id)["state"], "succeeded") << id;
+}
+
+TEST_F(Service, FullQueueAnswers503WithRetryAfter) {
+  start({"--workers", "1", "--queue-length", "2"}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=300"});
+  int accepted = 0, refused = 0;
+  for (int i = 0; i < 6; ++i) {
+    const std::string headers =
+        curl("-o /dev/null -D - --data-binary @" + dir_ + "/sphere.ply '" + server_.url() + "/v1/jobs?seed=" + std::to_string(i) + "'");
+    if (headers.find("HTTP/1.1 202") != std::string::npos) ++accepted;
+    if (headers.find("HTTP/1.1 503") != std::string::npos) {
+      ++refused;
+      EXPECT_NE(headers.find("Retry-After:"), std::string::npos) << headers;
+    }
+  }
+  EXPECT_GE(refused, 3);
+  EXPECT_EQ(accepted + refused, 6);
+  EXPECT_NE(http("GET", "/metrics").body.find("http_requests_total{route=\"/v1/jobs\",code=\"503\"}"), std::string::npos);
+}
+
+TEST_F(Service, CancelReachesTheRunningEngine) {
+  start({"--workers", "1"}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=1000"});
+  const std::string id = submit(dir_ + "/sphere.ply");
+  for (int i = 0; i < 100 && json::parse(http("GET", "/v1/jobs/" + id).body)["state"] != "running"; ++i) {
+    std::this_thread::sleep_for(20ms);
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(http("DELETE", "/v1/jobs/" + id).status, 202);
+  json done = wait_end(id);
+  EXPECT_EQ(done["state"], "cancelled");
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 1500ms);  // not after the engine's 5 s
+}
+
+TEST_F(Service, Kill9AndRestartLosesNothing) {
+  const std::vector<std::string> args = {"--workers", "1"};
+  const std::vector<std::string> slow = {"QUADCLOUD_TEST_ENGINE_STEP_MS=200"};
+  start(args, slow);
+  std::vector<std::string> ids;
+  for (int i = 0; i < 4; ++i) ids.push_back(submit(dir_ + "/sphere.ply", "?seed=" + std::to_string(i)));
+  ASSERT_EQ(wait_end(ids[0])["state"], "succeeded");
+  for (int i = 0; i < 100 && json::parse(http("GET", "/v1/jobs/" + ids[1]).body)["state"] != "running"; ++i) {
+    std::this_thread::sleep_for(10ms);
+  }
+  EXPECT_EQ(server_.stop(SIGKILL), 128 + SIGKILL);
+  start(args);
+  for (const std::string& id : ids) {
+    json done = wait_end(id);
+    EXPECT_EQ(done["state"], "succeeded") << done.dump();
+  }
+  EXPECT_EQ(json::parse(http("GET", "/v1/jobs/" + ids[1]).body)["attempts"], 2);
+  EXPECT_EQ(http("GET", "/v1/jobs/" + ids[0] + "/result").status, 200);  // finished before the crash
+}
+
+TEST_F(Service, SigtermDrainsAndExitsZero) {
+  start({"--workers", "1", "--grace", "5"}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=150"});
+  const std::string running = submit(dir_ + "/sphere.ply", "?seed=1");
+  const std::string queued = submit(dir_ + "/sphere.ply", "?seed=2");
+  for (int i = 0; i < 100 && json::parse(http("GET", "/v1/jobs/" + running).body)["state"] != "running"; ++i) {
+    std::this_thread::sleep_for(10ms);
+  }
+  ::kill(server_.pid(), SIGTERM);
+  std::this_thread::sleep_for(100ms);
+  EXPECT_EQ(http("GET", "/readyz").status, 503);
+  EXPECT_EQ(http("POST", "/v1/jobs", slurp(dir_ + "/sphere.ply")).status, 503);
+  EXPECT_EQ(server_.wait_exit(15), 0);
+  // The running job finished within the grace period; the queued one waits on disk for the next start.
+  start({"--workers", "1"});
+  EXPECT_EQ(json::parse(http("GET", "/v1/jobs/" + running).body)["state"], "succeeded");
+  EXPECT_EQ(wait_end(queued)["state"], "succeeded");
+}
+
+TEST_F(Service, SigtermPastGraceRequeuesTheRunningJob) {
+  start({"--workers", "1", "--grace", "0.2"}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=2000"});
+  const std::string id = submit(dir_ + "/sphere.ply");
+  for (int i = 0; i < 100 && json::parse(http("GET", "/v1/jobs/" + id).body)["state"] != "running"; ++i) {
+    std::this_thread::sleep_for(10ms);
+  }
+  EXPECT_EQ(server_.stop(SIGTERM), 0);
+  start({"--workers", "1"});
+  EXPECT_EQ(wait_end(id)["state"], "succeeded");
+}
+
+TEST_F(Service, OversizedContentLengthIs413BeforeTheBody) {
+  start({"--max-upload-bytes", "100000"});
+  RawConnection c(server_.port());
+  ASSERT_TRUE(c.ok());
+  c.send_all("POST /v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Length: 999999999\r\n\r\n");
+  const std::string answer = c.read_for(3, "\r\n\r\n");
+  EXPECT_EQ(answer.rfind("HTTP/1.1 413", 0), 0u) << answer;
+  // curl with Expect: 100-continue gets the 413 instead of a 100 and never sends the body.
+  std::string big(2'000'000, 'x');  // over 1 MiB: curl sends Expect: 100-continue
+  std::ofstream(dir_ + "/big.bin") << "ply\n" << big;
+  EXPECT_NE(curl("-o /dev/null -w '%{http_code}' --data-binary @" + dir_ + "/big.bin '" + server_.url() + "/v1/jobs'").find("413"),
+            std::string::npos);
+}
+
+TEST_F(Service, ExpectContinueIsAnswered) {
+  start();
+  RawConnection c(server_.port());
+  const std::string body = slurp(dir_ + "/sphere.ply");
+  c.send_all("POST /v1/jobs HTTP/1.1\r\nHost: x\r\nExpect: 100-continue\r\nContent-Length: " + std::to_string(body.size()) + "\r\n\r\n");
+  EXPECT_EQ(c.read_for(3, "\r\n\r\n"), "HTTP/1.1 100 Continue\r\n\r\n");
+  c.send_all(body);
+  EXPECT_EQ(c.read_for(5, "\r\n\r\n").rfind("HTTP/1.1 202", 0), 0u);
+}
+
+TEST_F(Service, MalformedFramingIsRejected) {
+  start();
+  {
+    RawConnection c(server_.port());
+    c.send_all("POST /v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Length: 5\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n");
+    EXPECT_EQ(c.read_for(3, "\r\n\r\n").rfind("HTTP/1.1 400", 0), 0u);
+  }
+  {
+    RawConnection c(server_.port());
+    c.send_all("POST /v1/jobs HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: gzip\r\n\r\nabc");
+    EXPECT_EQ(c.read_for(3, "\r\n\r\n").rfind("HTTP/1.1 400", 0), 0u);
+  }
+  {
+    // Body shorter than Content-Length, then the client half-closes.
+    RawConnection c(server_.port());
+    c.send_all("POST /v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Length: 1000\r\n\r\nply\nshort");
+    c.shutdown_write();
+    const std::string answer = c.read_for(5);
+    EXPECT_EQ(answer.rfind("HTTP/1.1 400", 0), 0u) << answer;
+    EXPECT_TRUE(c.closed());
+  }
+  {
+    RawConnection c(server_.port());
+    c.send_all("GARBAGE\r\n\r\n");
+    EXPECT_EQ(c.read_for(3, "\r\n\r\n").rfind("HTTP/1.1 400", 0), 0u);
+  }
+  {
+    RawConnection c(server_.port());
+    c.send_all("GET /" + std::string(40000, 'a') + " HTTP/1.1\r\nHost: x\r\n\r\n");
+    EXPECT_EQ(c.read_for(3, "\r\n\r\n").rfind("HTTP/1.1 431", 0), 0u);
+  }
+  EXPECT_EQ(http("GET", "/v2/nothing").status, 404);
+  EXPECT_EQ(http("PATCH", "/v1/jobs").status, 405);
+  EXPECT_EQ(http("POST", "/v1/jobs", "\x7f" "ELF garbage").status, 415);
+  EXPECT_EQ(http("POST", "/v1/jobs", "").status, 400);
+  // A truncated PLY is accepted (the header sniffs as PLY) and fails with a reason.
+  cli::HttpResult truncated = http("POST", "/v1/jobs", "ply\nformat binary_little_endian 1.0\nelement vertex 1000\n"
+                                                     "property float x\nproperty float y\nproperty float z\nend_header\n\x01\x02");
+  ASSERT_EQ(truncated.status, 202);
+  json done = wait_end(json::parse(truncated.body)["id"]);
+  EXPECT_EQ(done["state"], "failed");
+  EXPECT_EQ(done["error"]["code"], "parse_error") << done.dump();
+  EXPECT_EQ(http("GET", "/livez").status, 200);  // and the server is still fine
+}
+
+TEST_F(Service, SlowUploaderTimesOutWhileOthersAreServed) {
+  start({"--body-timeout", "1.5", "--idle-timeout", "1", "--header-timeout", "1"});
+  RawConnection slow(server_.port());
+  slow.send_all("POST /v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Length: 100000\r\n\r\nply\n");
+  RawConnection slow_header(server_.port());
+  slow_header.send_all("GET /livez HTTP/1.1\r\n");
+  const auto t0 = std::chrono::steady_clock::now();
+  std::atomic<bool> stop{false};
+  std::thread trickle([&] {
+    while (!stop && slow.send_all("x")) std::this_thread::sleep_for(200ms);  // 5 bytes/s: never idle, too slow
+  });
+  int served = 0;
+  std::vector<double> ms;
+  while (std::chrono::steady_clock::now() - t0 < 1200ms) {
+    const auto s = std::chrono::steady_clock::now();
+    if (http("GET", "/livez").status == 200) ++served;
+    ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - s).count());
+    std::this_thread::sleep_for(20ms);
+  }
+  EXPECT_GT(served, 10);
+  EXPECT_LT(*std::max_element(ms.begin(), ms.end()), 500.0);
+  slow.read_for(3);
+  EXPECT_TRUE(slow.closed());
+  stop = true;
+  trickle.join();
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 4s);
+  slow_header.read_for(2);
+  EXPECT_TRUE(slow_header.closed());  // an unfinished header is dropped after --header-timeout
+}
+
+TEST_F(Service, ClientThatNeverReadsIsDropped) {
+  start({"--idle-timeout", "1"});
+  // Pipeline many requests for a 20 KB document and never read: the server's write stalls, times out.
+  RawConnection reader(server_.port(), 4096);
+  std::string requests;
+  for (int i = 0; i < 2000; ++i) requests += "GET /openapi.json HTTP/1.1\r\nHost: x\r\n\r\n";
+  std::thread writer([&] { reader.send_all(requests); });
+  std::this_thread::sleep_for(300ms);
+  EXPECT_EQ(http("GET", "/livez").status, 200);  // others are served meanwhile
+  std::this_thread::sleep_for(1500ms);
+  // Now drain what the kernel buffered: the server must have closed the connection.
+  std::string got = reader.read_for(5);
+  EXPECT_TRUE(reader.closed());
+  EXPECT_LT(got.size(), 2000u * 20000u);
+  writer.join();
+  EXPECT_EQ(http("GET", "/livez").status, 200);
+}
+
+TEST_F(Service, ProgressStreamsEndWithTheOutcome) {
+  start({"--heartbeat", "0.2", "--workers", "1"}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=150"});
+  const std::string id = submit(dir_ + "/sphere.ply");
+  const std::string ndjson = curl("-N '" + server_.url() + "/v1/jobs/" + id + "/events'");
+  std::vector<json> lines;
+  std::istringstream in(ndjson);
+  for (std::string line; std::getline(in, line);) lines.push_back(json::parse(line));
+  ASSERT_GE(lines.size(), 3u) << ndjson;
+  EXPECT_EQ(lines.back()["type"], "end");
+  EXPECT_EQ(lines.back()["state"], "succeeded");
+  double last = -1;
+  for (const json& l : lines) {
+    if (l["type"] == "progress" && l["stage"] == "box") {
+      EXPECT_GE(l["fraction"].get<double>(), last);
+      last = l["fraction"];
+    }
+  }
+  const std::string sse = curl("-N -H 'Accept: text/event-stream' -H 'Last-Event-ID: 3' '" + server_.url() + "/v1/jobs/" + id + "/events'");
+  EXPECT_NE(sse.find("event: end\n"), std::string::npos) << sse;
+  EXPECT_NE(sse.find("\"state\":\"succeeded\""), std::string::npos);
+  // A heartbeat while nothing changes: the job waits in the queue behind another.
+  submit(dir_ + "/sphere.ply", "?seed=1");
+  const std::string slow_id = submit(dir_ + "/torus.ply");
+  RawConnection c(server_.port());
+  c.send_all("GET /v1/jobs/" + slow_id + "/events HTTP/1.1\r\nHost: x\r\nAccept: text/event-stream\r\n\r\n");
+  const std::string stream = c.read_for(5, "event: end");
+  EXPECT_NE(stream.find(": heartbeat"), std::string::npos) << stream;
+}
+
+TEST_F(Service, IdempotencyKeyThroughHttp) {
+  start();
+  const std::string body = slurp(dir_ + "/sphere.ply");
+  cli::HttpResult a = http("POST", "/v1/jobs", body, {{"Idempotency-Key", "abc"}});
+  cli::HttpResult b = http("POST", "/v1/jobs", body, {{"Idempotency-Key", "abc"}});
+  cli::HttpResult c = http("POST", "/v1/jobs", slurp(dir_ + "/torus.ply"), {{"Idempotency-Key", "abc"}});
+  EXPECT_EQ(a.status, 202);
+  EXPECT_EQ(b.status, 200);
+  EXPECT_EQ(json::parse(a.body)["id"], json::parse(b.body)["id"]);
+  EXPECT_EQ(c.status, 422);
+  EXPECT_EQ(c.header("content-type"), "application/problem+json");
+}
+
+TEST_F(Service, ExpiredResultsAre410AfterRestartToo) {
+  start({"--retention", "0.5"});
+  const std::string id = submit(dir_ + "/sphere.ply");
+  ASSERT_EQ(wait_end(id)["state"], "succeeded");
+  EXPECT_EQ(http("GET", "/v1/jobs/" + id + "/result").status, 200);
+  std::this_thread::sleep_for(800ms);
+  EXPECT_EQ(server_.stop(SIGTERM), 0);
+  start({"--retention", "0.5"});
+  EXPECT_EQ(http("GET", "/v1/jobs/" + id + "/result").status, 410);
+}
+
+// The exact commands of server/README-usage.md (```sh blocks), run in order against a real server.
+TEST_F(Service, ReadmeCommandsRun) {
+  start();
+  std::string readme = slurp(kSourceDir + "/server/README-usage.md");
+  ASSERT_FALSE(readme.empty());
+  std::string script = "set -euo pipefail\n";
+  std::regex block("```sh\n([\\s\\S]*?)```");
+  int blocks = 0;
+  for (std::sregex_iterator it(readme.begin(), readme.end(), block), end; it != end; ++it, ++blocks) {
+    script += (*it)[1].str() + "\n";
+  }
+  ASSERT_GE(blocks, 2);
+  std::ofstream(dir_ + "/readme.sh") << script;
+  fs::copy_file(dir_ + "/sphere.ply", dir_ + "/scan.ply");
+  const std::string client_dir = fs::path(kClient).parent_path().string();
+  CommandResult r = run_command("cd " + dir_ + " && PATH=" + client_dir + ":$PATH QUADCLOUD_SERVER=" + server_.url() +
+                                    " bash readme.sh",
+                                dir_ + "/readme.err");
+  EXPECT_EQ(r.exit_code, 0) << "stdout:\n" << r.out << "\nstderr:\n" << slurp(dir_ + "/readme.err");
+  EXPECT_TRUE(fs::exists(dir_ + "/scan-quads.ply"));
+}
+
+// A bounded load test: several concurrent clients, mixed status polls and small jobs. No errors but
+// documented 503s, no leak in open files or memory. Scale with QUADCLOUD_LOAD_REQUESTS.
+TEST_F(Service, LoadMixedPollsAndSmallJobs) {
+  start({"--workers", "2", "--queue-length", "16"}, {"QUADCLOUD_TEST_ENGINE_STEPS=1", "QUADCLOUD_TEST_ENGINE_STEP_MS=5"});
+  const char* env = std::getenv("QUADCLOUD_LOAD_REQUESTS");
+  const int total = env ? std::atoi(env) : 400;
+  const int clients = 6;
+  const std::string body = slurp(dir_ + "/sphere.ply");
+  const std::string seed_job = submit(dir_ + "/sphere.ply");
+  wait_end(seed_job);
+  http("GET", "/livez");
+  const int fds_before = server_.open_fds();
+  const long rss_before = server_.rss_kb();
+  std::atomic<int> next{0}, ok{0}, refused{0}, errors{0};
+  std::mutex mu;
+  std::vector<double> latencies;
+  std::vector<std::string> error_notes;
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<std::thread> threads;
+  for (int c = 0; c < clients; ++c) {
+    threads.emplace_back([&, c] {
+      cli::HttpClient client(*cli::parse_server_url(server_.url()));
+      std::vector<double> mine;
+      for (int i; (i = next++) < total;) {
+        cli::HttpCall call;
+        const bool job = i % 10 == 0;
+        if (job) {
+          call.method = "POST";
+          call.target = "/v1/jobs?seed=" + std::to_string(i);
+          call.body = body;
+        } else {
+          call.target = i % 3 == 0 ? "/v1/jobs?limit=5" : "/v1/jobs/" + seed_job;
+        }
+        const auto s = std::chrono::steady_clock::now();
+        auto r = client.send(call);
+        mine.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - s).count());
+        if (!r.is_ok()) {
+          ++errors;
+          std::lock_guard lock(mu);
+          error_notes.push_back(r.status().to_string());
+        } else if (r->status == 503 && job) {
+          ++refused;
+        } else if (r->status == (job ? 202 : 200)) {
+          ++ok;
+        } else {
+          ++errors;
+          std::lock_guard lock(mu);
+          error_notes.push_back(std::to_string(r->status) + " " + r->body.substr(0, 200));
+        }
+      }
+      std::lock_guard lock(mu);
+      latencies.insert(latencies.end(), mine.begin(), mine.end());
+      (void)c;
+    });
+  }
+  for (auto& t : threads) t.join();
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  // Let the jobs finish, then compare resources.
+  for (int i = 0; i < 200 && json::parse(http("GET", "/readyz").body).value("jobs_running", 1) +
+                                     json::parse(http("GET", "/readyz").body).value("queue_depth", 1) > 0; ++i) {
+    std::this_thread::sleep_for(20ms);
+  }
+  std::this_thread::sleep_for(200ms);
+  const int fds_after = server_.open_fds();
+  const long rss_after = server_.rss_kb();
+  std::sort(latencies.begin(), latencies.end());
+  auto pct = [&](double p) { return latencies[std::min(latencies.size() - 1, static_cast<size_t>(p * latencies.size()))]; };
+  std::printf("load: %d requests, %d clients, %.2f s, %.0f req/s; latency ms p50 %.2f p90 %.2f p99 %.2f max %.2f; "
+              "ok %d, 503 %d, errors %d; fds %d -> %d; rss %ld -> %ld kB\n",
+              total, clients, seconds, total / seconds, pct(0.5), pct(0.9), pct(0.99), latencies.back(), ok.load(),
+              refused.load(), errors.load(), fds_before, fds_after, rss_before, rss_after);
+  EXPECT_EQ(errors.load(), 0) << (error_notes.empty() ? "" : error_notes.front());
+  EXPECT_EQ(ok + refused, total);
+  EXPECT_LE(fds_after, fds_before + 2);
+  EXPECT_LT(rss_after - rss_before, 64 * 1024) << "RSS grew by more than 64 MB";
+}
+
+// REAL ENGINE: the shipped quadcloud-server with quadrangulate() on a small generated sphere.
+// Passes once the engine (engine/src/quadrangulate.cpp) has landed.
+class RealEngine : public Service {};
+
+TEST_F(RealEngine, SmallSphere) {
+  start({"--workers", "1"}, {}, kRealServer);
+  std::ofstream(dir_ + "/real.ply") << ply_text(sample_sphere(3000, 1.0, 11));
+  const std::string id = submit(dir_ + "/real.ply", "?target_faces=300");
+  json done = wait_end(id, 50);
+  ASSERT_EQ(done["state"], "succeeded") << done.dump();
+  const std::string out = dir_ + "/real-quads.ply";
+  curl("-o " + out + " '" + server_.url() + "/v1/jobs/" + id + "/result?format=ply'");
+  StatusOr<Mesh> m = read_mesh_file(out);
+  ASSERT_TRUE(m.is_ok()) << m.status().to_string();
+  EXPECT_GT(m->face_count(), 50u);
+  const std::string drc = dir_ + "/real-quads.drc";
+  curl("-o " + drc + " '" + server_.url() + "/v1/jobs/" + id + "/result?format=draco'");
+  StatusOr<Mesh> d = read_mesh_file(drc);
+  ASSERT_TRUE(d.is_ok()) << d.status().to_string();
+  EXPECT_EQ(d->face_count(), m->face_count());  // quads survive Draco through added_edges
+}
+
+}  // namespace
+}  // namespace quadcloud::testing

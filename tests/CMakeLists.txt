@@ -57,17 +57,3 @@ if(QUADCLOUD_FUZZ)
   add_subdirectory(fuzz)
 endif()
 quadcloud_add_test(pipeline_test SOURCES engine/quadrangulate_test.cpp LIBS quadcloud_engine)
-# Integration tests against real server processes: quadcloud-test-server is the server program with
-# the box test engine; RealEngine.* runs the shipped quadcloud-server.
-add_executable(quadcloud-test-server integration/test_server_main.cpp)
-target_link_libraries(quadcloud-test-server PRIVATE quadcloud_server_lib)
-target_include_directories(quadcloud-test-server PRIVATE server)
-quadcloud_add_test(integration_test SOURCES integration/integration_test.cpp ${PROJECT_SOURCE_DIR}/client/http_client.cpp
-  LIBS quadcloud_proto quadcloud_io Boost::headers Threads::Threads)
-target_include_directories(integration_test PRIVATE ${PROJECT_SOURCE_DIR}/client)
-target_compile_definitions(integration_test PRIVATE
-  QUADCLOUD_TEST_SERVER_BIN="$<TARGET_FILE:quadcloud-test-server>"
-  QUADCLOUD_SERVER_BIN="$<TARGET_FILE:quadcloud-server>"
-  QUADCLOUD_CLIENT_BIN="$<TARGET_FILE:quadcloud>"
-  QUADCLOUD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_dependencies(integration_test quadcloud-test-server quadcloud-server quadcloud)

@@ -2,3 +2,10 @@
 add_executable(gen_cloud gen_cloud.cpp ${PROJECT_SOURCE_DIR}/tests/support/shapes.cpp)
 target_include_directories(gen_cloud PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 target_link_libraries(gen_cloud PRIVATE quadcloud_io)
+
+find_package(benchmark QUIET)
+if(benchmark_FOUND)
+  add_executable(micro_bench micro_bench.cpp ${PROJECT_SOURCE_DIR}/tests/support/shapes.cpp)
+  target_include_directories(micro_bench PRIVATE ${PROJECT_SOURCE_DIR}/tests ${PROJECT_SOURCE_DIR}/engine/src)
+  target_link_libraries(micro_bench PRIVATE quadcloud_engine benchmark::benchmark)
+endif()

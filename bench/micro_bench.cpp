@@ -1,0 +1,87 @@
+// Micro-benchmarks of the engine's hot kernels (Google Benchmark). Outside CI:
+//   build/bench/micro_bench [--benchmark_repetitions=5 --benchmark_report_aggregates_only=true]
+#include <benchmark/benchmark.h>
+
+#include "quadcloud/engine/metrics.h"
+#include "quadcloud/engine/quadrangulate.h"
+#include "stages/field_pipeline.h"
+#include "stages/knn_graph.h"
+#include "stages/normals.h"
+#include "stages/parameterize.h"
+#include "stages/subsample.h"
+#include "stages/surrogate_mesh.h"
+#include "support/shapes.h"
+
+namespace quadcloud {
+namespace {
+
+PointCloud torus_cloud(int n) {
+  PointCloud c = testing::sample_torus(n, 1.0, 0.4, 1);
+  c.normals.clear();
+  return c;
+}
+
+void BM_KnnBuild(benchmark::State& state) {
+  PointCloud c = torus_cloud(static_cast<int>(state.range(0)));
+  for (auto _ : state) benchmark::DoNotOptimize(KnnIndex::build(c.positions));
+  state.SetComplexityN(state.range(0));
+}
+BENCHMARK(BM_KnnBuild)->Arg(100'000)->Arg(1'000'000)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_KnnAllPoints(benchmark::State& state) {
+  PointCloud c = torus_cloud(static_cast<int>(state.range(0)));
+  StatusOr<KnnIndex> index = KnnIndex::build(c.positions);
+  for (auto _ : state) benchmark::DoNotOptimize(compute_neighborhoods(*index, 20));
+}
+BENCHMARK(BM_KnnAllPoints)->Arg(100'000)->Arg(1'000'000)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_EstimateNormals(benchmark::State& state) {
+  PointCloud c = torus_cloud(static_cast<int>(state.range(0)));
+  StatusOr<KnnIndex> index = KnnIndex::build(c.positions);
+  StatusOr<Neighborhoods> nb = compute_neighborhoods(*index, 20);
+  for (auto _ : state) benchmark::DoNotOptimize(estimate_normals(c.positions, *nb, NormalOptions{}));
+}
+BENCHMARK(BM_EstimateNormals)->Arg(100'000)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_FieldStages(benchmark::State& state) {
+  PointCloud c = torus_cloud(static_cast<int>(state.range(0)));
+  for (auto _ : state) benchmark::DoNotOptimize(compute_field(c));
+}
+BENCHMARK(BM_FieldStages)->Arg(100'000)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+
+void BM_SurrogateMesh(benchmark::State& state) {
+  PointCloud c = testing::sample_torus(100'000, 1.0, 0.4, 1);  // exact normals
+  SubsampleOptions so;
+  so.spacing = 0.02;
+  StatusOr<std::vector<int32_t>> samples = subsample_poisson(c, so);
+  SurrogateOptions su;
+  su.spacing = so.spacing;
+  for (auto _ : state) benchmark::DoNotOptimize(build_surrogate_mesh(c, *samples, su));
+  state.counters["samples"] = static_cast<double>(samples->size());
+}
+BENCHMARK(BM_SurrogateMesh)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Parameterization + extraction on a torus triangle mesh of about 2 * nu * nv faces, in grid units.
+void BM_ParameterizeExtract(benchmark::State& state) {
+  const int nu = static_cast<int>(state.range(0));
+  Mesh tri = testing::make_torus_mesh(nu, nu * 2 / 5, 1.0, 0.4);
+  const double h = 2 * 3.14159265 / nu * 2;  // two triangle rows per quad
+  for (Vec3& p : tri.vertices) p /= h;
+  ParamOptions options;
+  options.target_edge_length = 1.0;
+  for (auto _ : state) benchmark::DoNotOptimize(parameterize_and_extract(tri, {}, {}, {}, options, nullptr));
+  state.counters["faces"] = static_cast<double>(tri.face_count());
+}
+BENCHMARK(BM_ParameterizeExtract)->Arg(100)->Arg(200)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_Metrics(benchmark::State& state) {
+  Mesh m = testing::make_torus_mesh(300, 120, 1.0, 0.4);
+  PointCloud c = torus_cloud(static_cast<int>(state.range(0)));
+  for (auto _ : state) benchmark::DoNotOptimize(compute_metrics(m, &c));
+}
+BENCHMARK(BM_Metrics)->Arg(100'000)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+}  // namespace
+}  // namespace quadcloud
+
+BENCHMARK_MAIN();

@@ -66,6 +66,7 @@ StatusOr<CrossField> solve_cross_field(const std::vector<Vec3>& points, const st
     const PrincipalCurvature& c = curvature[i];
     const double saliency = std::abs(c.kappa1 - c.kappa2) * spacing[i];
     const double w = ramp(c.anisotropy, options.min_anisotropy, options.full_anisotropy) *
+                     ramp(c.coherence, options.min_coherence, options.full_coherence) *
                      std::min(1.0, saliency / std::max(options.min_saliency, 1e-12));
     f.alignment_weight[i] = w;
     weight_sum += w;
@@ -128,7 +129,14 @@ StatusOr<CrossField> solve_cross_field(const std::vector<Vec3>& points, const st
         z /= norm;
       }
     } else {
+      // Each further solve damps the rough (noise) modes of the alignment data by another 1/lambda.
       z = solver.solve(q);
+      for (int it = 1; it < options.solves; ++it) {
+        z = solver.solve(z);
+        const double norm = z.norm();
+        if (!(norm > 0)) break;
+        z /= norm;
+      }
     }
   } catch (const std::exception& e) {
     return Status(StatusCode::kInternal, "cross_field", std::string("field solve failed: ") + e.what());

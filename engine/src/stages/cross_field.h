@@ -19,8 +19,11 @@ namespace quadcloud {
 struct CrossFieldOptions {
   double min_anisotropy = 0.15;   // below: the principal directions are not used (umbilic / flat)
   double full_anisotropy = 0.5;   // at and above: full alignment weight
+  double min_coherence = 0.3;     // below: the principal directions are noise (PrincipalCurvature::coherence)
+  double full_coherence = 0.7;    // at and above: full alignment weight
   double min_saliency = 0.02;     // |kappa1 - kappa2| * spacing (radians of normal turn per spacing) for full weight
   double regularization = 1e-6;   // epsilon of (L + epsilon * degree_mean * I) z = q; small = smoothest
+  int solves = 3;                 // z = (L + eps)^-solves q: more = smoother, less tied to the principal directions
   int fallback_iterations = 12;   // inverse iterations toward the smoothest field when nothing is salient
 };
 

@@ -66,6 +66,14 @@ Shape2 fit_shape(const std::vector<Vec3>& points, const std::vector<Vec3>& norma
   return s;
 }
 
+// Magnitude of the anisotropic (traceless) part of a tangent tensor: (kappa1 - kappa2) / 2.
+double deviator(const Eigen::Matrix3d& tensor, const Vec3& n) {
+  const Vec3 t1 = tangent_basis(n);
+  const Vec3 t2 = n.cross(t1);
+  const double a = t1.dot(tensor * t1), b = t1.dot(tensor * t2), c = t2.dot(tensor * t2);
+  return std::hypot(0.5 * (a - c), b);
+}
+
 PrincipalCurvature decompose(const Eigen::Matrix3d& tensor, const Vec3& n) {
   // Eigen-decompose the tangential part of a symmetric 3x3 tensor in the frame of n.
   const Vec3 t1 = tangent_basis(n);
@@ -109,24 +117,40 @@ StatusOr<std::vector<PrincipalCurvature>> estimate_curvature(const std::vector<V
     tensors[i] = s.a * t1 * t1.transpose() + s.b * (t1 * t2.transpose() + t2 * t1.transpose()) + s.c * t2 * t2.transpose();
   });
   QC_RETURN_IF_ERROR(check_progress(progress, "curvature", 0.6));
-  std::vector<PrincipalCurvature> result(n);
-  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
-    Eigen::Matrix3d t = tensors[i];
-    if (options.smooth) {
-      // Average with the neighbours' tensors (projected into this tangent plane by decompose()).
+  // Average with the neighbours' tensors, projected into this tangent plane, a few passes; the
+  // magnitudes of the anisotropic parts are averaged alongside to measure coherence.
+  std::vector<double> magnitude(n), next_magnitude(n);
+  parallel_for(static_cast<int64_t>(n), [&](int64_t i) { magnitude[i] = deviator(tensors[i], normals[i]); });
+  std::vector<Eigen::Matrix3d> next(n);
+  const int kk = std::min(k, nb.k);
+  for (int pass = 0; pass < options.smoothing_passes; ++pass) {
+    QC_RETURN_IF_ERROR(check_progress(progress, "curvature", 0.6 + 0.1 * pass));
+    parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+      Eigen::Matrix3d t = tensors[i];
+      double mag = magnitude[i];
       double wsum = 1;
       const int32_t* row = nb.row(i);
-      const double h2 = nb.sqdist[i * nb.k + std::min(k, nb.k) - 1];
-      for (int c = 0; c < std::min(k, nb.k) && row[c] >= 0; ++c) {
+      const double h2 = nb.sqdist[i * nb.k + kk - 1];
+      for (int c = 0; c < kk && row[c] >= 0; ++c) {
         const int32_t j = row[c];
         if (normals[j].dot(normals[i]) < options.min_normal_dot) continue;
         const double w = h2 > 0 ? std::exp(-nb.sqdist[i * nb.k + c] / h2) : 1.0;
         t += w * tensors[j];
+        mag += w * magnitude[j];
         wsum += w;
       }
-      t /= wsum;
-    }
-    result[i] = decompose(t, normals[i]);
+      next_magnitude[i] = mag / wsum;
+      const Eigen::Matrix3d proj = Eigen::Matrix3d::Identity() - normals[i] * normals[i].transpose();
+      next[i] = proj * (t / wsum) * proj;
+    });
+    tensors.swap(next);
+    magnitude.swap(next_magnitude);
+  }
+  std::vector<PrincipalCurvature> result(n);
+  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+    result[i] = decompose(tensors[i], normals[i]);
+    const double dev = 0.5 * (result[i].kappa1 - result[i].kappa2);
+    result[i].coherence = magnitude[i] > 0 ? std::clamp(dev / magnitude[i], 0.0, 1.0) : 0.0;
   });
   return result;
 }

@@ -18,7 +18,7 @@ struct CurvatureOptions {
   int k = 20;                   // neighbours in the fit (<= neighborhoods.k)
   int irls_iterations = 3;      // robust (Cauchy) reweighting passes after the first fit
   double min_normal_dot = 0.5;  // neighbours whose normal differs more (n_i . n_j below) are ignored
-  bool smooth = true;           // average the fitted tensors over the neighbourhood once
+  int smoothing_passes = 3;     // passes averaging the fitted tensors over the neighbourhood (noise)
 };
 
 // Per-point principal curvatures and directions.
@@ -28,6 +28,8 @@ struct PrincipalCurvature {
   Vec3 d1 = Vec3::UnitX();      // unit tangent direction of kappa1 (sign arbitrary)
   Vec3 d2 = Vec3::UnitY();      // unit tangent direction of kappa2, d2 = n x d1
   double anisotropy = 0;        // |kappa1 - kappa2| / (|kappa1| + |kappa2|), in [0, 1]; 0 when both are 0
+  double coherence = 0;         // in [0, 1]: how much the neighbourhood's principal directions agree
+                                // (|smoothed anisotropic part| / smoothed |anisotropic part|); noise ~ 0
 };
 
 // Curvature of every point from oriented unit `normals`; N results. kInvalidArgument, kCancelled.

@@ -43,7 +43,9 @@ StatusOr<FieldResult> run_stages(const PointCloud& cloud, const FieldOptions& op
   std::vector<double> spacing = local_spacing(nb, 6);
   timed("neighborhoods");
 
-  QC_ASSIGN_OR_RETURN(std::vector<Vec3> normals, estimate_normals(pts, nb, options.normals, progress));
+  // Normals, and the points moved onto their jets: the later stages work on this denoised copy.
+  std::vector<Vec3> raw = pts;
+  QC_ASSIGN_OR_RETURN(std::vector<Vec3> normals, estimate_normals(raw, nb, options.normals, progress, &pts));
   KnnGraphOptions unoriented = options.graph;
   unoriented.normals_oriented = false;
   QC_ASSIGN_OR_RETURN(KnnGraph first, build_knn_graph(pts, nb, normals, spacing, unoriented, progress));
@@ -76,6 +78,8 @@ StatusOr<FieldResult> run_stages(const PointCloud& cloud, const FieldOptions& op
   }
   for (double& s : spacing) s *= diag;
   for (std::size_t i = 0; i < n; ++i) r.points_used += r.graph.active(i) ? 1 : 0;
+  r.positions.resize(n);
+  for (std::size_t i = 0; i < n; ++i) r.positions[i] = pts[i] * diag + center;
   r.normals = std::move(normals);
   r.curvature = std::move(curvature);
   r.spacing = std::move(spacing);

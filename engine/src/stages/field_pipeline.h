@@ -39,6 +39,8 @@ struct FieldOptions {
 struct FieldResult {
   int64_t points_used = 0;               // points in kept graph components
   KnnGraph graph;                        // pruned symmetric CSR graph, built with the oriented normals
+  std::vector<Vec3> positions;           // N points moved along their normal onto their jet fit (denoised),
+                                         // input units; stages 4-6 ran on these
   std::vector<Vec3> normals;             // N unit normals, consistently oriented, outward on closed parts
   std::vector<double> spacing;           // N local spacing (mean distance to the 6 nearest), input units
   std::vector<PrincipalCurvature> curvature;  // N; kappa in 1 / input units, kappa1 >= kappa2

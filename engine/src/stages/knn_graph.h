@@ -60,8 +60,8 @@ std::vector<double> local_spacing(const Neighborhoods& neighborhoods, int m = 6)
 struct KnnGraphOptions {
   int k = 10;                           // nearest neighbours considered per point (<= neighborhoods.k)
   double max_normal_angle_deg = 30.0;   // prune edges whose normals disagree by more (degrees)
-  double max_length_spacings = 3.0;     // prune edges longer than this * max(spacing_i, spacing_j)
-  double max_tangent_angle_deg = 35.0;  // prune edges leaving either tangent plane by more (degrees)
+  double max_length_spacings = 2.5;     // prune edges longer than this * max(spacing_i, spacing_j)
+  double max_tangent_angle_deg = 30.0;  // prune edges leaving either tangent plane by more (degrees)
   bool normals_oriented = false;        // false: the normal test uses |n_i . n_j| (orientation unknown)
   int min_component_points = 20;        // components smaller than max(this, fraction * N) are dropped
   double min_component_fraction = 0.001;

@@ -29,6 +29,41 @@ Vec3 pca_normal(const std::vector<Vec3>& points, const int32_t* row, int k, std:
   return (len > 0 && std::isfinite(len)) ? Vec3(n / len) : Vec3(0, 0, 1);
 }
 
+// Refines a PCA normal by a weighted quadratic height fit (an order-2 jet) in its frame:
+// z = f + d x + e y + a x^2 + b x y + c y^2, normal ~ (-d, -e, 1). Keeps the PCA normal's sign.
+Vec3 jet_normal(const std::vector<Vec3>& points, const int32_t* row, int k, std::size_t i, const Vec3& n0,
+                Vec3* on_surface) {
+  *on_surface = points[i];
+  const Vec3 u = n0.unitOrthogonal();
+  const Vec3 v = n0.cross(u);
+  Eigen::Matrix<double, 6, 6> ata = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Matrix<double, 6, 1> atb = Eigen::Matrix<double, 6, 1>::Zero();
+  double h2 = 0;
+  int count = 0;
+  for (int c = 0; c < k && row[c] >= 0; ++c) h2 = std::max(h2, (points[row[c]] - points[i]).squaredNorm()), ++count;
+  if (count < 8 || h2 <= 0) return n0;
+  auto add = [&](const Vec3& d, double w) {
+    const double x = d.dot(u), y = d.dot(v), z = d.dot(n0);
+    Eigen::Matrix<double, 6, 1> r;
+    r << 1, x, y, x * x, x * y, y * y;
+    ata += w * r * r.transpose();
+    atb += w * r * z;
+  };
+  add(Vec3::Zero(), 1.0);
+  for (int c = 0; c < k && row[c] >= 0; ++c) {
+    const Vec3 d = points[row[c]] - points[i];
+    add(d, std::exp(-d.squaredNorm() / h2));
+  }
+  // Scale-free damping of the quadratic terms keeps near-degenerate neighbourhoods stable.
+  for (int t = 3; t < 6; ++t) ata(t, t) += 1e-9 * h2 * h2;
+  const Eigen::Matrix<double, 6, 1> x = ata.ldlt().solve(atb);
+  if (!x.allFinite()) return n0;
+  const Vec3 n = (n0 - x[1] * u - x[2] * v).normalized();
+  if (!n.allFinite()) return n0;
+  *on_surface = points[i] + x[0] * n0;
+  return n;
+}
+
 // Propagates orientation over a maximum-|n_i . n_j| spanning tree of one component from `seed`.
 void propagate(const KnnGraph& graph, int32_t seed, std::vector<Vec3>& normals, std::vector<uint8_t>& done,
                std::vector<int32_t>& members) {
@@ -58,7 +93,8 @@ void propagate(const KnnGraph& graph, int32_t seed, std::vector<Vec3>& normals, 
 }  // namespace
 
 StatusOr<std::vector<Vec3>> estimate_normals(const std::vector<Vec3>& points, const Neighborhoods& nb,
-                                             const NormalOptions& options, Progress* progress) {
+                                             const NormalOptions& options, Progress* progress,
+                                             std::vector<Vec3>* projected) {
   const std::size_t n = points.size();
   if (nb.indices.size() != n * static_cast<std::size_t>(nb.k)) {
     return Status(StatusCode::kInvalidArgument, "normals", "neighbourhoods do not match the points");
@@ -66,7 +102,13 @@ StatusOr<std::vector<Vec3>> estimate_normals(const std::vector<Vec3>& points, co
   QC_RETURN_IF_ERROR(check_progress(progress, "normals", 0.0));
   const int k = std::clamp(options.k, 2, std::max(nb.k, 2));
   std::vector<Vec3> normals(n);
-  parallel_for(static_cast<int64_t>(n), [&](int64_t i) { normals[i] = pca_normal(points, nb.row(i), std::min(k, nb.k), i); });
+  if (projected) projected->assign(points.begin(), points.end());
+  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+    const Vec3 pca = pca_normal(points, nb.row(i), std::min(k, nb.k), i);
+    Vec3 on_surface;
+    normals[i] = options.jet ? jet_normal(points, nb.row(i), std::min(k, nb.k), i, pca, &on_surface) : pca;
+    if (projected && options.jet) (*projected)[i] = on_surface;
+  });
   return normals;
 }
 

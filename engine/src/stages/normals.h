@@ -1,4 +1,4 @@
-// Stage 3: normals. Unoriented estimation by PCA of each point's neighbourhood, then a consistent
+// Stage 3: normals. Unoriented estimation by PCA of each point's neighbourhood (refined by a jet fit), then a consistent
 // orientation over every graph component: propagation over a minimum spanning tree weighted by
 // 1 - |n_i . n_j| (Hoppe 1992), then one global sign per component (outward on closed surfaces).
 #pragma once
@@ -15,6 +15,7 @@ namespace quadcloud {
 
 struct NormalOptions {
   int k = 16;                           // neighbours in the PCA fit (<= neighborhoods.k)
+  bool jet = true;                      // refine the PCA normal by a quadratic height fit (order-2 jet)
   bool use_input_normals = true;        // consider the input's normals when it has them
   double input_agreement_deg = 20.0;    // an input normal's direction is used where it is this close to the fit
   double input_trust_fraction = 0.9;    // ... and only if at least this fraction of the cloud is that close
@@ -22,10 +23,13 @@ struct NormalOptions {
   double closed_volume_ratio = 0.25;    // |sum (p-c).n a| / sum |(p-c).n| a above this: closed, make it outward
 };
 
-// Unit normals by PCA (smallest-eigenvalue eigenvector of the neighbourhood covariance), unoriented.
-// `points` N, `neighborhoods` over the same points. Returns N unit vectors. kCancelled.
+// Unit normals by PCA (smallest-eigenvalue eigenvector of the neighbourhood covariance), refined by an
+// order-2 jet fit when options.jet; unoriented. `points` N, `neighborhoods` over the same points.
+// Returns N unit vectors. If `projected` is given it receives each point moved along its normal onto
+// its jet (a denoised copy of the points; the points themselves without the jet). kCancelled.
 StatusOr<std::vector<Vec3>> estimate_normals(const std::vector<Vec3>& points, const Neighborhoods& neighborhoods,
-                                             const NormalOptions& options, Progress* progress = nullptr);
+                                             const NormalOptions& options, Progress* progress = nullptr,
+                                             std::vector<Vec3>* projected = nullptr);
 
 // What orientation did.
 struct OrientationReport {

@@ -80,6 +80,28 @@ void delaunay_fan(const std::vector<Vec3>& points, const std::vector<Vec3>& norm
   }
 }
 
+// At a vertex `v` reached from `u` along a hole boundary (hole on the left), the unused outgoing
+// hole edge first met turning clockwise from the direction v -> u: the one bounding the same hole.
+template <class Used, class Key>
+int32_t next_hole_vertex(const std::vector<Vec3>& points, const std::vector<Vec3>& normals, int32_t u, int32_t v,
+                         const std::vector<int32_t>& outs, const Used& used, const Key& key) {
+  const Vec3 t1 = tangent_basis(normals[v]);
+  const Vec3 t2 = normals[v].cross(t1);
+  const Vec3 back = points[u] - points[v];
+  const double a0 = std::atan2(back.dot(t2), back.dot(t1));
+  int32_t best = -1;
+  double best_cw = 1e300;
+  for (int32_t w : outs) {
+    if (used.count(key(v, w))) continue;
+    const Vec3 d = points[w] - points[v];
+    double cw = a0 - std::atan2(d.dot(t2), d.dot(t1));
+    while (cw <= 0) cw += 2 * kPi;
+    while (cw > 2 * kPi) cw -= 2 * kPi;
+    if (cw < best_cw) best_cw = cw, best = w;
+  }
+  return best;
+}
+
 bool fan_has(const std::vector<std::pair<int32_t, int32_t>>& fan, int32_t a, int32_t b) {
   for (const auto& p : fan) {
     if (p.first == a && p.second == b) return true;
@@ -170,15 +192,8 @@ StatusOr<SingularityResult> find_singularities(const std::vector<Vec3>& points, 
         }
         loop.push_back(cur);
         const auto it = hole_out.find(cur);
-        int32_t nx = -1;
-        if (it != hole_out.end()) {
-          for (int32_t c : it->second) {
-            if (!used.count(key(cur, c))) {
-              nx = c;
-              break;
-            }
-          }
-        }
+        const int32_t nx = it == hole_out.end() ? -1 : 
+            next_hole_vertex(points, normals, loop[loop.size() - 2], cur, it->second, used, key);
         if (nx < 0) break;
         used[key(cur, nx)] = 1;
         cur = nx;

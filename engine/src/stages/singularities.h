@@ -17,7 +17,8 @@
 namespace quadcloud {
 
 struct SingularityOptions {
-  int max_hole_edges = 10;              // holes of the surrogate triangulation up to this many edges are measured
+  int max_hole_edges = 64;              // loops between kept triangles up to this many edges are measured
+                                        // (longer ones are open boundaries)
   double cancel_distance_spacings = 3.0;  // +1/4 and -1/4 closer than this * local spacing cancel
 };
 

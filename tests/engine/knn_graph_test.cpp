@@ -1,0 +1,136 @@
+#include "stages/knn_graph.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <random>
+
+#include "stages/normals.h"
+#include "support/shapes.h"
+
+namespace quadcloud {
+namespace {
+
+std::vector<Vec3> random_points(int n, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::vector<Vec3> pts(n);
+  for (Vec3& p : pts) p = Vec3(u(rng), u(rng), u(rng));
+  return pts;
+}
+
+TEST(KnnGraph, IndexMatchesBruteForce) {
+  const std::vector<Vec3> pts = random_points(500, 1);
+  StatusOr<KnnIndex> index = KnnIndex::build(pts);
+  ASSERT_TRUE(index.is_ok());
+  std::vector<int32_t> idx, near;
+  std::vector<double> d2;
+  for (int q = 0; q < 50; ++q) {
+    const Vec3 query = pts[q * 7] + Vec3(0.01, -0.02, 0.005);
+    index->knn(query, 8, idx, d2);
+    std::vector<std::pair<double, int32_t>> all;
+    for (int i = 0; i < 500; ++i) all.emplace_back((pts[i] - query).squaredNorm(), i);
+    std::sort(all.begin(), all.end());
+    ASSERT_EQ(idx.size(), 8u);
+    for (int c = 0; c < 8; ++c) {
+      EXPECT_EQ(idx[c], all[c].second) << "query " << q << " rank " << c;
+      EXPECT_NEAR(d2[c], all[c].first, 1e-12);
+    }
+    index->radius(query, 0.3, near);
+    const auto inside = std::count_if(all.begin(), all.end(), [](const auto& a) { return a.first <= 0.09; });
+    EXPECT_EQ(static_cast<long>(near.size()), inside);
+  }
+}
+
+TEST(KnnGraph, IndexSurvivesDuplicatePoints) {
+  std::vector<Vec3> pts(20000, Vec3(0.5, 0.5, 0.5));
+  const std::vector<Vec3> extra = random_points(100, 2);
+  pts.insert(pts.end(), extra.begin(), extra.end());
+  StatusOr<KnnIndex> index = KnnIndex::build(pts);
+  ASSERT_TRUE(index.is_ok());
+  std::vector<int32_t> idx;
+  std::vector<double> d2;
+  index->knn(Vec3(0.5, 0.5, 0.5), 16, idx, d2);
+  ASSERT_EQ(idx.size(), 16u);
+  EXPECT_EQ(d2.back(), 0.0);
+  // Ties come back ordered by index.
+  EXPECT_TRUE(std::is_sorted(idx.begin(), idx.end()));
+  StatusOr<Neighborhoods> nb = compute_neighborhoods(*index, 8);
+  ASSERT_TRUE(nb.is_ok());
+  EXPECT_EQ(nb->indices.size(), pts.size() * 8);
+  EXPECT_FALSE(KnnIndex::build({Vec3(0, 0, std::nan(""))}).is_ok());
+}
+
+struct Built {
+  std::vector<Vec3> points, normals;
+  std::vector<double> spacing;
+  KnnGraph graph;
+};
+
+Built build(const PointCloud& cloud, int extra_isolated = 0) {
+  Built b;
+  b.points = cloud.positions;
+  for (int i = 0; i < extra_isolated; ++i) b.points.push_back(Vec3(10 + 3 * i, 10, 10));
+  StatusOr<KnnIndex> index = KnnIndex::build(b.points);
+  StatusOr<Neighborhoods> nb = compute_neighborhoods(*index, 20);
+  b.spacing = local_spacing(*nb);
+  b.normals = *estimate_normals(b.points, *nb, NormalOptions());
+  b.graph = *build_knn_graph(b.points, *nb, b.normals, b.spacing, KnnGraphOptions());
+  return b;
+}
+
+TEST(KnnGraph, SymmetricSortedAndConnectedOnSphere) {
+  const Built b = build(testing::sample_sphere(3000, 1.0, 3), 5);
+  const KnnGraph& g = b.graph;
+  ASSERT_EQ(g.num_points(), 3005u);
+  EXPECT_EQ(g.num_components, 1);
+  EXPECT_EQ(g.dropped_points, 5);
+  EXPECT_GE(g.dropped_components, 1);
+  for (std::size_t i = 0; i < g.num_points(); ++i) {
+    ASSERT_TRUE(std::is_sorted(g.neighbors.begin() + g.offsets[i], g.neighbors.begin() + g.offsets[i + 1]));
+    for (int32_t e = g.offsets[i]; e < g.offsets[i + 1]; ++e) {
+      const int32_t j = g.neighbors[e];
+      ASSERT_NE(j, static_cast<int32_t>(i));
+      ASSERT_GE(g.find_edge(j, static_cast<int32_t>(i)), 0) << "edge " << i << "-" << j << " not symmetric";
+    }
+  }
+  EXPECT_GT(g.num_edges(), 3000 * 4);
+}
+
+TEST(KnnGraph, NoShortcutsAcrossAThinGap) {
+  // A thin wall: two parallel sheets 1.5 spacings apart, normals given (outward: opposite). The raw
+  // kNN links the sheets; the tangent rule alone must remove nearly all of those links, and with
+  // oriented normals none may remain.
+  PointCloud a = testing::sample_plane(4000, 1.0, 1.0, 4);
+  const PointCloud top = testing::sample_plane(4000, 1.0, 1.0, 5);
+  const double spacing = std::sqrt(1.0 / 4000);
+  for (const Vec3& p : top.positions) a.positions.push_back(p + Vec3(0, 0, 1.5 * spacing));
+  for (Vec3& nn : a.normals) nn = -nn;
+  a.normals.insert(a.normals.end(), top.normals.begin(), top.normals.end());
+  StatusOr<KnnIndex> index = KnnIndex::build(a.positions);
+  StatusOr<Neighborhoods> nb = compute_neighborhoods(*index, 20);
+  const std::vector<double> sp = local_spacing(*nb);
+  auto crossings = [](const std::vector<int32_t>& offsets, const std::vector<int32_t>& nbrs) {
+    int64_t across = 0;
+    for (std::size_t i = 0; i < 4000; ++i) {
+      for (int32_t e = offsets[i]; e < offsets[i + 1]; ++e) across += nbrs[e] >= 4000;
+    }
+    return across;
+  };
+  int64_t raw = 0;
+  for (std::size_t i = 0; i < 4000; ++i) {
+    for (int c = 0; c < 10; ++c) raw += nb->row(i)[c] >= 4000;
+  }
+  KnnGraphOptions options;
+  const KnnGraph unoriented = *build_knn_graph(a.positions, *nb, a.normals, sp, options);
+  options.normals_oriented = true;
+  const KnnGraph oriented = *build_knn_graph(a.positions, *nb, a.normals, sp, options);
+  EXPECT_GT(raw, 4000);
+  EXPECT_LT(crossings(unoriented.offsets, unoriented.neighbors), raw / 100) << "raw links " << raw;
+  EXPECT_GT(unoriented.pruned_tangent, 0);
+  EXPECT_EQ(crossings(oriented.offsets, oriented.neighbors), 0);
+  EXPECT_EQ(oriented.num_components, 2);
+}
+
+}  // namespace
+}  // namespace quadcloud

@@ -43,3 +43,7 @@ add_library(quadcloud_engine
 )
 target_include_directories(quadcloud_engine PUBLIC include PRIVATE src)
 target_link_libraries(quadcloud_engine PUBLIC quadcloud_core PRIVATE quadcloud_io Threads::Threads)
+
+# CHOLMOD (Debian SuiteSparse) for the large sparse solves of the parameterization stages.
+find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
+target_link_libraries(quadcloud_engine PRIVATE ${CHOLMOD_LIBRARY})

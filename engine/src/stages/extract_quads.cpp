@@ -429,7 +429,7 @@ Mesh Extractor::build_faces(ExtractStats& stats) {
     for (int i = 0; i < static_cast<int>(gvs_[a].ports.size()); ++i) {
       if (!gvs_[a].ports[i].linked || used[a][i]) continue;
       std::vector<int> cycle;
-      bool valid = true;
+      bool valid = true, outside = false;
       int va = a, pa = i;
       for (;;) {
         used[va][pa] = 1;
@@ -453,6 +453,7 @@ Mesh Extractor::build_faces(ExtractStats& stats) {
         }
         if (next < 0) {
           valid = false;
+          outside = g.boundary;
           break;
         }
         if (vb == a && next == i) break;
@@ -470,6 +471,8 @@ Mesh Extractor::build_faces(ExtractStats& stats) {
       }
       if (valid) {
         faces.push_back(std::move(cycle));
+      } else if (outside) {
+        ++stats.outside_cycles;
       } else {
         ++stats.faces_dropped;
       }

@@ -26,7 +26,8 @@ struct ExtractStats {
   int grid_vertices = 0;   // integer points found
   int ports = 0;           // outgoing iso-line directions
   int traces_failed = 0;   // traces that left the surface, met a flipped triangle, or were not symmetric
-  int faces_dropped = 0;   // face cycles dropped
+  int faces_dropped = 0;   // face cycles dropped (too long, degenerate, inconsistent)
+  int outside_cycles = 0;  // walks that left through an open boundary (the outside, not a face)
 };
 
 // Oriented polygon mesh (mostly quads) of the iso-lines of `param` on `tri`; unused grid vertices

@@ -1,12 +1,14 @@
 #include "stages/mesh_field.h"
 
 #include <Eigen/Sparse>
-#include <Eigen/SparseCholesky>
 #include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <string>
 #include <utility>
+#include <limits>
+
+#include "stages/rounding.h"
 
 namespace quadcloud::param {
 namespace {
@@ -280,27 +282,34 @@ StatusOr<CrossField> solve_mesh_field(const Mesh& mesh, const TriTopology& topo,
       q[2 * f + i] *= mass[2 * f];
     }
   }
-  Eigen::SimplicialLDLT<SpMat> solver(a);
-  if (solver.info() != Eigen::Success) {
-    return Status(StatusCode::kInternal, kStage, "factorization of the field system failed");
-  }
+  a.makeCompressed();
+  SpdSolver solver;
+  QC_RETURN_IF_ERROR(solver.factorize(a));
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.5));
   Eigen::VectorXd z;
   if (total_w > 0) {
     z = solver.solve(q);
   } else {
     // Smoothest field: inverse iteration toward the smallest eigenvector.
+    // Start from pseudo-random (fixed) crosses: a symmetric start on a symmetric mesh can miss
+    // the smallest eigenvector entirely.
     z = Eigen::VectorXd::Zero(2 * nf);
-    for (int f = 0; f < nf; ++f) z[2 * f] = 1.0;
-    // Stop on a small eigen-residual |A z - lambda M z| relative to |A z|: the gap between the
-    // smallest eigenvalues can be small (spheres), so a small step alone does not mean converged.
-    for (int it = 0; it < 500; ++it) {
+    uint64_t state = 0x9e3779b97f4a7c15ull;
+    for (int f = 0; f < nf; ++f) {
+      state = state * 6364136223846793005ull + 1442695040888963407ull;
+      const double a0 = 2 * kPi * static_cast<double>(state >> 11) / 9007199254740992.0;
+      z[2 * f] = std::cos(a0);
+      z[2 * f + 1] = std::sin(a0);
+    }
+    // Stop when the Rayleigh quotient (the field's energy) stalls: the smallest eigenvalues can be
+    // nearly equal (spheres), and then any vector of that space is as smooth.
+    double previous = std::numeric_limits<double>::infinity();
+    for (int it = 0; it < 300; ++it) {
       z = solver.solve(mass.cwiseProduct(z));
       z /= std::sqrt(z.dot(mass.cwiseProduct(z)));
-      const Eigen::VectorXd az = a * z;
-      const double lambda = z.dot(az);
-      const double residual = (az - lambda * mass.cwiseProduct(z)).norm();
-      if (residual <= 1e-4 * az.norm()) break;
+      const double lambda = z.dot(a * z);
+      if (previous - lambda <= 1e-6 * lambda) break;
+      previous = lambda;
     }
   }
   if (!z.allFinite()) return Status(StatusCode::kInternal, kStage, "the field solve diverged");

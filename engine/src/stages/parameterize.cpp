@@ -79,6 +79,18 @@ void add_constraints(const Mesh& mesh, const TriTopology& topo, const CrossField
     }
   }
   for (const LinearConstraint& lc : boundary) mi.add_constraint(lc);
+  // Gauge: a global translation of u (or v) is free when no rotating seam, singularity or boundary
+  // pins it. Pin it at wedge 0, or the near-null direction makes the solve ill-conditioned (and
+  // the output depend on round-off).
+  bool pinned[2] = {false, false};
+  for (const CutMesh::Seam& seam : cut.seams) pinned[0] = pinned[1] = pinned[0] || seam.k != 0;
+  for (int v = 0; v < topo.num_vertices; ++v) {
+    if (field.index4[v] != 0) pinned[0] = pinned[1] = true;
+  }
+  for (const LinearConstraint& lc : boundary) pinned[lc.terms[0].first % 2] = true;
+  for (int comp = 0; comp < 2; ++comp) {
+    if (!pinned[comp] && cut.num_wedges > 0) mi.add_constraint({{{comp, 1.0}}, 0.0});
+  }
 }
 
 // Energy sum_f area weight (|G u - d1/h|^2 + |G v - d2/h|^2) as x^T A x - 2 b^T x.

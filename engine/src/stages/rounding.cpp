@@ -1,9 +1,14 @@
 #include "stages/rounding.h"
 
+#include <suitesparse/cholmod.h>
+
 #include <Eigen/SparseCholesky>
 #include <algorithm>
 #include <cmath>
+#include <cstring>
+#include <limits>
 #include <map>
+#include <string>
 
 namespace quadcloud::param {
 namespace {
@@ -12,6 +17,88 @@ constexpr char kStage[] = "rounding";
 constexpr double kZero = 1e-12;
 
 }  // namespace
+
+struct SpdSolver::Impl {
+  bool use_cholmod = false;
+  bool analysed = false;
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt;
+  cholmod_common common;
+  cholmod_factor* factor = nullptr;
+  int n = 0;
+
+  Impl() {
+    cholmod_start(&common);
+    common.print = 0;  // the engine never prints
+  }
+  ~Impl() {
+    if (factor != nullptr) cholmod_free_factor(&factor, &common);
+    cholmod_finish(&common);
+  }
+};
+
+SpdSolver::SpdSolver() : impl_(std::make_unique<Impl>()) {}
+SpdSolver::~SpdSolver() = default;
+
+Status SpdSolver::factorize(const Eigen::SparseMatrix<double>& a) {
+  Impl& m = *impl_;
+  if (!m.analysed) {
+    m.n = static_cast<int>(a.rows());
+    m.use_cholmod = m.n > kCholmodMinSize;
+  }
+  if (!m.use_cholmod) {
+    if (!m.analysed) m.ldlt.analyzePattern(a);
+    m.analysed = true;
+    m.ldlt.factorize(a);
+    if (m.ldlt.info() != Eigen::Success) return Status(StatusCode::kInternal, kStage, "LDLT factorization failed");
+    return Status::ok();
+  }
+  if (!a.isCompressed()) return Status(StatusCode::kInternal, kStage, "matrix not compressed");
+  cholmod_sparse view;
+  std::memset(&view, 0, sizeof(view));
+  view.nrow = view.ncol = static_cast<size_t>(m.n);
+  view.nzmax = static_cast<size_t>(a.nonZeros());
+  view.p = const_cast<int*>(a.outerIndexPtr());
+  view.i = const_cast<int*>(a.innerIndexPtr());
+  view.x = const_cast<double*>(a.valuePtr());
+  view.stype = -1;  // use the lower triangle
+  view.itype = CHOLMOD_INT;
+  view.xtype = CHOLMOD_REAL;
+  view.dtype = CHOLMOD_DOUBLE;
+  view.sorted = 1;
+  view.packed = 1;
+  if (!m.analysed) {
+    m.factor = cholmod_analyze(&view, &m.common);
+    if (m.factor == nullptr) return Status(StatusCode::kInternal, kStage, "CHOLMOD analysis failed");
+    m.analysed = true;
+  }
+  cholmod_factorize(&view, m.factor, &m.common);
+  if (m.common.status != CHOLMOD_OK) {
+    return Status(StatusCode::kInternal, kStage, "CHOLMOD factorization failed (status " +
+                                                     std::to_string(m.common.status) + ")");
+  }
+  return Status::ok();
+}
+
+Eigen::VectorXd SpdSolver::solve(const Eigen::VectorXd& b) {
+  Impl& m = *impl_;
+  if (!m.use_cholmod) return m.ldlt.solve(b);
+  cholmod_dense rhs;
+  std::memset(&rhs, 0, sizeof(rhs));
+  rhs.nrow = rhs.nzmax = rhs.d = static_cast<size_t>(m.n);
+  rhs.ncol = 1;
+  rhs.x = const_cast<double*>(b.data());
+  rhs.xtype = CHOLMOD_REAL;
+  rhs.dtype = CHOLMOD_DOUBLE;
+  cholmod_dense* x = cholmod_solve(CHOLMOD_A, m.factor, &rhs, &m.common);
+  Eigen::VectorXd out(m.n);
+  if (x == nullptr) {
+    out.setConstant(std::numeric_limits<double>::quiet_NaN());
+    return out;
+  }
+  std::memcpy(out.data(), x->x, sizeof(double) * m.n);
+  cholmod_free_dense(&x, &m.common);
+  return out;
+}
 
 MixedIntegerSolver::MixedIntegerSolver(int variables)
     : n_(variables),
@@ -157,8 +244,7 @@ StatusOr<Eigen::VectorXd> MixedIntegerSolver::solve(const Eigen::SparseMatrix<do
   k += (1e-9 * mean_diag) * identity;
   k.makeCompressed();
 
-  Eigen::SimplicialLDLT<SpMat> ldlt;
-  bool analysed = false;
+  SpdSolver ldlt;
   Eigen::VectorXd y;
   int remaining = 0;
   for (int col = 0; col < m; ++col) remaining += is_integer_[column_var_[col]] && !fixed_[col];
@@ -178,15 +264,8 @@ StatusOr<Eigen::VectorXd> MixedIntegerSolver::solve(const Eigen::SparseMatrix<do
     for (int col = 0; col < m; ++col) {
       if (fixed_[col]) rm[col] = fixed_value_[col];
     }
-    if (!analysed) {
-      ldlt.analyzePattern(km);
-      analysed = true;
-    }
-    ldlt.factorize(km);
+    QC_RETURN_IF_ERROR(ldlt.factorize(km));
     ++stats_.solves;
-    if (ldlt.info() != Eigen::Success) {
-      return Status(StatusCode::kInternal, kStage, "factorization of the parameterization system failed");
-    }
     y = ldlt.solve(rm);
     if (!y.allFinite()) return Status(StatusCode::kInternal, kStage, "the parameterization solve diverged");
     if (!round_integers || remaining == 0) break;

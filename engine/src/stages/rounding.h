@@ -12,6 +12,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Sparse>
+#include <memory>
 #include <utility>
 #include <vector>
 
@@ -19,6 +20,26 @@
 #include "quadcloud/engine/status.h"
 
 namespace quadcloud::param {
+
+// Sparse symmetric positive definite factorization, pattern analysed on the first factorize():
+// CHOLMOD (supernodal with the system BLAS, METIS/AMD ordering) for systems of more than
+// `kCholmodMinSize` unknowns, Eigen's SimplicialLDLT below. Measured on a torus mesh of 60k
+// field unknowns: SimplicialLDLT 14 s (fill from the periodic grid, no BLAS), CHOLMOD well under 1 s.
+class SpdSolver {
+ public:
+  static constexpr int kCholmodMinSize = 20000;
+  SpdSolver();
+  ~SpdSolver();
+  SpdSolver(const SpdSolver&) = delete;
+  SpdSolver& operator=(const SpdSolver&) = delete;
+  // `a`: n x n, compressed, both triangles stored; later calls must keep its sparsity pattern.
+  Status factorize(const Eigen::SparseMatrix<double>& a);
+  Eigen::VectorXd solve(const Eigen::VectorXd& b);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
 
 // sum terms[i].second * x[terms[i].first] = rhs
 struct LinearConstraint {

@@ -111,7 +111,7 @@ TEST_P(SurrogateMeshTest, ManifoldOrientedWithTheInputsTopology) {
   const std::string what = "proposed " + std::to_string(s.faces_proposed) + " voted " +
                            std::to_string(s.faces_voted_in) + " dropped " + std::to_string(s.faces_dropped) +
                            " nm-fixes " + std::to_string(s.nonmanifold_fixes) + " holes " +
-                           std::to_string(s.holes_filled) + " kept-open " + std::to_string(s.holes_kept_open) +
+                           std::to_string(s.holes_filled) + " uncovered " + std::to_string(s.holes_uncovered) + " unfillable " + std::to_string(s.holes_unfillable) +
                            " comps-dropped " + std::to_string(s.components_dropped) + " flips " +
                            std::to_string(s.edge_flips);
   EXPECT_TRUE(topo.manifold()) << what << " nm-edges " << topo.nonmanifold_edges << " nm-verts "
@@ -138,7 +138,7 @@ TEST_P(SurrogateMeshTest, ManifoldOrientedWithTheInputsTopology) {
   EXPECT_LT(max_dihedral_deg(s.mesh), 90) << what;
   // Small repairs only.
   EXPECT_LT(s.hole_faces_added, s.faces_voted_in / 20) << what;
-  EXPECT_LE(s.holes_kept_open, shape.boundary_loops) << what;
+  EXPECT_LE(s.holes_uncovered + s.holes_unfillable, shape.boundary_loops) << what;
 }
 
 const ShapeCase kShapes[] = {
@@ -356,7 +356,7 @@ TEST(SurrogateMeshModels, BenchmarkClouds) {
               << topo.components << " manifold " << topo.manifold() << " oriented " << topo.consistently_oriented
               << " | voted " << m.faces_voted_in << " dropped " << m.faces_dropped << " nm-fixes "
               << m.nonmanifold_fixes << " holes " << m.holes_filled << " (+" << m.hole_faces_added
-              << " faces) kept-open " << m.holes_kept_open << " comps-dropped " << m.components_dropped << " ("
+              << " faces) uncovered " << m.holes_uncovered << " unfillable " << m.holes_unfillable << " comps-dropped " << m.components_dropped << " ("
               << m.faces_in_dropped_components << " faces) flips " << m.edge_flips << " unused "
               << m.samples_unused << " sliver " << sliver_share(m.mesh) << " | normals " << secs(t0, t1)
               << " s, subsample " << secs(t2, t3) << " s, surrogate " << secs(t3, t4) << " s\n";

@@ -5,6 +5,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <utility>
 
 #include "parallel.h"
 
@@ -14,14 +15,17 @@ namespace {
 constexpr const char* kStage = "surface_projection";
 constexpr int64_t kBlock = 8192;  // points between progress checks
 
-// One fit-and-project step of x over the cloud points `nb` (squared distances `d2` from x).
-Vec3 project_once(const Vec3& x, const std::vector<Vec3>& cloud, const int32_t* nb, const double* d2, int count,
-                  bool quadric, double& radius) {
+constexpr int kMaxNeighbours = 256;
+
+// One fit-and-project step of x over the cloud points `nb` (squared distances `d2` from x); sets
+// `radius` to the fit's radius and `normal` to its plane normal (oriented by `cloud_normals` if any).
+Vec3 project_once(const Vec3& x, const std::vector<Vec3>& cloud, const std::vector<Vec3>& cloud_normals,
+                  const int32_t* nb, const double* d2, int count, bool quadric, double& radius, Vec3& normal) {
   const double h2 = std::max(d2[count - 1], 1e-300);
   radius = std::sqrt(h2);
   double wsum = 0;
   Vec3 centre = Vec3::Zero();
-  double w[256];
+  double w[kMaxNeighbours];
   for (int j = 0; j < count; ++j) {
     w[j] = std::exp(-2.0 * d2[j] / h2);
     wsum += w[j];
@@ -35,7 +39,13 @@ Vec3 project_once(const Vec3& x, const std::vector<Vec3>& cloud, const int32_t* 
   }
   Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
   eig.computeDirect(cov);
-  const Vec3 n = eig.eigenvectors().col(0).normalized();
+  Vec3 n = eig.eigenvectors().col(0).normalized();
+  if (!cloud_normals.empty()) {
+    Vec3 along = Vec3::Zero();
+    for (int j = 0; j < count; ++j) along += w[j] * cloud_normals[nb[j]];
+    if (along.dot(n) < 0) n = -n;
+  }
+  normal = n;
   const Vec3 e1 = n.unitOrthogonal();
   const Vec3 e2 = n.cross(e1);
   const Vec3 rel = x - centre;
@@ -62,42 +72,83 @@ Vec3 project_once(const Vec3& x, const std::vector<Vec3>& cloud, const int32_t* 
   return centre + radius * (u0 * e1 + v0 * e2 + z * n);
 }
 
+// The fit neighbourhood of x: the k nearest, or those within options.radius (at least k, at most
+// kMaxNeighbours); with a reference normal `ref` (non-zero) only points whose normal is within
+// `min_cos` of it. Returns the count; nb and d2 have room for kMaxNeighbours.
+int neighbourhood(const KnnIndex& index, const std::vector<Vec3>& cloud_normals, const Vec3& x, const Vec3& ref,
+                  double min_cos, const SurfaceProjectionOptions& options, int k, int32_t* nb, double* d2) {
+  const bool filter = !cloud_normals.empty() && ref.squaredNorm() > 0;
+  const int want = options.radius > 0 || filter ? kMaxNeighbours : k;
+  const int count = index.knn(x, want, nb, d2);
+  const double r2 = options.radius > 0 ? options.radius * options.radius : 0;
+  int kept = 0;
+  for (int j = 0; j < count; ++j) {
+    if (filter && cloud_normals[nb[j]].dot(ref) < min_cos) continue;
+    if (kept >= k && (options.radius <= 0 || d2[j] > r2)) break;
+    nb[kept] = nb[j];
+    d2[kept] = d2[j];
+    ++kept;
+  }
+  return kept;
+}
+
 }  // namespace
 
-StatusOr<std::vector<Vec3>> project_to_surface(const KnnIndex& index, const std::vector<Vec3>& points,
-                                               const SurfaceProjectionOptions& options, Progress* progress) {
-  if (options.k < 3 || options.k > 256 || options.iterations < 1) {
-    return Status(StatusCode::kInvalidArgument, kStage, "need 3 <= k <= 256 and iterations >= 1");
+StatusOr<SurfaceFrames> project_to_surface_frames(const KnnIndex& index, const std::vector<Vec3>& cloud_normals,
+                                                  const std::vector<Vec3>& points,
+                                                  const std::vector<Vec3>& point_normals,
+                                                  const SurfaceProjectionOptions& options, Progress* progress) {
+  if (options.k < 3 || options.k > kMaxNeighbours || options.iterations < 1 || !(options.radius >= 0)) {
+    return Status(StatusCode::kInvalidArgument, kStage, "need 3 <= k <= 256, radius >= 0 and iterations >= 1");
   }
   if (index.size() < 3) return Status(StatusCode::kInvalidArgument, kStage, "fewer than 3 cloud points");
+  if (!cloud_normals.empty() && cloud_normals.size() != index.size()) {
+    return Status(StatusCode::kInvalidArgument, kStage, "cloud_normals must be empty or one per cloud point");
+  }
+  if (!point_normals.empty() && point_normals.size() != points.size()) {
+    return Status(StatusCode::kInvalidArgument, kStage, "point_normals must be empty or one per point");
+  }
+  const double min_cos = std::cos(options.max_normal_angle_deg * 3.14159265358979323846 / 180);
   for (const Vec3& p : points) {
     if (!p.allFinite()) return Status(StatusCode::kInvalidArgument, kStage, "non-finite point");
   }
   const std::vector<Vec3>& cloud = index.points();
   const int k = static_cast<int>(std::min<std::size_t>(options.k, index.size()));
-  std::vector<Vec3> result(points.size());
+  SurfaceFrames result;
+  result.positions.resize(points.size());
+  result.normals.resize(points.size());
   const auto n = static_cast<int64_t>(points.size());
   for (int64_t block = 0; block < n; block += kBlock) {
     QC_RETURN_IF_ERROR(check_progress(progress, kStage, static_cast<double>(block) / std::max<int64_t>(n, 1)));
     const int64_t end = std::min(n, block + kBlock);
     parallel_for(end - block, [&](int64_t offset) {
       const int64_t i = block + offset;
-      int32_t nb[256];
-      double d2[256];
+      int32_t nb[kMaxNeighbours];
+      double d2[kMaxNeighbours];
       Vec3 x = points[i];
+      Vec3 normal = Vec3::UnitZ();
       for (int it = 0; it < options.iterations; ++it) {
-        const int count = index.knn(x, k, nb, d2);
+        const Vec3 ref = point_normals.empty() ? Vec3::Zero() : point_normals[i];
+        const int count = neighbourhood(index, cloud_normals, x, ref, min_cos, options, k, nb, d2);
+        if (count < 3) break;
         double radius = 0;
-        const Vec3 next = project_once(x, cloud, nb, d2, count, options.quadric, radius);
+        const Vec3 next = project_once(x, cloud, cloud_normals, nb, d2, count, options.quadric, radius, normal);
         const double moved = (next - x).norm();
         x = next;
         if (moved < 1e-7 * radius) break;
       }
-      result[i] = x;
+      result.positions[i] = x;
+      result.normals[i] = normal;
     }, 64);
   }
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 1.0));
   return result;
+}
+
+StatusOr<std::vector<Vec3>> project_to_surface(const KnnIndex& index, const std::vector<Vec3>& points,
+                                               const SurfaceProjectionOptions& options, Progress* progress) {
+  QC_ASSIGN_OR_RETURN(SurfaceFrames frames, project_to_surface_frames(index, {}, points, {}, options, progress));
+  return std::move(frames.positions);
 }
 
 }  // namespace quadcloud

@@ -349,10 +349,12 @@ std::vector<std::vector<int32_t>> boundary_loops(const TriangleSet& set) {
 enum class FillResult { kFilled, kImpossible, kUncovered };
 
 // Close a boundary loop by the triangulation of least total shape cost (dynamic programming over
-// the polygon), never adding an edge the mesh already has, and only where the cloud covers the fill
-// (every face centre and new edge midpoint within `max_gap` of a cloud point).
+// the polygon), never adding an edge the mesh already has, and only where the cloud covers the fill:
+// every face centre and new edge midpoint within `max_gap` of a cloud point, or within `max_cap` of
+// one that lies within `max_gap` of its normal line (a chord under a cap, across a spike's base).
 FillResult fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm,
-                     const KnnIndex& cloud_index, double max_gap, TriangleSet& set, int64_t& faces_added) {
+                     const KnnIndex& cloud_index, double max_gap, double max_cap, TriangleSet& set,
+                     int64_t& faces_added) {
   const int n = static_cast<int>(loop.size());
   if (n < 3) return FillResult::kImpossible;
   constexpr double kInf = std::numeric_limits<double>::infinity();
@@ -398,7 +400,7 @@ FillResult fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& 
   }
   if (!(w[n - 1] < kInf)) return FillResult::kImpossible;
   std::vector<Tri> tris;
-  std::vector<Vec3> probes;
+  std::vector<std::pair<Vec3, Vec3>> probes;  // point, unit normal of its fill face
   std::vector<std::pair<int, int>> stack{{0, n - 1}};
   while (!stack.empty()) {
     const auto [i, j] = stack.back();
@@ -406,18 +408,34 @@ FillResult fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& 
     if (j - i < 2) continue;
     const int k = split[i * n + j];
     tris.push_back({loop[i], loop[j], loop[k]});
-    probes.push_back((pos[loop[i]] + pos[loop[j]] + pos[loop[k]]) / 3);
-    if (!(i == 0 && j == n - 1)) probes.push_back((pos[loop[i]] + pos[loop[j]]) / 2);
+    const Vec3 fn = face_normal(tris.back(), pos);
+    probes.emplace_back((pos[loop[i]] + pos[loop[j]] + pos[loop[k]]) / 3, fn);
+    if (!(i == 0 && j == n - 1)) probes.emplace_back((pos[loop[i]] + pos[loop[j]]) / 2, fn);
     stack.emplace_back(i, k);
     stack.emplace_back(k, j);
   }
   for (const Tri& t : tris) {
     if (!set.can_add(t)) return FillResult::kImpossible;  // not for a simple loop; checked before any change
   }
+  // Covered: a cloud point near each probe, or on its normal line not too far off (the fill is a
+  // chord under a curved cap or across the base of a thin spike: a fingertip, a claw).
   int32_t nearest = 0;
   double d2 = 0;
-  for (const Vec3& q : probes) {
-    if (cloud_index.knn(q, 1, &nearest, &d2) < 1 || d2 > max_gap * max_gap) return FillResult::kUncovered;
+  std::vector<int32_t> around;
+  for (const auto& [q, fn] : probes) {
+    if (cloud_index.knn(q, 1, &nearest, &d2) < 1) return FillResult::kUncovered;
+    if (d2 <= max_gap * max_gap) continue;
+    cloud_index.radius(q, max_cap, around);
+    bool on_line = false;
+    for (int32_t c : around) {
+      const Vec3 offset = cloud_index.points()[c] - q;
+      const double along = offset.dot(fn);
+      if ((offset - along * fn).squaredNorm() <= max_gap * max_gap) {
+        on_line = true;
+        break;
+      }
+    }
+    if (!on_line) return FillResult::kUncovered;
   }
   for (const Tri& t : tris) set.add(t);
   faces_added += static_cast<int64_t>(tris.size());
@@ -538,12 +556,19 @@ void close_holes(TriangleSet& set, const std::vector<Vec3>& pos, const std::vect
   const double s = options.spacing;
   for (int round = 0; round < kHoleRounds; ++round) {
     bool grown = false;
+    out.holes_uncovered = out.holes_unfillable = 0;  // as left by the last round
     for (const std::vector<int32_t>& loop : boundary_loops(set)) {
-      if (perimeter(loop, pos) > options.max_hole_perimeter * s) continue;
-      const FillResult r = fill_loop(loop, pos, nrm, cloud_index, options.max_hole_gap * s, set, out.hole_faces_added);
+      const double length = perimeter(loop, pos);
+      if (length > options.max_hole_perimeter * s) continue;
+      const FillResult r = fill_loop(loop, pos, nrm, cloud_index, options.max_hole_gap * s,
+                                     options.max_hole_cap * s, set, out.hole_faces_added);
       if (r == FillResult::kFilled) ++out.holes_filled;
-      if (r != FillResult::kImpossible || round + 1 == kHoleRounds) continue;
-      if (perimeter(loop, pos) > options.max_regrow_perimeter * s) continue;
+      if (r == FillResult::kUncovered) ++out.holes_uncovered;
+      if (r != FillResult::kImpossible) continue;
+      if (round + 1 == kHoleRounds || length > options.max_regrow_perimeter * s) {
+        ++out.holes_unfillable;
+        continue;
+      }
       for (std::size_t k = 0; k < loop.size(); ++k) {
         const int32_t f = set.face_of(loop[k], loop[(k + 1) % loop.size()]);
         if (f >= 0) {
@@ -556,9 +581,6 @@ void close_holes(TriangleSet& set, const std::vector<Vec3>& pos, const std::vect
     if (!grown) break;
     out.nonmanifold_fixes += fix_nonmanifold_vertices(set);
   }
-  for (const std::vector<int32_t>& loop : boundary_loops(set)) {
-    out.holes_kept_open += perimeter(loop, pos) <= options.max_hole_perimeter * s;
-  }
 }
 
 Status check_options(const PointCloud& cloud, const std::vector<int32_t>& samples, const SurrogateOptions& o) {
@@ -567,7 +589,7 @@ Status check_options(const PointCloud& cloud, const std::vector<int32_t>& sample
     return Status(StatusCode::kInvalidArgument, kStage, "spacing must be a positive finite length");
   }
   if (!(o.neighbour_radius > 0) || !(o.max_circumradius > 0) || o.max_neighbours < 3 || o.min_votes < 1 ||
-      o.min_votes > 3 || !(o.max_hole_perimeter >= 0) || !(o.max_hole_gap >= 0) || !(o.min_component_share >= 0) || o.flip_passes < 0) {
+      o.min_votes > 3 || !(o.max_hole_perimeter >= 0) || !(o.max_hole_gap >= 0) || !(o.max_hole_cap >= 0) || !(o.fit_radius >= 0) || !(o.min_component_share >= 0) || o.flip_passes < 0) {
     return Status(StatusCode::kInvalidArgument, kStage, "invalid surrogate options");
   }
   for (int32_t i : samples) {
@@ -579,8 +601,8 @@ Status check_options(const PointCloud& cloud, const std::vector<int32_t>& sample
 }
 
 // Compact the alive faces into `out.mesh` over the vertices they use; checks the guarantees.
-Status emit_mesh(const TriangleSet& set, const std::vector<Vec3>& pos, const std::vector<int32_t>& samples,
-                 SurrogateMesh& out) {
+Status emit_mesh(const TriangleSet& set, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm,
+                 const std::vector<int32_t>& samples, SurrogateMesh& out) {
   std::vector<int32_t> remap(set.vertex_count(), -1);
   std::vector<int> fan_of;
   for (std::size_t v = 0; v < set.vertex_count(); ++v) {
@@ -591,6 +613,7 @@ Status emit_mesh(const TriangleSet& set, const std::vector<Vec3>& pos, const std
     remap[v] = static_cast<int32_t>(out.mesh.vertices.size());
     out.mesh.vertices.push_back(pos[v]);
     out.source.push_back(samples[v]);
+    out.normals.push_back(nrm[v]);
   }
   out.samples_unused = static_cast<int64_t>(set.vertex_count() - out.mesh.vertices.size());
   for (std::size_t f = 0; f < set.face_slots(); ++f) {
@@ -627,8 +650,11 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnI
     pos[i] = cloud.positions[samples[i]];
     nrm[i] = cloud.normals[samples[i]].normalized();
   }
-  if (options.project_samples) {
-    QC_ASSIGN_OR_RETURN(pos, project_to_surface(cloud_index, pos, options.projection));
+  if (options.fit_radius > 0) {
+    const SurfaceProjectionOptions fit{.k = 10, .radius = options.fit_radius * s, .iterations = 2, .quadric = true};
+    QC_ASSIGN_OR_RETURN(SurfaceFrames frames, project_to_surface_frames(cloud_index, cloud.normals, pos, nrm, fit));
+    pos = std::move(frames.positions);
+    nrm = std::move(frames.normals);
   }
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.0));
 
@@ -665,7 +691,7 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnI
 
   out.edge_flips = flip_edges(set, pos, nrm, options.flip_passes);
   if (set.alive_count() == 0) return Status(StatusCode::kDegenerateInput, kStage, "no faces left after repair");
-  QC_RETURN_IF_ERROR(emit_mesh(set, pos, samples, out));
+  QC_RETURN_IF_ERROR(emit_mesh(set, pos, nrm, samples, out));
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 1.0));
   return out;
 }

@@ -32,20 +32,25 @@ struct SurrogateOptions {
   double max_hole_gap = 0.5;         // units of s: a hole is filled only if every centre and new edge
                                      // midpoint of its fill lies this close to a cloud point (the cloud
                                      // covers it); else it is a real boundary (scan edge, open end)
+  double max_hole_cap = 3;           // units of s: ... or this close to a cloud point within max_hole_gap of
+                                     // the fill's normal line (a flat fill under a curved cap, across the
+                                     // base of a spike thinner than s: a fingertip, a claw, a horn)
   double max_regrow_perimeter = 12;  // units of s: a loop up to this length with no valid fill (it would fold)
                                      // loses the faces along it and is tried again
   double min_component_share = 0.01; // components with fewer faces than this share of all are dropped
-  bool project_samples = true;       // move the samples onto the cloud's local surface fit first (denoise;
-                                     // surface_projection.h with `projection`); false: keep them as they are
-  SurfaceProjectionOptions projection{.k = 20, .iterations = 2, .quadric = true};
+  double fit_radius = 1.5;           // units of s: each sample is moved onto a local surface fit over the cloud
+                                     // points this close (surface_projection.h) and takes the fit's normal,
+                                     // oriented along the cloud's; denoises both. 0 = use them as they are
   int flip_passes = 4;               // passes of Delaunay edge flips to improve triangle shapes; 0 = none
 };
 
 // The surrogate mesh and what building it did.
 struct SurrogateMesh {
   Mesh mesh;                    // triangles, counter-clockwise seen from the side the normals point to
-  std::vector<int32_t> source;  // V: vertex i is cloud point source[i] (at its position, or projected onto
-                                // the surface fit with project_samples; its normal is the cloud's)
+  std::vector<int32_t> source;  // V: vertex i is cloud point source[i] (moved onto the local surface fit
+                                // unless fit_radius is 0)
+  std::vector<Vec3> normals;    // V unit normals the mesh was built and oriented with (the fit's, along
+                                // the cloud's normals; the cloud's own when fit_radius is 0)
   int64_t faces_proposed = 0;   // distinct triangles proposed by the fans
   int64_t faces_voted_in = 0;   // of those, accepted by votes
   int64_t faces_dropped = 0;    // proposed with enough votes but rejected (would overlap a kept face)
@@ -53,8 +58,10 @@ struct SurrogateMesh {
   int64_t holes_filled = 0;       // boundary loops closed
   int64_t hole_faces_added = 0;   // faces added by closing them
   int64_t hole_faces_removed = 0; // faces removed around loops that had no valid fill, before a retry
-  int64_t holes_kept_open = 0;    // loops within max_hole_perimeter left open: no fill that the cloud covers,
-                                  // faces along the normals and adds no edge the mesh already has
+  int64_t holes_uncovered = 0;    // loops within max_hole_perimeter left open as real boundaries: the cloud
+                                  // does not cover their fill
+  int64_t holes_unfillable = 0;   // loops within max_hole_perimeter left open: every fill would fold, face
+                                  // against the normals or repeat an edge
   int64_t edge_flips = 0;         // Delaunay flips done
   int64_t components_dropped = 0; // small components removed
   int64_t faces_in_dropped_components = 0;

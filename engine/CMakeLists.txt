@@ -1,10 +1,9 @@
 # The engine: point cloud -> quad and triangle meshes. Links nothing of the server, proto or client.
 # Each area lists its own sources explicitly.
 
-# Core types, status and mesh metrics.
+# Core types and status.
 add_library(quadcloud_core
   src/status.cpp
-  src/metrics.cpp
 )
 target_include_directories(quadcloud_core PUBLIC include PRIVATE src)
 target_link_libraries(quadcloud_core PUBLIC Eigen3::Eigen nanoflann::nanoflann)
@@ -25,6 +24,7 @@ target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco)
 # The pipeline stages and quadrangulate().
 add_library(quadcloud_engine
   src/quadrangulate.cpp
+  src/metrics.cpp
   src/stages/mesh_field.cpp
   src/stages/cut.cpp
   src/stages/rounding.cpp

@@ -15,7 +15,7 @@ function(quadcloud_add_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${name})
 endfunction()
 
-quadcloud_add_test(core_test SOURCES engine/status_test.cpp engine/metrics_test.cpp LIBS quadcloud_core)
+quadcloud_add_test(core_test SOURCES engine/status_test.cpp engine/metrics_test.cpp LIBS quadcloud_engine)
 quadcloud_add_test(surrogate_test SOURCES engine/subsample_test.cpp engine/surrogate_mesh_test.cpp
   engine/surface_projection_test.cpp LIBS quadcloud_engine)
 target_include_directories(surrogate_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)

@@ -1,11 +1,12 @@
 #include "quadcloud/engine/metrics.h"
 
+#include "parallel.h"
+#include "stages/knn_graph.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <nanoflann.hpp>
 #include <numeric>
-#include <thread>
 #include <vector>
 
 namespace quadcloud {
@@ -127,28 +128,6 @@ Vec3 closest_on_triangle(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3
   return a + ab * (vb * denom) + ac * (vc * denom);
 }
 
-struct PointsAdaptor {
-  const std::vector<Vec3>* pts;
-  std::size_t kdtree_get_point_count() const { return pts->size(); }
-  double kdtree_get_pt(std::size_t i, std::size_t d) const { return (*pts)[i][d]; }
-  template <class B>
-  bool kdtree_get_bbox(B&) const { return false; }
-};
-using KdTree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, PointsAdaptor>,
-                                                   PointsAdaptor, 3>;
-
-template <typename F>
-void parallel_for(std::size_t n, F&& body) {
-  const std::size_t threads = std::max(1u, std::min(8u, std::thread::hardware_concurrency()));
-  std::vector<std::thread> pool;
-  for (std::size_t t = 0; t < threads; ++t) {
-    pool.emplace_back([&, t] {
-      for (std::size_t i = t; i < n; i += threads) body(i, t);
-    });
-  }
-  for (auto& th : pool) th.join();
-}
-
 struct DistanceStats {
   double rms = 0, max = 0;
 };
@@ -179,19 +158,18 @@ DistanceStats points_to_mesh(const Mesh& mesh, const PointCloud& cloud, double s
     }
   }
   if (tris.empty()) return {};
-  PointsAdaptor adaptor{&centroids};
-  KdTree tree(3, adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(16));
-  tree.buildIndex();
-  const std::size_t k = std::min<std::size_t>(12, tris.size());
+  StatusOr<KnnIndex> tree = KnnIndex::build(std::move(centroids));
+  if (!tree.is_ok()) return {};
+  const int k = static_cast<int>(std::min<std::size_t>(12, tris.size()));
   std::vector<double> dist(cloud.size());
-  std::vector<std::vector<uint32_t>> idx(16, std::vector<uint32_t>(k));
-  std::vector<std::vector<double>> d2(16, std::vector<double>(k));
-  parallel_for(cloud.size(), [&](std::size_t i, std::size_t t) {
+  parallel_for(static_cast<int64_t>(cloud.size()), [&](int64_t i) {
+    int32_t idx[12];
+    double d2[12];
     const Vec3& p = cloud.positions[i];
-    std::size_t found = tree.knnSearch(p.data(), k, idx[t].data(), d2[t].data());
+    const int found = tree->knn(p, k, idx, d2);
     double best = std::numeric_limits<double>::infinity();
-    for (std::size_t j = 0; j < found; ++j) {
-      const auto& tri = tris[idx[t][j]];
+    for (int j = 0; j < found; ++j) {
+      const auto& tri = tris[idx[j]];
       Vec3 q = closest_on_triangle(p, mesh.vertices[tri[0]], mesh.vertices[tri[1]], mesh.vertices[tri[2]]);
       best = std::min(best, (q - p).norm());
     }
@@ -210,14 +188,13 @@ DistanceStats mesh_to_points(const Mesh& mesh, const PointCloud& cloud, double s
     samples.push_back(c / mesh.face_size(f));
   }
   for (const Vec3& v : mesh.vertices) samples.push_back(v);
-  PointsAdaptor adaptor{&cloud.positions};
-  KdTree tree(3, adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(16));
-  tree.buildIndex();
+  StatusOr<KnnIndex> tree = KnnIndex::build(cloud.positions);
+  if (!tree.is_ok()) return {};
   std::vector<double> dist(samples.size());
-  parallel_for(samples.size(), [&](std::size_t i, std::size_t) {
-    uint32_t id = 0;
+  parallel_for(static_cast<int64_t>(samples.size()), [&](int64_t i) {
+    int32_t id = 0;
     double d2 = 0;
-    tree.knnSearch(samples[i].data(), 1, &id, &d2);
+    tree->knn(samples[i], 1, &id, &d2);
     dist[i] = std::sqrt(d2);
   });
   return summarize(dist, scale);

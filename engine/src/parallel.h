@@ -13,11 +13,28 @@
 
 namespace quadcloud {
 
-// Number of worker threads to use: hardware concurrency, at least 1, at most `cap`.
+// Cap on the workers parallel loops started from this thread may use; 0 = no cap. Set through
+// ScopedWorkerLimit (quadrangulate() does, from QuadrangulateOptions::threads).
+inline thread_local int t_worker_limit = 0;
+
+// Number of worker threads to use: hardware concurrency, at least 1, at most `cap` and the limit.
 inline int worker_count(int cap = 64) {
   const unsigned hw = std::thread::hardware_concurrency();
-  return std::clamp(static_cast<int>(hw == 0 ? 1 : hw), 1, cap);
+  if (t_worker_limit > 0) cap = std::min(cap, t_worker_limit);
+  return std::clamp(static_cast<int>(hw == 0 ? 1 : hw), 1, std::max(1, cap));
 }
+
+// Limits the workers of the parallel loops this thread starts, for the guard's lifetime.
+class ScopedWorkerLimit {
+ public:
+  explicit ScopedWorkerLimit(int limit) : saved_(t_worker_limit) { t_worker_limit = limit; }
+  ~ScopedWorkerLimit() { t_worker_limit = saved_; }
+  ScopedWorkerLimit(const ScopedWorkerLimit&) = delete;
+  ScopedWorkerLimit& operator=(const ScopedWorkerLimit&) = delete;
+
+ private:
+  int saved_;
+};
 
 // Calls body(begin, end) on disjoint sub-ranges of [0, n) from up to worker_count() threads.
 // Ranges smaller than `min_chunk` run on the calling thread.

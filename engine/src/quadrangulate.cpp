@@ -10,6 +10,7 @@
 
 #include "quadcloud/engine/io.h"
 #include "quadcloud/engine/metrics.h"
+#include "parallel.h"
 #include "stages/field_pipeline.h"
 #include "stages/knn_graph.h"
 #include "stages/parameterize.h"
@@ -219,6 +220,8 @@ StatusOr<QuadrangulateResult> quadrangulate(const PointCloud& cloud, const Quadr
   if (options.alignment < 0 || !std::isfinite(options.alignment)) {
     return Status(StatusCode::kInvalidArgument, "options", "alignment must be >= 0 and finite");
   }
+  if (options.threads < 0) return Status(StatusCode::kInvalidArgument, "options", "threads must be >= 0");
+  ScopedWorkerLimit limit(options.threads);
   try {
     return run(cloud, options, progress);
   } catch (const std::bad_alloc&) {

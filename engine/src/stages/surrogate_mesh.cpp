@@ -55,6 +55,36 @@ StatusOr<std::vector<std::vector<int32_t>>> gather_neighbours(const std::vector<
   return result;
 }
 
+// Drop samples that the surface fit moved within options.min_separation of an earlier kept one with
+// a compatible normal (noise made them look apart): they lose their neighbour lists and vanish from
+// all others. Returns how many were dropped.
+int64_t thin_out(const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm, const SurrogateOptions& options,
+                 std::vector<std::vector<int32_t>>& neighbours) {
+  const double min_d2 = std::pow(options.min_separation * options.spacing, 2);
+  const double min_cos = std::cos(radians(options.max_normal_angle_deg));
+  std::vector<char> dropped(pos.size(), 0);
+  int64_t count = 0;
+  for (std::size_t i = 0; i < pos.size(); ++i) {
+    for (int32_t j : neighbours[i]) {
+      if ((pos[j] - pos[i]).squaredNorm() >= min_d2) break;
+      if (static_cast<std::size_t>(j) < i && !dropped[j] && nrm[j].dot(nrm[i]) >= min_cos) {
+        dropped[i] = 1;
+        ++count;
+        break;
+      }
+    }
+  }
+  if (count == 0) return 0;
+  for (std::size_t i = 0; i < pos.size(); ++i) {
+    if (dropped[i]) {
+      neighbours[i].clear();
+      continue;
+    }
+    std::erase_if(neighbours[i], [&](int32_t j) { return dropped[j] != 0; });
+  }
+  return count;
+}
+
 // Convex polygon whose edge k runs from vertex k to vertex k+1 and lies on the bisector of
 // neighbour label[k] (or on the bounding square when label[k] < 0).
 struct Cell {
@@ -589,7 +619,8 @@ Status check_options(const PointCloud& cloud, const std::vector<int32_t>& sample
     return Status(StatusCode::kInvalidArgument, kStage, "spacing must be a positive finite length");
   }
   if (!(o.neighbour_radius > 0) || !(o.max_circumradius > 0) || o.max_neighbours < 3 || o.min_votes < 1 ||
-      o.min_votes > 3 || !(o.max_hole_perimeter >= 0) || !(o.max_hole_gap >= 0) || !(o.max_hole_cap >= 0) || !(o.fit_radius >= 0) || !(o.min_component_share >= 0) || o.flip_passes < 0) {
+      o.min_votes > 3 || !(o.max_hole_perimeter >= 0) || !(o.max_hole_gap >= 0) || !(o.max_hole_cap >= 0) || !(o.fit_radius >= 0) ||
+      !(o.min_separation >= 0) || !(o.min_component_share >= 0) || o.flip_passes < 0) {
     return Status(StatusCode::kInvalidArgument, kStage, "invalid surrogate options");
   }
   for (int32_t i : samples) {
@@ -659,19 +690,20 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnI
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.0));
 
   // Each sample proposes the triangles of its tangent-plane Delaunay umbrella.
-  QC_ASSIGN_OR_RETURN(const std::vector<std::vector<int32_t>> neighbours,
+  QC_ASSIGN_OR_RETURN(std::vector<std::vector<int32_t>> neighbours,
                       gather_neighbours(pos, options.neighbour_radius * s, options.max_neighbours));
+  SurrogateMesh out;
+  out.samples_merged = thin_out(pos, nrm, options, neighbours);
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.2));
   std::vector<std::vector<Tri>> fans(m);
   parallel_for(static_cast<int64_t>(m), [&](int64_t i) {
-    propose_fan(static_cast<int32_t>(i), pos, nrm, neighbours[i], options, s, fans[i]);
+    if (!neighbours[i].empty()) propose_fan(static_cast<int32_t>(i), pos, nrm, neighbours[i], options, s, fans[i]);
   }, 256);
   std::vector<Tri> proposals;
   for (const auto& fan : fans) proposals.insert(proposals.end(), fan.begin(), fan.end());
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.4));
 
   // Keep triangles the vertices agree on, then repair to a manifold and close small holes.
-  SurrogateMesh out;
   std::vector<Candidate> candidates = count_votes(std::move(proposals), pos);
   out.faces_proposed = static_cast<int64_t>(candidates.size());
   TriangleSet set(m);

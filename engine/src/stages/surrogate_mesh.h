@@ -41,6 +41,8 @@ struct SurrogateOptions {
   double fit_radius = 1.5;           // units of s: each sample is moved onto a local surface fit over the cloud
                                      // points this close (surface_projection.h) and takes the fit's normal,
                                      // oriented along the cloud's; denoises both. 0 = use them as they are
+  double min_separation = 0.5;       // units of s: a sample the fit moved closer than this to an earlier one
+                                     // (with a compatible normal) is dropped
   int flip_passes = 4;               // passes of Delaunay edge flips to improve triangle shapes; 0 = none
 };
 
@@ -65,6 +67,7 @@ struct SurrogateMesh {
   int64_t edge_flips = 0;         // Delaunay flips done
   int64_t components_dropped = 0; // small components removed
   int64_t faces_in_dropped_components = 0;
+  int64_t samples_merged = 0;     // samples dropped by min_separation after the surface fit
   int64_t samples_unused = 0;     // samples no kept face uses (not vertices of `mesh`)
   int boundary_loops = 0;         // of the final mesh
   int components = 0;             // of the final mesh

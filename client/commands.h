@@ -17,6 +17,7 @@ inline constexpr int kExitUnavailable = 5;  // server unreachable or overloaded 
 int run_info(int argc, char** argv);
 int run_convert(int argc, char** argv);
 int run_mesh(int argc, char** argv);  // cmd_mesh.cpp: the engine locally
+int run_field(int argc, char** argv);  // cmd_field.cpp: engine stages 2-6 and their debug output
 
 // Remote (cmd_remote.cpp, against a server; --server URL or QUADCLOUD_SERVER): `submit FILE` prints
 // the job id, `status ID`, `wait ID` (progress; resumable), `get ID` (mesh + diagnostics), `cancel ID`.

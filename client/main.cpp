@@ -29,6 +29,7 @@ constexpr Command kCommands[] = {
     {"info", quadcloud::cli::run_info, "describe a point cloud or mesh file as JSON"},
     {"convert", quadcloud::cli::run_convert, "convert IN OUT between .ply, .drc, .obj, .xyz"},
     {"mesh", quadcloud::cli::run_mesh, "point cloud -> quad mesh, locally (no server)"},
+    {"field", quadcloud::cli::run_field, "stages 2-6 on a cloud: normals, cross field, singularities as JSON"},
 };
 
 void print_usage(std::FILE* out) {

@@ -67,7 +67,7 @@ StatusOr<FieldResult> run_stages(const PointCloud& cloud, const FieldOptions& op
   timed("cross_field");
 
   QC_ASSIGN_OR_RETURN(r.singularities,
-                      find_singularities(pts, normals, r.graph, r.field, spacing, options.singularities, progress));
+                      find_singularities(pts, normals, r.graph, nb, r.field, spacing, options.singularities, progress));
   timed("singularities");
 
   // Back to the input's units.

@@ -11,6 +11,7 @@ namespace quadcloud {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
+constexpr int64_t kMaxLoop = 100000;  // hole loops are traced up to this many edges
 
 double wrap(double a, double period) {
   a = std::fmod(a + period / 2, period);
@@ -18,26 +19,26 @@ double wrap(double a, double period) {
   return a - period / 2;
 }
 
-// The Delaunay fan of point i in its tangent plane over its graph neighbours: consecutive pairs
-// (a, b) such that (i, a, b) is counter-clockwise. Walks CCW from the nearest neighbour, then CW
-// if the fan is open.
-void delaunay_fan(const std::vector<Vec3>& points, const std::vector<Vec3>& normals, const KnnGraph& graph,
-                  int32_t i, std::vector<std::pair<int32_t, int32_t>>& fan) {
+// The Delaunay fan of point i in its tangent plane over the candidates `cand` (count `m`):
+// consecutive pairs (a, b) such that (i, a, b) is counter-clockwise. Walks CCW from the nearest
+// candidate, then CW if the fan is open. Returns whether the fan closed around i (false: i is on an
+// open boundary of the cloud, as far as its neighbours tell).
+bool delaunay_fan(const std::vector<Vec3>& points, const std::vector<Vec3>& normals, int32_t i, const int32_t* cand,
+                  int m, std::vector<std::pair<int32_t, int32_t>>& fan) {
   fan.clear();
-  const int deg = graph.degree(i);
-  if (deg < 2) return;
+  if (m < 2) return false;
   const Vec3 t1 = tangent_basis(normals[i]);
   const Vec3 t2 = normals[i].cross(t1);
   struct P {
     int32_t id;
     double x, y;
   };
-  P ps[128];
-  const int m = std::min(deg, 128);
+  P ps[64];
+  m = std::min(m, 64);
   int nearest = 0;
   double best = 1e300;
   for (int c = 0; c < m; ++c) {
-    const int32_t j = graph.neighbors[graph.offsets[i] + c];
+    const int32_t j = cand[c];
     const Vec3 d = points[j] - points[i];
     ps[c] = {j, d.dot(t1), d.dot(t2)};
     const double r2 = ps[c].x * ps[c].x + ps[c].y * ps[c].y;
@@ -70,7 +71,7 @@ void delaunay_fan(const std::vector<Vec3>& points, const std::vector<Vec3>& norm
       break;
     }
   }
-  if (closed) return;
+  if (closed) return true;
   cur = nearest;
   for (int step = 0; step < m; ++step) {
     const int nx = next(cur, false);
@@ -78,6 +79,7 @@ void delaunay_fan(const std::vector<Vec3>& points, const std::vector<Vec3>& norm
     fan.emplace_back(ps[nx].id, ps[cur].id);
     cur = nx;
   }
+  return false;
 }
 
 // At a vertex `v` reached from `u` along a hole boundary (hole on the left), the unused outgoing
@@ -125,17 +127,34 @@ int cycle_index_quarters(const std::vector<Vec3>& points, const std::vector<Vec3
 }
 
 StatusOr<SingularityResult> find_singularities(const std::vector<Vec3>& points, const std::vector<Vec3>& normals,
-                                               const KnnGraph& graph, const CrossField& field,
-                                               const std::vector<double>& spacing,
+                                               const KnnGraph& graph, const Neighborhoods& neighborhoods,
+                                               const CrossField& field, const std::vector<double>& spacing,
                                                const SingularityOptions& options, Progress* progress) {
   const std::size_t n = points.size();
-  if (normals.size() != n || graph.num_points() != n || field.angle.size() != n || spacing.size() != n) {
+  if (normals.size() != n || graph.num_points() != n || field.angle.size() != n || spacing.size() != n ||
+      neighborhoods.indices.size() != n * static_cast<std::size_t>(neighborhoods.k)) {
     return Status(StatusCode::kInvalidArgument, "singularities", "inputs differ in size");
   }
   QC_RETURN_IF_ERROR(check_progress(progress, "singularities", 0.0));
   std::vector<std::vector<std::pair<int32_t, int32_t>>> fans(n);
+  std::vector<uint8_t> interior(n, 0);  // the point's fan closed around it
+  const double cos_normal = std::cos(options.fan_max_normal_angle_deg * kPi / 180);
+  const double sin_plane = std::sin(options.fan_max_plane_angle_deg * kPi / 180);
   parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
-    if (graph.active(i)) delaunay_fan(points, normals, graph, static_cast<int32_t>(i), fans[i]);
+    if (!graph.active(i)) return;
+    // Candidates: the nearest neighbours on this sheet (not across a thin part), across creases too.
+    int32_t cand[64];
+    int m = 0;
+    const int32_t* row = neighborhoods.row(i);
+    for (int c = 0; c < std::min(neighborhoods.k, options.fan_k) && m < 64; ++c) {
+      const int32_t j = row[c];
+      if (j < 0) break;
+      if (!graph.active(j) || normals[i].dot(normals[j]) < cos_normal) continue;
+      const Vec3 d = points[j] - points[i];
+      if (std::abs(d.dot(normals[i])) > sin_plane * d.norm()) continue;
+      cand[m++] = j;
+    }
+    interior[i] = delaunay_fan(points, normals, static_cast<int32_t>(i), cand, m, fans[i]);
   }, 256);
   QC_RETURN_IF_ERROR(check_progress(progress, "singularities", 0.4));
 
@@ -185,7 +204,7 @@ StatusOr<SingularityResult> find_singularities(const std::vector<Vec3>& points, 
       used[key(start, first)] = 1;
       int32_t cur = first;
       bool closed = false;
-      while (static_cast<int>(loop.size()) <= options.max_hole_edges + 1) {
+      while (static_cast<int64_t>(loop.size()) <= kMaxLoop) {
         if (cur == start) {
           closed = true;
           break;
@@ -198,7 +217,14 @@ StatusOr<SingularityResult> find_singularities(const std::vector<Vec3>& points, 
         used[key(cur, nx)] = 1;
         cur = nx;
       }
-      if (!closed || static_cast<int>(loop.size()) > options.max_hole_edges) {
+      // Measure closed loops that are short or run through interior points only (a gap in the
+      // surrogate triangulation, not an open boundary of the cloud).
+      const bool all_interior = std::all_of(loop.begin(), loop.end(), [&](int32_t v) { return interior[v] != 0; });
+      if (!closed) {
+        ++r.loops_unclosed;
+        continue;
+      }
+      if (static_cast<int>(loop.size()) > options.max_hole_edges && !all_interior) {
         ++r.holes_skipped;
         continue;
       }

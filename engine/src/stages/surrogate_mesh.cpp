@@ -388,6 +388,13 @@ FillResult fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& 
   const int n = static_cast<int>(loop.size());
   if (n < 3) return FillResult::kImpossible;
   constexpr double kInf = std::numeric_limits<double>::infinity();
+  // Fill faces fold at most 90 degrees against their neighbours, 135 around a loop whose normals
+  // turn by more than 90 degrees (a slit along the rim of a part thinner than s).
+  double min_normal_dot = 1;
+  for (int a = 0; a < n; ++a) {
+    for (int b = a + 1; b < n; ++b) min_normal_dot = std::min(min_normal_dot, nrm[loop[a]].dot(nrm[loop[b]]));
+  }
+  const double min_fold_cos = min_normal_dot < 0 ? -std::sqrt(0.5) : 0.0;
   // Face (i, j, k) for i < k < j is emitted as loop[i], loop[j], loop[k]: opposite to the boundary.
   auto cost = [&](int i, int k, int j) {
     const Vec3 &a = pos[loop[i]], &b = pos[loop[j]], &c = pos[loop[k]];
@@ -401,7 +408,7 @@ FillResult fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& 
     // No fold against the face already on a loop edge (i, k) or (k, j): its half-edge runs forward.
     for (const auto& [p, q] : {std::pair{i, k}, std::pair{k, j}, std::pair{j, i}}) {
       const int32_t g = set.face_of(loop[p], loop[q]);
-      if (g >= 0 && face_normal(set.face(g), pos).dot(normal) < 0) return kInf;
+      if (g >= 0 && face_normal(set.face(g), pos).dot(normal) < min_fold_cos * area2) return kInf;
     }
     return ratio;
   };

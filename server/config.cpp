@@ -53,12 +53,17 @@ StatusOr<ServerConfig> parse_server_config(int argc, char** argv, int* exit_code
     *exit_code = app.exit(e);
     return Status(StatusCode::kCancelled, "config", "help printed");
   } catch (const CLI::ParseError& e) {
-    *exit_code = app.exit(e);
+    app.exit(e);
+    *exit_code = 2;  // usage error
     return Status(StatusCode::kInvalidArgument, "config", e.what());
   }
   std::string host;
   uint16_t port = 0;
-  QC_RETURN_IF_ERROR(split_host_port(c.listen, &host, &port));
+  if (Status s = split_host_port(c.listen, &host, &port); !s.is_ok()) {
+    std::cerr << s.message() << "\n";
+    *exit_code = 2;
+    return s;
+  }
   return c;
 }
 

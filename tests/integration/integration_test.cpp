@@ -25,7 +25,9 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 using namespace std::chrono_literals;
 
-const std::string kTestServer = QUADCLOUD_TEST_SERVER_BIN;
+// QUADCLOUD_TEST_SERVER_BIN in the environment overrides the test server (e.g. an ASan build of it).
+const std::string kTestServer = std::getenv("QUADCLOUD_TEST_SERVER_BIN") ? std::getenv("QUADCLOUD_TEST_SERVER_BIN")
+                                                                         : QUADCLOUD_TEST_SERVER_BIN;
 const std::string kRealServer = QUADCLOUD_SERVER_BIN;
 const std::string kClient = QUADCLOUD_CLIENT_BIN;
 const std::string kSourceDir = QUADCLOUD_SOURCE_DIR;
@@ -179,11 +181,15 @@ TEST_F(Service, ClientSubmitWaitGetCancelAndExitCodes) {
 }
 
 TEST_F(Service, ClientWaitTimesOutAndFailedJobExitsOne) {
-  start({}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=400"});
+  start({}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=800"});
   const std::string env = "QUADCLOUD_SERVER=" + server_.url() + " ";
   const std::string err = dir_ + "/client.err";
   const std::string id = trim_newline(run_command(env + kClient + " submit " + dir_ + "/sphere.ply", err).out);
   EXPECT_EQ(run_command(env + kClient + " wait " + id + " --timeout 0.5", err).exit_code, 4);
+  // Ctrl-C stops waiting, not the job; the message says how to resume.
+  EXPECT_EQ(run_command(env + "timeout --preserve-status -s INT 0.7 " + kClient + " wait " + id, err).exit_code, 130);
+  EXPECT_NE(slurp(err).find("quadcloud wait " + id), std::string::npos) << slurp(err);
+  EXPECT_EQ(json::parse(http("GET", "/v1/jobs/" + id).body)["state"], "running");
   EXPECT_EQ(run_command(env + kClient + " cancel " + id, err).out, "cancelling\n");
   EXPECT_EQ(run_command(env + kClient + " wait " + id, err).exit_code, 1);
 }
@@ -291,6 +297,29 @@ TEST_F(Service, OversizedContentLengthIs413BeforeTheBody) {
   std::ofstream(dir_ + "/big.bin") << "ply\n" << big;
   EXPECT_NE(curl("-o /dev/null -w '%{http_code}' --data-binary @" + dir_ + "/big.bin '" + server_.url() + "/v1/jobs'").find("413"),
             std::string::npos);
+}
+
+TEST_F(Service, LargeUploadIsSpooledToDiskNotMemory) {
+  start({"--max-upload-bytes", "100000000"});
+  {
+    std::ofstream big(dir_ + "/big.ply", std::ios::binary);
+    big << "ply\n";
+    std::string block(1 << 20, 'x');
+    for (int i = 0; i < 64; ++i) big << block;
+  }
+  // A bad option is only noticed after the body: the whole 64 MiB goes through the spool.
+  const std::string code = curl("-o /dev/null -w '%{http_code}' --data-binary @" + dir_ + "/big.ply '" + server_.url() +
+                                "/v1/jobs?target_faces=1'");
+  EXPECT_EQ(code, "400");
+  std::istringstream status(slurp("/proc/" + std::to_string(server_.pid()) + "/status"));
+  long peak_kb = -1;
+  for (std::string line; std::getline(status, line);) {
+    if (line.rfind("VmHWM:", 0) == 0) peak_kb = std::atol(line.c_str() + 6);
+  }
+  std::printf("peak RSS of the server after a 64 MiB upload: %ld kB\n", peak_kb);
+  EXPECT_GT(peak_kb, 0);
+  EXPECT_LT(peak_kb, 40 * 1024);
+  EXPECT_TRUE(fs::is_empty(data_dir_ + "/tmp"));  // the spool file was removed
 }
 
 TEST_F(Service, ExpectContinueIsAnswered) {
@@ -447,6 +476,139 @@ TEST_F(Service, ExpiredResultsAre410AfterRestartToo) {
   EXPECT_EQ(server_.stop(SIGTERM), 0);
   start({"--retention", "0.5"});
   EXPECT_EQ(http("GET", "/v1/jobs/" + id + "/result").status, 410);
+}
+
+TEST_F(Service, ConnectionLimitAnswers503) {
+  start({"--max-connections", "2"});
+  RawConnection a(server_.port()), b(server_.port());
+  std::this_thread::sleep_for(100ms);
+  RawConnection c(server_.port());
+  const std::string refused = c.read_for(3, "\r\n\r\n");
+  EXPECT_EQ(refused.rfind("HTTP/1.1 503", 0), 0u) << refused;
+  EXPECT_NE(refused.find("Retry-After"), std::string::npos);
+  a.send_all("GET /livez HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+  EXPECT_EQ(a.read_for(3).rfind("HTTP/1.1 200", 0), 0u);
+}
+
+TEST_F(Service, LongPollAnswersWhenTheJobEnds) {
+  start({}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=100"});
+  const std::string id = submit(dir_ + "/sphere.ply");
+  const auto t0 = std::chrono::steady_clock::now();
+  json job = json::parse(http("GET", "/v1/jobs/" + id + "?wait=10").body);
+  const auto waited = std::chrono::steady_clock::now() - t0;
+  EXPECT_EQ(job["state"], "succeeded");
+  EXPECT_GT(waited, 300ms);   // it did wait for the ~0.5 s job
+  EXPECT_LT(waited, 2500ms);  // and answered when it ended, not after 10 s
+  const auto t1 = std::chrono::steady_clock::now();
+  EXPECT_EQ(http("GET", "/v1/jobs/" + id + "?wait=10").status, 200);
+  EXPECT_LT(std::chrono::steady_clock::now() - t1, 500ms);  // already done: no wait
+}
+
+TEST_F(Service, LogsAreJsonLinesWithRequestAndJobIds) {
+  start();
+  const std::string id = submit(dir_ + "/sphere.ply");
+  wait_end(id);
+  http("GET", "/livez", "", {{"X-Request-Id", "trace-42"}});
+  EXPECT_EQ(server_.stop(SIGTERM), 0);
+  std::istringstream in(slurp(log_));
+  int lines = 0;
+  bool request_with_id = false, job_line = false;
+  for (std::string line; std::getline(in, line); ++lines) {
+    json j = json::parse(line, nullptr, false);
+    ASSERT_TRUE(j.is_object()) << line;
+    EXPECT_TRUE(j.contains("ts") && j.contains("level") && j.contains("msg")) << line;
+    if (j["msg"] == "request" && j.value("request_id", "") == "trace-42") request_with_id = true;
+    if (j.value("job_id", "") == id && j["msg"] == "job ended") job_line = true;
+  }
+  EXPECT_GT(lines, 3);
+  EXPECT_TRUE(request_with_id);
+  EXPECT_TRUE(job_line);
+}
+
+// A canned HTTP server on 127.0.0.1: answers the i-th connection with responses[i] and closes.
+class CannedServer {
+ public:
+  explicit CannedServer(std::vector<std::string> responses) : responses_(std::move(responses)) {
+    fd_ = socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in addr{};
+    addr.sin_family = AF_INET;
+    addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    bind(fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr);
+    listen(fd_, 8);
+    socklen_t len = sizeof addr;
+    getsockname(fd_, reinterpret_cast<sockaddr*>(&addr), &len);
+    port_ = ntohs(addr.sin_port);
+    thread_ = std::thread([this] {
+      for (const std::string& response : responses_) {
+        int c = accept(fd_, nullptr, nullptr);
+        if (c < 0) return;
+        times_.push_back(std::chrono::steady_clock::now());
+        char buf[65536];
+        std::string request;
+        while (request.find("\r\n\r\n") == std::string::npos) {
+          ssize_t n = recv(c, buf, sizeof buf, 0);
+          if (n <= 0) break;
+          request.append(buf, static_cast<size_t>(n));
+        }
+        requests_.push_back(request);
+        send(c, response.data(), response.size(), MSG_NOSIGNAL);
+        close(c);
+      }
+    });
+  }
+  ~CannedServer() {
+    shutdown(fd_, SHUT_RDWR);
+    close(fd_);
+    if (thread_.joinable()) thread_.join();
+  }
+  int port() const { return port_; }
+  std::vector<std::chrono::steady_clock::time_point> times_;
+  std::vector<std::string> requests_;
+
+ private:
+  std::vector<std::string> responses_;
+  int fd_ = -1;
+  int port_ = 0;
+  std::thread thread_;
+};
+
+TEST(Client, RetriesHonourRetryAfterAndKeepTheIdempotencyKey) {
+  const std::string busy = "HTTP/1.1 503 Service Unavailable\r\nRetry-After: 1\r\nContent-Length: 0\r\nConnection: close\r\n\r\n";
+  const std::string body = R"({"id":"j0123456789abcdef01234567","state":"queued"})";
+  const std::string accepted = "HTTP/1.1 202 Accepted\r\nContent-Type: application/json\r\nContent-Length: " +
+                               std::to_string(body.size()) + "\r\nConnection: close\r\n\r\n" + body;
+  const std::string dir = make_temp_dir();
+  std::ofstream(dir + "/s.ply") << ply_text(sample_sphere(50, 1.0, 3));
+  {
+    CannedServer fake({busy, busy, accepted});
+    CommandResult r = run_command(kClient + " submit " + dir + "/s.ply --server http://127.0.0.1:" +
+                                  std::to_string(fake.port()), dir + "/err");
+    EXPECT_EQ(r.exit_code, 0) << slurp(dir + "/err");
+    EXPECT_EQ(trim_newline(r.out), "j0123456789abcdef01234567");
+    ASSERT_EQ(fake.times_.size(), 3u);
+    EXPECT_GE(fake.times_[1] - fake.times_[0], 950ms);  // slept Retry-After, not the 0.5 s backoff
+    // Every try carried the same Idempotency-Key.
+    std::regex key("Idempotency-Key: ([0-9a-f-]+)");
+    std::smatch m0, m2;
+    ASSERT_TRUE(std::regex_search(fake.requests_[0], m0, key));
+    ASSERT_TRUE(std::regex_search(fake.requests_[2], m2, key));
+    EXPECT_EQ(m0[1], m2[1]);
+  }
+  {
+    CannedServer fake({busy, busy});
+    CommandResult r = run_command(kClient + " status j0123456789abcdef01234567 --retries 2 --server http://127.0.0.1:" +
+                                  std::to_string(fake.port()), dir + "/err");
+    EXPECT_EQ(r.exit_code, 5);  // overloaded after retries
+  }
+  std::error_code ec;
+  fs::remove_all(dir, ec);
+}
+
+TEST(ServerProgram, BadCommandLinesExitTwo) {
+  EXPECT_EQ(run_command(kTestServer + " --workers 0").exit_code, 2);
+  EXPECT_EQ(run_command(kTestServer + " --listen nonsense").exit_code, 2);
+  EXPECT_EQ(run_command(kTestServer + " --no-such-flag").exit_code, 2);
+  EXPECT_EQ(run_command(kTestServer + " --help").exit_code, 0);
 }
 
 // The exact commands of server/README-usage.md (```sh blocks), run in order against a real server.

@@ -351,6 +351,19 @@ TEST_F(RouterTest, RestartRerunsInterruptedJobsAndKeepsFinishedOnes) {
   EXPECT_EQ(call("GET", "/v1/jobs/" + finished + "/result").kind, HttpResponse::Kind::kFile);
 }
 
+TEST_F(RouterTest, StartRemovesHalfWrittenLeftovers) {
+  fs::create_directories(dir_ + "/jobs/.new-j0000000000000000000000000");
+  fs::create_directories(dir_ + "/tmp");
+  testing::write_text_file(dir_ + "/tmp/upload-1234", "ply\n");
+  fs::create_directories(dir_ + "/jobs/jbad");
+  testing::write_text_file(dir_ + "/jobs/jbad/job.json", "{not json");
+  start();
+  EXPECT_FALSE(fs::exists(dir_ + "/jobs/.new-j0000000000000000000000000"));
+  EXPECT_FALSE(fs::exists(dir_ + "/tmp/upload-1234"));
+  EXPECT_TRUE(json::parse(call("GET", "/v1/jobs").body)["jobs"].empty());  // the unreadable record is skipped
+  EXPECT_EQ(wait_for_end(submit(sphere_ply()))["state"], "succeeded");
+}
+
 TEST_F(RouterTest, ListFiltersAndPaginates) {
   start();
   std::set<std::string> ids;

@@ -91,6 +91,17 @@ double max_dihedral_deg(const Mesh& mesh) {
   return worst;
 }
 
+// Oriented normals by the engine's own stages 2-3 (PCA, MST propagation), or the file's.
+StatusOr<std::vector<Vec3>> oriented_normals(const PointCloud& cloud, std::vector<double>& spacing) {
+  QC_ASSIGN_OR_RETURN(const KnnIndex index, KnnIndex::build(cloud.positions));
+  QC_ASSIGN_OR_RETURN(const Neighborhoods nb, compute_neighborhoods(index, 16));
+  spacing = local_spacing(nb);
+  QC_ASSIGN_OR_RETURN(std::vector<Vec3> normals, estimate_normals(cloud.positions, nb, {}));
+  QC_ASSIGN_OR_RETURN(const KnnGraph graph, build_knn_graph(cloud.positions, nb, normals, spacing, {}));
+  QC_RETURN_IF_ERROR(orient_normals(cloud.positions, graph, spacing, cloud.normals, {}, normals));
+  return normals;
+}
+
 class SurrogateMeshTest : public ::testing::TestWithParam<std::tuple<ShapeCase, double>> {};
 
 TEST_P(SurrogateMeshTest, ManifoldOrientedWithTheInputsTopology) {
@@ -100,11 +111,7 @@ TEST_P(SurrogateMeshTest, ManifoldOrientedWithTheInputsTopology) {
   const double noise_sigma = noise * bounding_box(cloud.positions).diagonal();
   StatusOr<std::vector<int32_t>> samples = subsample_poisson(cloud, {.spacing = shape.spacing});
   ASSERT_TRUE(samples.is_ok()) << samples.status().to_string();
-  SurrogateOptions dbg_options{.spacing = shape.spacing};
-  if (const char* e = std::getenv("SURR_FLIPS")) dbg_options.flip_passes = std::atoi(e);
-  if (const char* e = std::getenv("SURR_HOLE")) dbg_options.max_hole_perimeter = std::atof(e);
-  if (const char* e = std::getenv("SURR_VOTES")) dbg_options.min_votes = std::atoi(e);
-  StatusOr<SurrogateMesh> built = build_surrogate_mesh(cloud, *samples, dbg_options);
+  StatusOr<SurrogateMesh> built = build_surrogate_mesh(cloud, *samples, {.spacing = shape.spacing});
   ASSERT_TRUE(built.is_ok()) << built.status().to_string();
   const SurrogateMesh& s = *built;
   const TopologyReport topo = compute_topology(s.mesh);
@@ -161,6 +168,40 @@ INSTANTIATE_TEST_SUITE_P(Shapes, SurrogateMeshTest,
                            return c.name + "_s" + std::to_string(static_cast<int>(std::lround(c.spacing * 100))) +
                                   (std::get<1>(info.param) > 0 ? "_noisy" : "");
                          });
+
+// The same shapes with normals estimated by the engine (PCA, MST orientation) instead of exact ones.
+TEST(SurrogateMeshBasics, WorksWithEstimatedNormals) {
+  const ShapeCase cases[] = {kShapes[0], kShapes[3], kShapes[5], kShapes[6], kShapes[8]};
+  for (const ShapeCase& shape : cases) {
+    PointCloud cloud = shape.make();
+    testing::add_noise(cloud, 0.001, 12);
+    const std::vector<Vec3> truth = cloud.normals;
+    cloud.normals.clear();
+    std::vector<double> spacing;
+    StatusOr<std::vector<Vec3>> normals = oriented_normals(cloud, spacing);
+    ASSERT_TRUE(normals.is_ok()) << normals.status().to_string();
+    cloud.normals = *normals;
+    StatusOr<std::vector<int32_t>> samples = subsample_poisson(cloud, {.spacing = shape.spacing});
+    ASSERT_TRUE(samples.is_ok());
+    StatusOr<SurrogateMesh> built = build_surrogate_mesh(cloud, *samples, {.spacing = shape.spacing});
+    ASSERT_TRUE(built.is_ok()) << shape << ": " << built.status().to_string();
+    const TopologyReport topo = compute_topology(built->mesh);
+    EXPECT_TRUE(topo.manifold()) << shape;
+    EXPECT_TRUE(topo.consistently_oriented) << shape;
+    EXPECT_EQ(topo.euler, shape.euler) << shape;
+    EXPECT_EQ(topo.boundary_loops, shape.boundary_loops) << shape;
+    EXPECT_EQ(topo.components, 1) << shape;
+    // Against the true normals: outward on closed shapes, one consistent side on open ones.
+    PointCloud reference = cloud;
+    reference.normals = truth;
+    const double along = share_along_normals(*built, reference);
+    if (shape.boundary_loops == 0) {
+      EXPECT_GT(along, 0.999) << shape;
+    } else {
+      EXPECT_TRUE(along > 0.999 || along < 0.001) << shape << " " << along;
+    }
+  }
+}
 
 TEST(SurrogateMeshBasics, IsDeterministic) {
   const PointCloud cloud = testing::sample_torus(20000, 1.0, 0.4, 21);
@@ -287,15 +328,37 @@ void write_obj(const Mesh& mesh, const std::string& path) {
   }
 }
 
-// Oriented normals by the engine's own stages 2-3 (PCA, MST propagation), or the file's.
-StatusOr<std::vector<Vec3>> oriented_normals(const PointCloud& cloud, std::vector<double>& spacing) {
-  QC_ASSIGN_OR_RETURN(const KnnIndex index, KnnIndex::build(cloud.positions));
-  QC_ASSIGN_OR_RETURN(const Neighborhoods nb, compute_neighborhoods(index, 16));
-  spacing = local_spacing(nb);
-  QC_ASSIGN_OR_RETURN(std::vector<Vec3> normals, estimate_normals(cloud.positions, nb, {}));
-  QC_ASSIGN_OR_RETURN(const KnnGraph graph, build_knn_graph(cloud.positions, nb, normals, spacing, {}));
-  QC_RETURN_IF_ERROR(orient_normals(cloud.positions, graph, spacing, cloud.normals, {}, normals));
-  return normals;
+// Benchmark clouds of known genus where the surrogate is known to come out right (see the report of
+// BenchmarkClouds for the others), at 3 point spacings, with estimated normals. Skips without data.
+TEST(SurrogateMeshModels, KnownGenusClouds) {
+  const std::string data = QUADCLOUD_SHARED_DATA;
+  if (!std::filesystem::exists(data)) GTEST_SKIP() << "no benchmark data at " << data;
+  const Model kModels[] = {
+      {"spot", "spot/derived/spot_20k.ply", 2, 0},
+      {"rocker-arm", "rocker-arm/derived/rocker-arm_30k.ply", 0, 0},
+      {"fertility", "fertility/derived/fertility_50k.ply", -6, 0},
+  };
+  for (const Model& model : kModels) {
+    std::optional<PointCloud> loaded = read_float_ply(data + "/" + model.path);
+    if (!loaded) GTEST_SKIP() << "cannot read " << model.path;
+    PointCloud cloud = std::move(*loaded);
+    std::vector<double> spacing;
+    StatusOr<std::vector<Vec3>> normals = oriented_normals(cloud, spacing);
+    ASSERT_TRUE(normals.is_ok()) << model.name << ": " << normals.status().to_string();
+    cloud.normals = *normals;
+    std::nth_element(spacing.begin(), spacing.begin() + spacing.size() / 2, spacing.end());
+    const double s = 3 * spacing[spacing.size() / 2];
+    StatusOr<std::vector<int32_t>> samples = subsample_poisson(cloud, {.spacing = s});
+    ASSERT_TRUE(samples.is_ok());
+    StatusOr<SurrogateMesh> built = build_surrogate_mesh(cloud, *samples, {.spacing = s});
+    ASSERT_TRUE(built.is_ok()) << model.name << ": " << built.status().to_string();
+    const TopologyReport topo = compute_topology(built->mesh);
+    EXPECT_TRUE(topo.manifold()) << model.name;
+    EXPECT_TRUE(topo.consistently_oriented) << model.name;
+    EXPECT_EQ(topo.euler, model.euler) << model.name;
+    EXPECT_EQ(topo.boundary_loops, model.loops) << model.name;
+    EXPECT_EQ(topo.components, 1) << model.name;
+  }
 }
 
 TEST(SurrogateMeshModels, BenchmarkClouds) {
@@ -316,7 +379,7 @@ TEST(SurrogateMeshModels, BenchmarkClouds) {
       {"bunny_merged", "bunny-scans/derived/bunny_merged.ply", 99, 99},
   };
   std::ofstream summary(std::string(out_dir) + "/summary.txt");
-  const char* only = std::getenv("SURR_ONLY");
+  const char* only = std::getenv("QUADCLOUD_SURROGATE_ONLY");  // a model name part, to run just those
   for (const Model& model : kModels) {
     if (only != nullptr && std::string(model.name).find(only) == std::string::npos) continue;
     std::optional<PointCloud> loaded = read_float_ply(data + "/" + model.path);
@@ -336,12 +399,7 @@ TEST(SurrogateMeshModels, BenchmarkClouds) {
       StatusOr<std::vector<int32_t>> samples = subsample_poisson(cloud, {.spacing = s});
       ASSERT_TRUE(samples.is_ok()) << samples.status().to_string();
       const auto t3 = std::chrono::steady_clock::now();
-      SurrogateOptions options{.spacing = s};
-      if (const char* e = std::getenv("SURR_HOLE")) options.max_hole_perimeter = std::atof(e);
-      if (const char* e = std::getenv("SURR_NORMAL")) options.max_normal_angle_deg = std::atof(e);
-      if (const char* e = std::getenv("SURR_PLANE")) options.max_plane_angle_deg = std::atof(e);
-      if (const char* e = std::getenv("SURR_VOTES")) options.min_votes = std::atoi(e);
-      if (const char* e = std::getenv("SURR_CIRC")) options.max_circumradius = std::atof(e);
+      const SurrogateOptions options{.spacing = s};
       StatusOr<SurrogateMesh> built = build_surrogate_mesh(cloud, *samples, options);
       ASSERT_TRUE(built.is_ok()) << model.name << ": " << built.status().to_string();
       const auto t4 = std::chrono::steady_clock::now();

@@ -30,6 +30,9 @@ FileFormat format_from_extension(std::string_view path);
 struct ReadLimits {
   int64_t max_points = 50'000'000;  // more declared points than this is kTooLarge
   int64_t max_faces = 100'000'000;  // more declared faces than this is kTooLarge
+  // Heap libdraco may hold while decoding one stream: the smaller of this and 256 MiB + 512 bytes
+  // per input byte. A stream that needs more fails with kTooLarge (decompression bombs).
+  int64_t max_decoder_bytes = int64_t{4} << 30;
 };
 
 // A point cloud as read, with what cleaning did and what the file held.
@@ -58,8 +61,10 @@ StatusOr<Mesh> read_mesh_file(const std::string& path, const ReadLimits& limits 
 
 struct WriteOptions {
   bool binary = true;             // PLY: binary little endian (true) or ascii
-  int draco_position_bits = 14;   // Draco quantization of positions; 0 = lossless (sequential)
+  int draco_position_bits = 14;   // Draco quantization of positions; 0 = lossless (float64; clouds sequential)
   int draco_speed = 5;            // Draco encoder speed 0 (best) .. 10 (fastest)
+  bool ply_float64 = true;        // PLY: float64 coordinates and normals (bit-exact round trip) or
+                                  // float32 (what most tools, draco_encoder among them, read)
 };
 
 // Encode a mesh (quads kept: PLY/OBJ natively, Draco by `added_edges`) or a point cloud to bytes.

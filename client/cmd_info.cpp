@@ -1,0 +1,75 @@
+// `quadcloud info FILE`: what a point cloud or mesh file holds, as one JSON object on stdout.
+#include <cstdio>
+#include <cstring>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "commands.h"
+#include "quadcloud/engine/io.h"
+
+namespace quadcloud::cli {
+namespace {
+
+constexpr const char* kUsage =
+    "usage: quadcloud info FILE\n"
+    "\n"
+    "Reads FILE (.ply, .drc, .obj, .xyz/.pts; PLY and Draco are recognised by content) as a point\n"
+    "cloud, cleans it as the service does (drops NaN/Inf points, merges exact duplicates), and prints\n"
+    "one JSON object: format, points, normals, colors, bounding_box {min, max, diagonal},\n"
+    "faces_in_file, cleaning {points_in, non_finite_dropped, duplicates_merged, points_out}.\n"
+    "Exit 0, or 3 with a one-line reason on stderr when the file cannot be read.\n";
+
+nlohmann::json vec3(const Vec3& v) { return nlohmann::json::array({v.x(), v.y(), v.z()}); }
+
+}  // namespace
+
+int run_info(int argc, char** argv) {
+  const char* path = nullptr;
+  for (int i = 1; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--help") == 0 || std::strcmp(argv[i], "-h") == 0) {
+      std::fputs(kUsage, stdout);
+      return kExitOk;
+    }
+    if (argv[i][0] == '-' && argv[i][1] != '\0') {
+      std::fprintf(stderr, "quadcloud info: unknown option '%s'\n%s", argv[i], kUsage);
+      return kExitUsage;
+    }
+    if (path != nullptr) {
+      std::fprintf(stderr, "quadcloud info: one FILE only\n%s", kUsage);
+      return kExitUsage;
+    }
+    path = argv[i];
+  }
+  if (path == nullptr) {
+    std::fputs(kUsage, stderr);
+    return kExitUsage;
+  }
+  StatusOr<LoadedCloud> loaded = read_point_cloud_file(path);
+  if (!loaded.is_ok()) {
+    std::fprintf(stderr, "quadcloud info: %s: %s (%s)\n", path, loaded.status().to_string().c_str(),
+                 std::string(status_code_name(loaded.status().code())).c_str());
+    return kExitBadInput;
+  }
+  const LoadedCloud& l = *loaded;
+  const BoundingBox box = bounding_box(l.cloud.positions);
+  nlohmann::json out;
+  out["file"] = path;
+  out["format"] = std::string(file_format_name(l.format));
+  out["points"] = l.cloud.size();
+  out["normals"] = l.cloud.has_normals();
+  out["colors"] = l.cloud.has_colors();
+  if (box.empty()) {
+    out["bounding_box"] = nullptr;
+  } else {
+    out["bounding_box"] = {{"min", vec3(box.min)}, {"max", vec3(box.max)}, {"diagonal", box.diagonal()}};
+  }
+  out["faces_in_file"] = l.faces_in_file;
+  out["cleaning"] = {{"points_in", l.cleaning.points_in},
+                     {"non_finite_dropped", l.cleaning.non_finite_dropped},
+                     {"duplicates_merged", l.cleaning.duplicates_merged},
+                     {"points_out", l.cleaning.points_out}};
+  std::printf("%s\n", out.dump().c_str());
+  return kExitOk;
+}
+
+}  // namespace quadcloud::cli

@@ -1,0 +1,12 @@
+# libFuzzer targets (clang only), built with -DQUADCLOUD_FUZZ=ON; scripts/fuzz.sh builds and runs them.
+# Configure the whole build with -DQUADCLOUD_SANITIZE=address and CMAKE_CXX_FLAGS=-fsanitize=fuzzer-no-link
+# so that quadcloud_io is instrumented too; each target links the fuzzer's main.
+if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  message(FATAL_ERROR "QUADCLOUD_FUZZ needs clang++ (CXX=clang++), found ${CMAKE_CXX_COMPILER_ID}")
+endif()
+foreach(target fuzz_ply fuzz_draco)
+  add_executable(${target} ${target}.cpp)
+  target_link_libraries(${target} PRIVATE quadcloud_io)
+  target_compile_options(${target} PRIVATE -fsanitize=fuzzer,address)
+  target_link_options(${target} PRIVATE -fsanitize=fuzzer,address)
+endforeach()

@@ -13,7 +13,7 @@ using I128 = __int128;
 using P2 = std::array<I64, 2>;
 constexpr I64 kS = ExactParam::kUvScale;
 constexpr char kStage[] = "extract_quads";
-constexpr int kMaxFaceDegree = 16;
+constexpr int kMaxFaceDegree = 64;
 constexpr int64_t kMaxGridPoints = 20'000'000;
 
 P2 rot(int k, const P2& p) {
@@ -421,6 +421,32 @@ void Extractor::trace_all(ExtractStats& stats) {
   }
 }
 
+// Split a face cycle that passes a vertex twice into simple cycles; drop digons (their two edges
+// then pair up the faces on either side: the mesh stays closed) and single edges.
+void split_simple(const std::vector<int>& cycle, std::vector<std::vector<int>>& faces, ExtractStats& stats) {
+  std::vector<int> stack;
+  for (int v : cycle) {
+    auto it = std::find(stack.begin(), stack.end(), v);
+    if (it != stack.end()) {
+      std::vector<int> loop(it, stack.end());
+      stack.erase(it + 1, stack.end());
+      if (loop.size() >= 3) {
+        faces.push_back(std::move(loop));
+        ++stats.cycles_split;
+      } else {
+        ++stats.digons_removed;
+      }
+      continue;
+    }
+    stack.push_back(v);
+  }
+  if (stack.size() >= 3) {
+    faces.push_back(std::move(stack));
+  } else {
+    ++stats.digons_removed;
+  }
+}
+
 Mesh Extractor::build_faces(ExtractStats& stats) {
   std::vector<std::vector<char>> used(gvs_.size());
   for (std::size_t a = 0; a < gvs_.size(); ++a) used[a].assign(gvs_[a].ports.size(), 0);
@@ -464,13 +490,8 @@ Mesh Extractor::build_faces(ExtractStats& stats) {
         va = vb;
         pa = next;
       }
-      std::vector<int> sorted = cycle;
-      std::sort(sorted.begin(), sorted.end());
-      if (valid && (cycle.size() < 3 || std::adjacent_find(sorted.begin(), sorted.end()) != sorted.end())) {
-        valid = false;
-      }
       if (valid) {
-        faces.push_back(std::move(cycle));
+        split_simple(cycle, faces, stats);
       } else if (outside) {
         ++stats.outside_cycles;
       } else {

@@ -11,7 +11,8 @@
 //    transitions, through mesh vertices by their sectors) to the next grid vertex. Links that are
 //    not traced the same way back (foldovers) are dropped.
 // 4. Faces: cycles of links, turning left at each vertex; cycles that cross an open boundary
-//    (outside), degenerate ones and ones longer than 16 are dropped.
+//    (outside) and ones longer than 64 are dropped, digons removed, cycles through a vertex twice
+//    split into simple faces.
 // Positions: barycentric interpolation on the triangle holding each grid vertex.
 #pragma once
 
@@ -28,6 +29,8 @@ struct ExtractStats {
   int traces_failed = 0;   // traces that left the surface, met a flipped triangle, or were not symmetric
   int faces_dropped = 0;   // face cycles dropped (too long, degenerate, inconsistent)
   int outside_cycles = 0;  // walks that left through an open boundary (the outside, not a face)
+  int digons_removed = 0;  // 2-edge cycles (foldovers): removed, their neighbours then share an edge
+  int cycles_split = 0;    // cycles through a vertex twice, split into simple faces
 };
 
 // Oriented polygon mesh (mostly quads) of the iso-lines of `param` on `tri`; unused grid vertices

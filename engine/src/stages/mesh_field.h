@@ -28,7 +28,7 @@ struct MeshFieldOptions {
   double alignment = 1.0;
   // Weight pulling boundary faces toward their boundary edge (so that quads run along open
   // boundaries). 0 = free boundary.
-  double boundary_alignment = 10.0;
+  double boundary_alignment = 1.0;
 };
 
 // Cross field on `mesh`. `guide_dirs`: V tangent directions (any length, zero = none) and

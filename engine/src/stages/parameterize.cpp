@@ -35,9 +35,85 @@ std::array<std::array<double, 2>, 2> rotation_matrix(int k) {
   return {{{c0[0], c1[0]}, {c0[1], c1[1]}}};
 }
 
+// Per boundary halfedge the coordinate held constant along it (0 = u, 1 = v; -1 off the
+// boundary): the one whose gradient (d1 or d2) is across the edge. Along each loop, runs of one
+// class shorter than `min_run` (zig-zags of a ragged boundary) are merged into their neighbours,
+// so that only real corners pin both coordinates. Classes are compared across seams with the
+// parity of the field's quarter turns.
+std::vector<int> boundary_components(const Mesh& mesh, const TriTopology& topo, const CrossField& field,
+                                     double min_run) {
+  std::vector<int> comp(3 * topo.num_faces, -1);
+  for (int h = 0; h < 3 * topo.num_faces; ++h) {
+    if (topo.twin[h] >= 0) continue;
+    const int f = h / 3;
+    const Vec3 e = mesh.vertices[topo.to(h)] - mesh.vertices[topo.from(h)];
+    const Vec3 d1 = field_direction(field, f), d2 = field.normal[f].cross(d1);
+    comp[h] = std::abs(e.dot(d1)) >= std::abs(e.dot(d2)) ? 1 : 0;
+  }
+  std::vector<char> seen(3 * topo.num_faces, 0);
+  for (int h0 = 0; h0 < 3 * topo.num_faces; ++h0) {
+    if (comp[h0] < 0 || seen[h0]) continue;
+    // The loop, with each halfedge's class in the chart of the loop's first face.
+    std::vector<int> loop, cls;
+    std::vector<double> len;
+    int parity = 0;
+    for (int h = h0; !seen[h];) {
+      seen[h] = 1;
+      loop.push_back(h);
+      cls.push_back(comp[h] ^ parity);
+      len.push_back((mesh.vertices[topo.to(h)] - mesh.vertices[topo.from(h)]).norm());
+      const int next = topo.vertex_halfedge[topo.to(h)];
+      // Quarter turns from face(h) to face(next), around their shared vertex.
+      int turns = 0;
+      for (int g = next; g / 3 != h / 3;) {
+        turns += field.matching[TriTopology::prev(g)];
+        g = topo.rotate_ccw(g);
+        if (g < 0) break;
+      }
+      parity ^= turns & 1;  // matching maps face(g) -> next face; parity is symmetric
+      h = next;
+    }
+    const int n = static_cast<int>(loop.size());
+    for (int pass = 0; pass < n; ++pass) {
+      // Runs of equal class, cyclic; merge the shortest one if it is too short.
+      int start = 0;
+      while (start < n && cls[start] == cls[(start + n - 1) % n]) ++start;
+      if (start == n) break;  // one class on the whole loop
+      double best = min_run;
+      int best_start = -1, best_count = 0;
+      for (int i = start; i < start + n;) {
+        int j = i;
+        double run = 0;
+        while (j < start + n && cls[j % n] == cls[i % n]) run += len[j++ % n];
+        if (run < best) {
+          best = run;
+          best_start = i;
+          best_count = j - i;
+        }
+        i = j;
+      }
+      if (best_start < 0) break;
+      for (int k = 0; k < best_count; ++k) cls[(best_start + k) % n] ^= 1;
+    }
+    // Back from the loop's chart to each face's chart.
+    for (int i = 0, par = 0; i < n; ++i) {
+      comp[loop[i]] = cls[i] ^ par;
+      const int h = loop[i], next = loop[(i + 1) % n];
+      int turns = 0;
+      for (int g = next; g / 3 != h / 3;) {
+        turns += field.matching[TriTopology::prev(g)];
+        g = topo.rotate_ccw(g);
+        if (g < 0) break;
+      }
+      par ^= turns & 1;
+    }
+  }
+  return comp;
+}
+
 // Variables: wedge w has u = 2w, v = 2w + 1; seam s has its translation at 2W + 2s, 2W + 2s + 1.
 void add_constraints(const Mesh& mesh, const TriTopology& topo, const CrossField& field,
-                     const CutMesh& cut, MixedIntegerSolver& mi) {
+                     const CutMesh& cut, double edge_length, MixedIntegerSolver& mi) {
   const int w0 = 2 * cut.num_wedges;
   for (int c = 0; c < 3 * topo.num_faces; ++c) {
     const int w = cut.corner_wedge[c];
@@ -52,12 +128,10 @@ void add_constraints(const Mesh& mesh, const TriTopology& topo, const CrossField
   }
   // Boundary: the coordinate across each boundary edge is constant and integer.
   std::vector<LinearConstraint> boundary;
+  const std::vector<int> comps = boundary_components(mesh, topo, field, edge_length);
   for (int h = 0; h < 3 * topo.num_faces; ++h) {
     if (topo.twin[h] >= 0) continue;
-    const int f = h / 3;
-    const Vec3 e = mesh.vertices[topo.to(h)] - mesh.vertices[topo.from(h)];
-    const Vec3 d1 = field_direction(field, f), d2 = field.normal[f].cross(d1);
-    const int comp = std::abs(e.dot(d1)) >= std::abs(e.dot(d2)) ? 1 : 0;
+    const int comp = comps[h];
     const int wa = cut.corner_wedge[h], wb = cut.corner_wedge[TriTopology::next(h)];
     mi.set_integer(2 * wa + comp);
     mi.set_integer(2 * wb + comp);
@@ -247,7 +321,7 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.0));
   const int n = 2 * cut.num_wedges + 2 * static_cast<int>(cut.seams.size());
   MixedIntegerSolver mi(n);
-  add_constraints(mesh, topo, field, cut, mi);
+  add_constraints(mesh, topo, field, cut, options.edge_length, mi);
   std::vector<double> weight(topo.num_faces, 1.0);
   Eigen::SparseMatrix<double> a;
   Eigen::VectorXd b;
@@ -380,6 +454,8 @@ StatusOr<ParamResult> run_param(const Mesh& tri, const std::vector<Vec3>& guide_
   counts.grid_vertices = stats.grid_vertices;
   counts.traces_failed = stats.traces_failed;
   counts.faces_dropped = stats.faces_dropped;
+  counts.digons_removed = stats.digons_removed;
+  counts.cycles_split = stats.cycles_split;
   for (std::size_t f = 0; f < quads.face_count(); ++f) {
     (quads.face_size(f) == 4 ? counts.quads : counts.non_quads) += 1;
   }

@@ -27,7 +27,7 @@ namespace quadcloud {
 struct ParamOptions {
   double target_edge_length = 0;   // h, mesh units; must be > 0
   double alignment = 0.1;          // guide weight vs field smoothness (per face); 0 = smoothest field
-  double boundary_alignment = 10;  // pull of boundary faces' crosses toward the boundary; 0 = free
+  double boundary_alignment = 1;   // pull of boundary faces' crosses toward the boundary; 0 = free
   bool pure_quad = false;          // true: parameterize at 2 h and split every face into quads
   int foldover_repair_rounds = 4;  // stiffen-and-resolve rounds while uv triangles are flipped
   double stiffening = 4.0;         // weight factor per round on flipped faces and their neighbours
@@ -56,7 +56,9 @@ struct ParamCounts {
   int repair_rounds = 0;           // stiffening rounds used
   int grid_vertices = 0;           // integer points found on the triangles
   int traces_failed = 0;           // iso-line traces that did not reach a grid point (or not back)
-  int faces_dropped = 0;           // face cycles dropped (outside a boundary, too long, degenerate)
+  int faces_dropped = 0;           // face cycles dropped (too long, inconsistent)
+  int digons_removed = 0;          // 2-edge cycles removed (foldovers), the mesh stays closed
+  int cycles_split = 0;            // cycles through a vertex twice, split into simple faces
   int quads = 0, non_quads = 0;    // faces of the output, before the pure-quad split
 };
 

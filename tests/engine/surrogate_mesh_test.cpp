@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -425,3 +426,44 @@ TEST(SurrogateMeshModels, BenchmarkClouds) {
 }
 
 }  // namespace quadcloud::models
+
+namespace quadcloud {
+namespace {
+
+// Records when each progress fraction was reported.
+class StageClock : public Progress {
+ public:
+  void report(std::string_view stage, double fraction) override {
+    std::printf("  %s %.2f at %.3f s\n", std::string(stage).c_str(), fraction,
+                std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count());
+  }
+  std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
+};
+
+// Timing at scale (not run by default: --gtest_also_run_disabled_tests): a 1M-point sphere with
+// exact normals at spacing 0.02 (about 22k samples) and 0.01 (about 90k).
+TEST(SurrogateMeshScale, DISABLED_MillionPointSphere) {
+  const PointCloud cloud = testing::sample_sphere(1000000, 1.0, 31);
+  for (double s : {0.02, 0.01}) {
+    const auto t0 = std::chrono::steady_clock::now();
+    StatusOr<std::vector<int32_t>> samples = subsample_poisson(cloud, {.spacing = s});
+    ASSERT_TRUE(samples.is_ok());
+    const auto t1 = std::chrono::steady_clock::now();
+    StatusOr<KnnIndex> index = KnnIndex::build(cloud.positions);
+    ASSERT_TRUE(index.is_ok());
+    const auto t2 = std::chrono::steady_clock::now();
+    StageClock clock;
+    StatusOr<SurrogateMesh> built = build_surrogate_mesh(cloud, *index, *samples, {.spacing = s}, &clock);
+    ASSERT_TRUE(built.is_ok()) << built.status().to_string();
+    const auto t3 = std::chrono::steady_clock::now();
+    const TopologyReport topo = compute_topology(built->mesh);
+    EXPECT_TRUE(topo.manifold());
+    EXPECT_EQ(topo.euler, 2);
+    auto secs = [](auto a, auto b) { return std::chrono::duration<double>(b - a).count(); };
+    std::printf("s=%g samples %zu faces %zu: subsample %.3f s, cloud index %.3f s, surrogate %.3f s\n", s,
+                samples->size(), built->mesh.face_count(), secs(t0, t1), secs(t1, t2), secs(t2, t3));
+  }
+}
+
+}  // namespace
+}  // namespace quadcloud

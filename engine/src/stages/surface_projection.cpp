@@ -78,7 +78,7 @@ Vec3 project_once(const Vec3& x, const std::vector<Vec3>& cloud, const std::vect
 int neighbourhood(const KnnIndex& index, const std::vector<Vec3>& cloud_normals, const Vec3& x, const Vec3& ref,
                   double min_cos, const SurfaceProjectionOptions& options, int k, int32_t* nb, double* d2) {
   const bool filter = !cloud_normals.empty() && ref.squaredNorm() > 0;
-  const int want = options.radius > 0 || filter ? kMaxNeighbours : k;
+  const int want = options.radius > 0 || filter ? std::max(k, std::min(options.max_k, kMaxNeighbours)) : k;
   const int count = index.knn(x, want, nb, d2);
   const double r2 = options.radius > 0 ? options.radius * options.radius : 0;
   int kept = 0;
@@ -98,8 +98,9 @@ StatusOr<SurfaceFrames> project_to_surface_frames(const KnnIndex& index, const s
                                                   const std::vector<Vec3>& points,
                                                   const std::vector<Vec3>& point_normals,
                                                   const SurfaceProjectionOptions& options, Progress* progress) {
-  if (options.k < 3 || options.k > kMaxNeighbours || options.iterations < 1 || !(options.radius >= 0)) {
-    return Status(StatusCode::kInvalidArgument, kStage, "need 3 <= k <= 256, radius >= 0 and iterations >= 1");
+  if (options.k < 3 || options.k > kMaxNeighbours || options.max_k > kMaxNeighbours || options.iterations < 1 ||
+      !(options.radius >= 0)) {
+    return Status(StatusCode::kInvalidArgument, kStage, "need 3 <= k <= max_k <= 256, radius >= 0, iterations >= 1");
   }
   if (index.size() < 3) return Status(StatusCode::kInvalidArgument, kStage, "fewer than 3 cloud points");
   if (!cloud_normals.empty() && cloud_normals.size() != index.size()) {

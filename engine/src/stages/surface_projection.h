@@ -14,7 +14,8 @@ namespace quadcloud {
 struct SurfaceProjectionOptions {
   int k = 20;             // nearest cloud points in each local fit (3..256; >= 6 for the quadric)
   double radius = 0;      // input units: if > 0, fit over the cloud points within this distance instead
-                          // (at least k, at most 256 nearest of them): a fit scale for noisy clouds
+                          // (at least k, at most max_k nearest of them): a fit scale for noisy clouds
+  int max_k = 256;        // cap on the fit points with `radius` or a normal filter (k..256)
   int iterations = 3;     // fit-and-project rounds per point (>= 1); stops early once it moves < 1e-7 h
   bool quadric = true;    // true: fit a height quadric over the tangent plane (a 2-jet); false: the plane
   double max_normal_angle_deg = 90;  // with point and cloud normals: cloud points whose normal differs more

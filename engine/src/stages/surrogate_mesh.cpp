@@ -688,13 +688,17 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnI
     pos[i] = cloud.positions[samples[i]];
     nrm[i] = cloud.normals[samples[i]].normalized();
   }
+  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.0));
+  // Denoise: each sample onto the local surface fit, with the fit's normal.
   if (options.fit_radius > 0) {
-    const SurfaceProjectionOptions fit{.k = 10, .radius = options.fit_radius * s, .iterations = 2, .quadric = true};
-    QC_ASSIGN_OR_RETURN(SurfaceFrames frames, project_to_surface_frames(cloud_index, cloud.normals, pos, nrm, fit));
+    const SurfaceProjectionOptions fit{
+        .k = 10, .radius = options.fit_radius * s, .max_k = 64, .iterations = 2, .quadric = true};
+    QC_ASSIGN_OR_RETURN(SurfaceFrames frames,
+                        project_to_surface_frames(cloud_index, cloud.normals, pos, nrm, fit, progress));
     pos = std::move(frames.positions);
     nrm = std::move(frames.normals);
   }
-  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.0));
+  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.1));
 
   // Each sample proposes the triangles of its tangent-plane Delaunay umbrella.
   QC_ASSIGN_OR_RETURN(std::vector<std::vector<int32_t>> neighbours,

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <random>
 
 #include "engine/param_test_meshes.h"
 #include "quadcloud/engine/metrics.h"
@@ -110,6 +111,42 @@ TEST(Parameterize, OpenCylinderKeepsTwoBoundaryLoops) {
   EXPECT_EQ(t.euler, 0);
   EXPECT_EQ(r.metrics.quad_fraction, 1.0);
   EXPECT_EQ(r.metrics.irregular_vertices, 0);
+}
+
+TEST(Parameterize, RaggedOpenPlaneGivesQuadsAlongTheBoundary) {
+  Mesh tri = testing::make_plane_grid(40, 30, 4.0, 3.0);
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> jitter(0.0, 0.02);
+  for (Vec3& p : tri.vertices) p += Vec3(jitter(rng), jitter(rng), 0.0);
+  ParamOptions options;
+  options.target_edge_length = 0.2;
+  const ParamRun r = run(tri, {}, 0.0, options, "plane_jitter");
+  const auto& t = r.metrics.topology;
+  EXPECT_TRUE(t.manifold());
+  EXPECT_TRUE(t.consistently_oriented);
+  EXPECT_EQ(t.boundary_loops, 1);
+  EXPECT_EQ(t.euler, 1);
+  EXPECT_EQ(r.metrics.quad_fraction, 1.0);
+  EXPECT_EQ(r.result.counts.foldovers_after, 0);
+  EXPECT_NEAR(r.metrics.edge_length_mean, options.target_edge_length, 0.1 * options.target_edge_length);
+}
+
+TEST(Parameterize, FoldoverRepairKeepsTheMeshClosed) {
+  // A random guide: a noisy field with many singularities and flipped triangles.
+  const Mesh tri = testing::make_torus_mesh(90, 36, 1.0, 0.4);
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::vector<Vec3> dirs;
+  for (std::size_t i = 0; i < tri.vertex_count(); ++i) dirs.emplace_back(u(rng), u(rng), u(rng));
+  ParamOptions options;
+  options.target_edge_length = 0.12;
+  const ParamRun r = run(tri, dirs, 1.0, options, "torus_random_guide");
+  const ParamCounts& c = r.result.counts;
+  EXPECT_GT(c.foldovers_before, 0);
+  EXPECT_LT(c.foldovers_after, c.foldovers_before);
+  EXPECT_GT(c.repair_rounds, 0);
+  expect_closed_manifold(r.metrics.topology, 0);
+  EXPECT_GE(r.metrics.quad_fraction, 0.95);
 }
 
 TEST(Parameterize, PureQuadOptionGivesOnlyQuads) {

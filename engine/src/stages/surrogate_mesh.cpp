@@ -382,9 +382,10 @@ enum class FillResult { kFilled, kImpossible, kUncovered };
 // the polygon), never adding an edge the mesh already has, and only where the cloud covers the fill:
 // every face centre and new edge midpoint within `max_gap` of a cloud point, or within `max_cap` of
 // one that lies within `max_gap` of its normal line (a chord under a cap, across a spike's base).
+// With `trial`, folds are allowed and nothing is added: would an unfolded fill be covered?
 FillResult fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm,
                      const KnnIndex& cloud_index, double max_gap, double max_cap, TriangleSet& set,
-                     int64_t& faces_added) {
+                     int64_t& faces_added, bool trial = false) {
   const int n = static_cast<int>(loop.size());
   if (n < 3) return FillResult::kImpossible;
   constexpr double kInf = std::numeric_limits<double>::infinity();
@@ -394,7 +395,7 @@ FillResult fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& 
   for (int a = 0; a < n; ++a) {
     for (int b = a + 1; b < n; ++b) min_normal_dot = std::min(min_normal_dot, nrm[loop[a]].dot(nrm[loop[b]]));
   }
-  const double min_fold_cos = min_normal_dot < 0 ? -std::sqrt(0.5) : 0.0;
+  const double min_fold_cos = trial ? -2.0 : min_normal_dot < 0 ? -std::sqrt(0.5) : 0.0;
   // Face (i, j, k) for i < k < j is emitted as loop[i], loop[j], loop[k]: opposite to the boundary.
   auto cost = [&](int i, int k, int j) {
     const Vec3 &a = pos[loop[i]], &b = pos[loop[j]], &c = pos[loop[k]];
@@ -474,6 +475,7 @@ FillResult fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& 
     }
     if (!on_line) return FillResult::kUncovered;
   }
+  if (trial) return FillResult::kFilled;
   for (const Tri& t : tris) set.add(t);
   faces_added += static_cast<int64_t>(tris.size());
   return FillResult::kFilled;
@@ -585,8 +587,9 @@ int64_t flip_edges(TriangleSet& set, const std::vector<Vec3>& pos, const std::ve
 }
 
 // Fill the boundary loops up to options.max_hole_perimeter that the cloud covers. A loop with no
-// valid fill (it would fold or repeat an edge) and at most options.max_regrow_perimeter long loses
-// the faces along it and is tried again, up to kHoleRounds times.
+// valid fill (it would fold or repeat an edge) loses the faces along it and is tried again, up to
+// kHoleRounds times, if it is at most options.max_regrow_perimeter long or a folding fill would be
+// covered (never an outer boundary: its fill faces against the normals).
 void close_holes(TriangleSet& set, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm,
                  const KnnIndex& cloud_index, const SurrogateOptions& options, SurrogateMesh& out) {
   constexpr int kHoleRounds = 3;
@@ -602,7 +605,13 @@ void close_holes(TriangleSet& set, const std::vector<Vec3>& pos, const std::vect
       if (r == FillResult::kFilled) ++out.holes_filled;
       if (r == FillResult::kUncovered) ++out.holes_uncovered;
       if (r != FillResult::kImpossible) continue;
-      if (round + 1 == kHoleRounds || length > options.max_regrow_perimeter * s) {
+      // Regrow short loops, and longer ones whose fill would be covered but folds (a slit along a rim).
+      int64_t unused = 0;
+      const bool regrow =
+          length <= options.max_regrow_perimeter * s ||
+          fill_loop(loop, pos, nrm, cloud_index, options.max_hole_gap * s, options.max_hole_cap * s, set, unused,
+                    /*trial=*/true) == FillResult::kFilled;
+      if (round + 1 == kHoleRounds || !regrow) {
         ++out.holes_unfillable;
         continue;
       }

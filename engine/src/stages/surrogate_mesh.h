@@ -36,7 +36,8 @@ struct SurrogateOptions {
                                      // the fill's normal line (a flat fill under a curved cap, across the
                                      // base of a spike thinner than s: a fingertip, a claw, a horn)
   double max_regrow_perimeter = 12;  // units of s: a loop up to this length with no valid fill (it would fold)
-                                     // loses the faces along it and is tried again
+                                     // loses the faces along it and is tried again (longer ones too when a
+                                     // folding fill would be covered by the cloud)
   double min_component_share = 0.01; // components with fewer faces than this share of all are dropped
   double fit_radius = 1.5;           // units of s: each sample is moved onto a local surface fit over the cloud
                                      // points this close (surface_projection.h) and takes the fit's normal,

@@ -7,6 +7,8 @@
 #include <unordered_map>
 #include <utility>
 
+#include "parallel.h"
+
 namespace quadcloud {
 namespace {
 
@@ -54,11 +56,11 @@ StatusOr<std::vector<int32_t>> subsample_poisson(const PointCloud& cloud, const 
   const std::size_t n = cloud.size();
   std::vector<Cell> cells(n);
   std::vector<std::pair<uint64_t, int32_t>> order(n);
-  for (std::size_t i = 0; i < n; ++i) {
+  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
     const Vec3 g = (cloud.positions[i] - box.min) / s;
     cells[i] = {static_cast<int64_t>(g.x()), static_cast<int64_t>(g.y()), static_cast<int64_t>(g.z())};
     order[i] = {morton_code(cells[i].x, cells[i].y, cells[i].z), static_cast<int32_t>(i)};
-  }
+  });
   std::sort(order.begin(), order.end());
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.1));
 

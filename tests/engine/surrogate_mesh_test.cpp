@@ -216,7 +216,8 @@ TEST(SurrogateMeshBasics, IsDeterministic) {
 }
 
 TEST(SurrogateMeshBasics, KeepsARealHoleOpen) {
-  // A sphere with a polar cap of radius ~0.5 removed: one boundary loop of length ~3, about 30 s.
+  // A sphere with a polar cap of radius ~0.5 removed: one boundary loop of length ~3, that is 30 s
+  // and 15 s, both within max_hole_perimeter: the cloud's absence keeps it open.
   PointCloud full = testing::sample_sphere(20000, 1.0, 22);
   PointCloud cloud;
   for (std::size_t i = 0; i < full.size(); ++i) {
@@ -224,14 +225,17 @@ TEST(SurrogateMeshBasics, KeepsARealHoleOpen) {
     cloud.positions.push_back(full.positions[i]);
     cloud.normals.push_back(full.normals[i]);
   }
-  StatusOr<std::vector<int32_t>> samples = subsample_poisson(cloud, {.spacing = 0.1});
-  ASSERT_TRUE(samples.is_ok());
-  StatusOr<SurrogateMesh> built = build_surrogate_mesh(cloud, *samples, {.spacing = 0.1});
-  ASSERT_TRUE(built.is_ok()) << built.status().to_string();
-  const TopologyReport topo = compute_topology(built->mesh);
-  EXPECT_TRUE(topo.manifold());
-  EXPECT_EQ(topo.boundary_loops, 1);
-  EXPECT_EQ(topo.euler, 1);
+  for (double s : {0.1, 0.2}) {
+    StatusOr<std::vector<int32_t>> samples = subsample_poisson(cloud, {.spacing = s});
+    ASSERT_TRUE(samples.is_ok());
+    StatusOr<SurrogateMesh> built = build_surrogate_mesh(cloud, *samples, {.spacing = s});
+    ASSERT_TRUE(built.is_ok()) << built.status().to_string();
+    const TopologyReport topo = compute_topology(built->mesh);
+    EXPECT_TRUE(topo.manifold()) << s;
+    EXPECT_EQ(topo.boundary_loops, 1) << s;
+    EXPECT_EQ(topo.euler, 1) << s;
+    EXPECT_EQ(built->holes_uncovered, 1) << s;
+  }
 }
 
 TEST(SurrogateMeshBasics, DoesNotBridgeAThinGap) {

@@ -307,18 +307,23 @@ TEST_F(Service, LargeUploadIsSpooledToDiskNotMemory) {
     std::string block(1 << 20, 'x');
     for (int i = 0; i < 64; ++i) big << block;
   }
+  auto peak_kb = [&] {
+    std::istringstream status(slurp("/proc/" + std::to_string(server_.pid()) + "/status"));
+    for (std::string line; std::getline(status, line);) {
+      if (line.rfind("VmHWM:", 0) == 0) return std::atol(line.c_str() + 6);
+    }
+    return -1L;
+  };
+  http("GET", "/livez");
+  const long before = peak_kb();
   // A bad option is only noticed after the body: the whole 64 MiB goes through the spool.
   const std::string code = curl("-o /dev/null -w '%{http_code}' --data-binary @" + dir_ + "/big.ply '" + server_.url() +
                                 "/v1/jobs?target_faces=1'");
   EXPECT_EQ(code, "400");
-  std::istringstream status(slurp("/proc/" + std::to_string(server_.pid()) + "/status"));
-  long peak_kb = -1;
-  for (std::string line; std::getline(status, line);) {
-    if (line.rfind("VmHWM:", 0) == 0) peak_kb = std::atol(line.c_str() + 6);
-  }
-  std::printf("peak RSS of the server after a 64 MiB upload: %ld kB\n", peak_kb);
-  EXPECT_GT(peak_kb, 0);
-  EXPECT_LT(peak_kb, 40 * 1024);
+  const long after = peak_kb();
+  std::printf("peak RSS of the server: %ld kB before, %ld kB after a 64 MiB upload\n", before, after);
+  EXPECT_GT(before, 0);
+  EXPECT_LT(after - before, 16 * 1024);  // far below the 64 MiB body
   EXPECT_TRUE(fs::is_empty(data_dir_ + "/tmp"));  // the spool file was removed
 }
 

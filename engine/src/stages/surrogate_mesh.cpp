@@ -381,7 +381,7 @@ enum class FillResult { kFilled, kImpossible, kUncovered };
 // Close a boundary loop by the triangulation of least total shape cost (dynamic programming over
 // the polygon), never adding an edge the mesh already has, and only where the cloud covers the fill:
 // every face centre and new edge midpoint within `max_gap` of a cloud point, or within `max_cap` of
-// one that lies within `max_gap` of its normal line (a chord under a cap, across a spike's base).
+// one that lies within 1.5 `max_gap` of its normal line (a chord under a cap, across a spike's base).
 // With `trial`, folds are allowed and nothing is added: would an unfolded fill be covered?
 FillResult fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm,
                      const KnnIndex& cloud_index, double max_gap, double max_cap, TriangleSet& set,
@@ -468,7 +468,7 @@ FillResult fill_loop(const std::vector<int32_t>& loop, const std::vector<Vec3>& 
     for (int32_t c : around) {
       const Vec3 offset = cloud_index.points()[c] - q;
       const double along = offset.dot(fn);
-      if ((offset - along * fn).squaredNorm() <= max_gap * max_gap) {
+      if ((offset - along * fn).squaredNorm() <= 2.25 * max_gap * max_gap) {
         on_line = true;
         break;
       }

@@ -32,8 +32,8 @@ struct SurrogateOptions {
   double max_hole_gap = 0.5;         // units of s: a hole is filled only if every centre and new edge
                                      // midpoint of its fill lies this close to a cloud point (the cloud
                                      // covers it); else it is a real boundary (scan edge, open end)
-  double max_hole_cap = 3;           // units of s: ... or this close to a cloud point within max_hole_gap of
-                                     // the fill's normal line (a flat fill under a curved cap, across the
+  double max_hole_cap = 3;           // units of s: ... or this close to a cloud point within 1.5 max_hole_gap
+                                     // of the fill's normal line (a flat fill under a curved cap, across the
                                      // base of a spike thinner than s: a fingertip, a claw, a horn)
   double max_regrow_perimeter = 12;  // units of s: a loop up to this length with no valid fill (it would fold)
                                      // loses the faces along it and is tried again (longer ones too when a

@@ -430,6 +430,7 @@ StatusOr<ParamResult> run_param(const Mesh& tri, const std::vector<Vec3>& guide_
   counts.integer_variables = param.rounding.integer_variables;
   counts.rounded_integers = param.rounding.rounded;
   counts.rounding_solves = param.rounding.solves;
+  counts.rounding_batches = param.rounding.batches;
   counts.max_rounding_offset = param.rounding.max_rounding_offset;
   counts.inconsistent_constraints = param.rounding.inconsistent_constraints;
   counts.foldovers_before = param.foldovers_before;

@@ -48,7 +48,8 @@ struct ParamCounts {
   int wedges = 0;                  // vertex copies after the cut
   int integer_variables = 0;       // free integers to round (translations, singular and boundary coords)
   int rounded_integers = 0;        // of them fixed by rounding (all, unless the solve failed)
-  int rounding_solves = 0;         // factorizations, including the repair rounds
+  int rounding_solves = 0;         // sparse factorizations, including the repair rounds
+  int rounding_batches = 0;        // rounding batches (dense Schur-complement re-solves)
   double max_rounding_offset = 0;  // largest |y - round(y)| among rounded integers
   int inconsistent_constraints = 0;
   int foldovers_before = 0;        // flipped or degenerate uv triangles after rounding

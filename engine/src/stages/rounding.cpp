@@ -2,6 +2,7 @@
 
 #include <suitesparse/cholmod.h>
 
+#include <Eigen/Dense>
 #include <Eigen/SparseCholesky>
 #include <algorithm>
 #include <cmath>
@@ -244,51 +245,113 @@ StatusOr<Eigen::VectorXd> MixedIntegerSolver::solve(const Eigen::SparseMatrix<do
   k += (1e-9 * mean_diag) * identity;
   k.makeCompressed();
 
-  SpdSolver ldlt;
-  Eigen::VectorXd y;
-  int remaining = 0;
-  for (int col = 0; col < m; ++col) remaining += is_integer_[column_var_[col]] && !fixed_[col];
-  const int total = std::max(1, remaining);
-  for (;;) {
-    SpMat km = k;
-    Eigen::VectorXd yfix = Eigen::VectorXd::Zero(m);
-    for (int col = 0; col < m; ++col) {
-      if (fixed_[col]) yfix[col] = fixed_value_[col];
+  // Split the columns: I = integers being rounded or already fixed, R = the rest (real).
+  std::vector<int> rpos(m, -1), ipos(m, -1), icol;
+  int nr = 0;
+  for (int col = 0; col < m; ++col) {
+    const bool integer = is_integer_[column_var_[col]] && (round_integers || fixed_[col]);
+    if (integer) {
+      ipos[col] = static_cast<int>(icol.size());
+      icol.push_back(col);
+    } else {
+      rpos[col] = nr++;
     }
-    Eigen::VectorXd rm = r - k * yfix;
-    for (int outer = 0; outer < km.outerSize(); ++outer) {
-      for (SpMat::InnerIterator it(km, outer); it; ++it) {
-        if (fixed_[it.row()] || fixed_[it.col()]) it.valueRef() = it.row() == it.col() ? 1.0 : 0.0;
+  }
+  const int ni = static_cast<int>(icol.size());
+  std::vector<Eigen::Triplet<double>> trr, tri;
+  Eigen::MatrixXd kii = Eigen::MatrixXd::Zero(ni, ni);
+  for (int outer = 0; outer < k.outerSize(); ++outer) {
+    for (SpMat::InnerIterator it(k, outer); it; ++it) {
+      const int row = static_cast<int>(it.row()), col = static_cast<int>(it.col());
+      if (rpos[row] >= 0 && rpos[col] >= 0) {
+        trr.emplace_back(rpos[row], rpos[col], it.value());
+      } else if (rpos[row] >= 0) {
+        tri.emplace_back(rpos[row], ipos[col], it.value());
+      } else if (rpos[col] < 0) {
+        kii(ipos[row], ipos[col]) = it.value();
       }
     }
-    for (int col = 0; col < m; ++col) {
-      if (fixed_[col]) rm[col] = fixed_value_[col];
-    }
-    QC_RETURN_IF_ERROR(ldlt.factorize(km));
+  }
+  SpMat krr(nr, nr), kri(nr, ni);
+  krr.setFromTriplets(trr.begin(), trr.end());
+  kri.setFromTriplets(tri.begin(), tri.end());
+  krr.makeCompressed();
+  Eigen::VectorXd rr(nr), ri(ni);
+  for (int col = 0; col < m; ++col) (rpos[col] >= 0 ? rr[rpos[col]] : ri[ipos[col]]) = r[col];
+
+  // Schur complement on the integers: S = K_II - K_IR K_RR^-1 K_RI, g = r_I - K_IR K_RR^-1 r_R,
+  // one factorization of K_RR and one solve per integer.
+  SpdSolver solver;
+  if (nr > 0) {
+    QC_RETURN_IF_ERROR(solver.factorize(krr));
     ++stats_.solves;
-    y = ldlt.solve(rm);
-    if (!y.allFinite()) return Status(StatusCode::kInternal, kStage, "the parameterization solve diverged");
-    if (!round_integers || remaining == 0) break;
-    QC_RETURN_IF_ERROR(check_progress(progress, kStage, 1.0 - static_cast<double>(remaining) / total));
-    // Fix the batch of integers nearest to an integer value.
-    std::vector<std::pair<double, int>> cand;
-    for (int col = 0; col < m; ++col) {
-      if (is_integer_[column_var_[col]] && !fixed_[col]) {
-        cand.emplace_back(std::abs(y[col] - std::round(y[col])), col);
-      }
+  }
+  Eigen::MatrixXd schur = kii;
+  Eigen::VectorXd g = ri;
+  if (nr > 0 && ni > 0) {
+    const SpMat kir = kri.transpose();
+    const Eigen::VectorXd z = solver.solve(rr);
+    g -= kir * z;
+    for (int j = 0; j < ni; ++j) {
+      if ((j & 63) == 0) QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.5 * j / ni));
+      const Eigen::VectorXd xj = solver.solve(Eigen::VectorXd(kri.col(j)));
+      schur.col(j) -= kir * xj;
     }
+  }
+  if (!schur.allFinite() || !g.allFinite()) {
+    return Status(StatusCode::kInternal, kStage, "the parameterization solve diverged");
+  }
+  // Greedy rounding on the dense integer system, in batches, re-solving in between.
+  Eigen::VectorXd yi = Eigen::VectorXd::Zero(ni);
+  int remaining = 0;
+  for (int j = 0; j < ni; ++j) {
+    if (fixed_[icol[j]]) {
+      yi[j] = fixed_value_[icol[j]];
+    } else {
+      ++remaining;
+    }
+  }
+  const int total = std::max(1, remaining);
+  while (remaining > 0) {
+    QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.5 + 0.5 * (1.0 - static_cast<double>(remaining) / total)));
+    std::vector<int> free_idx, fixed_idx;
+    for (int j = 0; j < ni; ++j) (fixed_[icol[j]] ? fixed_idx : free_idx).push_back(j);
+    const int nf = static_cast<int>(free_idx.size());
+    Eigen::MatrixXd sff(nf, nf);
+    Eigen::VectorXd rhs(nf);
+    for (int p = 0; p < nf; ++p) {
+      rhs[p] = g[free_idx[p]];
+      for (int q : fixed_idx) rhs[p] -= schur(free_idx[p], q) * yi[q];
+      for (int q = 0; q < nf; ++q) sff(p, q) = schur(free_idx[p], free_idx[q]);
+    }
+    const Eigen::VectorXd yf = sff.ldlt().solve(rhs);
+    ++stats_.batches;
+    if (!yf.allFinite()) return Status(StatusCode::kInternal, kStage, "the rounding solve diverged");
+    std::vector<std::pair<double, int>> cand;
+    for (int p = 0; p < nf; ++p) cand.emplace_back(std::abs(yf[p] - std::round(yf[p])), p);
     std::sort(cand.begin(), cand.end());
     const int batch = std::max(1, static_cast<int>(std::ceil(options.batch_fraction * remaining)));
-    for (int i = 0; i < static_cast<int>(cand.size()); ++i) {
+    for (int i = 0; i < nf; ++i) {
       if (i >= batch && cand[i].first > options.snap_distance) break;
-      const int col = cand[i].second;
-      fixed_[col] = 1;
-      fixed_value_[col] = std::round(y[col]);
+      const int j = free_idx[cand[i].second];
+      yi[j] = std::round(yf[cand[i].second]);
+      fixed_[icol[j]] = 1;
+      fixed_value_[icol[j]] = yi[j];
       stats_.max_rounding_offset = std::max(stats_.max_rounding_offset, cand[i].first);
       ++stats_.rounded;
       --remaining;
     }
   }
+  // The real unknowns with the integers fixed.
+  Eigen::VectorXd y(m);
+  if (nr > 0) {
+    const Eigen::VectorXd yr = solver.solve(rr - kri * yi);
+    if (!yr.allFinite()) return Status(StatusCode::kInternal, kStage, "the parameterization solve diverged");
+    for (int col = 0; col < m; ++col) {
+      if (rpos[col] >= 0) y[col] = yr[rpos[col]];
+    }
+  }
+  for (int j = 0; j < ni; ++j) y[icol[j]] = yi[j];
   Eigen::VectorXd x = p_ * y + c_;
   return x;
 }

@@ -6,8 +6,10 @@
 // preferred as pivots; an integer variable is only a pivot when its coefficient is +-1, so that the
 // eliminated integer stays an integer combination of free integers (our constraints are all of this
 // kind: rotations by quarter turns and integer translations). The reduced system P^T A P is solved
-// with Eigen's SimplicialLDLT (its sparsity pattern analysed once); free integers are then fixed in
-// batches, those nearest to an integer first, re-solving in between (CoMISo's "multiple rounding").
+// through the Schur complement on the integers: K_RR (the real unknowns) is factored once
+// (SpdSolver), S = K_II - K_IR K_RR^-1 K_RI formed with one solve per integer; the free integers are
+// then fixed in batches on the small dense system, those nearest to an integer first, re-solving in
+// between (CoMISo's "multiple rounding"), and the reals are solved last.
 #pragma once
 
 #include <Eigen/Core>
@@ -59,7 +61,8 @@ struct RoundingStats {
   int free_variables = 0;      // after elimination (columns of P)
   int integer_variables = 0;   // free integer columns to round
   int rounded = 0;             // integers fixed by rounding
-  int solves = 0;              // factorizations
+  int solves = 0;              // sparse factorizations (one per solve() call)
+  int batches = 0;             // rounding batches (dense re-solves of the integer Schur complement)
   int redundant_constraints = 0;
   int inconsistent_constraints = 0;  // contradicted by earlier ones (ignored)
   int integrality_lost = 0;    // integer pivots without a unit coefficient (left real)

@@ -46,6 +46,24 @@ TEST(CrossField, TorusAlignedToPrincipalDirections) {
   EXPECT_FALSE(r.field.used_fallback);
 }
 
+TEST(CrossField, CoarseSolveForLargeInputsKeepsTheTorusField) {
+  // The path taken above max_direct_unknowns (1M-point clouds), forced here on a small torus.
+  PointCloud cloud = testing::sample_torus(20000, 1.0, 0.4, 35);
+  cloud.normals.clear();
+  FieldOptions options;
+  options.field.max_direct_unknowns = 5000;
+  StatusOr<FieldResult> r = compute_field(cloud, options);
+  ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+  EXPECT_GE(r->field.coarse_levels, 1);
+  double err = 0;
+  for (std::size_t i = 0; i < cloud.size(); ++i) {
+    const Vec3& p = cloud.positions[i];
+    err += cross_error(*r, i, Vec3(-p.y(), p.x(), 0).normalized());
+  }
+  EXPECT_LT(err / cloud.size(), 3.0) << "mean alignment error (deg)";
+  EXPECT_EQ(r->singularities.singularities.size(), 0u);
+}
+
 TEST(CrossField, CylinderFieldAlongTheAxis) {
   const PointCloud cloud = testing::sample_cylinder(10000, 0.5, 2.0, 32);
   const FieldResult r = run(cloud);

@@ -1,10 +1,15 @@
 #include "stages/field_pipeline.h"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <Eigen/Geometry>
 #include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <string>
 
+#include "stages/field_debug.h"
 #include "support/shapes.h"
 
 namespace quadcloud {
@@ -51,6 +56,29 @@ TEST(FieldPipeline, ReportsStagesAndDropsTinyComponents) {
   ASSERT_EQ(r->timings.size(), 6u);
   EXPECT_EQ(r->timings.front().stage, "neighborhoods");
   EXPECT_EQ(r->timings.back().stage, "singularities");
+}
+
+TEST(FieldPipeline, DebugWriterWritesThreePlyFiles) {
+  PointCloud cloud = testing::sample_sphere(3000, 1.0, 64);
+  cloud.normals.clear();
+  StatusOr<FieldResult> r = compute_field(cloud);
+  ASSERT_TRUE(r.is_ok());
+  const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("qc_field_debug_" + std::to_string(::getpid()));
+  ASSERT_TRUE(write_field_debug(dir.string(), cloud, *r).is_ok());
+  auto header_has = [&](const char* file, const std::string& line) {
+    std::ifstream in(dir / file);
+    std::string l;
+    while (std::getline(in, l) && l != "end_header") {
+      if (l == line) return true;
+    }
+    return false;
+  };
+  EXPECT_TRUE(header_has("field_points.ply", "element vertex 3000"));
+  EXPECT_TRUE(header_has("field_cross.ply", "element vertex 12000"));
+  EXPECT_TRUE(header_has("field_cross.ply", "element edge 6000"));
+  EXPECT_TRUE(header_has("field_singularities.ply", "element vertex " + std::to_string(r->singularities.singularities.size())));
+  std::filesystem::remove_all(dir);
+  EXPECT_FALSE(write_field_debug("/proc/no/such/dir", cloud, *r).is_ok());
 }
 
 TEST(FieldPipeline, RejectsDegenerateInputAndHonoursCancellation) {

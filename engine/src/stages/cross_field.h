@@ -25,6 +25,9 @@ struct CrossFieldOptions {
   double regularization = 1e-6;   // epsilon of (L + epsilon * degree_mean * I) z = q; small = smoothest
   int solves = 3;                 // z = (L + eps)^-solves q: more = smoother, less tied to the principal directions
   int fallback_iterations = 12;   // inverse iterations toward the smoothest field when nothing is salient
+  int32_t max_direct_unknowns = 200000;  // above: solve on a coarse subset (recursively), carry the field to
+                                         // all points and smooth it; 0 = always solve directly
+  int prolongation_sweeps = 10;    // averaging sweeps after carrying a coarse field to the full resolution
 };
 
 // The field. Each point's tangent frame is (t1, t2) = (tangent_basis(n), n x tangent_basis(n)).
@@ -38,6 +41,7 @@ struct CrossField {
   std::vector<double> transport;   // per CSR entry (i -> j): rho, angle in frame j = angle in frame i + rho
   double energy = 0;               // smoothness sum over edges |z_i - r_ij z_j|^2 / 2 of the unit field
   bool used_fallback = false;      // no salient point: the smoothest field (inverse iteration) was used
+  int coarse_levels = 0;           // 0: solved directly on all points; k: solved k levels coarser and carried up
 };
 
 // Rotation angle (radians, in (-pi, pi]) taking angles in the frame of point a to the frame of point

@@ -228,6 +228,47 @@ void MixedIntegerSolver::build_reduction() {
   reduced_ = true;
 }
 
+// Greedy rounding on the dense integer system min 1/2 y^T S y - g^T y, in batches, re-solving in
+// between; `yi` holds the fixed values on entry and all values on return.
+Status MixedIntegerSolver::round_greedy(const Eigen::MatrixXd& schur, const Eigen::VectorXd& g,
+                                        const std::vector<int>& icol, int remaining,
+                                        const RoundingOptions& options, Progress* progress,
+                                        Eigen::VectorXd& yi) {
+  const int ni = static_cast<int>(icol.size());
+  const int total = std::max(1, remaining);
+  while (remaining > 0) {
+    QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.5 + 0.5 * (1.0 - static_cast<double>(remaining) / total)));
+    std::vector<int> free_idx, fixed_idx;
+    for (int j = 0; j < ni; ++j) (fixed_[icol[j]] ? fixed_idx : free_idx).push_back(j);
+    const int nf = static_cast<int>(free_idx.size());
+    Eigen::MatrixXd sff(nf, nf);
+    Eigen::VectorXd rhs(nf);
+    for (int p = 0; p < nf; ++p) {
+      rhs[p] = g[free_idx[p]];
+      for (int q : fixed_idx) rhs[p] -= schur(free_idx[p], q) * yi[q];
+      for (int q = 0; q < nf; ++q) sff(p, q) = schur(free_idx[p], free_idx[q]);
+    }
+    const Eigen::VectorXd yf = sff.ldlt().solve(rhs);
+    ++stats_.batches;
+    if (!yf.allFinite()) return Status(StatusCode::kInternal, kStage, "the rounding solve diverged");
+    std::vector<std::pair<double, int>> cand;
+    for (int p = 0; p < nf; ++p) cand.emplace_back(std::abs(yf[p] - std::round(yf[p])), p);
+    std::sort(cand.begin(), cand.end());
+    const int batch = std::max(1, static_cast<int>(std::ceil(options.batch_fraction * remaining)));
+    for (int i = 0; i < nf; ++i) {
+      if (i >= batch && cand[i].first > options.snap_distance) break;
+      const int j = free_idx[cand[i].second];
+      yi[j] = std::round(yf[cand[i].second]);
+      fixed_[icol[j]] = 1;
+      fixed_value_[icol[j]] = yi[j];
+      stats_.max_rounding_offset = std::max(stats_.max_rounding_offset, cand[i].first);
+      ++stats_.rounded;
+      --remaining;
+    }
+  }
+  return Status::ok();
+}
+
 StatusOr<Eigen::VectorXd> MixedIntegerSolver::solve(const Eigen::SparseMatrix<double>& a,
                                                     const Eigen::VectorXd& b, bool round_integers,
                                                     const RoundingOptions& options,
@@ -286,9 +327,11 @@ StatusOr<Eigen::VectorXd> MixedIntegerSolver::solve(const Eigen::SparseMatrix<do
     QC_RETURN_IF_ERROR(solver.factorize(krr));
     ++stats_.solves;
   }
+  int remaining = 0;
+  for (int j = 0; j < ni; ++j) remaining += fixed_[icol[j]] ? 0 : 1;
   Eigen::MatrixXd schur = kii;
   Eigen::VectorXd g = ri;
-  if (nr > 0 && ni > 0) {
+  if (nr > 0 && remaining > 0) {
     const SpMat kir = kri.transpose();
     const Eigen::VectorXd z = solver.solve(rr);
     g -= kir * z;
@@ -301,47 +344,11 @@ StatusOr<Eigen::VectorXd> MixedIntegerSolver::solve(const Eigen::SparseMatrix<do
   if (!schur.allFinite() || !g.allFinite()) {
     return Status(StatusCode::kInternal, kStage, "the parameterization solve diverged");
   }
-  // Greedy rounding on the dense integer system, in batches, re-solving in between.
   Eigen::VectorXd yi = Eigen::VectorXd::Zero(ni);
-  int remaining = 0;
   for (int j = 0; j < ni; ++j) {
-    if (fixed_[icol[j]]) {
-      yi[j] = fixed_value_[icol[j]];
-    } else {
-      ++remaining;
-    }
+    if (fixed_[icol[j]]) yi[j] = fixed_value_[icol[j]];
   }
-  const int total = std::max(1, remaining);
-  while (remaining > 0) {
-    QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.5 + 0.5 * (1.0 - static_cast<double>(remaining) / total)));
-    std::vector<int> free_idx, fixed_idx;
-    for (int j = 0; j < ni; ++j) (fixed_[icol[j]] ? fixed_idx : free_idx).push_back(j);
-    const int nf = static_cast<int>(free_idx.size());
-    Eigen::MatrixXd sff(nf, nf);
-    Eigen::VectorXd rhs(nf);
-    for (int p = 0; p < nf; ++p) {
-      rhs[p] = g[free_idx[p]];
-      for (int q : fixed_idx) rhs[p] -= schur(free_idx[p], q) * yi[q];
-      for (int q = 0; q < nf; ++q) sff(p, q) = schur(free_idx[p], free_idx[q]);
-    }
-    const Eigen::VectorXd yf = sff.ldlt().solve(rhs);
-    ++stats_.batches;
-    if (!yf.allFinite()) return Status(StatusCode::kInternal, kStage, "the rounding solve diverged");
-    std::vector<std::pair<double, int>> cand;
-    for (int p = 0; p < nf; ++p) cand.emplace_back(std::abs(yf[p] - std::round(yf[p])), p);
-    std::sort(cand.begin(), cand.end());
-    const int batch = std::max(1, static_cast<int>(std::ceil(options.batch_fraction * remaining)));
-    for (int i = 0; i < nf; ++i) {
-      if (i >= batch && cand[i].first > options.snap_distance) break;
-      const int j = free_idx[cand[i].second];
-      yi[j] = std::round(yf[cand[i].second]);
-      fixed_[icol[j]] = 1;
-      fixed_value_[icol[j]] = yi[j];
-      stats_.max_rounding_offset = std::max(stats_.max_rounding_offset, cand[i].first);
-      ++stats_.rounded;
-      --remaining;
-    }
-  }
+  QC_RETURN_IF_ERROR(round_greedy(schur, g, icol, remaining, options, progress, yi));
   // The real unknowns with the integers fixed.
   Eigen::VectorXd y(m);
   if (nr > 0) {

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <Eigen/Dense>
 #include <Eigen/Sparse>
 #include <memory>
 #include <utility>
@@ -91,6 +92,8 @@ class MixedIntegerSolver {
   using Expr = std::vector<std::pair<int, double>>;  // sorted by variable
   void substitute(int pivot);
   void build_reduction();
+  Status round_greedy(const Eigen::MatrixXd& schur, const Eigen::VectorXd& g, const std::vector<int>& icol,
+                      int remaining, const RoundingOptions& options, Progress* progress, Eigen::VectorXd& yi);
 
   int n_;
   std::vector<char> is_integer_;

@@ -70,7 +70,17 @@ class Session {
     bool keep_alive = false;
   };
 
+  using HeaderParser = http::request_parser<http::empty_body>;
+
   asio::awaitable<bool> serve_one(bool first);
+  // Each returns false when the connection is to be closed (answered already, or unanswerable).
+  asio::awaitable<bool> read_header(HeaderParser& parser, bool first, Outcome& outcome);
+  void take_header(const http::request_header<>& header, Outcome& outcome);
+  asio::awaitable<bool> check_framing(const http::request_header<>& header, Outcome& outcome);
+  // Spool the body of POST /v1/jobs to a file under the store's tmp/ (request_.body_file).
+  asio::awaitable<bool> read_upload(HeaderParser& header_parser, bool& keep_alive, Outcome& outcome);
+  // Read and drop the (at most 64 KiB) body of any other request.
+  asio::awaitable<bool> read_small_body(HeaderParser& header_parser, bool& keep_alive, Outcome& outcome);
   asio::awaitable<bool> write_response(HttpResponse& response, bool keep_alive, Outcome& outcome);
   asio::awaitable<bool> write_file(HttpResponse& response, bool keep_alive);
   asio::awaitable<bool> write_events(HttpResponse& response, bool keep_alive);
@@ -144,7 +154,7 @@ asio::awaitable<void> Session::send_error(int status, std::string code, std::str
 }
 
 asio::awaitable<bool> Session::serve_one(bool first) {
-  http::request_parser<http::empty_body> header_parser;
+  HeaderParser header_parser;
   header_parser.header_limit(static_cast<uint32_t>(config_.max_header_bytes));
   header_parser.body_limit(static_cast<uint64_t>(config_.max_upload_bytes));
   request_ = HttpRequest{};
@@ -152,97 +162,9 @@ asio::awaitable<bool> Session::serve_one(bool first) {
   bytes_in_ = 0;
   Outcome outcome;
 
-  // The header: the first byte within the keep-alive (or header) timeout, then the whole header
-  // within header_timeout, no single read stalling longer than idle_timeout.
-  bool got_bytes = buffer_.size() > 0;
-  Clock::time_point header_deadline = Clock::now() + secs(config_.header_timeout_s);
-  request_start_ = Clock::now();
-  beast::error_code ec;
-  while (!header_parser.is_header_done()) {
-    Clock::duration budget;
-    if (got_bytes) {
-      budget = std::min(secs(config_.idle_timeout_s), header_deadline - Clock::now());
-    } else {
-      budget = secs(first ? config_.header_timeout_s : config_.keepalive_timeout_s);
-    }
-    if (budget <= Clock::duration::zero()) {
-      ec = beast::error::timeout;
-      break;
-    }
-    stream_.expires_after(budget);
-    auto [read_ec, n] = co_await http::async_read_some(stream_, buffer_, header_parser, kTok);
-    if (!got_bytes && (n > 0 || buffer_.size() > 0)) {
-      got_bytes = true;
-      header_deadline = Clock::now() + secs(config_.header_timeout_s);
-      request_start_ = Clock::now();
-    }
-    if (read_ec) {
-      ec = read_ec;
-      break;
-    }
-  }
-  if (ec) {
-    if (!got_bytes && (ec == http::error::end_of_stream || ec == asio::error::eof || ec == beast::error::timeout ||
-                       ec == asio::error::connection_reset)) {
-      co_return false;  // an idle connection closed or timed out between requests
-    }
-    if (ec == beast::error::timeout || ec == asio::error::connection_reset || ec == http::error::end_of_stream ||
-        ec == http::error::partial_message) {
-      logger_.warn("request header incomplete", {{"request_id", request_.request_id}, {"error", ec.message()}});
-      co_return false;  // a timed-out stream is already closed; nothing can be answered
-    }
-    if (ec == http::error::body_limit) {
-      co_await send_error(413, "too_large",
-                          "Content-Length exceeds the upload limit of " + std::to_string(config_.max_upload_bytes) +
-                              " bytes",
-                          outcome);
-    } else if (ec == http::error::header_limit) {
-      co_await send_error(431, "header_too_large",
-                          "request header exceeds " + std::to_string(config_.max_header_bytes) + " bytes", outcome);
-    } else {
-      co_await send_error(400, "bad_request", "malformed HTTP request: " + ec.message(), outcome);
-    }
-    finish_request(outcome);
-    co_return false;
-  }
-
-  const auto& header = header_parser.get();
-  request_.method = std::string(header.method_string());
-  request_.target = std::string(header.target());
-  for (const auto& field : header) {
-    std::string name = lower(field.name_string());
-    auto [it, inserted] = request_.headers.emplace(name, std::string(field.value()));
-    if (!inserted) it->second += ", " + std::string(field.value());
-  }
-  const std::string client_id = request_.header("x-request-id");
-  if (sane_request_id(client_id)) request_.request_id = client_id;
-  {
-    std::string path = split_target(request_.target).first;
-    std::string id;
-    for (const RouteInfo& route : Router::routes()) {
-      if (route.path == path) outcome.route = route.path;
-    }
-    if (path.rfind("/v1/jobs/", 0) == 0) outcome.route = "/v1/jobs/{id}";
-  }
-
-  // Framing that Debian's Beast does not reject by itself (request smuggling).
-  const bool has_length = header.count(http::field::content_length) > 0;
-  const bool has_encoding = header.count(http::field::transfer_encoding) > 0;
-  if (has_length && has_encoding) {
-    co_await send_error(400, "bad_request", "Content-Length together with Transfer-Encoding", outcome);
-    finish_request(outcome);
-    co_return false;
-  }
-  if (has_encoding) {
-    std::string codings = lower(request_.header("transfer-encoding"));
-    size_t comma = codings.rfind(',');
-    std::string last = trim(comma == std::string::npos ? codings : codings.substr(comma + 1));
-    if (last != "chunked") {
-      co_await send_error(400, "bad_request", "Transfer-Encoding must end in chunked", outcome);
-      finish_request(outcome);
-      co_return false;
-    }
-  }
+  if (!co_await read_header(header_parser, first, outcome)) co_return false;
+  take_header(header_parser.get(), outcome);
+  if (!co_await check_framing(header_parser.get(), outcome)) co_return false;
 
   // Admission before the body: a full queue or a draining server answers now, without reading it.
   if (auto early = router_.admit(request_)) {
@@ -260,71 +182,11 @@ asio::awaitable<bool> Session::serve_one(bool first) {
     if (write_ec) co_return false;
   }
 
-  bool keep_alive = header.keep_alive();
+  bool keep_alive = header_parser.get().keep_alive();
   if (is_upload) {
-    const std::string spool = store_.new_spool_path();
-    http::request_parser<http::file_body> body_parser{std::move(header_parser)};
-    body_parser.body_limit(static_cast<uint64_t>(config_.max_upload_bytes));
-    body_parser.get().body().open(spool.c_str(), beast::file_mode::write, ec);
-    if (ec) {
-      co_await send_error(500, "io_error", "cannot spool the upload: " + ec.message(), outcome);
-      finish_request(outcome);
-      co_return false;
-    }
-    const Clock::time_point body_deadline = Clock::now() + secs(config_.body_timeout_s);
-    while (!body_parser.is_done()) {
-      Clock::duration budget = std::min(secs(config_.idle_timeout_s), body_deadline - Clock::now());
-      if (budget <= Clock::duration::zero()) {
-        ec = beast::error::timeout;
-        break;
-      }
-      stream_.expires_after(budget);
-      auto [read_ec, n] = co_await http::async_read_some(stream_, buffer_, body_parser, kTok);
-      bytes_in_ += n;
-      if (read_ec) {
-        ec = read_ec;
-        break;
-      }
-    }
-    body_parser.get().body().close();
-    if (ec) {
-      std::error_code fs_ec;
-      std::filesystem::remove(spool, fs_ec);
-      if (ec == http::error::body_limit) {
-        co_await send_error(413, "too_large",
-                            "body exceeds the upload limit of " + std::to_string(config_.max_upload_bytes) + " bytes",
-                            outcome);
-      } else if (ec == http::error::partial_message || ec == http::error::end_of_stream) {
-        co_await send_error(400, "bad_request", "the body ended before Content-Length bytes arrived", outcome);
-      } else if (ec == beast::error::timeout) {
-        logger_.warn("upload timed out", {{"request_id", request_.request_id}, {"bytes_in", bytes_in_}});
-        outcome.status = 408;
-      } else if (ec != asio::error::connection_reset) {
-        co_await send_error(400, "bad_request", "malformed body: " + ec.message(), outcome);
-      }
-      finish_request(outcome);
-      co_return false;
-    }
-    request_.body_file = spool;
-    keep_alive = body_parser.get().keep_alive();
+    if (!co_await read_upload(header_parser, keep_alive, outcome)) co_return false;
   } else if (expects_body) {
-    http::request_parser<http::string_body> body_parser{std::move(header_parser)};
-    body_parser.body_limit(kSmallBodyLimit);
-    const Clock::time_point body_deadline = Clock::now() + secs(config_.body_timeout_s);
-    while (!body_parser.is_done()) {
-      Clock::duration budget = std::min(secs(config_.idle_timeout_s), body_deadline - Clock::now());
-      if (budget <= Clock::duration::zero()) co_return false;
-      stream_.expires_after(budget);
-      auto [read_ec, n] = co_await http::async_read_some(stream_, buffer_, body_parser, kTok);
-      bytes_in_ += n;
-      if (read_ec == http::error::body_limit) {
-        co_await send_error(413, "too_large", "this route takes no body", outcome);
-        finish_request(outcome);
-        co_return false;
-      }
-      if (read_ec) co_return false;
-    }
-    keep_alive = body_parser.get().keep_alive();
+    if (!co_await read_small_body(header_parser, keep_alive, outcome)) co_return false;
   }
 
   HttpResponse response = router_.handle(request_);
@@ -332,6 +194,162 @@ asio::awaitable<bool> Session::serve_one(bool first) {
   const bool ok = co_await write_response(response, keep_alive, outcome);
   finish_request(outcome);
   co_return ok && outcome.keep_alive;
+}
+
+asio::awaitable<bool> Session::read_header(HeaderParser& parser, bool first, Outcome& outcome) {
+  // The first byte within the keep-alive (or header) timeout, then the whole header within
+  // header_timeout, no single read stalling longer than idle_timeout.
+  bool got_bytes = buffer_.size() > 0;
+  Clock::time_point deadline = Clock::now() + secs(config_.header_timeout_s);
+  request_start_ = Clock::now();
+  beast::error_code ec;
+  while (!parser.is_header_done()) {
+    Clock::duration budget = got_bytes ? std::min(secs(config_.idle_timeout_s), deadline - Clock::now())
+                                       : secs(first ? config_.header_timeout_s : config_.keepalive_timeout_s);
+    if (budget <= Clock::duration::zero()) {
+      ec = beast::error::timeout;
+      break;
+    }
+    stream_.expires_after(budget);
+    auto [read_ec, n] = co_await http::async_read_some(stream_, buffer_, parser, kTok);
+    if (!got_bytes && (n > 0 || buffer_.size() > 0)) {
+      got_bytes = true;
+      deadline = Clock::now() + secs(config_.header_timeout_s);
+      request_start_ = Clock::now();
+    }
+    if (read_ec) {
+      ec = read_ec;
+      break;
+    }
+  }
+  if (!ec) co_return true;
+  const bool vanished = ec == http::error::end_of_stream || ec == asio::error::eof || ec == beast::error::timeout ||
+                        ec == asio::error::connection_reset || ec == http::error::partial_message;
+  if (vanished) {
+    // Idle between requests is normal; a half-sent header is logged. A timed-out stream is already
+    // closed, so nothing can be answered.
+    if (got_bytes) logger_.warn("request header incomplete", {{"request_id", request_.request_id}, {"error", ec.message()}});
+    co_return false;
+  }
+  if (ec == http::error::body_limit) {
+    co_await send_error(413, "too_large",
+                        "Content-Length exceeds the upload limit of " + std::to_string(config_.max_upload_bytes) + " bytes",
+                        outcome);
+  } else if (ec == http::error::header_limit) {
+    co_await send_error(431, "header_too_large", "request header exceeds " + std::to_string(config_.max_header_bytes) + " bytes",
+                        outcome);
+  } else {
+    co_await send_error(400, "bad_request", "malformed HTTP request: " + ec.message(), outcome);
+  }
+  finish_request(outcome);
+  co_return false;
+}
+
+void Session::take_header(const http::request_header<>& header, Outcome& outcome) {
+  request_.method = std::string(header.method_string());
+  request_.target = std::string(header.target());
+  for (const auto& field : header) {
+    std::string name = lower(field.name_string());
+    auto [it, inserted] = request_.headers.emplace(name, std::string(field.value()));
+    if (!inserted) it->second += ", " + std::string(field.value());
+  }
+  const std::string client_id = request_.header("x-request-id");
+  if (sane_request_id(client_id)) request_.request_id = client_id;
+  const std::string path = split_target(request_.target).first;
+  for (const RouteInfo& route : Router::routes()) {
+    if (route.path == path) outcome.route = route.path;
+  }
+  if (path.rfind("/v1/jobs/", 0) == 0) outcome.route = "/v1/jobs/{id}";
+}
+
+asio::awaitable<bool> Session::check_framing(const http::request_header<>& header, Outcome& outcome) {
+  // Framing that Debian's Beast does not reject by itself (request smuggling).
+  const bool has_length = header.count(http::field::content_length) > 0;
+  const bool has_encoding = header.count(http::field::transfer_encoding) > 0;
+  std::string problem;
+  if (has_length && has_encoding) {
+    problem = "Content-Length together with Transfer-Encoding";
+  } else if (has_encoding) {
+    std::string codings = lower(request_.header("transfer-encoding"));
+    size_t comma = codings.rfind(',');
+    if (trim(comma == std::string::npos ? codings : codings.substr(comma + 1)) != "chunked") {
+      problem = "Transfer-Encoding must end in chunked";
+    }
+  }
+  if (problem.empty()) co_return true;
+  co_await send_error(400, "bad_request", problem, outcome);
+  finish_request(outcome);
+  co_return false;
+}
+
+asio::awaitable<bool> Session::read_upload(HeaderParser& header_parser, bool& keep_alive, Outcome& outcome) {
+  const std::string spool = store_.new_spool_path();
+  http::request_parser<http::file_body> parser{std::move(header_parser)};
+  parser.body_limit(static_cast<uint64_t>(config_.max_upload_bytes));
+  beast::error_code ec;
+  parser.get().body().open(spool.c_str(), beast::file_mode::write, ec);
+  if (ec) {
+    co_await send_error(500, "io_error", "cannot spool the upload: " + ec.message(), outcome);
+    finish_request(outcome);
+    co_return false;
+  }
+  const Clock::time_point deadline = Clock::now() + secs(config_.body_timeout_s);
+  while (!parser.is_done()) {
+    Clock::duration budget = std::min(secs(config_.idle_timeout_s), deadline - Clock::now());
+    if (budget <= Clock::duration::zero()) {
+      ec = beast::error::timeout;
+      break;
+    }
+    stream_.expires_after(budget);
+    auto [read_ec, n] = co_await http::async_read_some(stream_, buffer_, parser, kTok);
+    bytes_in_ += n;
+    if (read_ec) {
+      ec = read_ec;
+      break;
+    }
+  }
+  parser.get().body().close();
+  if (!ec) {
+    request_.body_file = spool;
+    keep_alive = parser.get().keep_alive();
+    co_return true;
+  }
+  std::error_code fs_ec;
+  std::filesystem::remove(spool, fs_ec);
+  if (ec == http::error::body_limit) {
+    co_await send_error(413, "too_large", "body exceeds the upload limit of " + std::to_string(config_.max_upload_bytes) + " bytes",
+                        outcome);
+  } else if (ec == http::error::partial_message || ec == http::error::end_of_stream) {
+    co_await send_error(400, "bad_request", "the body ended before Content-Length bytes arrived", outcome);
+  } else if (ec == beast::error::timeout) {
+    logger_.warn("upload timed out", {{"request_id", request_.request_id}, {"bytes_in", bytes_in_}});
+    outcome.status = 408;  // for the metrics and the log; the stream is closed, nothing can be sent
+  } else if (ec != asio::error::connection_reset) {
+    co_await send_error(400, "bad_request", "malformed body: " + ec.message(), outcome);
+  }
+  finish_request(outcome);
+  co_return false;
+}
+
+asio::awaitable<bool> Session::read_small_body(HeaderParser& header_parser, bool& keep_alive, Outcome& outcome) {
+  http::request_parser<http::string_body> parser{std::move(header_parser)};
+  parser.body_limit(kSmallBodyLimit);
+  const Clock::time_point deadline = Clock::now() + secs(config_.body_timeout_s);
+  while (!parser.is_done()) {
+    Clock::duration budget = std::min(secs(config_.idle_timeout_s), deadline - Clock::now());
+    if (budget <= Clock::duration::zero()) co_return false;
+    stream_.expires_after(budget);
+    auto [read_ec, n] = co_await http::async_read_some(stream_, buffer_, parser, kTok);
+    bytes_in_ += n;
+    if (read_ec == http::error::body_limit) {
+      co_await send_error(413, "too_large", "this route takes no body", outcome);
+      finish_request(outcome);
+      co_return false;
+    }
+    if (read_ec) co_return false;
+  }
+  keep_alive = parser.get().keep_alive();
+  co_return true;
 }
 
 asio::awaitable<bool> Session::write_response(HttpResponse& response, bool keep_alive, Outcome& outcome) {

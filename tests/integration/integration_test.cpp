@@ -194,6 +194,23 @@ TEST_F(Service, ClientWaitTimesOutAndFailedJobExitsOne) {
   EXPECT_EQ(run_command(env + kClient + " wait " + id, err).exit_code, 1);
 }
 
+TEST_F(Service, ClientWaitDrawsAProgressBarOnATerminal) {
+  start({}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=300"});
+  const std::string env = "QUADCLOUD_SERVER=" + server_.url() + " ";
+  const std::string id = submit(dir_ + "/sphere.ply");
+  // script(1) gives the client a pseudo-terminal; plain pipes get one line per change instead.
+  CommandResult tty = run_command("script -qec '" + env + kClient + " wait " + id + "' /dev/null");
+  EXPECT_EQ(tty.exit_code, 0) << tty.out;
+  EXPECT_NE(tty.out.find("\r"), std::string::npos) << tty.out;
+  EXPECT_NE(tty.out.find("] 100%"), std::string::npos) << tty.out;
+  EXPECT_NE(tty.out.find("#"), std::string::npos) << tty.out;
+  const std::string err = dir_ + "/plain.err";
+  CommandResult plain = run_command(env + kClient + " wait " + id, err);
+  EXPECT_EQ(plain.exit_code, 0);
+  EXPECT_EQ(slurp(err).find("\r"), std::string::npos);
+  EXPECT_NE(slurp(err).find("succeeded done 100%"), std::string::npos) << slurp(err);
+}
+
 TEST_F(Service, ConcurrentJobsAllSucceed) {
   start({"--workers", "3"});
   std::vector<std::string> ids(8);

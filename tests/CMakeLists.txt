@@ -47,9 +47,9 @@ add_dependencies(integration_test quadcloud-test-server quadcloud-server quadclo
 # Geometry I/O: round trips, malformed input, interop with Debian's draco tools, `quadcloud info/convert`.
 quadcloud_add_test(io_test SOURCES io/roundtrip_test.cpp io/malformed_test.cpp io/interop_test.cpp
   LIBS quadcloud_io)
+# The CLI tests run the quadcloud binary when it is built (they skip otherwise, as in scripts/sanitize.sh).
 if(TARGET quadcloud)
   target_compile_definitions(io_test PRIVATE QUADCLOUD_CLI="$<TARGET_FILE:quadcloud>")
-  add_dependencies(io_test quadcloud)
 endif()
 
 # libFuzzer targets for the PLY reader and the Draco decoder (clang only): scripts/fuzz.sh.

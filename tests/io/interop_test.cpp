@@ -137,7 +137,13 @@ TEST(SharedData, StanfordScansWithRangeGrid) {
 }
 
 #ifdef QUADCLOUD_CLI
-class Cli : public Interop {};
+class Cli : public Interop {
+ protected:
+  void SetUp() override {
+    if (!fs::exists(QUADCLOUD_CLI)) GTEST_SKIP() << QUADCLOUD_CLI << " is not built";
+    Interop::SetUp();
+  }
+};
 
 TEST_F(Cli, InfoPrintsOneJsonObject) {
   const PointCloud cloud = testing::random_cloud(10, 1, true, false);

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -147,6 +148,32 @@ TEST(Parameterize, FoldoverRepairKeepsTheMeshClosed) {
   EXPECT_GT(c.repair_rounds, 0);
   expect_closed_manifold(r.metrics.topology, 0);
   EXPECT_GE(r.metrics.quad_fraction, 0.95);
+}
+
+TEST(Parameterize, TwoComponentsGuidedAndFree) {
+  // A guided torus and an unguided sphere in one mesh: each component gets its own field.
+  Mesh tri = testing::make_torus_mesh(72, 28, 1.0, 0.4);
+  const Mesh sphere = testing::make_icosphere(3, 1.0);
+  const int offset = static_cast<int>(tri.vertex_count());
+  for (const Vec3& p : sphere.vertices) tri.vertices.push_back(p + Vec3(4, 0, 0));
+  for (std::size_t f = 0; f < sphere.face_count(); ++f) {
+    const auto v = sphere.face(f);
+    tri.add_face({v[0] + offset, v[1] + offset, v[2] + offset});
+  }
+  std::vector<Vec3> dirs = ring_directions(tri);
+  std::vector<double> weights(tri.vertex_count(), 0.0);
+  std::fill(weights.begin(), weights.begin() + offset, 1.0);
+  ParamOptions options;
+  options.target_edge_length = 0.2;
+  auto r = parameterize_and_extract(tri, {}, dirs, weights, options, nullptr);
+  ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+  const MeshMetrics m = compute_metrics(r->quads);
+  EXPECT_EQ(m.topology.components, 2);
+  EXPECT_EQ(m.topology.euler, 2);  // 0 + 2
+  EXPECT_TRUE(m.topology.closed());
+  EXPECT_TRUE(m.topology.manifold());
+  EXPECT_EQ(m.valence_defect_sum, 8);
+  EXPECT_EQ(r->counts.singularities_plus, 8);
 }
 
 TEST(Parameterize, PureQuadOptionGivesOnlyQuads) {

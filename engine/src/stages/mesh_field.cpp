@@ -183,6 +183,70 @@ void alignment_targets(const Mesh& mesh, const TriTopology& topo, const CrossFie
   }
 }
 
+// Face -> connected component (across interior edges); returns the number of components.
+int face_components(const TriTopology& topo, std::vector<int>& comp) {
+  comp.assign(topo.num_faces, -1);
+  int n = 0;
+  std::vector<int> stack;
+  for (int s = 0; s < topo.num_faces; ++s) {
+    if (comp[s] >= 0) continue;
+    comp[s] = n;
+    stack.push_back(s);
+    while (!stack.empty()) {
+      const int f = stack.back();
+      stack.pop_back();
+      for (int k = 0; k < 3; ++k) {
+        const int t = topo.twin[3 * f + k];
+        if (t >= 0 && comp[t / 3] < 0) {
+          comp[t / 3] = n;
+          stack.push_back(t / 3);
+        }
+      }
+    }
+    ++n;
+  }
+  return n;
+}
+
+// Smoothest field on the components flagged in `free_comp` (the smallest eigenvector of the
+// connection Laplacian there, by inverse iteration with the factorization `solver` already has),
+// written into `z` on their faces. Components do not couple, so each is normalized on its own.
+void smoothest_field(const SpMat& a, const Eigen::VectorXd& mass, const std::vector<int>& comp,
+                     const std::vector<char>& free_comp, SpdSolver& solver, Eigen::VectorXd& z) {
+  const int nf = static_cast<int>(comp.size());
+  const int ncomp = static_cast<int>(free_comp.size());
+  // Start from pseudo-random (fixed) crosses: a symmetric start on a symmetric mesh can miss
+  // the smallest eigenvector entirely.
+  Eigen::VectorXd y = Eigen::VectorXd::Zero(2 * nf);
+  uint64_t state = 0x9e3779b97f4a7c15ull;
+  for (int f = 0; f < nf; ++f) {
+    state = state * 6364136223846793005ull + 1442695040888963407ull;
+    if (!free_comp[comp[f]]) continue;
+    const double a0 = 2 * kPi * static_cast<double>(state >> 11) / 9007199254740992.0;
+    y[2 * f] = std::cos(a0);
+    y[2 * f + 1] = std::sin(a0);
+  }
+  // Stop when the energy (sum of the components' Rayleigh quotients) stalls: the smallest
+  // eigenvalues can be nearly equal (spheres), and then any vector of that space is as smooth.
+  double previous = std::numeric_limits<double>::infinity();
+  for (int it = 0; it < 300; ++it) {
+    y = solver.solve(mass.cwiseProduct(y));
+    std::vector<double> norm2(ncomp, 0.0);
+    for (int i = 0; i < 2 * nf; ++i) norm2[comp[i / 2]] += mass[i] * y[i] * y[i];
+    for (int i = 0; i < 2 * nf; ++i) {
+      if (norm2[comp[i / 2]] > 0) y[i] /= std::sqrt(norm2[comp[i / 2]]);
+    }
+    const double lambda = y.dot(a * y);
+    if (previous - lambda <= 1e-6 * lambda) break;
+    previous = lambda;
+  }
+  for (int f = 0; f < nf; ++f) {
+    if (!free_comp[comp[f]]) continue;
+    z[2 * f] = y[2 * f];
+    z[2 * f + 1] = y[2 * f + 1];
+  }
+}
+
 }  // namespace
 
 StatusOr<TriTopology> build_tri_topology(const Mesh& mesh) {
@@ -266,8 +330,6 @@ StatusOr<CrossField> solve_mesh_field(const Mesh& mesh, const TriTopology& topo,
   Eigen::VectorXd q;
   std::vector<double> w;
   alignment_targets(mesh, topo, field, guide_dirs, guide_weights, options, q, w);
-  double total_w = 0;
-  for (double x : w) total_w += x;
   // Mass: face area over the mean face area. A tiny shift keeps the system definite on closed
   // meshes with no guide.
   double mean_area = 0;
@@ -286,32 +348,16 @@ StatusOr<CrossField> solve_mesh_field(const Mesh& mesh, const TriTopology& topo,
   SpdSolver solver;
   QC_RETURN_IF_ERROR(solver.factorize(a));
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.5));
-  Eigen::VectorXd z;
-  if (total_w > 0) {
-    z = solver.solve(q);
-  } else {
-    // Smoothest field: inverse iteration toward the smallest eigenvector.
-    // Start from pseudo-random (fixed) crosses: a symmetric start on a symmetric mesh can miss
-    // the smallest eigenvector entirely.
-    z = Eigen::VectorXd::Zero(2 * nf);
-    uint64_t state = 0x9e3779b97f4a7c15ull;
-    for (int f = 0; f < nf; ++f) {
-      state = state * 6364136223846793005ull + 1442695040888963407ull;
-      const double a0 = 2 * kPi * static_cast<double>(state >> 11) / 9007199254740992.0;
-      z[2 * f] = std::cos(a0);
-      z[2 * f + 1] = std::sin(a0);
-    }
-    // Stop when the Rayleigh quotient (the field's energy) stalls: the smallest eigenvalues can be
-    // nearly equal (spheres), and then any vector of that space is as smooth.
-    double previous = std::numeric_limits<double>::infinity();
-    for (int it = 0; it < 300; ++it) {
-      z = solver.solve(mass.cwiseProduct(z));
-      z /= std::sqrt(z.dot(mass.cwiseProduct(z)));
-      const double lambda = z.dot(a * z);
-      if (previous - lambda <= 1e-6 * lambda) break;
-      previous = lambda;
-    }
-  }
+  // Components with a guide (or a boundary) take the direct solve; the others the smoothest field.
+  std::vector<int> comp;
+  const int ncomp = face_components(topo, comp);
+  std::vector<double> comp_w(ncomp, 0.0);
+  for (int f = 0; f < nf; ++f) comp_w[comp[f]] += w[f];
+  Eigen::VectorXd z = solver.solve(q);
+  std::vector<char> free_comp(ncomp, 0);
+  bool any_free = false;
+  for (int c = 0; c < ncomp; ++c) any_free = any_free || (free_comp[c] = comp_w[c] <= 0);
+  if (any_free) smoothest_field(a, mass, comp, free_comp, solver, z);
   if (!z.allFinite()) return Status(StatusCode::kInternal, kStage, "the field solve diverged");
   field.angle.resize(nf);
   for (int f = 0; f < nf; ++f) field.angle[f] = std::atan2(z[2 * f + 1], z[2 * f]) / 4;

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <map>
 #include <random>
 
 #include "engine/param_test_meshes.h"
@@ -74,6 +75,10 @@ TEST(Parameterize, TorusGivesRegularQuadMesh) {
   EXPECT_GT(m.scaled_jacobian_mean, 0.9);
   EXPECT_NEAR(m.edge_length_mean, options.target_edge_length, 0.15 * options.target_edge_length);
   EXPECT_EQ(m.quad_fraction, 1.0);
+  std::map<std::string, double> counts;
+  export_counts(r.result.counts, counts);
+  EXPECT_EQ(counts.at("param_quads"), static_cast<double>(r.result.quads.face_count()));
+  EXPECT_EQ(counts.at("param_singularities_plus"), 0.0);
 }
 
 TEST(Parameterize, IcosphereHasEightValenceThreeCorners) {

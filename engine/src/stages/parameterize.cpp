@@ -475,6 +475,21 @@ StatusOr<ParamResult> run_param(const Mesh& tri, const std::vector<Vec3>& guide_
 
 }  // namespace
 
+void export_counts(const ParamCounts& c, std::map<std::string, double>& out) {
+  const std::pair<const char*, double> rows[] = {
+      {"singularities_plus", c.singularities_plus}, {"singularities_minus", c.singularities_minus},
+      {"cut_edges", c.cut_edges}, {"cut_length", c.cut_length}, {"wedges", c.wedges},
+      {"integer_variables", c.integer_variables}, {"rounded_integers", c.rounded_integers},
+      {"rounding_solves", c.rounding_solves}, {"rounding_batches", c.rounding_batches},
+      {"max_rounding_offset", c.max_rounding_offset}, {"inconsistent_constraints", c.inconsistent_constraints},
+      {"foldovers_before", c.foldovers_before}, {"foldovers_after", c.foldovers_after},
+      {"repair_rounds", c.repair_rounds}, {"grid_vertices", c.grid_vertices},
+      {"traces_failed", c.traces_failed}, {"faces_dropped", c.faces_dropped},
+      {"digons_removed", c.digons_removed}, {"cycles_split", c.cycles_split}, {"quads", c.quads},
+      {"non_quads", c.non_quads}};
+  for (const auto& [name, value] : rows) out[std::string("param_") + name] = value;
+}
+
 StatusOr<ParamResult> parameterize_and_extract(const Mesh& tri, const std::vector<Vec3>& vertex_normals,
                                                const std::vector<Vec3>& guide_dirs,
                                                const std::vector<double>& guide_weights,

@@ -12,6 +12,7 @@
 #pragma once
 
 #include <array>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -40,7 +41,7 @@ struct ParamSingularity {
   int index4 = 0;   // 4 x index: +1 valence 3, -1 valence 5, ...
 };
 
-// Counts of what the stages did (all also exported as Diagnostics-style named counts).
+// Counts of what the stages did (export_counts() copies them into Diagnostics::counts).
 struct ParamCounts {
   int singularities_plus = 0, singularities_minus = 0;  // vertices with index4 > 0 / < 0
   int cut_edges = 0;               // interior cut edges
@@ -74,6 +75,9 @@ struct ParamResult {
   std::vector<std::string> warnings;            // one line each
   std::vector<StageTiming> timings;             // mesh_field, cut, parameterize, extract_quads
 };
+
+// Adds every field of `counts` to `out` under "param_<field name>" (e.g. "param_foldovers_after").
+void export_counts(const ParamCounts& counts, std::map<std::string, double>& out);
 
 // Triangle mesh (manifold, oriented, open or closed) -> quad mesh by a seamless parameterization.
 // `vertex_normals`: V (unused by the field, which lives in the face planes; may be empty).

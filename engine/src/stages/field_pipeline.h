@@ -29,8 +29,10 @@ struct FieldOptions {
   SingularityOptions singularities;
 };
 
-// Per-stage wall-clock seconds use StageTiming of quadcloud/engine/diagnostics.h; stage names are
-// "neighborhoods", "knn_graph", "normals", "curvature", "cross_field", "singularities".
+// Per-stage wall-clock seconds use StageTiming of quadcloud/engine/diagnostics.h; stage names, in
+// order: "neighborhoods" (kd-tree, k nearest, spacing), "normals" (fit, unoriented graph,
+// orientation), "knn_graph" (the final graph, oriented normals), "curvature", "cross_field",
+// "singularities".
 
 // Everything stages 2-6 produce. N = the input cloud's size; every per-point array is indexed like
 // the input's points (dropped points keep their slot and are marked by graph.component[i] == -1).

@@ -2,6 +2,7 @@
 // cross field, singularities) on a cloud and print one JSON object; optionally write debug PLY files.
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
 #include <cstdio>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -39,12 +40,18 @@ int run_field(int argc, char** argv) {
   FieldOptions options;
   app.add_option("input", in, "input point cloud (.ply, .drc, .xyz, .obj)")->required();
   app.add_option("--debug-dir", debug_dir, "write field_points.ply, field_cross.ply, field_singularities.ply here");
-  app.add_option("--k", options.fit_k, "neighbours per point for the fits")->capture_default_str();
+  int fit_k = 0;
+  app.add_option("--k", fit_k, "neighbours per point for the normal and curvature fits (0 = defaults 16 / 20)");
   app.add_option("--graph-k", options.graph.k, "neighbours per point in the pruned graph")->capture_default_str();
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? kExitOk : kExitUsage;
+  }
+  if (fit_k > 0) {
+    options.fit_k = std::max(fit_k, options.graph.k);
+    options.normals.k = fit_k;
+    options.curvature.k = fit_k;
   }
   StatusOr<LoadedCloud> loaded = read_point_cloud_file(in);
   if (!loaded.is_ok()) {

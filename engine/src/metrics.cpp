@@ -13,6 +13,8 @@ namespace quadcloud {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
+// Points of a reference cloud probed for the points -> mesh distance (evenly strided beyond this).
+constexpr std::size_t kMaxDistanceProbes = 200000;
 
 class UnionFind {
  public:
@@ -145,7 +147,7 @@ DistanceStats summarize(const std::vector<double>& d, double scale) {
   return s;
 }
 
-// Input points -> mesh: for each point, the nearest of the triangles whose centroids are nearest.
+// Input points -> mesh: for each (probed) point, the nearest of the triangles whose centroids are nearest.
 DistanceStats points_to_mesh(const Mesh& mesh, const PointCloud& cloud, double scale) {
   std::vector<std::array<int32_t, 3>> tris;
   std::vector<Vec3> centroids;
@@ -161,11 +163,13 @@ DistanceStats points_to_mesh(const Mesh& mesh, const PointCloud& cloud, double s
   StatusOr<KnnIndex> tree = KnnIndex::build(std::move(centroids));
   if (!tree.is_ok()) return {};
   const int k = static_cast<int>(std::min<std::size_t>(12, tris.size()));
-  std::vector<double> dist(cloud.size());
-  parallel_for(static_cast<int64_t>(cloud.size()), [&](int64_t i) {
+  // A statistic: a large cloud is probed at a stride, at most kMaxDistanceProbes points.
+  const std::size_t stride = std::max<std::size_t>(1, cloud.size() / kMaxDistanceProbes);
+  std::vector<double> dist((cloud.size() + stride - 1) / stride);
+  parallel_for(static_cast<int64_t>(dist.size()), [&](int64_t i) {
     int32_t idx[12];
     double d2[12];
-    const Vec3& p = cloud.positions[i];
+    const Vec3& p = cloud.positions[i * stride];
     const int found = tree->knn(p, k, idx, d2);
     double best = std::numeric_limits<double>::infinity();
     for (int j = 0; j < found; ++j) {

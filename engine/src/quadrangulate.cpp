@@ -24,6 +24,12 @@ namespace {
 constexpr int kMinPoints = 10;
 // A target edge shorter than this many point spacings aliases the grid (ENGINE.md pitfalls).
 constexpr double kMinEdgeInSpacings = 3.0;
+// The field stages work on points this fraction of the target edge length apart ...
+constexpr double kWorkingSpacingPerEdge = 0.25;
+// ... when the input is at least this much denser (in spacing); else on all points.
+constexpr double kThinningDensityRatio = 1.5;
+// Points probed for the sampling density.
+constexpr std::size_t kSamplingProbes = 20000;
 // The surrogate mesh is sampled at this fraction of the target edge length.
 constexpr double kSurrogateSpacingPerEdge = 0.5;
 // Area per point of a uniform random sample, in units of its mean distance to 6 neighbours squared
@@ -73,12 +79,35 @@ Status check_geometry(const PointCloud& cloud) {
   return Status::ok();
 }
 
-double estimate_area(const std::vector<double>& spacing, const KnnGraph& graph) {
+// Sampling density of a cloud from a strided subset of its points: the median spacing (mean
+// distance to the 6 nearest neighbours) and the surface area it implies.
+struct SamplingEstimate {
+  double spacing_median = 0;
   double area = 0;
-  for (std::size_t i = 0; i < spacing.size(); ++i) {
-    if (graph.active(i)) area += kAreaPerSpacingSquared * spacing[i] * spacing[i];
-  }
-  return area;
+};
+
+double median(std::vector<double> v);
+
+SamplingEstimate estimate_sampling(const KnnIndex& index) {
+  const std::size_t n = index.size();
+  const std::size_t stride = std::max<std::size_t>(1, n / kSamplingProbes);
+  std::vector<double> spacing;
+  for (std::size_t i = 0; i < n; i += stride) spacing.push_back(0.0);
+  parallel_for(static_cast<int64_t>(spacing.size()), [&](int64_t j) {
+    int32_t idx[7];
+    double d2[7];
+    const int found = index.knn(index.points()[j * stride], 7, idx, d2);
+    double sum = 0;
+    for (int m = 1; m < found; ++m) sum += std::sqrt(d2[m]);
+    spacing[j] = found > 1 ? sum / (found - 1) : 0.0;
+  });
+  SamplingEstimate e;
+  double mean_square = 0;
+  for (double s : spacing) mean_square += s * s;
+  mean_square /= static_cast<double>(spacing.size());
+  e.area = kAreaPerSpacingSquared * mean_square * static_cast<double>(n);
+  e.spacing_median = median(std::move(spacing));
+  return e;
 }
 
 double median(std::vector<double> v) {
@@ -102,8 +131,48 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   QC_RETURN_IF_ERROR(check_progress(progress, "clean", 1.0));
   clock.lap("clean");
 
-  // Stages 2-6: neighbourhoods, normals, curvature, cross field, singularities on the whole cloud.
-  QC_ASSIGN_OR_RETURN(FieldResult field, compute_field(cloud, FieldOptions{}, progress));
+  // The target edge length h (normalized units) from the sampling density, never below a few
+  // point spacings.
+  QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(cloud.positions));
+  const SamplingEstimate sampling = estimate_sampling(index);
+  const double spacing = sampling.spacing_median;
+  double h = options.target_edge_length / norm.scale;
+  if (!(h > 0)) {
+    h = std::sqrt(sampling.area / std::max(1, options.target_faces));
+    diag.counts["surface_area_estimate"] = sampling.area * norm.scale * norm.scale;
+  }
+  if (h < kMinEdgeInSpacings * spacing) {
+    diag.warnings.push_back("target edge length raised to " + std::to_string(kMinEdgeInSpacings) +
+                            " point spacings (" + std::to_string(kMinEdgeInSpacings * spacing * norm.scale) +
+                            "): a shorter edge aliases on this sampling density");
+    h = kMinEdgeInSpacings * spacing;
+  }
+  diag.counts["target_edge_length"] = h * norm.scale;
+  diag.counts["point_spacing_median"] = spacing * norm.scale;
+  QC_RETURN_IF_ERROR(check_progress(progress, "sampling", 1.0));
+  clock.lap("sampling");
+
+  // The working cloud: the field needs a few points per quad edge, not every point of a dense scan,
+  // so a cloud much denser than that is thinned (Poisson-disk, input points kept as they are).
+  PointCloud working;
+  const double working_spacing = kWorkingSpacingPerEdge * h;
+  if (working_spacing > kThinningDensityRatio * spacing) {
+    SubsampleOptions thin;
+    thin.spacing = working_spacing;
+    QC_ASSIGN_OR_RETURN(std::vector<int32_t> keep, subsample_poisson(cloud, thin, progress));
+    std::sort(keep.begin(), keep.end());
+    for (int32_t i : keep) {
+      working.positions.push_back(cloud.positions[i]);
+      if (cloud.has_normals()) working.normals.push_back(cloud.normals[i]);
+    }
+  } else {
+    working = cloud;
+  }
+  diag.counts["working_points"] = static_cast<double>(working.size());
+  clock.lap("thin");
+
+  // Stages 2-6: neighbourhoods, normals, curvature, cross field, singularities.
+  QC_ASSIGN_OR_RETURN(FieldResult field, compute_field(working, FieldOptions{}, progress));
   for (const StageTiming& t : field.timings) diag.timings.push_back(t);
   clock.restart();
   diag.counts["points_used"] = static_cast<double>(field.points_used);
@@ -114,26 +183,9 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.counts["field_singularities_minus"] = field.singularities.count_minus;
   diag.counts["field_singularities_other"] = field.singularities.count_other;
 
-  // The target edge length h (normalized units), never below a few point spacings.
-  const double spacing = median(field.spacing);
-  double h = options.target_edge_length / norm.scale;
-  if (!(h > 0)) {
-    const double area = estimate_area(field.spacing, field.graph);
-    h = std::sqrt(area / std::max(1, options.target_faces));
-    diag.counts["surface_area_estimate"] = area * norm.scale * norm.scale;
-  }
-  if (h < kMinEdgeInSpacings * spacing) {
-    diag.warnings.push_back("target edge length raised to " + std::to_string(kMinEdgeInSpacings) +
-                            " point spacings (" + std::to_string(kMinEdgeInSpacings * spacing * norm.scale) +
-                            "): a shorter edge aliases on this sampling density");
-    h = kMinEdgeInSpacings * spacing;
-  }
-  diag.counts["target_edge_length"] = h * norm.scale;
-  diag.counts["point_spacing_median"] = spacing * norm.scale;
-
   // Stage 7 structure: the surrogate triangulation at a resolution set by h, not by the input size.
   PointCloud oriented;
-  oriented.positions = cloud.positions;
+  oriented.positions = working.positions;
   oriented.normals = field.normals;
   const double s = std::max(kSurrogateSpacingPerEdge * h, spacing);
   SubsampleOptions sub_options;
@@ -149,6 +201,9 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.counts["surrogate_holes_filled"] = static_cast<double>(surrogate.holes_filled);
   diag.counts["surrogate_nonmanifold_fixes"] = static_cast<double>(surrogate.nonmanifold_fixes);
   diag.counts["surrogate_components_dropped"] = static_cast<double>(surrogate.components_dropped);
+  diag.counts["surrogate_holes_left_open"] = static_cast<double>(surrogate.holes_uncovered);
+  diag.counts["surrogate_holes_unfillable"] = static_cast<double>(surrogate.holes_unfillable);
+  diag.counts["surrogate_samples_merged"] = static_cast<double>(surrogate.samples_merged);
 
   // The guide of the parameterization: each surrogate vertex takes its cloud point's cross
   // direction, which the kNN-graph field already made smooth everywhere (flat regions included).
@@ -157,7 +212,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   std::vector<double> weights(nv, 1.0);
   for (std::size_t v = 0; v < nv; ++v) {
     const int32_t i = surrogate.source[v];
-    normals[v] = field.normals[i];
+    normals[v] = surrogate.normals[v];
     guide[v] = field.d1[i];
   }
 
@@ -187,7 +242,6 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   clock.restart();
 
   // Vertices onto the point-set surface, then back to input units. The triangle mesh shares them.
-  QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(cloud.positions));
   QC_ASSIGN_OR_RETURN(std::vector<Vec3> projected, project_to_surface(index, param.quads.vertices, {}, progress));
   for (Vec3& p : projected) p = norm.to_input(p);
   result.quads = std::move(param.quads);

@@ -42,7 +42,8 @@ struct MeshMetrics {
   double scaled_jacobian_below_half = 0;     // share of quads with scaled Jacobian < 0.5
   double edge_length_mean = 0;               // input units
   double edge_length_cv = 0;                 // std / mean
-  // Distances, as fractions of the reference cloud's bounding-box diagonal (only with a reference).
+  // Distances, as fractions of the reference cloud's bounding-box diagonal (only with a reference;
+  // points -> mesh over at most 200k evenly strided points of the reference).
   std::optional<double> points_to_mesh_rms, points_to_mesh_max;
   std::optional<double> mesh_to_points_rms, mesh_to_points_max;
 };

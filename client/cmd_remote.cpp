@@ -137,7 +137,7 @@ int run_submit(int argc, char** argv) {
   int64_t seed = -1;
   bool pure_quad = false, print_json = false;
   app.add_option("file", file, "point cloud file (.ply or .drc)")->required();
-  app.add_option("--target-faces", target_faces, "wanted number of quads");
+  app.add_option("--faces,--target-faces", target_faces, "wanted number of quads (as in quadcloud mesh)");
   app.add_option("--edge-length", edge_length, "wanted edge length in input units (overrides --target-faces)");
   app.add_flag("--pure-quad", pure_quad, "every face a quad");
   app.add_option("--alignment", alignment, "principal-direction alignment weight, 0..10");

@@ -633,10 +633,10 @@ TEST(ServerProgram, BadCommandLinesExitTwo) {
   EXPECT_EQ(run_command(kTestServer + " --help").exit_code, 0);
 }
 
-// The exact commands of server/README-usage.md (```sh blocks), run in order against a real server.
+// The exact commands of README.md (its ```sh blocks), run in order against a real server.
 TEST_F(Service, ReadmeCommandsRun) {
   start();
-  std::string readme = slurp(kSourceDir + "/server/README-usage.md");
+  std::string readme = slurp(kSourceDir + "/README.md");
   ASSERT_FALSE(readme.empty());
   std::string script = "set -euo pipefail\n";
   std::regex block("```sh\n([\\s\\S]*?)```");

@@ -25,6 +25,7 @@ target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco)
 add_library(quadcloud_engine
   src/quadrangulate.cpp
   src/metrics.cpp
+  src/stages/clean_mesh.cpp
   src/stages/mesh_field.cpp
   src/stages/cut.cpp
   src/stages/rounding.cpp

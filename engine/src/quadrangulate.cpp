@@ -11,6 +11,8 @@
 #include "quadcloud/engine/io.h"
 #include "quadcloud/engine/metrics.h"
 #include "parallel.h"
+#include "stages/clean_mesh.h"
+#include "stages/extract_quads.h"
 #include "stages/field_pipeline.h"
 #include "stages/knn_graph.h"
 #include "stages/parameterize.h"
@@ -241,16 +243,22 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.counts["faces_dropped"] = pc.faces_dropped;
   clock.restart();
 
+  // What extraction left broken (a non-manifold edge or vertex, a small hole by a failed trace).
+  CleanMeshOptions clean_options;
+  clean_options.quads_only = options.pure_quad;
+  const CleanMeshReport cleaned = clean_polygon_mesh(param.quads, clean_options);
+  diag.counts["clean_faces_removed"] = static_cast<double>(cleaned.faces_removed);
+  diag.counts["clean_vertices_split"] = static_cast<double>(cleaned.vertices_split);
+  diag.counts["clean_holes_filled"] = static_cast<double>(cleaned.holes_filled);
+  QC_RETURN_IF_ERROR(check_progress(progress, "clean_mesh", 1.0));
+  clock.lap("clean_mesh");
+
   // Vertices onto the point-set surface, then back to input units. The triangle mesh shares them.
   QC_ASSIGN_OR_RETURN(std::vector<Vec3> projected, project_to_surface(index, param.quads.vertices, {}, progress));
   for (Vec3& p : projected) p = norm.to_input(p);
   result.quads = std::move(param.quads);
-  result.quads.vertices = projected;
-  result.triangles = std::move(param.triangles);
-  if (result.triangles.vertices.size() != projected.size()) {
-    return Status(StatusCode::kInternal, "extract_quads", "triangle and quad meshes do not share vertices");
-  }
-  result.triangles.vertices = std::move(projected);
+  result.quads.vertices = std::move(projected);
+  result.triangles = param::triangulate_polygons(result.quads);
   clock.lap("project");
 
   // Stage 10: the metrics of both meshes against the input.

@@ -1,0 +1,33 @@
+// Stage 9, last step: clean the extracted polygon mesh (ENGINE.md: "remove non-manifold elements,
+// fill small holes, orient"). Extraction can leave a few faces on an edge used three times, a
+// vertex whose faces form two fans, or a small hole where iso-line traces failed next to a
+// singularity or a remaining foldover.
+#pragma once
+
+#include <cstdint>
+
+#include "quadcloud/engine/mesh.h"
+
+namespace quadcloud {
+
+struct CleanMeshOptions {
+  int max_hole_edges = 16;  // boundary loops of at most this many edges are filled; 0 fills nothing
+  bool quads_only = false;  // fill only with quads (loops of odd length stay open)
+};
+
+struct CleanMeshReport {
+  int64_t faces_removed = 0;     // faces on non-manifold or doubly-directed edges, or degenerate
+  int64_t vertices_split = 0;    // extra copies made for vertices with more than one face fan
+  int64_t holes_filled = 0;      // small boundary loops closed
+  int64_t hole_faces_added = 0;  // faces that closed them
+  int64_t vertices_removed = 0;  // vertices no face uses any more
+};
+
+// Cleans `mesh` in place: drops degenerate faces and every face on an edge used by more than two
+// faces or twice in the same direction, splits non-manifold vertices into one copy per fan, fills
+// boundary loops of up to options.max_hole_edges edges (a fan of quads from one loop vertex, a
+// triangle last when the loop is odd), and removes unused vertices. Orientation follows the
+// surrounding faces. Deterministic.
+CleanMeshReport clean_polygon_mesh(Mesh& mesh, const CleanMeshOptions& options = {});
+
+}  // namespace quadcloud

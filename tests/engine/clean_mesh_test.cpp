@@ -1,0 +1,94 @@
+#include "stages/clean_mesh.h"
+
+#include <gtest/gtest.h>
+
+#include "quadcloud/engine/metrics.h"
+#include "support/shapes.h"
+
+namespace quadcloud {
+namespace {
+
+// An nu x nv quad grid on a torus (closed, chi 0), optionally without some faces.
+Mesh torus_quads(int nu, int nv, const std::vector<int>& skip = {}) {
+  Mesh tri = testing::make_torus_mesh(nu, nv, 1.0, 0.4);
+  Mesh m;
+  m.vertices = tri.vertices;
+  auto id = [&](int i, int j) { return static_cast<int32_t>(((i + nu) % nu) * nv + (j + nv) % nv); };
+  for (int i = 0; i < nu; ++i) {
+    for (int j = 0; j < nv; ++j) {
+      if (std::find(skip.begin(), skip.end(), i * nv + j) != skip.end()) continue;
+      m.add_face({id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1)});
+    }
+  }
+  return m;
+}
+
+TEST(CleanMesh, FillsASmallHoleWithAQuadAndKeepsLargeOnes) {
+  Mesh m = torus_quads(24, 12, {5});
+  ASSERT_EQ(compute_topology(m).boundary_loops, 1);
+  CleanMeshReport r = clean_polygon_mesh(m);
+  EXPECT_EQ(r.holes_filled, 1);
+  TopologyReport t = compute_topology(m);
+  EXPECT_TRUE(t.closed());
+  EXPECT_TRUE(t.consistently_oriented);
+  EXPECT_EQ(t.euler, 0);
+  EXPECT_DOUBLE_EQ(compute_metrics(m).quad_fraction, 1.0);
+
+  // A hole of 5 x 5 missing quads has 20 edges: above the default limit (16), it stays.
+  std::vector<int> block;
+  for (int i = 0; i < 5; ++i)
+    for (int j = 0; j < 5; ++j) block.push_back(i * 12 + j);
+  Mesh big = torus_quads(24, 12, block);
+  clean_polygon_mesh(big);
+  EXPECT_EQ(compute_topology(big).boundary_loops, 1);
+}
+
+TEST(CleanMesh, OddHoleGetsATriangleUnlessQuadsOnly) {
+  // Quad 5 missing, half of it given back as a triangle: a hole of 3 edges.
+  Mesh full = torus_quads(24, 12);
+  auto q = full.face(5);
+  const int32_t a = q[0], b = q[1], c = q[2];
+  Mesh odd = torus_quads(24, 12, {5});
+  odd.add_face({a, b, c});
+  CleanMeshOptions quads_only;
+  quads_only.quads_only = true;
+  Mesh kept = odd;
+  EXPECT_EQ(clean_polygon_mesh(kept, quads_only).holes_filled, 0);
+  EXPECT_EQ(compute_topology(kept).boundary_loops, 1);
+  EXPECT_EQ(clean_polygon_mesh(odd).holes_filled, 1);
+  EXPECT_TRUE(compute_topology(odd).closed());
+  EXPECT_TRUE(compute_topology(odd).consistently_oriented);
+
+  Mesh six = torus_quads(24, 12, {5, 6});  // a loop of 6 edges: two quads
+  clean_polygon_mesh(six, quads_only);
+  EXPECT_TRUE(compute_topology(six).closed());
+  EXPECT_DOUBLE_EQ(compute_metrics(six).quad_fraction, 1.0);
+}
+
+TEST(CleanMesh, RemovesFinFacesAndSplitsBowties) {
+  Mesh m = torus_quads(24, 12);
+  m.vertices.push_back(Vec3(5, 5, 5));
+  const int32_t extra = static_cast<int32_t>(m.vertices.size() - 1);
+  auto f0 = m.face(0);
+  m.add_face({f0[0], f0[1], extra});  // a third face on edge (f0[0], f0[1])
+  ASSERT_EQ(compute_topology(m).nonmanifold_edges, 1);
+  CleanMeshReport r = clean_polygon_mesh(m);
+  EXPECT_GE(r.faces_removed, 1);
+  TopologyReport t = compute_topology(m);
+  EXPECT_TRUE(t.manifold());
+  EXPECT_EQ(t.unreferenced_vertices, 0);
+
+  Mesh bowtie;
+  bowtie.vertices = {Vec3(0, 0, 0), Vec3(1, 0, 0), Vec3(1, 1, 0), Vec3(-1, 0, 0), Vec3(-1, -1, 0)};
+  bowtie.add_face({0, 1, 2});
+  bowtie.add_face({0, 3, 4});
+  CleanMeshOptions no_fill;
+  no_fill.max_hole_edges = 0;
+  CleanMeshReport b = clean_polygon_mesh(bowtie, no_fill);
+  EXPECT_EQ(b.vertices_split, 1);
+  EXPECT_EQ(compute_topology(bowtie).nonmanifold_vertices, 0);
+  EXPECT_EQ(bowtie.vertices.size(), 6u);
+}
+
+}  // namespace
+}  // namespace quadcloud

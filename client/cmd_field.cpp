@@ -13,26 +13,6 @@
 #include "stages/field_pipeline.h"
 
 namespace quadcloud::cli {
-namespace {
-
-int exit_code_for_field(const Status& s) {
-  switch (s.code()) {
-    case StatusCode::kParseError:
-    case StatusCode::kUnsupported:
-    case StatusCode::kTooLarge:
-    case StatusCode::kNotFound:
-    case StatusCode::kIoError:
-    case StatusCode::kDegenerateInput:
-      return kExitBadInput;
-    case StatusCode::kInvalidArgument:
-      return kExitUsage;
-    default:
-      return kExitFailure;
-  }
-}
-
-}  // namespace
-
 int run_field(int argc, char** argv) {
   CLI::App app{"Stages 2-6 (neighbourhoods, normals, curvature, cross field, singularities) on a cloud; prints JSON.",
                "quadcloud field"};
@@ -56,13 +36,13 @@ int run_field(int argc, char** argv) {
   StatusOr<LoadedCloud> loaded = read_point_cloud_file(in);
   if (!loaded.is_ok()) {
     std::fprintf(stderr, "quadcloud field: %s\n", loaded.status().to_string().c_str());
-    return exit_code_for_field(loaded.status());
+    return exit_code_for(loaded.status());
   }
   const PointCloud& cloud = loaded->cloud;
   StatusOr<FieldResult> result = compute_field(cloud, options);
   if (!result.is_ok()) {
     std::fprintf(stderr, "quadcloud field: %s\n", result.status().to_string().c_str());
-    return exit_code_for_field(result.status());
+    return exit_code_for(result.status());
   }
   const FieldResult& r = *result;
   if (!debug_dir.empty()) {

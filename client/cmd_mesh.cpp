@@ -62,23 +62,6 @@ class TerminalProgress : public Progress {
   std::chrono::steady_clock::time_point last_draw_{};
 };
 
-int exit_code_for(const Status& s) {
-  switch (s.code()) {
-    case StatusCode::kParseError:
-    case StatusCode::kUnsupported:
-    case StatusCode::kTooLarge:
-    case StatusCode::kNotFound:
-    case StatusCode::kDegenerateInput:
-      return kExitBadInput;
-    case StatusCode::kInvalidArgument:
-      return kExitUsage;
-    case StatusCode::kCancelled:
-      return 130;
-    default:
-      return kExitFailure;
-  }
-}
-
 }  // namespace
 
 int run_mesh(int argc, char** argv) {

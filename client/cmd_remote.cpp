@@ -24,7 +24,6 @@ namespace {
 
 using nlohmann::json;
 
-constexpr int kExitInterrupted = 130;
 std::atomic<bool> g_interrupted{false};
 
 void on_sigint(int) { g_interrupted = true; }

@@ -127,34 +127,11 @@ void build_seams(const TriTopology& topo, const CrossField& field, CutMesh& cut)
 
 }  // namespace
 
-int count_components(const TriTopology& topo) {
-  std::vector<char> seen(topo.num_faces, 0);
-  int components = 0;
-  std::vector<int> stack;
-  for (int s = 0; s < topo.num_faces; ++s) {
-    if (seen[s]) continue;
-    ++components;
-    seen[s] = 1;
-    stack.push_back(s);
-    while (!stack.empty()) {
-      const int f = stack.back();
-      stack.pop_back();
-      for (int k = 0; k < 3; ++k) {
-        const int t = topo.twin[3 * f + k];
-        if (t >= 0 && !seen[t / 3]) {
-          seen[t / 3] = 1;
-          stack.push_back(t / 3);
-        }
-      }
-    }
-  }
-  return components;
-}
-
 StatusOr<CutMesh> cut_to_disk(const Mesh& mesh, const TriTopology& topo, CrossField& field,
                               Progress* progress) {
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.0));
-  const int components = count_components(topo);
+  std::vector<int> face_component;
+  const int components = face_components(topo, face_component);
   if (topo.boundary_loops == 0) {
     int sum = 0;
     for (int v = 0; v < topo.num_vertices; ++v) sum += field.index4[v];

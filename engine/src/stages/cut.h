@@ -21,7 +21,4 @@ namespace quadcloud::param {
 StatusOr<CutMesh> cut_to_disk(const Mesh& mesh, const TriTopology& topo, CrossField& field,
                               Progress* progress);
 
-// Number of connected components of the mesh (across interior edges).
-int count_components(const TriTopology& topo);
-
 }  // namespace quadcloud::param

@@ -183,30 +183,6 @@ void alignment_targets(const Mesh& mesh, const TriTopology& topo, const CrossFie
   }
 }
 
-// Face -> connected component (across interior edges); returns the number of components.
-int face_components(const TriTopology& topo, std::vector<int>& comp) {
-  comp.assign(topo.num_faces, -1);
-  int n = 0;
-  std::vector<int> stack;
-  for (int s = 0; s < topo.num_faces; ++s) {
-    if (comp[s] >= 0) continue;
-    comp[s] = n;
-    stack.push_back(s);
-    while (!stack.empty()) {
-      const int f = stack.back();
-      stack.pop_back();
-      for (int k = 0; k < 3; ++k) {
-        const int t = topo.twin[3 * f + k];
-        if (t >= 0 && comp[t / 3] < 0) {
-          comp[t / 3] = n;
-          stack.push_back(t / 3);
-        }
-      }
-    }
-    ++n;
-  }
-  return n;
-}
 
 // Smoothest field on the components flagged in `free_comp` (the smallest eigenvector of the
 // connection Laplacian there, by inverse iteration with the factorization `solver` already has),
@@ -248,6 +224,30 @@ void smoothest_field(const SpMat& a, const Eigen::VectorXd& mass, const std::vec
 }
 
 }  // namespace
+
+int face_components(const TriTopology& topo, std::vector<int>& comp) {
+  comp.assign(topo.num_faces, -1);
+  int n = 0;
+  std::vector<int> stack;
+  for (int s = 0; s < topo.num_faces; ++s) {
+    if (comp[s] >= 0) continue;
+    comp[s] = n;
+    stack.push_back(s);
+    while (!stack.empty()) {
+      const int f = stack.back();
+      stack.pop_back();
+      for (int k = 0; k < 3; ++k) {
+        const int t = topo.twin[3 * f + k];
+        if (t >= 0 && comp[t / 3] < 0) {
+          comp[t / 3] = n;
+          stack.push_back(t / 3);
+        }
+      }
+    }
+    ++n;
+  }
+  return n;
+}
 
 StatusOr<TriTopology> build_tri_topology(const Mesh& mesh) {
   TriTopology topo;

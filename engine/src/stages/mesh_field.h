@@ -22,6 +22,9 @@ namespace quadcloud::param {
 // repeated indices, edges with more than two faces, inconsistent orientation, non-manifold vertices.
 StatusOr<TriTopology> build_tri_topology(const Mesh& mesh);
 
+// Face -> connected component across interior edges (`comp`, F entries); returns the count.
+int face_components(const TriTopology& topo, std::vector<int>& comp);
+
 struct MeshFieldOptions {
   // Weight of the guide term relative to the smoothness term (per face, guide weights in [0, 1]).
   // 0 = smoothest field, ignoring the guide.

@@ -2,7 +2,6 @@
 #   docker build -f docker/Dockerfile -t quadcloud .
 #   docker run -p 8080:8080 -v quadcloud-data:/data quadcloud
 FROM debian:12
-RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends ca-certificates sudo && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . /src
 RUN scripts/setup.sh build && rm -rf /var/lib/apt/lists/*

@@ -88,7 +88,11 @@ struct SamplingEstimate {
   double area = 0;
 };
 
-double median(std::vector<double> v);
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
 
 SamplingEstimate estimate_sampling(const KnnIndex& index) {
   const std::size_t n = index.size();
@@ -112,11 +116,6 @@ SamplingEstimate estimate_sampling(const KnnIndex& index) {
   return e;
 }
 
-double median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
 
 StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOptions& options, Progress* progress) {
   QuadrangulateResult result;

@@ -90,6 +90,7 @@ def bench_model(quadcloud, name, path, genus, loops, runs, extra, workdir):
         "dist_rms": q["points_to_mesh_rms"], "edge_mean": q["edge_length_mean"],
         "edge_error": (q["edge_length_mean"] / target - 1) if target else None,
         "warnings": diag.get("warnings", []),
+        "counts": diag.get("counts", {}),
     })
     row["topology_ok"] = ((genus is None or abs(topo["genus"] - genus) < 1e-9)
                           and (loops is None or topo["boundary_loops"] == loops)

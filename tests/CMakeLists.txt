@@ -22,7 +22,7 @@ target_include_directories(surrogate_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/s
 quadcloud_add_test(field_test SOURCES engine/knn_graph_test.cpp engine/normals_test.cpp engine/curvature_test.cpp
   engine/cross_field_test.cpp engine/singularities_test.cpp engine/field_pipeline_test.cpp LIBS quadcloud_engine)
 target_include_directories(field_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
-quadcloud_add_test(param_test SOURCES engine/mesh_field_test.cpp engine/cut_test.cpp engine/parameterize_test.cpp
+quadcloud_add_test(param_test SOURCES engine/rounding_test.cpp engine/mesh_field_test.cpp engine/cut_test.cpp engine/parameterize_test.cpp
   engine/extract_quads_test.cpp LIBS quadcloud_engine)
 target_include_directories(param_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 

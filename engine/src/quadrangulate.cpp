@@ -27,7 +27,7 @@ constexpr int kMinPoints = 10;
 // A target edge shorter than this many point spacings aliases the grid (ENGINE.md pitfalls).
 constexpr double kMinEdgeInSpacings = 3.0;
 // The field stages work on points this fraction of the target edge length apart ...
-constexpr double kWorkingSpacingPerEdge = 0.25;
+constexpr double kWorkingSpacingPerEdge = 0.5;
 // ... when the input is at least this much denser (in spacing); else on all points.
 constexpr double kThinningDensityRatio = 1.5;
 // Points probed for the sampling density.
@@ -184,10 +184,26 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.counts["field_singularities_minus"] = field.singularities.count_minus;
   diag.counts["field_singularities_other"] = field.singularities.count_other;
 
-  // Stage 7 structure: the surrogate triangulation at a resolution set by h, not by the input size.
+  // Every input point takes the oriented normal and the cross direction of its nearest working
+  // point: the surrogate samples the full cloud, whose density its surface fits and hole tests need
+  // (they refit the normals; these orient them).
+  std::vector<int32_t> nearest_working(cloud.size());
+  if (working.size() == cloud.size()) {
+    for (std::size_t i = 0; i < cloud.size(); ++i) nearest_working[i] = static_cast<int32_t>(i);
+  } else {
+    QC_ASSIGN_OR_RETURN(KnnIndex working_index, KnnIndex::build(working.positions));
+    parallel_for(static_cast<int64_t>(cloud.size()), [&](int64_t i) {
+      double d2 = 0;
+      if (working_index.knn(cloud.positions[i], 1, &nearest_working[i], &d2) < 1) nearest_working[i] = 0;
+    });
+  }
   PointCloud oriented;
-  oriented.positions = working.positions;
-  oriented.normals = field.normals;
+  oriented.positions = cloud.positions;
+  oriented.normals.resize(cloud.size());
+  for (std::size_t i = 0; i < cloud.size(); ++i) oriented.normals[i] = field.normals[nearest_working[i]];
+  clock.lap("transfer");
+
+  // Stage 7 structure: the surrogate triangulation at a resolution set by h, not by the input size.
   const double s = std::max(kSurrogateSpacingPerEdge * h, spacing);
   SubsampleOptions sub_options;
   sub_options.spacing = s;
@@ -195,7 +211,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   clock.lap("subsample");
   SurrogateOptions sur_options;
   sur_options.spacing = s;
-  QC_ASSIGN_OR_RETURN(SurrogateMesh surrogate, build_surrogate_mesh(oriented, samples, sur_options, progress));
+  QC_ASSIGN_OR_RETURN(SurrogateMesh surrogate, build_surrogate_mesh(oriented, index, samples, sur_options, progress));
   clock.lap("surrogate_mesh");
   diag.counts["surrogate_vertices"] = static_cast<double>(surrogate.mesh.vertex_count());
   diag.counts["surrogate_faces"] = static_cast<double>(surrogate.mesh.face_count());
@@ -214,7 +230,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   for (std::size_t v = 0; v < nv; ++v) {
     const int32_t i = surrogate.source[v];
     normals[v] = surrogate.normals[v];
-    guide[v] = field.d1[i];
+    guide[v] = field.d1[nearest_working[i]];
   }
 
   // Stages 7-9: cut, seamless parameterization, mixed-integer rounding, quad extraction.

@@ -328,26 +328,29 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
   SeamlessResult result;
   // The least-squares gradients of a curled field come out shorter than the target: measure the
   // shrinkage on the relaxed solution and compensate, so the quads meet the requested size.
+  // b is proportional to 1/h, so the relaxed solution of the same factorization gives the factor,
+  // and the rounding runs on b / factor.
   double h = options.edge_length;
+  MixedIntegerSolver::RhsScale compensate;
   if (options.compensate_scale) {
-    assemble_energy(mesh, topo, field, cut, h, weight, n, a, b);
-    QC_ASSIGN_OR_RETURN(Eigen::VectorXd relaxed, mi.solve(a, b, false, options.rounding, progress));
-    const auto uv = corner_values(topo, cut, relaxed);
-    double uv_area = 0, target_area = 0;
-    for (int f = 0; f < topo.num_faces; ++f) {
-      const auto& p0 = uv[3 * f];
-      const auto& p1 = uv[3 * f + 1];
-      const auto& p2 = uv[3 * f + 2];
-      uv_area += 0.5 * ((p1[0] - p0[0]) * (p2[1] - p0[1]) - (p2[0] - p0[0]) * (p1[1] - p0[1]));
-      target_area += field.area[f] / (h * h);
-    }
-    if (uv_area > 0 && target_area > 0) {
+    compensate = [&](const Eigen::VectorXd& relaxed) {
+      const auto uv = corner_values(topo, cut, relaxed);
+      double uv_area = 0, target_area = 0;
+      for (int f = 0; f < topo.num_faces; ++f) {
+        const auto& p0 = uv[3 * f];
+        const auto& p1 = uv[3 * f + 1];
+        const auto& p2 = uv[3 * f + 2];
+        uv_area += 0.5 * ((p1[0] - p0[0]) * (p2[1] - p0[1]) - (p2[0] - p0[0]) * (p1[1] - p0[1]));
+        target_area += field.area[f] / (h * h);
+      }
+      if (!(uv_area > 0 && target_area > 0)) return 1.0;
       result.scale_compensation = std::clamp(std::sqrt(uv_area / target_area), 0.5, 1.0);
       h *= result.scale_compensation;
-    }
+      return 1.0 / result.scale_compensation;
+    };
   }
   assemble_energy(mesh, topo, field, cut, h, weight, n, a, b);
-  QC_ASSIGN_OR_RETURN(Eigen::VectorXd x, mi.solve(a, b, true, options.rounding, progress));
+  QC_ASSIGN_OR_RETURN(Eigen::VectorXd x, mi.solve(a, b, true, options.rounding, progress, compensate));
   result.corner_uv = corner_values(topo, cut, x);
   std::vector<char> flipped;
   result.foldovers_before = count_foldovers(result.corner_uv, field.area, h, &flipped);
@@ -364,11 +367,10 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
     ++result.repair_rounds;
     // Stiffen the faces flipped in any round so far.
     for (int f = 0; f < topo.num_faces; ++f) flipped[f] = now[f];
-    if (count < result.foldovers_after) {
-      result.foldovers_after = count;
-      result.corner_uv = uv;
-      best = x;
-    }
+    if (count >= result.foldovers_after) break;  // stiffening stopped helping: more rounds rarely do
+    result.foldovers_after = count;
+    result.corner_uv = uv;
+    best = x;
   }
   result.rounding = mi.stats();
   result.exact = make_exact(topo, cut, best, result.translations_off_integer);

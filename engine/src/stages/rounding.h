@@ -15,6 +15,7 @@
 #include <Eigen/Core>
 #include <Eigen/Dense>
 #include <Eigen/Sparse>
+#include <functional>
 #include <memory>
 #include <utility>
 #include <vector>
@@ -40,6 +41,10 @@ class SpdSolver {
   // `a`: n x n, compressed, both triangles stored; later calls must keep its sparsity pattern.
   Status factorize(const Eigen::SparseMatrix<double>& a);
   Eigen::VectorXd solve(const Eigen::VectorXd& b);
+  Eigen::MatrixXd solve_columns(const Eigen::MatrixXd& b);  // one solve per column, in one pass
+  // B^T A^-1 B (k x k) for a sparse B (n x k) with local columns: forward solves with the sparse
+  // factor touch only what each column reaches in it, a small part of the factor.
+  Eigen::MatrixXd inverse_form(const Eigen::SparseMatrix<double>& b);
 
  private:
   struct Impl;
@@ -84,9 +89,12 @@ class MixedIntegerSolver {
   // Minimizes x^T A x - 2 b^T x (A: n x n symmetric positive semi-definite, b: n) under the
   // constraints; rounds all free integers when `round_integers`, otherwise keeps the integers
   // already fixed by an earlier call (and leaves the others real). Returns x (n).
+  // `rhs_scale`, when given, sees the relaxed minimizer (integers not yet rounded) and returns a
+  // factor for b; the rounding then uses that scaled b, on the same factorization.
+  using RhsScale = std::function<double(const Eigen::VectorXd& relaxed)>;
   StatusOr<Eigen::VectorXd> solve(const Eigen::SparseMatrix<double>& a, const Eigen::VectorXd& b,
                                   bool round_integers, const RoundingOptions& options,
-                                  Progress* progress);
+                                  Progress* progress, const RhsScale& rhs_scale = nullptr);
 
   const RoundingStats& stats() const { return stats_; }
 
@@ -111,6 +119,8 @@ class MixedIntegerSolver {
   std::vector<double> fixed_value_;
   bool reduced_ = false;
   RoundingStats stats_;
+  std::unique_ptr<SpdSolver> solver_;  // the last K_RR factorization, and the split and pattern it is for
+  std::vector<int> solver_icol_, solver_outer_, solver_inner_;
 };
 
 }  // namespace quadcloud::param

@@ -1,0 +1,136 @@
+// The sparse solver and the mixed-integer rounding of stage 8 on systems with known answers.
+#include "stages/rounding.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <vector>
+
+namespace quadcloud::param {
+namespace {
+
+// The Laplacian of a side x side grid plus a small diagonal shift: sparse, SPD, with fill.
+Eigen::SparseMatrix<double> grid_laplacian(int side, double shift) {
+  const int n = side * side;
+  std::vector<Eigen::Triplet<double>> t;
+  for (int y = 0; y < side; ++y) {
+    for (int x = 0; x < side; ++x) {
+      const int i = y * side + x;
+      double degree = shift;
+      auto link = [&](int j) {
+        t.emplace_back(i, j, -1.0);
+        degree += 1;
+      };
+      if (x > 0) link(i - 1);
+      if (x + 1 < side) link(i + 1);
+      if (y > 0) link(i - side);
+      if (y + 1 < side) link(i + side);
+      t.emplace_back(i, i, degree);
+    }
+  }
+  Eigen::SparseMatrix<double> a(n, n);
+  a.setFromTriplets(t.begin(), t.end());
+  a.makeCompressed();
+  return a;
+}
+
+// k columns, each with a few nonzeros at random nearby rows.
+Eigen::SparseMatrix<double> local_columns(int n, int k, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_int_distribution<int> row(0, n - 4);
+  std::uniform_real_distribution<double> value(-1, 1);
+  std::vector<Eigen::Triplet<double>> t;
+  for (int c = 0; c < k; ++c) {
+    const int r = row(rng);
+    for (int d = 0; d < 3; ++d) t.emplace_back(r + d, c, value(rng));
+  }
+  Eigen::SparseMatrix<double> b(n, k);
+  b.setFromTriplets(t.begin(), t.end());
+  b.makeCompressed();
+  return b;
+}
+
+void expect_inverse_form_matches_solves(int side) {
+  const Eigen::SparseMatrix<double> a = grid_laplacian(side, 0.01);
+  const Eigen::SparseMatrix<double> b = local_columns(a.rows(), 40, 7);
+  SpdSolver solver;
+  ASSERT_TRUE(solver.factorize(a).is_ok());
+  const Eigen::MatrixXd form = solver.inverse_form(b);
+  const Eigen::MatrixXd reference = Eigen::MatrixXd(b.transpose()) * solver.solve_columns(Eigen::MatrixXd(b));
+  ASSERT_EQ(form.rows(), 40);
+  ASSERT_TRUE(form.allFinite());
+  EXPECT_LT((form - reference).norm(), 1e-9 * reference.norm());
+  EXPECT_LT((form - form.transpose()).norm(), 1e-12 * reference.norm());
+  // The solves themselves: A x = b.
+  const Eigen::VectorXd rhs = Eigen::VectorXd(b.col(0));
+  const Eigen::VectorXd x = solver.solve(rhs);
+  EXPECT_LT((a * x - rhs).norm(), 1e-9 * rhs.norm());
+}
+
+TEST(SpdSolver, InverseFormMatchesDenseSolvesWithEigen) {
+  expect_inverse_form_matches_solves(40);  // 1600 unknowns: Eigen's SimplicialLDLT
+  static_assert(40 * 40 <= SpdSolver::kCholmodMinSize);
+}
+
+TEST(SpdSolver, InverseFormMatchesDenseSolvesWithCholmod) {
+  expect_inverse_form_matches_solves(150);  // 22500 unknowns: CHOLMOD
+  static_assert(150 * 150 > SpdSolver::kCholmodMinSize);
+}
+
+TEST(SpdSolver, RefactorizesWithNewValues) {
+  SpdSolver solver;
+  const Eigen::SparseMatrix<double> a = grid_laplacian(150, 0.01);
+  ASSERT_TRUE(solver.factorize(a).is_ok());
+  const Eigen::SparseMatrix<double> a2 = 3.0 * a;
+  ASSERT_TRUE(solver.factorize(a2).is_ok());
+  const Eigen::VectorXd rhs = Eigen::VectorXd::Ones(a.rows());
+  EXPECT_LT((a2 * solver.solve(rhs) - rhs).norm(), 1e-9 * rhs.norm());
+}
+
+// minimize sum_i (x_i - t_i)^2 + sum_i (x_{i+1} - x_i - 1)^2 with x_0 integer and x_{i+1} = x_i + 1
+// for integer steps: the answer is the integer chain nearest the targets.
+TEST(MixedIntegerSolver, RoundsAChainToTheNearestIntegers) {
+  const int n = 5;
+  std::vector<Eigen::Triplet<double>> t;
+  Eigen::VectorXd b(n);
+  const double targets[n] = {2.2, 3.1, 4.3, 5.2, 6.1};
+  for (int i = 0; i < n; ++i) {
+    t.emplace_back(i, i, 1.0);
+    b[i] = targets[i];
+  }
+  Eigen::SparseMatrix<double> a(n, n);
+  a.setFromTriplets(t.begin(), t.end());
+  MixedIntegerSolver mi(n);
+  for (int i = 0; i < n; ++i) mi.set_integer(i);
+  for (int i = 0; i + 1 < n; ++i) mi.add_constraint({{{i + 1, 1.0}, {i, -1.0}}, 1.0});
+  StatusOr<Eigen::VectorXd> x = mi.solve(a, b, true, RoundingOptions{}, nullptr);
+  ASSERT_TRUE(x.is_ok()) << x.status().message();
+  for (int i = 0; i < n; ++i) EXPECT_NEAR((*x)[i], 2.0 + i, 1e-9);
+}
+
+// The right-hand-side hook sees the relaxed minimizer and scales b before the rounding.
+TEST(MixedIntegerSolver, RhsScaleSeesTheRelaxedSolution) {
+  const int n = 2;
+  std::vector<Eigen::Triplet<double>> t = {{0, 0, 1.0}, {1, 1, 1.0}};
+  Eigen::SparseMatrix<double> a(n, n);
+  a.setFromTriplets(t.begin(), t.end());
+  Eigen::VectorXd b(n);
+  b << 1.4, 0.7;  // relaxed minimizer (1.4, 0.7)
+  MixedIntegerSolver mi(n);
+  mi.set_integer(0);
+  Eigen::VectorXd seen;
+  StatusOr<Eigen::VectorXd> x = mi.solve(a, b, true, RoundingOptions{}, nullptr, [&](const Eigen::VectorXd& r) {
+    seen = r;
+    return 2.0;  // b becomes (2.8, 1.4): x_0 rounds to 3
+  });
+  ASSERT_TRUE(x.is_ok()) << x.status().message();
+  ASSERT_EQ(seen.size(), n);
+  EXPECT_NEAR(seen[0], 1.4, 1e-6);
+  EXPECT_NEAR(seen[1], 0.7, 1e-6);
+  EXPECT_NEAR((*x)[0], 3.0, 1e-9);
+  EXPECT_NEAR((*x)[1], 1.4, 1e-6);
+}
+
+}  // namespace
+}  // namespace quadcloud::param

@@ -7,14 +7,16 @@
 #include <cmath>
 #include <cstdint>
 #include <numeric>
+#include <optional>
 #include <vector>
 
 namespace quadcloud {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
-// Points of a reference cloud probed for the points -> mesh distance (evenly strided beyond this).
-constexpr std::size_t kMaxDistanceProbes = 200000;
+// Points of a reference cloud probed for the points -> mesh distance (evenly strided beyond this):
+// the RMS of 50k samples is within about 1% of the full one; the maximum is the probes' maximum.
+constexpr std::size_t kMaxDistanceProbes = 50000;
 
 class UnionFind {
  public:
@@ -182,8 +184,9 @@ DistanceStats points_to_mesh(const Mesh& mesh, const PointCloud& cloud, double s
   return summarize(dist, scale);
 }
 
-// Mesh -> input points: vertices and face centroids to their nearest input point.
-DistanceStats mesh_to_points(const Mesh& mesh, const PointCloud& cloud, double scale) {
+// Mesh -> input points: vertices and face centroids to their nearest input point (`tree` is over
+// the cloud's points).
+DistanceStats mesh_to_points(const Mesh& mesh, const KnnIndex& tree, double scale) {
   std::vector<Vec3> samples;
   for (std::size_t f = 0; f < mesh.face_count(); ++f) {
     if (!face_valid(mesh, f)) continue;
@@ -192,13 +195,11 @@ DistanceStats mesh_to_points(const Mesh& mesh, const PointCloud& cloud, double s
     samples.push_back(c / mesh.face_size(f));
   }
   for (const Vec3& v : mesh.vertices) samples.push_back(v);
-  StatusOr<KnnIndex> tree = KnnIndex::build(cloud.positions);
-  if (!tree.is_ok()) return {};
   std::vector<double> dist(samples.size());
   parallel_for(static_cast<int64_t>(samples.size()), [&](int64_t i) {
     int32_t id = 0;
     double d2 = 0;
-    tree->knn(samples[i], 1, &id, &d2);
+    tree.knn(samples[i], 1, &id, &d2);
     dist[i] = std::sqrt(d2);
   });
   return summarize(dist, scale);
@@ -259,7 +260,9 @@ TopologyReport compute_topology(const Mesh& mesh) {
   return t;
 }
 
-MeshMetrics compute_metrics(const Mesh& mesh, const PointCloud* reference) {
+namespace {
+
+MeshMetrics compute_one(const Mesh& mesh, const PointCloud* reference, const KnnIndex* reference_tree) {
   MeshMetrics m;
   m.topology = compute_topology(mesh);
   const std::size_t nv = mesh.vertices.size();
@@ -347,13 +350,33 @@ MeshMetrics compute_metrics(const Mesh& mesh, const PointCloud* reference) {
   if (reference != nullptr && !reference->empty() && mesh.face_count() > 0) {
     const double diag = bounding_box(reference->positions).diagonal();
     DistanceStats a = points_to_mesh(mesh, *reference, diag);
-    DistanceStats b = mesh_to_points(mesh, *reference, diag);
     m.points_to_mesh_rms = a.rms;
     m.points_to_mesh_max = a.max;
-    m.mesh_to_points_rms = b.rms;
-    m.mesh_to_points_max = b.max;
+    if (reference_tree != nullptr) {
+      DistanceStats b = mesh_to_points(mesh, *reference_tree, diag);
+      m.mesh_to_points_rms = b.rms;
+      m.mesh_to_points_max = b.max;
+    }
   }
   return m;
+}
+
+}  // namespace
+
+std::vector<MeshMetrics> compute_metrics(const std::vector<const Mesh*>& meshes, const PointCloud* reference) {
+  std::optional<KnnIndex> tree;
+  if (reference != nullptr && !reference->empty()) {
+    StatusOr<KnnIndex> built = KnnIndex::build(reference->positions);
+    if (built.is_ok()) tree.emplace(std::move(built).value());
+  }
+  std::vector<MeshMetrics> out;
+  out.reserve(meshes.size());
+  for (const Mesh* mesh : meshes) out.push_back(compute_one(*mesh, reference, tree ? &*tree : nullptr));
+  return out;
+}
+
+MeshMetrics compute_metrics(const Mesh& mesh, const PointCloud* reference) {
+  return std::move(compute_metrics(std::vector<const Mesh*>{&mesh}, reference).front());
 }
 
 }  // namespace quadcloud

@@ -277,8 +277,9 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   clock.lap("project");
 
   // Stage 10: the metrics of both meshes against the input.
-  diag.quad_metrics = compute_metrics(result.quads, &input);
-  diag.triangle_metrics = compute_metrics(result.triangles, &input);
+  std::vector<MeshMetrics> metrics = compute_metrics({&result.quads, &result.triangles}, &input);
+  diag.quad_metrics = std::move(metrics[0]);
+  diag.triangle_metrics = std::move(metrics[1]);
   QC_RETURN_IF_ERROR(check_progress(progress, "metrics", 1.0));
   clock.lap("metrics");
   return result;

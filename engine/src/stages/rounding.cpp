@@ -57,6 +57,11 @@ struct SpdSolver::Impl {
     limit_library_threads();
     cholmod_start(&common);
     common.print = 0;  // the engine never prints
+    // Simplicial LL^T/LDL^T: on these surface-mesh systems (supernodes small) it took 25-30% less CPU
+    // than the supernodal factorization (measured, armadillo-100k at 10k quads: 79.8k unknowns 0.26 ->
+    // 0.19 s, 39.6k unknowns 0.12 -> 0.09 s per factorization). CHOLMOD's choice of AMD stays
+    // (METIS halved the flops but took longer, its analysis alone 0.3 s).
+    common.supernodal = CHOLMOD_SIMPLICIAL;
   }
   ~Impl() {
     if (factor != nullptr) cholmod_free_factor(&factor, &common);

@@ -26,11 +26,11 @@
 namespace quadcloud::param {
 
 // Sparse symmetric positive definite factorization, pattern analysed on the first factorize():
-// CHOLMOD (supernodal with the system BLAS, METIS/AMD ordering) for systems of more than
+// CHOLMOD (simplicial, its AMD/METIS choice of ordering) for systems of more than
 // `kCholmodMinSize` unknowns, Eigen's SimplicialLDLT below. Measured (on a shared, loaded 2-core
-// machine): with SimplicialLDLT the field stage of a 60k-face torus mesh took 14 s, 81% of the
-// profile in its factorization (fill of the periodic grid, no BLAS); with CHOLMOD all four stages
-// on a 100k-face torus mesh took 4.3 s user CPU.
+// machine): with Eigen's SimplicialLDLT the field stage of a 60k-face torus mesh took 14 s, 81% of
+// the profile in its factorization (fill of the periodic grid); with CHOLMOD all four stages on a
+// 100k-face torus mesh took 4.3 s user CPU.
 class SpdSolver {
  public:
   static constexpr int kCholmodMinSize = 20000;

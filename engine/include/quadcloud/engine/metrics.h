@@ -3,6 +3,7 @@
 
 #include <map>
 #include <optional>
+#include <vector>
 
 #include "quadcloud/engine/mesh.h"
 #include "quadcloud/engine/point_cloud.h"
@@ -43,12 +44,14 @@ struct MeshMetrics {
   double edge_length_mean = 0;               // input units
   double edge_length_cv = 0;                 // std / mean
   // Distances, as fractions of the reference cloud's bounding-box diagonal (only with a reference;
-  // points -> mesh over at most 200k evenly strided points of the reference).
+  // points -> mesh over at most 50k evenly strided points of the reference).
   std::optional<double> points_to_mesh_rms, points_to_mesh_max;
   std::optional<double> mesh_to_points_rms, mesh_to_points_max;
 };
 
 // Metrics of `mesh`; distances to `reference` (the input cloud) when it is given.
 MeshMetrics compute_metrics(const Mesh& mesh, const PointCloud* reference = nullptr);
+// The same for several meshes against one reference (its search tree built once).
+std::vector<MeshMetrics> compute_metrics(const std::vector<const Mesh*>& meshes, const PointCloud* reference);
 
 }  // namespace quadcloud

@@ -26,6 +26,19 @@ namespace {
 constexpr int kMinPoints = 10;
 // A target edge shorter than this many point spacings aliases the grid (ENGINE.md pitfalls).
 constexpr double kMinEdgeInSpacings = 3.0;
+// A target edge shorter than this many noise sigmas follows the noise, not the surface. Measured on
+// spheres, tori, a double torus and an open cylinder with Gaussian noise of 1-2 point spacings and on
+// CGAL's noisy sphere: at 4 all came out with the right topology but with up to 20 flipped parameter
+// triangles left, at 5 with at most 12 (at 6 none); 3 (no noise clamp) broke most of them apart.
+constexpr double kMinEdgeInNoise = 5.0;
+// A cloud is noisy when its noise estimate exceeds this many point spacings (clean scans measure
+// under 0.1): then the working cloud is projected onto fits of the full cloud over kNoiseFitRadius
+// noise sigmas (at most kNoiseFitMaxNeighbours points), the surrogate fits over at least
+// kSurrogateFitInNoise sigmas, and the final vertices onto fits over one target edge.
+constexpr double kNoiseSignificantSpacings = 0.25;
+constexpr double kNoiseFitRadius = 3.0;
+constexpr int kNoiseFitMaxNeighbours = 128;
+constexpr double kSurrogateFitInNoise = 4.5;
 // The field stages work on points this fraction of the target edge length apart ...
 constexpr double kWorkingSpacingPerEdge = 0.5;
 // ... when the input is at least this much denser (in spacing); else on all points.
@@ -117,6 +130,105 @@ SamplingEstimate estimate_sampling(const KnnIndex& index) {
 }
 
 
+// Noise: the scatter of the points about their surface, normal to it. Per probe point (strided, like
+// the sampling probe) a local quadric height fit (an order-2 jet over the PCA plane) over its k nearest
+// neighbours at a few scales; its RMS residual (with the fit's degrees of freedom taken out) is the noise
+// there plus what a quadric misses of the shape. A quadric absorbs curvature, so on a clean cloud the
+// residual is a tiny fraction of the spacing; but under noise comparable to the neighbourhood's radius
+// the PCA plane is ill-determined (the neighbourhood is a blob, the fit follows the noise) and the
+// residual underestimates. So the scales grow until the median residual is small against the median
+// in-plane radius of the neighbourhood: the first such scale gives the estimate.
+constexpr std::size_t kNoiseProbes = 3000;
+constexpr std::size_t kNoiseProbeNeighbours = 3000 * 48;  // probes * k at the larger scales
+constexpr int kNoiseScales[] = {24, 48, 96, 192, 384};
+constexpr int kNoiseScaleCount = 5;
+constexpr int kNoiseMaxK = 384;
+// A scale resolves the surface when median residual <= this * median RMS in-plane radius.
+constexpr double kNoiseResolvedRatio = 0.2;
+
+struct NoiseEstimate {
+  double sigma = 0;  // normalized units
+  int scale = 0;     // index into kNoiseScales of the scale used
+  double residual[kNoiseScaleCount] = {};  // per scale: median residual, median RMS in-plane radius
+  double radius[kNoiseScaleCount] = {};
+};
+
+// RMS residual of the quadric height fit over pts[0..k) and their RMS distance from the fit's axis.
+void quadric_residual(const Vec3* pts, int k, double& residual, double& radius) {
+  Vec3 c = Vec3::Zero();
+  for (int j = 0; j < k; ++j) c += pts[j];
+  c /= k;
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (int j = 0; j < k; ++j) cov += (pts[j] - c) * (pts[j] - c).transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+  eig.computeDirect(cov);
+  const Vec3 n = eig.eigenvectors().col(0), e1 = eig.eigenvectors().col(2), e2 = eig.eigenvectors().col(1);
+  radius = std::sqrt(std::max(0.0, eig.eigenvalues()(1) + eig.eigenvalues()(2)) / k);
+  residual = 0;
+  if (!(radius > 0) || k <= 6) return;
+  // z = a0 + a1 u + a2 v + a3 u^2 + a4 uv + a5 v^2, u, v, z in units of the radius.
+  auto row = [&](const Vec3& p, double& z) {
+    const Vec3 d = (p - c) / radius;
+    const double u = d.dot(e1), v = d.dot(e2);
+    z = d.dot(n);
+    Eigen::Matrix<double, 6, 1> r;
+    r << 1, u, v, u * u, u * v, v * v;
+    return r;
+  };
+  Eigen::Matrix<double, 6, 6> ata = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Matrix<double, 6, 1> atz = Eigen::Matrix<double, 6, 1>::Zero();
+  double z = 0;
+  for (int j = 0; j < k; ++j) {
+    const Eigen::Matrix<double, 6, 1> r = row(pts[j], z);
+    ata += r * r.transpose();
+    atz += r * z;
+  }
+  ata.diagonal().array() += 1e-12 * ata.trace();
+  const Eigen::Matrix<double, 6, 1> a = ata.ldlt().solve(atz);
+  if (!a.allFinite()) return;
+  double ssr = 0;
+  for (int j = 0; j < k; ++j) {
+    const Eigen::Matrix<double, 6, 1> r = row(pts[j], z);
+    const double e = z - r.dot(a);
+    ssr += e * e;
+  }
+  residual = radius * std::sqrt(ssr / (k - 6));
+}
+
+NoiseEstimate estimate_noise(const KnnIndex& index) {
+  const std::size_t n = index.size();
+  NoiseEstimate e;
+  if (n < 7) return e;
+  const std::size_t stride = std::max<std::size_t>(1, n / kNoiseProbes);
+  const std::size_t probes = (n + stride - 1) / stride;
+  std::vector<double> residual(probes), radius(probes);
+  // Scale by scale, the larger ones only while the smaller do not resolve the surface.
+  for (int s = 0; s < kNoiseScaleCount; ++s) {
+    e.scale = s;
+    const int k = static_cast<int>(std::min<std::size_t>(kNoiseScales[s], n));
+    // Fewer probes at the larger scales (a kNN query costs about k^2 there); medians of RMS
+    // residuals over many points each vary little from probe to probe.
+    const std::size_t used = std::min(probes, std::max<std::size_t>(200, kNoiseProbeNeighbours / k));
+    const std::size_t step = probes / used;
+    residual.assign(used, 0.0);
+    radius.assign(used, 0.0);
+    parallel_for(static_cast<int64_t>(used), [&](int64_t i) {
+      const int64_t j = i * static_cast<int64_t>(step);
+      int32_t idx[kNoiseMaxK];
+      double d2[kNoiseMaxK];
+      Vec3 pts[kNoiseMaxK];
+      const int found = index.knn(index.points()[j * stride], k, idx, d2);
+      for (int m = 0; m < found; ++m) pts[m] = index.points()[idx[m]];
+      quadric_residual(pts, found, residual[i], radius[i]);
+    });
+    e.residual[s] = median(residual);
+    e.radius[s] = median(radius);
+    if (e.residual[s] <= kNoiseResolvedRatio * e.radius[s] || k == static_cast<int>(n)) break;
+  }
+  e.sigma = e.residual[e.scale];
+  return e;
+}
+
 StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOptions& options, Progress* progress) {
   QuadrangulateResult result;
   Diagnostics& diag = result.diagnostics;
@@ -148,8 +260,23 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
                             "): a shorter edge aliases on this sampling density");
     h = kMinEdgeInSpacings * spacing;
   }
+  const NoiseEstimate noise = estimate_noise(index);
+  const double sigma = noise.sigma;
+  if (h < kMinEdgeInNoise * sigma) {
+    diag.warnings.push_back("target edge length raised to " + std::to_string(kMinEdgeInNoise) +
+                            " noise sigmas (" + std::to_string(kMinEdgeInNoise * sigma * norm.scale) +
+                            "): the cloud's noise (sigma " + std::to_string(sigma * norm.scale) +
+                            ") hides shorter features");
+    h = kMinEdgeInNoise * sigma;
+  }
+  // Noisy: the local fits that follow (working cloud, surrogate, final projection) average over a
+  // radius set by the noise, not by the point spacing.
+  const bool noisy = sigma > kNoiseSignificantSpacings * spacing;
+  const double noise_fit_radius = noisy ? kNoiseFitRadius * sigma : 0.0;
   diag.counts["target_edge_length"] = h * norm.scale;
   diag.counts["point_spacing_median"] = spacing * norm.scale;
+  diag.counts["noise_sigma_estimate"] = sigma * norm.scale;
+  diag.counts["noise_fit_neighbours"] = kNoiseScales[noise.scale];
   QC_RETURN_IF_ERROR(check_progress(progress, "sampling", 1.0));
   clock.lap("sampling");
 
@@ -157,7 +284,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   // so a cloud much denser than that is thinned (Poisson-disk, input points kept as they are).
   PointCloud working;
   const double working_spacing = kWorkingSpacingPerEdge * h;
-  if (working_spacing > kThinningDensityRatio * spacing) {
+  if (working_spacing > kThinningDensityRatio * spacing || (noisy && working_spacing > spacing)) {
     SubsampleOptions thin;
     thin.spacing = working_spacing;
     QC_ASSIGN_OR_RETURN(std::vector<int32_t> keep, subsample_poisson(cloud, thin, progress));
@@ -168,6 +295,14 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
     }
   } else {
     working = cloud;
+  }
+  if (noisy) {
+    // The field stages fit over a few working points: give them points on the surface, each
+    // projected onto a local fit of the full cloud over the noise-set radius.
+    SurfaceProjectionOptions denoise;
+    denoise.radius = noise_fit_radius;
+    denoise.max_k = kNoiseFitMaxNeighbours;
+    QC_ASSIGN_OR_RETURN(working.positions, project_to_surface(index, working.positions, denoise, progress));
   }
   diag.counts["working_points"] = static_cast<double>(working.size());
   clock.lap("thin");
@@ -211,6 +346,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   clock.lap("subsample");
   SurrogateOptions sur_options;
   sur_options.spacing = s;
+  if (noisy) sur_options.fit_radius = std::max(sur_options.fit_radius, kSurrogateFitInNoise * sigma / s);
   QC_ASSIGN_OR_RETURN(SurrogateMesh surrogate, build_surrogate_mesh(oriented, index, samples, sur_options, progress));
   clock.lap("surrogate_mesh");
   diag.counts["surrogate_vertices"] = static_cast<double>(surrogate.mesh.vertex_count());
@@ -269,7 +405,13 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   clock.lap("clean_mesh");
 
   // Vertices onto the point-set surface, then back to input units. The triangle mesh shares them.
-  QC_ASSIGN_OR_RETURN(std::vector<Vec3> projected, project_to_surface(index, param.quads.vertices, {}, progress));
+  // On a noisy cloud the fit averages over one target edge (the mesh carries nothing finer).
+  SurfaceProjectionOptions final_projection;
+  if (noisy) {
+    final_projection.radius = std::max(noise_fit_radius, h);
+    final_projection.max_k = 256;
+  }
+  QC_ASSIGN_OR_RETURN(std::vector<Vec3> projected, project_to_surface(index, param.quads.vertices, final_projection, progress));
   for (Vec3& p : projected) p = norm.to_input(p);
   result.quads = std::move(param.quads);
   result.quads.vertices = std::move(projected);

@@ -31,11 +31,12 @@ constexpr double kMinEdgeInSpacings = 3.0;
 // CGAL's noisy sphere: at 4 all came out with the right topology but with up to 20 flipped parameter
 // triangles left, at 5 with at most 12 (at 6 none); 3 (no noise clamp) broke most of them apart.
 constexpr double kMinEdgeInNoise = 5.0;
-// A cloud is noisy when its noise estimate exceeds this many point spacings (clean scans measure
-// under 0.1): then the working cloud is projected onto fits of the full cloud over kNoiseFitRadius
+// A cloud is noisy when its noise estimate exceeds this many point spacings (clean models measure
+// under 0.06, the raw merged bunny scans 0.24, Gaussian noise of 0.5 / 1 / 2 true spacings 0.43 / 0.72 /
+// 1.15 measured spacings; the spacing grows with the noise): then the working cloud is projected onto fits of the full cloud over kNoiseFitRadius
 // noise sigmas (at most kNoiseFitMaxNeighbours points), the surrogate fits over at least
 // kSurrogateFitInNoise sigmas, and the final vertices onto fits over one target edge.
-constexpr double kNoiseSignificantSpacings = 0.25;
+constexpr double kNoiseSignificantSpacings = 0.35;
 constexpr double kNoiseFitRadius = 3.0;
 constexpr int kNoiseFitMaxNeighbours = 128;
 constexpr double kSurrogateFitInNoise = 4.5;
@@ -151,6 +152,7 @@ struct NoiseEstimate {
   int scale = 0;     // index into kNoiseScales of the scale used
   double residual[kNoiseScaleCount] = {};  // per scale: median residual, median RMS in-plane radius
   double radius[kNoiseScaleCount] = {};
+  double area_per_point = 0;  // surface area per point implied by the radius at the scale used
 };
 
 // RMS residual of the quadric height fit over pts[0..k) and their RMS distance from the fit's axis.
@@ -226,6 +228,9 @@ NoiseEstimate estimate_noise(const KnnIndex& index) {
     if (e.residual[s] <= kNoiseResolvedRatio * e.radius[s] || k == static_cast<int>(n)) break;
   }
   e.sigma = e.residual[e.scale];
+  // k points spread evenly over a disc have an RMS distance from its centre of R / sqrt(2).
+  const double k = static_cast<double>(std::min<std::size_t>(kNoiseScales[e.scale], n));
+  e.area_per_point = 2 * 3.14159265358979323846 * e.radius[e.scale] * e.radius[e.scale] / k;
   return e;
 }
 
@@ -247,8 +252,17 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   // The target edge length h (normalized units) from the sampling density, never below a few
   // point spacings.
   QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(cloud.positions));
-  const SamplingEstimate sampling = estimate_sampling(index);
+  SamplingEstimate sampling = estimate_sampling(index);
   const double spacing = sampling.spacing_median;
+  const NoiseEstimate noise = estimate_noise(index);
+  const double sigma = noise.sigma;
+  // Noisy: the local fits that follow (working cloud, surrogate, final projection) average over a
+  // radius set by the noise, not by the point spacing. And the spacing is measured in 3D across
+  // the noise, so the area it implies is too large (2-4x at 1-2 spacings of noise): the noise fit's
+  // in-plane neighbourhood gives it instead.
+  const bool noisy = sigma > kNoiseSignificantSpacings * spacing;
+  const double noise_fit_radius = noisy ? kNoiseFitRadius * sigma : 0.0;
+  if (noisy) sampling.area = noise.area_per_point * static_cast<double>(index.size());
   double h = options.target_edge_length / norm.scale;
   if (!(h > 0)) {
     h = std::sqrt(sampling.area / std::max(1, options.target_faces));
@@ -260,8 +274,6 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
                             "): a shorter edge aliases on this sampling density");
     h = kMinEdgeInSpacings * spacing;
   }
-  const NoiseEstimate noise = estimate_noise(index);
-  const double sigma = noise.sigma;
   if (h < kMinEdgeInNoise * sigma) {
     diag.warnings.push_back("target edge length raised to " + std::to_string(kMinEdgeInNoise) +
                             " noise sigmas (" + std::to_string(kMinEdgeInNoise * sigma * norm.scale) +
@@ -269,10 +281,6 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
                             ") hides shorter features");
     h = kMinEdgeInNoise * sigma;
   }
-  // Noisy: the local fits that follow (working cloud, surrogate, final projection) average over a
-  // radius set by the noise, not by the point spacing.
-  const bool noisy = sigma > kNoiseSignificantSpacings * spacing;
-  const double noise_fit_radius = noisy ? kNoiseFitRadius * sigma : 0.0;
   diag.counts["target_edge_length"] = h * norm.scale;
   diag.counts["point_spacing_median"] = spacing * norm.scale;
   diag.counts["noise_sigma_estimate"] = sigma * norm.scale;

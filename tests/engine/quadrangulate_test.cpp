@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <cmath>
+#include <functional>
 #include <set>
 #include <string>
 
@@ -136,6 +137,97 @@ TEST(Quadrangulate, ScaleAndMotionDoNotChangeTheTopology) {
   EXPECT_NEAR(a.quads.face_count(), b.quads.face_count(), 0.1 * a.quads.face_count());
   EXPECT_NEAR(b.diagnostics.quad_metrics.edge_length_mean / a.diagnostics.quad_metrics.edge_length_mean, 250.0,
               25.0);
+}
+
+// Noise of `spacings` point spacings (sqrt(area / n), the clean cloud's), Gaussian, isotropic: its
+// component along the normal has that sigma too. Returns the sigma.
+double add_noise_in_spacings(PointCloud& cloud, double area, double spacings, uint64_t seed) {
+  const double sigma = spacings * std::sqrt(area / static_cast<double>(cloud.size()));
+  testing::add_noise(cloud, sigma / bounding_box(cloud.positions).diagonal(), seed);
+  return sigma;
+}
+
+bool has_noise_warning(const Diagnostics& d) {
+  for (const std::string& w : d.warnings) {
+    if (w.find("noise") != std::string::npos) return true;
+  }
+  return false;
+}
+
+// A noisy closed cloud with default options (target 5000 quads, an edge below the noise): a closed,
+// manifold, one-component quad-dominant mesh of the right genus whose vertices lie near the true
+// surface; the noise estimate near the truth; the edge raised to a few sigmas with a warning.
+void expect_noisy_cloud_meshes(const PointCloud& cloud, double sigma, int chi,
+                               const std::function<double(const Vec3&)>& distance_to_surface) {
+  QuadrangulateResult r = mesh_or_die(cloud);
+  const Diagnostics& d = r.diagnostics;
+  const MeshMetrics& q = d.quad_metrics;
+  expect_closed_manifold(q, chi);
+  EXPECT_GE(q.quad_fraction, 0.9) << describe(q);
+  ASSERT_TRUE(d.counts.count("noise_sigma_estimate"));
+  const double estimate = d.counts.at("noise_sigma_estimate");
+  EXPECT_NEAR(estimate / sigma, 1.0, 0.2) << "estimate " << estimate << ", true sigma " << sigma;
+  EXPECT_TRUE(has_noise_warning(d));
+  EXPECT_GE(d.counts.at("target_edge_length"), 4 * estimate);
+  ASSERT_FALSE(r.quads.vertices.empty());
+  double sum2 = 0, worst = 0;
+  for (const Vec3& v : r.quads.vertices) {
+    const double e = distance_to_surface(v);
+    sum2 += e * e;
+    worst = std::max(worst, std::abs(e));
+  }
+  const double rms = std::sqrt(sum2 / static_cast<double>(r.quads.vertices.size()));
+  // Measured: RMS 0.14-0.25 sigma, max 0.35-0.9 sigma (1 and 2 spacings, spheres and tori).
+  EXPECT_LT(rms, 0.4 * sigma) << describe(q);
+  EXPECT_LT(worst, 1.5 * sigma) << describe(q);
+  // Input points to mesh: about the noise (the points scatter around the surface the mesh follows).
+  ASSERT_TRUE(q.points_to_mesh_rms.has_value());
+  const double diagonal = bounding_box(cloud.positions).diagonal();
+  EXPECT_LT(*q.points_to_mesh_rms * diagonal, 1.5 * sigma) << describe(q);
+}
+
+class NoisyCloud : public ::testing::TestWithParam<double> {};
+
+TEST_P(NoisyCloud, SphereGivesClosedGenusZeroMeshOnTheSurface) {
+  PointCloud cloud = testing::sample_sphere(20000, 1.0, 31);
+  cloud.normals.clear();
+  const double sigma = add_noise_in_spacings(cloud, 4 * M_PI, GetParam(), 32);
+  expect_noisy_cloud_meshes(cloud, sigma, 2, [](const Vec3& v) { return v.norm() - 1.0; });
+}
+
+TEST_P(NoisyCloud, TorusGivesClosedGenusOneMeshOnTheSurface) {
+  PointCloud cloud = testing::sample_torus(30000, 1.0, 0.4, 33);
+  cloud.normals.clear();
+  const double sigma = add_noise_in_spacings(cloud, 4 * M_PI * M_PI * 1.0 * 0.4, GetParam(), 34);
+  expect_noisy_cloud_meshes(cloud, sigma, 0, [](const Vec3& v) {
+    return std::hypot(std::hypot(v.x(), v.y()) - 1.0, v.z()) - 0.4;
+  });
+}
+
+INSTANTIATE_TEST_SUITE_P(Spacings, NoisyCloud, ::testing::Values(1.0, 2.0),
+                         [](const ::testing::TestParamInfo<double>& info) {
+                           return std::to_string(static_cast<int>(info.param)) + "Spacings";
+                         });
+
+TEST(Quadrangulate, CleanCloudsMeasureTinyNoiseAndKeepTheirEdgeLength) {
+  struct Case {
+    const char* name;
+    PointCloud cloud;
+  };
+  Case cases[] = {{"sphere", testing::sample_sphere(12000, 1.0, 35)},
+                  {"torus", testing::sample_torus(15000, 1.0, 0.4, 36)},
+                  {"double torus", testing::sample_double_torus(20000, 37)}};
+  for (Case& c : cases) {
+    c.cloud.normals.clear();
+    QuadrangulateOptions options;
+    options.target_edge_length = 0.12;
+    QuadrangulateResult r = mesh_or_die(c.cloud, options);
+    const Diagnostics& d = r.diagnostics;
+    ASSERT_TRUE(d.counts.count("noise_sigma_estimate")) << c.name;
+    EXPECT_LT(d.counts.at("noise_sigma_estimate"), 0.05 * d.counts.at("point_spacing_median")) << c.name;
+    EXPECT_FALSE(has_noise_warning(d)) << c.name;
+    EXPECT_DOUBLE_EQ(d.counts.at("target_edge_length"), 0.12) << c.name;
+  }
 }
 
 class CancelAtStage : public Progress {

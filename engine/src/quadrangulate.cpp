@@ -32,10 +32,12 @@ constexpr double kMinEdgeInSpacings = 3.0;
 // triangles left, at 5 with at most 12 (at 6 none); 3 (no noise clamp) broke most of them apart.
 constexpr double kMinEdgeInNoise = 5.0;
 // A cloud is noisy when its noise estimate exceeds this many point spacings (clean models measure
-// under 0.06, the raw merged bunny scans 0.24, Gaussian noise of 0.5 / 1 / 2 true spacings 0.43 / 0.72 /
-// 1.15 measured spacings; the spacing grows with the noise): then the working cloud is projected onto fits of the full cloud over kNoiseFitRadius
-// noise sigmas (at most kNoiseFitMaxNeighbours points), the surrogate fits over at least
-// kSurrogateFitInNoise sigmas, and the final vertices onto fits over one target edge.
+// under 0.06, the raw merged bunny scans 0.24; Gaussian noise of 0.5 / 1 / 2 true spacings measures
+// 0.43 / 0.72 / 1.15 spacings, the measured spacing growing with the noise). Then the working cloud is
+// always thinned and projected onto fits of the full cloud over kNoiseFitRadius noise sigmas (at most
+// kNoiseFitMaxNeighbours points), the surrogate fits over at least kSurrogateFitInNoise sigmas, the
+// final vertices are projected onto fits over one target edge, and the surface area comes from the
+// noise fit's in-plane neighbourhoods.
 constexpr double kNoiseSignificantSpacings = 0.35;
 constexpr double kNoiseFitRadius = 3.0;
 constexpr int kNoiseFitMaxNeighbours = 128;
@@ -138,7 +140,9 @@ SamplingEstimate estimate_sampling(const KnnIndex& index) {
 // residual is a tiny fraction of the spacing; but under noise comparable to the neighbourhood's radius
 // the PCA plane is ill-determined (the neighbourhood is a blob, the fit follows the noise) and the
 // residual underestimates. So the scales grow until the median residual is small against the median
-// in-plane radius of the neighbourhood: the first such scale gives the estimate.
+// in-plane radius of the neighbourhood: the first such scale gives the estimate (the largest if none
+// does). Measured ratios: clean clouds 0.00-0.03 at k = 24; noise of 1-2 spacings 0.42-0.52 at 24,
+// 0.18-0.33 at 192, 0.25 at 384, where the estimate is within 3% of the true sigma.
 constexpr std::size_t kNoiseProbes = 3000;
 constexpr std::size_t kNoiseProbeNeighbours = 3000 * 48;  // probes * k at the larger scales
 constexpr int kNoiseScales[] = {24, 48, 96, 192, 384};

@@ -7,6 +7,8 @@
 #include <cmath>
 #include <exception>
 #include <string>
+#include <optional>
+#include <map>
 
 #include "quadcloud/engine/io.h"
 #include "quadcloud/engine/metrics.h"
@@ -42,6 +44,9 @@ constexpr double kNoiseSignificantSpacings = 0.35;
 constexpr double kNoiseFitRadius = 3.0;
 constexpr int kNoiseFitMaxNeighbours = 128;
 constexpr double kSurrogateFitInNoise = 4.5;
+// A boundary loop of the quad mesh is a real boundary when most of its vertices lie within this
+// many target edges of a boundary vertex of the surrogate.
+constexpr double kBoundaryMatchInEdges = 1.0;
 // The field stages work on points this fraction of the target edge length apart ...
 constexpr double kWorkingSpacingPerEdge = 0.5;
 // ... when the input is at least this much denser (in spacing); else on all points.
@@ -108,6 +113,29 @@ double median(std::vector<double> v) {
   if (v.empty()) return 0;
   std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
   return v[v.size() / 2];
+}
+
+// The vertices on boundary edges of a mesh (edges one face uses), as a search tree; none if closed.
+StatusOr<std::optional<KnnIndex>> boundary_vertex_index(const Mesh& mesh) {
+  std::map<std::pair<int32_t, int32_t>, int> uses;
+  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+    const auto vs = mesh.face(f);
+    for (std::size_t i = 0; i < vs.size(); ++i) {
+      const int32_t a = vs[i], b = vs[(i + 1) % vs.size()];
+      ++uses[{std::min(a, b), std::max(a, b)}];
+    }
+  }
+  std::vector<char> on_boundary(mesh.vertex_count(), 0);
+  for (const auto& [edge, count] : uses) {
+    if (count == 1) on_boundary[edge.first] = on_boundary[edge.second] = 1;
+  }
+  std::vector<Vec3> points;
+  for (std::size_t v = 0; v < on_boundary.size(); ++v) {
+    if (on_boundary[v]) points.push_back(mesh.vertices[v]);
+  }
+  if (points.empty()) return std::optional<KnnIndex>();
+  QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(std::move(points)));
+  return std::optional<KnnIndex>(std::move(index));
 }
 
 SamplingEstimate estimate_sampling(const KnnIndex& index) {
@@ -406,13 +434,30 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.counts["faces_dropped"] = pc.faces_dropped;
   clock.restart();
 
-  // What extraction left broken (a non-manifold edge or vertex, a small hole by a failed trace).
+  // What extraction left broken (a non-manifold edge or vertex, a hole by failed traces). A hole
+  // of any size is filled when it is not along a boundary of the surrogate: the surface has no
+  // boundary there (scan edges and open ends are boundaries of the surrogate too).
+  QC_ASSIGN_OR_RETURN(std::optional<KnnIndex> surrogate_boundary, boundary_vertex_index(surrogate.mesh));
   CleanMeshOptions clean_options;
   clean_options.quads_only = options.pure_quad;
+  clean_options.fill_large_hole = [&](const std::vector<int32_t>& loop) {
+    if (!surrogate_boundary) return true;
+    int near = 0;
+    for (int32_t v : loop) {
+      int32_t nearest = 0;
+      double d2 = 0;
+      if (surrogate_boundary->knn(param.quads.vertices[v], 1, &nearest, &d2) == 1 &&
+          d2 <= kBoundaryMatchInEdges * kBoundaryMatchInEdges * h * h) {
+        ++near;
+      }
+    }
+    return 2 * near < static_cast<int>(loop.size());
+  };
   const CleanMeshReport cleaned = clean_polygon_mesh(param.quads, clean_options);
   diag.counts["clean_faces_removed"] = static_cast<double>(cleaned.faces_removed);
   diag.counts["clean_vertices_split"] = static_cast<double>(cleaned.vertices_split);
   diag.counts["clean_holes_filled"] = static_cast<double>(cleaned.holes_filled);
+  diag.counts["clean_large_holes_filled"] = static_cast<double>(cleaned.large_holes_filled);
   QC_RETURN_IF_ERROR(check_progress(progress, "clean_mesh", 1.0));
   clock.lap("clean_mesh");
 

@@ -2,6 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <vector>
+
 #include "quadcloud/engine/metrics.h"
 #include "support/shapes.h"
 
@@ -41,6 +44,40 @@ TEST(CleanMesh, FillsASmallHoleWithAQuadAndKeepsLargeOnes) {
   Mesh big = torus_quads(24, 12, block);
   clean_polygon_mesh(big);
   EXPECT_EQ(compute_topology(big).boundary_loops, 1);
+}
+
+TEST(CleanMesh, FillsALargeHoleWhenTheCallerSaysItIsOne) {
+  // 5 x 5 missing quads (a 20-edge loop) and 7 x 7 (28 edges) elsewhere; the caller names the first.
+  std::vector<int> blocks;
+  for (int i = 0; i < 5; ++i)
+    for (int j = 0; j < 5; ++j) blocks.push_back(i * 12 + j);
+  for (int i = 10; i < 17; ++i)
+    for (int j = 0; j < 7; ++j) blocks.push_back(i * 12 + j);
+  Mesh m = torus_quads(24, 12, blocks);
+  ASSERT_EQ(compute_topology(m).boundary_loops, 2);
+  CleanMeshOptions options;
+  std::vector<std::size_t> asked;
+  options.fill_large_hole = [&](const std::vector<int32_t>& loop) {
+    asked.push_back(loop.size());
+    return loop.size() == 20;
+  };
+  CleanMeshReport r = clean_polygon_mesh(m, options);
+  EXPECT_EQ(r.large_holes_filled, 1);
+  EXPECT_EQ(r.holes_filled, 0);
+  EXPECT_EQ(asked.size(), 2u);
+  TopologyReport t = compute_topology(m);
+  EXPECT_EQ(t.boundary_loops, 1);  // the 28-edge loop stays
+  EXPECT_TRUE(t.manifold());
+  EXPECT_TRUE(t.consistently_oriented);
+  EXPECT_EQ(t.euler, -1);  // torus (0) with one disk removed
+  EXPECT_DOUBLE_EQ(compute_metrics(m).quad_fraction, 1.0);  // an even loop gets quads only
+  // Both filled: closed again, chi 0.
+  options.fill_large_hole = [](const std::vector<int32_t>&) { return true; };
+  clean_polygon_mesh(m, options);
+  t = compute_topology(m);
+  EXPECT_TRUE(t.closed());
+  EXPECT_EQ(t.euler, 0);
+  EXPECT_TRUE(t.consistently_oriented);
 }
 
 TEST(CleanMesh, OddHoleGetsATriangleUnlessQuadsOnly) {

@@ -122,7 +122,8 @@ void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshRepo
     if (visited[start]) continue;
     std::vector<int32_t> loop;
     int32_t v = start;
-    while (!visited[v] && static_cast<int>(loop.size()) <= options.max_hole_edges) {
+    const int longest = std::max(options.max_hole_edges, options.fill_large_hole ? options.max_large_hole_edges : 0);
+    while (!visited[v] && static_cast<int>(loop.size()) <= longest) {
       visited[v] = 1;
       loop.push_back(v);
       auto it = hole_next.find(v);
@@ -130,8 +131,27 @@ void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshRepo
       v = it->second;
     }
     const int n = static_cast<int>(loop.size());
-    if (v != start || n < 3 || n > options.max_hole_edges) continue;  // long, or not a simple loop
+    if (v != start || n < 3 || n > longest) continue;  // long, or not a simple loop
     if (options.quads_only && n % 2 == 1) continue;
+    if (n > options.max_hole_edges) {
+      if (!options.fill_large_hole(loop)) continue;
+      // A centre vertex and quads (loop[i], loop[i+1], loop[i+2], centre); the caller projects it.
+      Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+      for (int32_t u : loop) centre += mesh.vertices[u];
+      const int32_t c = static_cast<int32_t>(mesh.vertices.size());
+      mesh.vertices.push_back(centre / n);
+      // Quads over edge pairs (j, j + 1); an odd loop's last edge closes with a triangle.
+      for (int j = 0; j + 1 < n; j += 2) {
+        mesh.add_face({loop[j], loop[j + 1], loop[(j + 2) % n], c});
+        ++report.hole_faces_added;
+      }
+      if (n % 2 == 1) {
+        mesh.add_face({loop[n - 1], loop[0], c});
+        ++report.hole_faces_added;
+      }
+      ++report.large_holes_filled;
+      continue;
+    }
     int32_t i = 1;
     for (; i + 2 < n; i += 2) {
       mesh.add_face({loop[0], loop[i], loop[i + 1], loop[i + 2]});

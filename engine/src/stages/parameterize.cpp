@@ -368,9 +368,13 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
     // Stiffen the faces flipped in any round so far.
     for (int f = 0; f < topo.num_faces; ++f) flipped[f] = now[f];
     if (count >= result.foldovers_after) break;  // stiffening stopped helping: more rounds rarely do
+    const bool slowing = 4 * count > 3 * result.foldovers_after;  // less than a quarter removed
     result.foldovers_after = count;
     result.corner_uv = uv;
     best = x;
+    // Measured on the benchmark models: the first round removes most of what stiffening can
+    // (armadillo 43 -> 34, then 33, 37; anchor 8 -> 6, then 5); each round costs a factorization.
+    if (slowing) break;
   }
   result.rounding = mi.stats();
   result.exact = make_exact(topo, cut, best, result.translations_off_integer);

@@ -486,24 +486,35 @@ StatusOr<Eigen::VectorXd> MixedIntegerSolver::solve(const Eigen::SparseMatrix<do
     }
   }
   const int ni = static_cast<int>(icol.size());
-  std::vector<Eigen::Triplet<double>> trr, tri;
+  // K's columns in order, each split by row: rpos and ipos grow with the index, so every block is
+  // filled column by column with sorted rows (no triplet sort).
   Eigen::MatrixXd kii = Eigen::MatrixXd::Zero(ni, ni);
-  for (int outer = 0; outer < k.outerSize(); ++outer) {
-    for (SpMat::InnerIterator it(k, outer); it; ++it) {
-      const int row = static_cast<int>(it.row()), col = static_cast<int>(it.col());
-      if (rpos[row] >= 0 && rpos[col] >= 0) {
-        trr.emplace_back(rpos[row], rpos[col], it.value());
-      } else if (rpos[row] >= 0) {
-        tri.emplace_back(rpos[row], ipos[col], it.value());
-      } else if (rpos[col] < 0) {
-        kii(ipos[row], ipos[col]) = it.value();
+  SpMat krr(nr, nr), kri(nr, ni);
+  krr.reserve(k.nonZeros());
+  kri.reserve(std::min<Eigen::Index>(k.nonZeros(), static_cast<Eigen::Index>(ni) * 64));
+  for (int col = 0; col < m; ++col) {
+    if (rpos[col] >= 0) {
+      krr.startVec(rpos[col]);
+      for (SpMat::InnerIterator it(k, col); it; ++it) {
+        const int row = static_cast<int>(it.row());
+        if (rpos[row] >= 0) krr.insertBack(rpos[row], rpos[col]) = it.value();
+      }
+    } else {
+      kri.startVec(ipos[col]);
+      for (SpMat::InnerIterator it(k, col); it; ++it) {
+        const int row = static_cast<int>(it.row());
+        if (rpos[row] >= 0) {
+          kri.insertBack(rpos[row], ipos[col]) = it.value();
+        } else {
+          kii(ipos[row], ipos[col]) = it.value();
+        }
       }
     }
   }
-  SpMat krr(nr, nr), kri(nr, ni);
-  krr.setFromTriplets(trr.begin(), trr.end());
-  kri.setFromTriplets(tri.begin(), tri.end());
+  krr.finalize();
+  kri.finalize();
   krr.makeCompressed();
+  kri.makeCompressed();
   Eigen::VectorXd rr(nr), ri(ni);
   for (int col = 0; col < m; ++col) (rpos[col] >= 0 ? rr[rpos[col]] : ri[ipos[col]]) = r[col];
 

@@ -8,6 +8,7 @@
 #include "stages/knn_graph.h"
 #include "stages/normals.h"
 #include "stages/parameterize.h"
+#include "stages/rounding.h"
 #include "stages/subsample.h"
 #include "stages/surrogate_mesh.h"
 #include "support/shapes.h"
@@ -73,6 +74,57 @@ void BM_ParameterizeExtract(benchmark::State& state) {
   state.counters["faces"] = static_cast<double>(tri.face_count());
 }
 BENCHMARK(BM_ParameterizeExtract)->Arg(100)->Arg(200)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The sparse kernels of the rounding: factorization of a grid Laplacian (side^2 unknowns, CHOLMOD
+// above 20k) and the Schur complement B^T A^-1 B of 300 local columns by sparse forward solves.
+Eigen::SparseMatrix<double> grid_laplacian(int side) {
+  std::vector<Eigen::Triplet<double>> t;
+  for (int y = 0; y < side; ++y) {
+    for (int x = 0; x < side; ++x) {
+      const int i = y * side + x;
+      const int nb[4] = {x > 0 ? i - 1 : -1, x + 1 < side ? i + 1 : -1, y > 0 ? i - side : -1,
+                         y + 1 < side ? i + side : -1};
+      double degree = 1e-3;
+      for (int j : nb) {
+        if (j < 0) continue;
+        t.emplace_back(i, j, -1.0);
+        degree += 1;
+      }
+      t.emplace_back(i, i, degree);
+    }
+  }
+  Eigen::SparseMatrix<double> a(side * side, side * side);
+  a.setFromTriplets(t.begin(), t.end());
+  a.makeCompressed();
+  return a;
+}
+
+void BM_Factorize(benchmark::State& state) {
+  const Eigen::SparseMatrix<double> a = grid_laplacian(static_cast<int>(state.range(0)));
+  for (auto _ : state) {
+    param::SpdSolver solver;
+    benchmark::DoNotOptimize(solver.factorize(a));
+  }
+  state.counters["unknowns"] = static_cast<double>(a.rows());
+}
+BENCHMARK(BM_Factorize)->Arg(100)->Arg(200)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_SchurComplement(benchmark::State& state) {
+  const Eigen::SparseMatrix<double> a = grid_laplacian(static_cast<int>(state.range(0)));
+  const int n = static_cast<int>(a.rows()), k = 300;
+  std::vector<Eigen::Triplet<double>> t;
+  for (int c = 0; c < k; ++c) {
+    const int row = static_cast<int>((static_cast<int64_t>(c) * 7919) % (n - 2));
+    t.emplace_back(row, c, 1.0);
+    t.emplace_back(row + 1, c, -1.0);
+  }
+  Eigen::SparseMatrix<double> b(n, k);
+  b.setFromTriplets(t.begin(), t.end());
+  param::SpdSolver solver;
+  if (!solver.factorize(a).is_ok()) state.SkipWithError("factorization failed");
+  for (auto _ : state) benchmark::DoNotOptimize(solver.inverse_form(b));
+}
+BENCHMARK(BM_SchurComplement)->Arg(100)->Arg(200)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_Metrics(benchmark::State& state) {
   Mesh m = testing::make_torus_mesh(300, 120, 1.0, 0.4);

@@ -17,6 +17,7 @@
 #include "stages/extract_quads.h"
 #include "stages/field_pipeline.h"
 #include "stages/knn_graph.h"
+#include "stages/normals.h"
 #include "stages/parameterize.h"
 #include "stages/subsample.h"
 #include "stages/surface_projection.h"
@@ -51,6 +52,13 @@ constexpr double kBoundaryMatchInEdges = 1.0;
 constexpr double kWorkingSpacingPerEdge = 0.5;
 // ... when the input is at least this much denser (in spacing); else on all points.
 constexpr double kThinningDensityRatio = 1.5;
+// Thin parts: a working point is thin when the full cloud has another side of the surface across
+// it, closer than this many target edges (the working neighbourhoods reach about that far) ...
+constexpr double kThinPartRadiusPerEdge = 1.0;
+// ... and farther than this many point spacings along its normal;
+constexpr double kThinPartMinOffsetInSpacings = 1.5;
+// working points this close to a thin one are refit with it and give it its orientation.
+constexpr double kThinPartMarginPerEdge = 1.0;
 // Points probed for the sampling density.
 constexpr std::size_t kSamplingProbes = 20000;
 // The surrogate mesh is sampled at this fraction of the target edge length.
@@ -348,7 +356,13 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   clock.lap("thin");
 
   // Stages 2-6: neighbourhoods, normals, curvature, cross field, singularities.
-  QC_ASSIGN_OR_RETURN(FieldResult field, compute_field(working, FieldOptions{}, progress));
+  FieldOptions field_options;
+  if (!noisy) {
+    field_options.dense = &index;
+    field_options.thin.radius = kThinPartRadiusPerEdge * h;
+    field_options.thin.min_offset = kThinPartMinOffsetInSpacings * spacing;
+  }
+  QC_ASSIGN_OR_RETURN(FieldResult field, compute_field(working, field_options, progress));
   for (const StageTiming& t : field.timings) diag.timings.push_back(t);
   clock.restart();
   diag.counts["points_used"] = static_cast<double>(field.points_used);
@@ -363,6 +377,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   // point: the surrogate samples the full cloud, whose density its surface fits and hole tests need
   // (they refit the normals; these orient them).
   std::vector<int32_t> nearest_working(cloud.size());
+  std::optional<KnnIndex> thinned_index;
   if (working.size() == cloud.size()) {
     for (std::size_t i = 0; i < cloud.size(); ++i) nearest_working[i] = static_cast<int32_t>(i);
   } else {
@@ -371,11 +386,24 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
       double d2 = 0;
       if (working_index.knn(cloud.positions[i], 1, &nearest_working[i], &d2) < 1) nearest_working[i] = 0;
     });
+    thinned_index.emplace(std::move(working_index));
   }
   PointCloud oriented;
   oriented.positions = cloud.positions;
   oriented.normals.resize(cloud.size());
   for (std::size_t i = 0; i < cloud.size(); ++i) oriented.normals[i] = field.normals[nearest_working[i]];
+  // Thin parts: refit and orient the full cloud's normals where the working neighbourhoods reach
+  // across to the other side of the surface.
+  if (!noisy) {
+    ThinPartOptions thin_parts;
+    thin_parts.margin = kThinPartMarginPerEdge * h;
+    ThinPartReport thin_report;
+    QC_RETURN_IF_ERROR(refit_thin_parts(index, thinned_index ? *thinned_index : index, field.thin, nearest_working,
+                                        thin_parts, oriented.normals, &thin_report));
+    diag.counts["thin_part_working_points"] = static_cast<double>(thin_report.working_thin);
+    diag.counts["thin_part_points_refit"] = static_cast<double>(thin_report.points_refit);
+    diag.counts["thin_part_points_flipped"] = static_cast<double>(thin_report.points_flipped);
+  }
   clock.lap("transfer");
 
   // Stage 7 structure: the surrogate triangulation at a resolution set by h, not by the input size.

@@ -49,8 +49,11 @@ StatusOr<FieldResult> run_stages(const PointCloud& cloud, const FieldOptions& op
   KnnGraphOptions unoriented = options.graph;
   unoriented.normals_oriented = false;
   QC_ASSIGN_OR_RETURN(KnnGraph first, build_knn_graph(pts, nb, normals, spacing, unoriented, progress));
+  r.thin.assign(n, 0);
+  if (options.dense != nullptr) r.thin = find_thin_points(*options.dense, cloud.positions, normals, options.thin);
   QC_RETURN_IF_ERROR(orient_normals(pts, first, spacing, cloud.has_normals() ? cloud.normals : std::vector<Vec3>{},
-                                    options.normals, normals, &r.orientation, progress));
+                                    options.normals, normals, &r.orientation, progress,
+                                    options.dense != nullptr ? &r.thin : nullptr));
   timed("normals");
 
   KnnGraphOptions oriented = options.graph;

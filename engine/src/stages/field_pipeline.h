@@ -27,6 +27,11 @@ struct FieldOptions {
   CurvatureOptions curvature;
   CrossFieldOptions field;
   SingularityOptions singularities;
+  // Thin parts: with a dense cloud (a KnnIndex over the full cloud the points were thinned from, in
+  // the same units; the points themselves when not thinned), points with another side of the surface
+  // across them (find_thin_points, lengths in the cloud's units) are oriented last (orient_normals).
+  const KnnIndex* dense = nullptr;
+  ThinPartOptions thin;
 };
 
 // Per-stage wall-clock seconds use StageTiming of quadcloud/engine/diagnostics.h; stage names, in
@@ -51,6 +56,7 @@ struct FieldResult {
   CrossField field;                      // angles, alignment weights, per-CSR-entry matchings and transport
   SingularityResult singularities;       // positions in input units
   OrientationReport orientation;
+  std::vector<uint8_t> thin;             // N flags of find_thin_points (all 0 without options.dense)
   std::vector<StageTiming> timings;      // in order of execution
   double total_seconds = 0;
 };

@@ -3,7 +3,9 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 #include <queue>
+#include <tuple>
 
 #include "parallel.h"
 
@@ -66,13 +68,15 @@ Vec3 jet_normal(const std::vector<Vec3>& points, const int32_t* row, int k, std:
 
 // Propagates orientation over a maximum-|n_i . n_j| spanning tree of one component from `seed`.
 void propagate(const KnnGraph& graph, int32_t seed, std::vector<Vec3>& normals, std::vector<uint8_t>& done,
-               std::vector<int32_t>& members) {
+               std::vector<int32_t>& members, const std::vector<uint8_t>* last) {
   using Item = std::pair<double, std::pair<int32_t, int32_t>>;  // (cost, (from, to))
   std::priority_queue<Item, std::vector<Item>, std::greater<Item>> heap;
   auto push_edges = [&](int32_t v) {
     for (int32_t e = graph.offsets[v]; e < graph.offsets[v + 1]; ++e) {
       const int32_t w = graph.neighbors[e];
-      if (!done[w]) heap.push({1.0 - std::abs(normals[v].dot(normals[w])), {v, w}});
+      if (done[w]) continue;
+      const double penalty = last && ((*last)[v] || (*last)[w]) ? 1.0 : 0.0;
+      heap.push({1.0 - std::abs(normals[v].dot(normals[w])) + penalty, {v, w}});
     }
   };
   done[seed] = 1;
@@ -114,8 +118,10 @@ StatusOr<std::vector<Vec3>> estimate_normals(const std::vector<Vec3>& points, co
 
 Status orient_normals(const std::vector<Vec3>& points, const KnnGraph& graph, const std::vector<double>& spacing,
                       const std::vector<Vec3>& input_normals, const NormalOptions& options,
-                      std::vector<Vec3>& normals, OrientationReport* report, Progress* progress) {
+                      std::vector<Vec3>& normals, OrientationReport* report, Progress* progress,
+                      const std::vector<uint8_t>* last) {
   const std::size_t n = points.size();
+  if (last && last->size() != n) last = nullptr;
   if (normals.size() != n || graph.num_points() != n || spacing.size() != n) {
     return Status(StatusCode::kInvalidArgument, "normals", "points, normals, spacing and graph differ in size");
   }
@@ -174,13 +180,15 @@ Status orient_normals(const std::vector<Vec3>& points, const KnnGraph& graph, co
     c /= static_cast<double>(comp.size());
     int32_t seed = comp[0];
     double best = -1;
+    bool best_thin = true;  // a seed off the thin parts when there is one
     for (int32_t v : comp) {
       const double d = (points[v] - c).squaredNorm();
-      if (d > best) best = d, seed = v;
+      const bool v_thin = last && (*last)[v];
+      if ((best_thin && !v_thin) || (v_thin == best_thin && d > best)) best = d, seed = v, best_thin = v_thin;
     }
     for (int32_t v : comp) done[v] = 0;
     if (normals[seed].dot(points[seed] - c) < 0) normals[seed] = -normals[seed];
-    propagate(graph, seed, normals, done, members);
+    propagate(graph, seed, normals, done, members, last);
 
     // One global sign: signed volume (divergence theorem) on closed surfaces, else the input's vote.
     double volume = 0, volume_abs = 0;
@@ -215,6 +223,200 @@ Status orient_normals(const std::vector<Vec3>& points, const KnnGraph& graph, co
     }
     rep.points_inconsistent += input_count - input_agree;
   }
+  return Status::ok();
+}
+
+std::vector<uint8_t> find_thin_points(const KnnIndex& dense, const std::vector<Vec3>& points,
+                                      const std::vector<Vec3>& normals, const ThinPartOptions& options) {
+  const std::size_t nw = points.size();
+  std::vector<uint8_t> thin(nw, 0);
+  if (!(options.radius > 0) || normals.size() != nw || dense.size() < 8) return thin;
+  const std::vector<Vec3>& P = dense.points();
+  // Probe the dense cloud along the normal line half the radius out on either side: the nearest
+  // point to a probe is on another side when that side is closer to the probe than the point's own
+  // side (as far as the probe is), so for any side closer than the radius. That side must face along
+  // the normal line (a slab, not the other face of a crease).
+  constexpr int kFacingK = 10;
+  parallel_for(static_cast<int64_t>(nw), [&](int64_t w) {
+    const Vec3& nn = normals[w];
+    for (double sign : {1.0, -1.0}) {
+      const Vec3 probe = points[w] + sign * (0.5 * options.radius) * nn;
+      int32_t q = -1;
+      double d2 = 0;
+      if (dense.knn(probe, 1, &q, &d2) < 1) continue;
+      const Vec3 d = P[q] - points[w];
+      const double along = d.dot(nn);
+      if (std::abs(along) <= options.min_offset || std::abs(along) > options.radius) continue;
+      if ((d - along * nn).squaredNorm() > 0.25 * along * along) continue;
+      int32_t idx[kFacingK];
+      double dd[kFacingK];
+      const int found = dense.knn(P[q], kFacingK, idx, dd);
+      Vec3 mean = Vec3::Zero();
+      for (int c = 0; c < found; ++c) mean += P[idx[c]];
+      mean /= std::max(found, 1);
+      Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+      for (int c = 0; c < found; ++c) cov += (P[idx[c]] - mean) * (P[idx[c]] - mean).transpose();
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+      eig.computeDirect(cov);
+      if (std::abs(eig.eigenvectors().col(0).dot(nn)) < options.min_facing_cos) continue;
+      thin[w] = 1;
+      break;
+    }
+  }, 256);
+  return thin;
+}
+
+Status refit_thin_parts(const KnnIndex& cloud_index, const KnnIndex& working_index, const std::vector<uint8_t>& thin,
+                        const std::vector<int32_t>& nearest_working, const ThinPartOptions& options,
+                        std::vector<Vec3>& normals, ThinPartReport* report) {
+  const std::size_t n = cloud_index.size(), nw = working_index.size();
+  if (thin.size() != nw || nearest_working.size() != n || normals.size() != n) {
+    return Status(StatusCode::kInvalidArgument, "normals", "thin parts: mismatched sizes");
+  }
+  if (!(options.margin >= 0) || options.k < 3) {
+    return Status(StatusCode::kInvalidArgument, "normals", "thin parts: invalid options");
+  }
+  ThinPartReport rep;
+  const std::vector<Vec3>& P = cloud_index.points();
+  const std::vector<Vec3>& W = working_index.points();
+  const double max_plane_sin = std::sin(options.max_plane_angle_deg * kPi / 180);
+  std::vector<uint8_t> region(nw, 0);
+  std::vector<int32_t> found;
+  for (std::size_t w = 0; w < nw; ++w) {
+    if (!thin[w]) continue;
+    ++rep.working_thin;
+    working_index.radius(W[w], options.margin, found);
+    for (int32_t v : found) region[v] = 1;
+    region[w] = 1;
+  }
+  if (rep.working_thin == 0) {
+    if (report) *report = rep;
+    return Status::ok();
+  }
+
+  // 2. The full-cloud points of the region, their neighbours and refit normals.
+  std::vector<int32_t> members;
+  std::vector<int32_t> local(n, -1);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (region[nearest_working[i]]) {
+      local[i] = static_cast<int32_t>(members.size());
+      members.push_back(static_cast<int32_t>(i));
+    }
+  }
+  const std::size_t m = members.size();
+  const int k = options.k;
+  std::vector<int32_t> nbr(m * k, -1);
+  std::vector<Vec3> fitted(m);
+  parallel_for(static_cast<int64_t>(m), [&](int64_t a) {
+    const int32_t i = members[a];
+    int32_t idx[65];
+    double d2[65];
+    const int kk = std::min(k, 64);
+    const int found_k = cloud_index.knn(P[i], kk + 1, idx, d2);
+    const Vec3& nt = normals[i];
+    Vec3 mean = Vec3::Zero();
+    int used = 0;
+    int32_t kept[65];
+    for (int c = 0; c < found_k; ++c) {
+      const Vec3 d = P[idx[c]] - P[i];
+      if (std::abs(d.dot(nt)) > max_plane_sin * d.norm()) continue;  // the other side, or off the plane
+      kept[used++] = idx[c];
+      mean += P[idx[c]];
+    }
+    Vec3 nn = nt;
+    if (used >= 6) {
+      mean /= used;
+      Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+      for (int c = 0; c < used; ++c) cov += (P[kept[c]] - mean) * (P[kept[c]] - mean).transpose();
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+      eig.computeDirect(cov);
+      const Vec3 e = eig.eigenvectors().col(0);
+      if (e.allFinite() && e.norm() > 0) nn = e.normalized();
+      if (nn.dot(nt) < 0) nn = -nn;
+    }
+    fitted[a] = nn;
+    int slot = 0;
+    for (int c = 0; c < used; ++c) {
+      if (kept[c] != i && local[kept[c]] >= 0 && slot < k) nbr[a * k + slot++] = local[kept[c]];
+    }
+  }, 256);
+
+  // 3. Graph edges that stay near both tangent planes; orientation by a minimum spanning tree on
+  // 1 - |n_a . n_b| (Hoppe 1992) per connected piece.
+  std::vector<std::vector<std::pair<int32_t, float>>> adj(m);
+  for (std::size_t a = 0; a < m; ++a) {
+    for (int c = 0; c < k; ++c) {
+      const int32_t b = nbr[a * k + c];
+      if (b < 0) break;
+      const Vec3 d = P[members[b]] - P[members[a]];
+      const double len = d.norm();
+      if (std::abs(d.dot(fitted[a])) > max_plane_sin * len || std::abs(d.dot(fitted[b])) > max_plane_sin * len) continue;
+      const float wgt = static_cast<float>(1 - std::abs(fitted[a].dot(fitted[b])));
+      adj[a].emplace_back(b, wgt);
+      adj[b].emplace_back(static_cast<int32_t>(a), wgt);
+    }
+  }
+  std::vector<int32_t> piece(m, -1);
+  using Item = std::tuple<float, int32_t, int32_t>;  // weight, from, to
+  std::priority_queue<Item, std::vector<Item>, std::greater<Item>> heap;
+  std::vector<int32_t> piece_members;
+  for (std::size_t root = 0; root < m; ++root) {
+    if (piece[root] >= 0) continue;
+    const int id = rep.pieces++;
+    piece_members.clear();
+    piece[root] = id;
+    piece_members.push_back(static_cast<int32_t>(root));
+    for (const auto& [b, wgt] : adj[root]) heap.emplace(wgt, static_cast<int32_t>(root), b);
+    while (!heap.empty()) {
+      const auto [wgt, from, to] = heap.top();
+      heap.pop();
+      if (piece[to] >= 0) continue;
+      piece[to] = id;
+      piece_members.push_back(to);
+      if (fitted[to].dot(fitted[from]) < 0) fitted[to] = -fitted[to];
+      for (const auto& [b, w2] : adj[to]) {
+        if (piece[b] < 0) heap.emplace(w2, to, b);
+      }
+    }
+    // One sign for the piece: the transferred normals away from the thin part vote; a piece with
+    // too few of them that closes on itself faces outward; else all its transferred normals vote.
+    double vote = 0, vote_all = 0;
+    int64_t voters = 0;
+    Vec3 centre = Vec3::Zero();
+    for (int32_t a : piece_members) centre += P[members[a]];
+    centre /= static_cast<double>(piece_members.size());
+    double volume = 0, volume_abs = 0;
+    for (int32_t a : piece_members) {
+      const int32_t i = members[a];
+      const double agree = fitted[a].dot(normals[i]) >= 0 ? 1.0 : -1.0;
+      vote_all += agree;
+      if (!thin[nearest_working[i]]) {
+        vote += agree;
+        ++voters;
+      }
+      const double f = (P[i] - centre).dot(fitted[a]);
+      volume += f;
+      volume_abs += std::abs(f);
+    }
+    bool flip = false;
+    if (voters >= std::max<int64_t>(8, static_cast<int64_t>(piece_members.size()) / 20)) {
+      flip = vote < 0;
+    } else if (volume_abs > 0 && std::abs(volume) > 0.25 * volume_abs) {
+      flip = volume < 0;
+    } else {
+      flip = vote_all < 0;
+    }
+    if (flip) {
+      for (int32_t a : piece_members) fitted[a] = -fitted[a];
+    }
+  }
+  for (std::size_t a = 0; a < m; ++a) {
+    const int32_t i = members[a];
+    if (fitted[a].dot(normals[i]) < 0) ++rep.points_flipped;
+    normals[i] = fitted[a];
+  }
+  rep.points_refit = static_cast<int64_t>(m);
+  if (report) *report = rep;
   return Status::ok();
 }
 

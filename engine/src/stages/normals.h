@@ -40,12 +40,59 @@ struct OrientationReport {
   int64_t points_inconsistent = 0;      // points whose propagated normal disagrees with their input sign
 };
 
+// With `last` (N flags, e.g. find_thin_points), the propagation enters flagged points only after
+// all others it can reach without them, and seeds off them.
 // Orients `normals` (N unit vectors, modified in place) consistently over each component of `graph`
 // (points of dropped components keep their fit, oriented away from the cloud's centroid). When
 // `input_normals` is N long and trusted (see NormalOptions) its directions and signs are used.
 // kInvalidArgument on mismatched sizes; kCancelled.
 Status orient_normals(const std::vector<Vec3>& points, const KnnGraph& graph, const std::vector<double>& spacing,
                       const std::vector<Vec3>& input_normals, const NormalOptions& options,
-                      std::vector<Vec3>& normals, OrientationReport* report = nullptr, Progress* progress = nullptr);
+                      std::vector<Vec3>& normals, OrientationReport* report = nullptr, Progress* progress = nullptr,
+                      const std::vector<uint8_t>* last = nullptr);
+
+}  // namespace quadcloud
+
+namespace quadcloud {
+
+// Thin parts (ENGINE.md stage 3, with the field stages on a thinned working cloud): a part thinner
+// than the working neighbourhoods (an ear, a fin, a leaf) has both of its sides in the same working
+// neighbourhoods, and Hoppe's propagation crosses from one side to the other there at no cost (the
+// unoriented normals are parallel): a whole side, thin or not beyond, ends up with the other side's
+// normals (armadillo_1m's left ear: the surrogate mesh came out open). find_thin_points flags the
+// working points with another side of the surface across them in the full cloud; orient_normals
+// enters them last, so the rest of each side takes its orientation around them; refit_thin_parts
+// then refits the full cloud's normals around them (PCA over full-cloud neighbours near the tangent
+// plane, oriented over a full-cloud graph whose edges stay near the tangent planes, one sign per
+// connected piece from the transferred normals around the thin part, or outward when the piece is
+// all thin and closes on itself).
+struct ThinPartOptions {
+  double radius = 0;      // find_thin_points: another side closer than this makes a point thin (> 0)
+  double min_offset = 0;  // find_thin_points: ... and farther than this along its normal (spacings)
+  double margin = 0;      // refit_thin_parts: working points this close to a thin one are refit too
+                          // and give the refit pieces their sign
+  int k = 16;             // full-cloud neighbours in each PCA fit and graph
+  double max_plane_angle_deg = 40;  // graph edges and fit points leave the tangent plane by at most this
+  double min_facing_cos = 0.8;      // the other side's normal is this close to parallel or antiparallel
+};
+
+struct ThinPartReport {
+  int64_t working_thin = 0;   // working points with another side across them
+  int64_t points_refit = 0;   // full-cloud points whose normal was refit
+  int64_t points_flipped = 0; // of those, whose refit normal points against the transferred one
+  int pieces = 0;             // connected pieces of refit points
+};
+
+// Working points (`points`, with unit `normals` of either sign) with another side of the surface
+// across them in `dense` (the full cloud, same units): options.radius, min_offset, min_facing_cos.
+std::vector<uint8_t> find_thin_points(const KnnIndex& dense, const std::vector<Vec3>& points,
+                                      const std::vector<Vec3>& normals, const ThinPartOptions& options);
+
+// Refits around the `thin` working points (find_thin_points; `working_index` over the working
+// points): `nearest_working[i]` is the working point of full-cloud point i, `normals` (one per
+// full-cloud point, the transferred ones) are refit in place. kInvalidArgument on bad sizes.
+Status refit_thin_parts(const KnnIndex& cloud_index, const KnnIndex& working_index, const std::vector<uint8_t>& thin,
+                        const std::vector<int32_t>& nearest_working, const ThinPartOptions& options,
+                        std::vector<Vec3>& normals, ThinPartReport* report = nullptr);
 
 }  // namespace quadcloud

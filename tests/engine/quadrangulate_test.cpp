@@ -100,6 +100,37 @@ TEST(Quadrangulate, OpenCylinderKeepsItsTwoBoundaryLoops) {
   EXPECT_EQ(t.components, 1);
 }
 
+// A part thinner than the working cloud's neighbourhoods (here the whole shape: a disc 0.06 thick,
+// target edge 0.16, so working points 0.08 apart) has both sides in the same neighbourhoods; the
+// orientation must not carry one side's normals over to the other (ENGINE.md stage 3, thin parts).
+TEST(Quadrangulate, ThinDiscKeepsBothSidesOrientedAndCloses) {
+  PointCloud cloud = testing::sample_thin_disc(40000, 1.0, 0.06, 21);
+  cloud.normals.clear();
+  QuadrangulateOptions options;
+  options.target_edge_length = 0.16;
+  QuadrangulateResult r = mesh_or_die(cloud, options);
+  const Diagnostics& d = r.diagnostics;
+  EXPECT_LT(d.counts.at("working_points"), 20000);
+  EXPECT_GT(d.counts.at("thin_part_working_points"), 0);
+  EXPECT_EQ(d.counts.at("surrogate_holes_left_open"), 0);
+  expect_closed_manifold(d.quad_metrics, 2);
+}
+
+// ... while parts thicker than the working neighbourhoods (a torus tube 0.8 across, target edge
+// 0.12) have nothing to refit.
+TEST(Quadrangulate, ThickPartsAreNotThin) {
+  PointCloud cloud = testing::sample_torus(40000, 1.0, 0.4, 22);
+  cloud.normals.clear();
+  QuadrangulateOptions options;
+  options.target_edge_length = 0.12;
+  QuadrangulateResult r = mesh_or_die(cloud, options);
+  const Diagnostics& d = r.diagnostics;
+  EXPECT_LT(d.counts.at("working_points"), 40000);
+  EXPECT_EQ(d.counts.at("thin_part_working_points"), 0);
+  EXPECT_EQ(d.counts.at("thin_part_points_refit"), 0);
+  expect_closed_manifold(d.quad_metrics, 0);
+}
+
 TEST(Quadrangulate, PureQuadOptionGivesOnlyQuads) {
   PointCloud cloud = testing::sample_sphere(8000, 1.0, 15);
   cloud.normals.clear();

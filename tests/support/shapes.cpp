@@ -118,6 +118,36 @@ PointCloud sample_plane(int n, double width, double height, uint64_t seed) {
   return c;
 }
 
+PointCloud sample_thin_disc(int n, double radius, double thickness, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  const double r = thickness / 2, inner = radius - r;  // rim tube radius, radius of the flat sides
+  const double flat_area = 2 * kPi * inner * inner;
+  const double rim_area = 2 * kPi * r * (kPi * inner + 2 * r);  // outer half of the torus
+  PointCloud c;
+  c.positions.reserve(n);
+  c.normals.reserve(n);
+  while (static_cast<int>(c.positions.size()) < n) {
+    const double theta = 2 * kPi * u01(rng);
+    if (u01(rng) * (flat_area + rim_area) < flat_area) {
+      const double rho = inner * std::sqrt(u01(rng));
+      const double side = u01(rng) < 0.5 ? 1.0 : -1.0;
+      c.positions.push_back(Vec3(rho * std::cos(theta), rho * std::sin(theta), side * r));
+      c.normals.push_back(Vec3(0, 0, side));
+    } else {
+      // phi in [-pi/2, pi/2] with density ~ (inner + r cos phi): rejection.
+      double phi = 0;
+      do {
+        phi = (u01(rng) - 0.5) * kPi;
+      } while (u01(rng) * (inner + r) > inner + r * std::cos(phi));
+      const Vec3 nrm(std::cos(phi) * std::cos(theta), std::cos(phi) * std::sin(theta), std::sin(phi));
+      c.positions.push_back(Vec3(inner * std::cos(theta), inner * std::sin(theta), 0) + r * nrm);
+      c.normals.push_back(nrm);
+    }
+  }
+  return c;
+}
+
 PointCloud sample_double_torus(int n, uint64_t seed) {
   std::mt19937_64 rng(seed);
   PointCloud c;

@@ -19,6 +19,9 @@ PointCloud sample_torus(int n, double R, double r, uint64_t seed);
 PointCloud sample_cylinder(int n, double radius, double height, uint64_t seed);
 // Plane patch z = 0, [-w/2, w/2] x [-h/2, h/2], normal +z (one boundary loop).
 PointCloud sample_plane(int n, double width, double height, uint64_t seed);
+// A thin closed disc (a flat slab with a rounded rim): the points within thickness/2 of the disc of
+// the given radius in the plane z = 0, so two flat sides thickness apart and a half-torus rim. Genus 0.
+PointCloud sample_thin_disc(int n, double radius, double thickness, uint64_t seed);
 // A genus-2 closed surface: two tori of major radius 1, minor radius 0.35, centres at x = -1 and
 // x = +1, blended smoothly where they meet. Roughly uniform (projected, then thinned).
 PointCloud sample_double_torus(int n, uint64_t seed);

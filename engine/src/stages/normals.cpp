@@ -305,7 +305,8 @@ Status refit_thin_parts(const KnnIndex& cloud_index, const KnnIndex& working_ind
   }
   const std::size_t m = members.size();
   const int k = options.k;
-  std::vector<int32_t> nbr(m * k, -1);
+  const int graph_k = std::min(k, 8);  // graph edges per point: the nearest kept neighbours
+  std::vector<int32_t> nbr(m * graph_k, -1);
   std::vector<Vec3> fitted(m);
   parallel_for(static_cast<int64_t>(m), [&](int64_t a) {
     const int32_t i = members[a];
@@ -337,47 +338,72 @@ Status refit_thin_parts(const KnnIndex& cloud_index, const KnnIndex& working_ind
     fitted[a] = nn;
     int slot = 0;
     for (int c = 0; c < used; ++c) {
-      if (kept[c] != i && local[kept[c]] >= 0 && slot < k) nbr[a * k + slot++] = local[kept[c]];
+      if (kept[c] != i && local[kept[c]] >= 0 && slot < graph_k) nbr[a * graph_k + slot++] = local[kept[c]];
     }
   }, 256);
 
   // 3. Graph edges that stay near both tangent planes; orientation by a minimum spanning tree on
-  // 1 - |n_a . n_b| (Hoppe 1992) per connected piece.
-  std::vector<std::vector<std::pair<int32_t, float>>> adj(m);
-  for (std::size_t a = 0; a < m; ++a) {
-    for (int c = 0; c < k; ++c) {
-      const int32_t b = nbr[a * k + c];
+  // 1 - |n_a . n_b| (Hoppe 1992) per connected piece: Kruskal, a union-find that keeps each point's
+  // sign relative to its root.
+  struct Edge {
+    float weight;
+    int32_t a, b;
+  };
+  std::vector<Edge> edges(m * graph_k, Edge{2.0f, -1, -1});
+  parallel_for(static_cast<int64_t>(m), [&](int64_t a) {
+    for (int c = 0; c < graph_k; ++c) {
+      const int32_t b = nbr[a * graph_k + c];
       if (b < 0) break;
       const Vec3 d = P[members[b]] - P[members[a]];
       const double len = d.norm();
       if (std::abs(d.dot(fitted[a])) > max_plane_sin * len || std::abs(d.dot(fitted[b])) > max_plane_sin * len) continue;
-      const float wgt = static_cast<float>(1 - std::abs(fitted[a].dot(fitted[b])));
-      adj[a].emplace_back(b, wgt);
-      adj[b].emplace_back(static_cast<int32_t>(a), wgt);
+      edges[a * graph_k + c] = {static_cast<float>(1 - std::abs(fitted[a].dot(fitted[b]))), static_cast<int32_t>(a), b};
     }
+  }, 256);
+  std::erase_if(edges, [](const Edge& e) { return e.a < 0; });
+  std::sort(edges.begin(), edges.end(), [](const Edge& x, const Edge& y) {
+    return std::tie(x.weight, x.a, x.b) < std::tie(y.weight, y.a, y.b);
+  });
+  std::vector<int32_t> parent(m);
+  std::iota(parent.begin(), parent.end(), 0);
+  std::vector<uint8_t> flipped(m, 0);  // relative to the parent
+  auto find = [&](int32_t x) {
+    // Root of x, with x's sign relative to it; compresses the path.
+    int32_t root = x;
+    uint8_t sign = 0;
+    while (parent[root] != root) sign ^= flipped[root], root = parent[root];
+    uint8_t rest = sign;
+    while (parent[x] != root && parent[x] != x) {
+      const int32_t next = parent[x];
+      const uint8_t own = flipped[x];
+      parent[x] = root;
+      flipped[x] = rest;
+      rest ^= own;
+      x = next;
+    }
+    return std::pair<int32_t, uint8_t>{root, sign};
+  };
+  for (const Edge& e : edges) {
+    const auto [ra, sa] = find(e.a);
+    const auto [rb, sb] = find(e.b);
+    if (ra == rb) continue;
+    const uint8_t opposite = fitted[e.a].dot(fitted[e.b]) < 0 ? 1 : 0;
+    parent[rb] = ra;
+    flipped[rb] = sa ^ sb ^ opposite;
   }
-  std::vector<int32_t> piece(m, -1);
-  using Item = std::tuple<float, int32_t, int32_t>;  // weight, from, to
-  std::priority_queue<Item, std::vector<Item>, std::greater<Item>> heap;
-  std::vector<int32_t> piece_members;
-  for (std::size_t root = 0; root < m; ++root) {
-    if (piece[root] >= 0) continue;
-    const int id = rep.pieces++;
-    piece_members.clear();
-    piece[root] = id;
-    piece_members.push_back(static_cast<int32_t>(root));
-    for (const auto& [b, wgt] : adj[root]) heap.emplace(wgt, static_cast<int32_t>(root), b);
-    while (!heap.empty()) {
-      const auto [wgt, from, to] = heap.top();
-      heap.pop();
-      if (piece[to] >= 0) continue;
-      piece[to] = id;
-      piece_members.push_back(to);
-      if (fitted[to].dot(fitted[from]) < 0) fitted[to] = -fitted[to];
-      for (const auto& [b, w2] : adj[to]) {
-        if (piece[b] < 0) heap.emplace(w2, to, b);
-      }
+  std::vector<std::vector<int32_t>> pieces_of;
+  std::vector<int32_t> piece_id(m, -1);
+  for (std::size_t a = 0; a < m; ++a) {
+    const auto [root, sign] = find(static_cast<int32_t>(a));
+    if (sign) fitted[a] = -fitted[a];
+    if (piece_id[root] < 0) {
+      piece_id[root] = static_cast<int32_t>(pieces_of.size());
+      pieces_of.emplace_back();
     }
+    pieces_of[piece_id[root]].push_back(static_cast<int32_t>(a));
+  }
+  rep.pieces = static_cast<int>(pieces_of.size());
+  for (const std::vector<int32_t>& piece_members : pieces_of) {
     // One sign for the piece: the transferred normals away from the thin part vote; a piece with
     // too few of them that closes on itself faces outward; else all its transferred normals vote.
     double vote = 0, vote_all = 0;

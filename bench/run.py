@@ -40,12 +40,14 @@ GENERATED = {"sphere": (0, 0), "torus": (1, 0)}
 
 def run_once(cmd):
     """Runs cmd, returns (wall seconds, peak RSS bytes, exit code, stderr tail)."""
-    start = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - start
-    err = proc.stderr.read().decode(errors="replace")[-500:]
-    proc.stderr.close()
+    # stderr goes to a file, not a pipe: a pipe nobody reads until the end blocks a chatty child.
+    with tempfile.TemporaryFile() as err_file:
+        start = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err_file)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - start
+        err_file.seek(0)
+        err = err_file.read().decode(errors="replace")[-500:]
     proc.returncode = os.waitstatus_to_exitcode(status)
     return wall, usage.ru_maxrss * 1024, proc.returncode, err
 

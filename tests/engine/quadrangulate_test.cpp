@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <cmath>
+#include <random>
 #include <functional>
 #include <set>
 #include <string>
@@ -129,6 +130,25 @@ TEST(Quadrangulate, ThickPartsAreNotThin) {
   EXPECT_EQ(d.counts.at("thin_part_working_points"), 0);
   EXPECT_EQ(d.counts.at("thin_part_points_refit"), 0);
   expect_closed_manifold(d.quad_metrics, 0);
+}
+
+// An uneven scan: point density falling tenfold from one pole of a sphere to the other. The sparse
+// end is sparser than the surrogate's spacing; it must close there too.
+TEST(Quadrangulate, UnevenDensitySphereCloses) {
+  const PointCloud dense = testing::sample_sphere(120000, 1.0, 5);
+  PointCloud cloud;
+  std::mt19937_64 rng(9);
+  std::uniform_real_distribution<double> u(0, 1);
+  for (const Vec3& p : dense.positions) {
+    if (u(rng) < 0.1 + 0.9 * (p.z() + 1) / 2) cloud.positions.push_back(p);
+  }
+  ASSERT_GT(cloud.size(), 50000u);
+  QuadrangulateResult r = mesh_or_die(cloud);
+  const MeshMetrics& q = r.diagnostics.quad_metrics;
+  expect_closed_manifold(q, 2);
+  EXPECT_GE(q.quad_fraction, 0.95) << describe(q);
+  ASSERT_TRUE(q.points_to_mesh_rms.has_value());
+  EXPECT_LT(*q.points_to_mesh_rms, 0.002) << describe(q);
 }
 
 TEST(Quadrangulate, PureQuadOptionGivesOnlyQuads) {

@@ -117,6 +117,13 @@ void clip_cell(Cell& cell, const Vec2& q, int32_t j, Cell& scratch) {
   std::swap(cell, scratch);
 }
 
+// Local scale of a sample: the mean distance of its nearest cloud points to this many neighbours over
+// kSampleSpacingRatio (that mean over the Poisson-disk radius, for samples drawn at s), at least s and
+// at most kMaxLocalScale s.
+constexpr int kLocalSpacingNeighbours = 6;
+constexpr double kSampleSpacingRatio = 1.3;
+constexpr double kMaxLocalScale = 3.0;
+
 // Triangles of sample i's Delaunay umbrella in its tangent plane, counter-clockwise about its normal.
 // They are the corners of i's Voronoi cell among its (filtered, projected) neighbours; the corner's
 // distance from i is the triangle's circumradius, so corners beyond `max_circumradius` are skipped.
@@ -591,13 +598,15 @@ int64_t flip_edges(TriangleSet& set, const std::vector<Vec3>& pos, const std::ve
 // kHoleRounds times, if it is at most options.max_regrow_perimeter long or a folding fill would be
 // covered (never an outer boundary: its fill faces against the normals).
 void close_holes(TriangleSet& set, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm,
-                 const KnnIndex& cloud_index, const SurrogateOptions& options, SurrogateMesh& out) {
+                 const std::vector<double>& scale, const KnnIndex& cloud_index, const SurrogateOptions& options,
+                 SurrogateMesh& out) {
   constexpr int kHoleRounds = 3;
-  const double s = options.spacing;
   for (int round = 0; round < kHoleRounds; ++round) {
     bool grown = false;
     out.holes_uncovered = out.holes_unfillable = 0;  // as left by the last round
     for (const std::vector<int32_t>& loop : boundary_loops(set)) {
+      double s = 0;  // the loop's scale: the largest of its vertices'
+      for (int32_t v : loop) s = std::max(s, scale[v]);
       const double length = perimeter(loop, pos);
       if (length > options.max_hole_perimeter * s) continue;
       const FillResult r = fill_loop(loop, pos, nrm, cloud_index, options.max_hole_gap * s,
@@ -697,6 +706,17 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnI
     pos[i] = cloud.positions[samples[i]];
     nrm[i] = cloud.normals[samples[i]].normalized();
   }
+  // Where the cloud is sparser than s (an uneven scan), the samples are its points, as far apart as
+  // they are: the fan and hole sizes follow the local spacing there.
+  std::vector<double> scale(m, s);
+  parallel_for(static_cast<int64_t>(m), [&](int64_t i) {
+    int32_t idx[kLocalSpacingNeighbours + 1];
+    double d2[kLocalSpacingNeighbours + 1];
+    const int found = cloud_index.knn(pos[i], kLocalSpacingNeighbours + 1, idx, d2);
+    double local = 0;
+    for (int k = 1; k < found; ++k) local += std::sqrt(d2[k]);
+    if (found > 1) scale[i] = std::clamp(local / (found - 1) / kSampleSpacingRatio, s, kMaxLocalScale * s);
+  });
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.0));
   // Denoise: each sample onto the local surface fit, with the fit's normal.
   if (options.fit_radius > 0) {
@@ -711,13 +731,14 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnI
 
   // Each sample proposes the triangles of its tangent-plane Delaunay umbrella.
   QC_ASSIGN_OR_RETURN(std::vector<std::vector<int32_t>> neighbours,
-                      gather_neighbours(pos, options.neighbour_radius * s, options.max_neighbours));
+                      gather_neighbours(pos, options.neighbour_radius * *std::max_element(scale.begin(), scale.end()),
+                                        options.max_neighbours));
   SurrogateMesh out;
   out.samples_merged = thin_out(pos, nrm, options, neighbours);
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.2));
   std::vector<std::vector<Tri>> fans(m);
   parallel_for(static_cast<int64_t>(m), [&](int64_t i) {
-    if (!neighbours[i].empty()) propose_fan(static_cast<int32_t>(i), pos, nrm, neighbours[i], options, s, fans[i]);
+    if (!neighbours[i].empty()) propose_fan(static_cast<int32_t>(i), pos, nrm, neighbours[i], options, scale[i], fans[i]);
   }, 256);
   std::vector<Tri> proposals;
   for (const auto& fan : fans) proposals.insert(proposals.end(), fan.begin(), fan.end());
@@ -735,7 +756,7 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnI
   out.nonmanifold_fixes = fix_nonmanifold_vertices(set);
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.6));
 
-  close_holes(set, pos, nrm, cloud_index, options, out);
+  close_holes(set, pos, nrm, scale, cloud_index, options, out);
   const auto [components, faces] = drop_small_components(set, options.min_component_share);
   out.components_dropped = components;
   out.faces_in_dropped_components = faces;

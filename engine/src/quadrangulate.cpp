@@ -48,6 +48,9 @@ constexpr double kSurrogateFitInNoise = 4.5;
 // A boundary loop of the quad mesh is a real boundary when most of its vertices lie within this
 // many target edges of a boundary vertex of the surrogate.
 constexpr double kBoundaryMatchInEdges = 1.0;
+// A point whose spacing exceeds this many median spacings is an outlier to the area estimate (a
+// tenfold density fall-off in a scan is about 3 spacings).
+constexpr double kOutlierSpacings = 6.0;
 // The field stages work on points this fraction of the target edge length apart ...
 constexpr double kWorkingSpacingPerEdge = 0.5;
 // ... when the input is at least this much denser (in spacing); else on all points.
@@ -160,11 +163,20 @@ SamplingEstimate estimate_sampling(const KnnIndex& index) {
     spacing[j] = found > 1 ? sum / (found - 1) : 0.0;
   });
   SamplingEstimate e;
-  double mean_square = 0;
-  for (double s : spacing) mean_square += s * s;
-  mean_square /= static_cast<double>(spacing.size());
-  e.area = kAreaPerSpacingSquared * mean_square * static_cast<double>(n);
-  e.spacing_median = median(std::move(spacing));
+  e.spacing_median = median(spacing);
+  // Area: each point's share is ~ its spacing squared. Points much farther from their neighbours
+  // than the median are outliers (stray returns, speckle), not sparse surface: they own no area
+  // (1% of scattered outliers otherwise inflated the area tenfold and cut the quads to a fifth).
+  double sum_square = 0;
+  std::size_t inliers = 0;
+  for (double s : spacing) {
+    if (s > kOutlierSpacings * e.spacing_median) continue;
+    sum_square += s * s;
+    ++inliers;
+  }
+  const double mean_square = inliers > 0 ? sum_square / static_cast<double>(inliers) : 0.0;
+  e.area = kAreaPerSpacingSquared * mean_square * static_cast<double>(n) * static_cast<double>(inliers) /
+           static_cast<double>(spacing.size());
   return e;
 }
 

@@ -151,6 +151,23 @@ TEST(Quadrangulate, UnevenDensitySphereCloses) {
   EXPECT_LT(*q.points_to_mesh_rms, 0.002) << describe(q);
 }
 
+// Stray returns: 1% of the points scattered through the bounding box. They own no surface area, so
+// the requested size still holds, and the mesh is the sphere's.
+TEST(Quadrangulate, ScatteredOutliersDoNotChangeTheSizeOrTheTopology) {
+  PointCloud cloud = testing::sample_sphere(40000, 1.0, 13);
+  cloud.normals.clear();
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> u(-1.5, 1.5);
+  for (int i = 0; i < 400; ++i) cloud.positions.emplace_back(u(rng), u(rng), u(rng));
+  QuadrangulateOptions options;
+  options.target_faces = 2000;
+  QuadrangulateResult r = mesh_or_die(cloud, options);
+  const MeshMetrics& q = r.diagnostics.quad_metrics;
+  expect_closed_manifold(q, 2);
+  EXPECT_NEAR(q.topology.faces, 2000, 500) << describe(q);
+  EXPECT_LT(q.angle_rms_deviation_deg, 10.0) << describe(q);
+}
+
 TEST(Quadrangulate, PureQuadOptionGivesOnlyQuads) {
   PointCloud cloud = testing::sample_sphere(8000, 1.0, 15);
   cloud.normals.clear();

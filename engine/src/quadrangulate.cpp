@@ -48,6 +48,8 @@ constexpr double kSurrogateFitInNoise = 4.5;
 // A boundary loop of the quad mesh is a real boundary when most of its vertices lie within this
 // many target edges of a boundary vertex of the surrogate.
 constexpr double kBoundaryMatchInEdges = 1.0;
+// Points closer than this (units of the bounding-box diagonal) are one point.
+constexpr double kNearDuplicate = 1e-6;
 // A point whose spacing exceeds this many median spacings is an outlier to the area estimate (a
 // tenfold density fall-off in a scan is about 3 spacings).
 constexpr double kOutlierSpacings = 6.0;
@@ -116,6 +118,7 @@ Status check_geometry(const PointCloud& cloud) {
 // Sampling density of a cloud from a strided subset of its points: the median spacing (mean
 // distance to the 6 nearest neighbours) and the surface area it implies.
 struct SamplingEstimate {
+  int64_t near_duplicate_probes = 0;  // probes with a neighbour closer than kNearDuplicate
   double spacing_median = 0;
   double area = 0;
 };
@@ -154,15 +157,18 @@ SamplingEstimate estimate_sampling(const KnnIndex& index) {
   const std::size_t stride = std::max<std::size_t>(1, n / kSamplingProbes);
   std::vector<double> spacing;
   for (std::size_t i = 0; i < n; i += stride) spacing.push_back(0.0);
+  std::vector<char> near(spacing.size(), 0);
   parallel_for(static_cast<int64_t>(spacing.size()), [&](int64_t j) {
     int32_t idx[7];
     double d2[7];
     const int found = index.knn(index.points()[j * stride], 7, idx, d2);
+    if (found > 1 && d2[1] < kNearDuplicate * kNearDuplicate) near[j] = 1;
     double sum = 0;
     for (int m = 1; m < found; ++m) sum += std::sqrt(d2[m]);
     spacing[j] = found > 1 ? sum / (found - 1) : 0.0;
   });
   SamplingEstimate e;
+  for (char c : near) e.near_duplicate_probes += c;
   e.spacing_median = median(spacing);
   // Area: each point's share is ~ its spacing squared. Points much farther from their neighbours
   // than the median are outliers (stray returns, speckle), not sparse surface: they own no area
@@ -305,6 +311,26 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   // point spacings.
   QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(cloud.positions));
   SamplingEstimate sampling = estimate_sampling(index);
+  if (sampling.near_duplicate_probes > 0) {
+    // Near-duplicates (registered scans that overlap, re-exported points): one point each; they
+    // spoil every neighbourhood otherwise (a sphere with each point tripled 1e-7 apart came out in
+    // 20 pieces).
+    SubsampleOptions merge;
+    merge.spacing = kNearDuplicate;
+    merge.max_normal_angle_deg = 180;
+    QC_ASSIGN_OR_RETURN(std::vector<int32_t> keep, subsample_poisson(cloud, merge, progress));
+    std::sort(keep.begin(), keep.end());
+    diag.counts["near_duplicates_merged"] = static_cast<double>(cloud.size() - keep.size());
+    PointCloud merged;
+    for (int32_t i : keep) {
+      merged.positions.push_back(cloud.positions[i]);
+      if (cloud.has_normals()) merged.normals.push_back(cloud.normals[i]);
+    }
+    cloud = std::move(merged);
+    QC_RETURN_IF_ERROR(check_geometry(cloud));
+    QC_ASSIGN_OR_RETURN(index, KnnIndex::build(cloud.positions));
+    sampling = estimate_sampling(index);
+  }
   const double spacing = sampling.spacing_median;
   const NoiseEstimate noise = estimate_noise(index);
   const double sigma = noise.sigma;

@@ -168,6 +168,24 @@ TEST(Quadrangulate, ScatteredOutliersDoNotChangeTheSizeOrTheTopology) {
   EXPECT_LT(q.angle_rms_deviation_deg, 10.0) << describe(q);
 }
 
+// Every point three times, 1e-7 apart (overlapping registered scans, re-exported points): merged to
+// one each, then meshed like the plain cloud.
+TEST(Quadrangulate, NearDuplicatePointsAreMerged) {
+  const PointCloud base = testing::sample_sphere(15000, 1.0, 21);
+  PointCloud cloud;
+  std::mt19937_64 rng(4);
+  std::normal_distribution<double> jitter(0, 1e-7);
+  for (const Vec3& p : base.positions) {
+    for (int k = 0; k < 3; ++k) cloud.positions.push_back(p + Vec3(jitter(rng), jitter(rng), jitter(rng)));
+  }
+  QuadrangulateResult r = mesh_or_die(cloud);
+  const MeshMetrics& q = r.diagnostics.quad_metrics;
+  expect_closed_manifold(q, 2);
+  EXPECT_EQ(q.valence_defect_sum, 8) << describe(q);
+  ASSERT_TRUE(r.diagnostics.counts.count("near_duplicates_merged"));
+  EXPECT_EQ(r.diagnostics.counts.at("near_duplicates_merged"), 30000);
+}
+
 TEST(Quadrangulate, PureQuadOptionGivesOnlyQuads) {
   PointCloud cloud = testing::sample_sphere(8000, 1.0, 15);
   cloud.normals.clear();

@@ -14,8 +14,9 @@ namespace quadcloud {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
-// Points of a reference cloud probed for the points -> mesh distance (evenly strided beyond this):
-// the RMS of 50k samples is within about 1% of the full one; the maximum is the probes' maximum.
+// Points of a reference cloud probed for the points -> mesh distance (evenly strided beyond this).
+// Measured on armadillo-100k: RMS 0.0011823 from 50k probes against 0.0011813 from all 100k points;
+// the maximum is the probes' maximum.
 constexpr std::size_t kMaxDistanceProbes = 50000;
 
 class UnionFind {

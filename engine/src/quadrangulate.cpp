@@ -8,7 +8,6 @@
 #include <exception>
 #include <string>
 #include <optional>
-#include <map>
 
 #include "quadcloud/engine/io.h"
 #include "quadcloud/engine/metrics.h"
@@ -17,6 +16,7 @@
 #include "stages/extract_quads.h"
 #include "stages/field_pipeline.h"
 #include "stages/knn_graph.h"
+#include "stages/mesh_field.h"
 #include "stages/normals.h"
 #include "stages/parameterize.h"
 #include "stages/subsample.h"
@@ -129,19 +129,12 @@ double median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
-// The vertices on boundary edges of a mesh (edges one face uses), as a search tree; none if closed.
+// The vertices on boundary edges of a triangle mesh, as a search tree; none if it is closed.
 StatusOr<std::optional<KnnIndex>> boundary_vertex_index(const Mesh& mesh) {
-  std::map<std::pair<int32_t, int32_t>, int> uses;
-  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
-    const auto vs = mesh.face(f);
-    for (std::size_t i = 0; i < vs.size(); ++i) {
-      const int32_t a = vs[i], b = vs[(i + 1) % vs.size()];
-      ++uses[{std::min(a, b), std::max(a, b)}];
-    }
-  }
+  QC_ASSIGN_OR_RETURN(param::TriTopology topo, param::build_tri_topology(mesh));
   std::vector<char> on_boundary(mesh.vertex_count(), 0);
-  for (const auto& [edge, count] : uses) {
-    if (count == 1) on_boundary[edge.first] = on_boundary[edge.second] = 1;
+  for (int h = 0; h < 3 * topo.num_faces; ++h) {
+    if (topo.twin[h] < 0) on_boundary[topo.from(h)] = on_boundary[topo.to(h)] = 1;
   }
   std::vector<Vec3> points;
   for (std::size_t v = 0; v < on_boundary.size(); ++v) {
@@ -150,6 +143,18 @@ StatusOr<std::optional<KnnIndex>> boundary_vertex_index(const Mesh& mesh) {
   if (points.empty()) return std::optional<KnnIndex>();
   QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(std::move(points)));
   return std::optional<KnnIndex>(std::move(index));
+}
+
+// The points of `cloud` (and their normals) at `keep`, in index order.
+PointCloud subset(const PointCloud& cloud, std::vector<int32_t> keep) {
+  std::sort(keep.begin(), keep.end());
+  PointCloud out;
+  out.positions.reserve(keep.size());
+  for (int32_t i : keep) {
+    out.positions.push_back(cloud.positions[i]);
+    if (cloud.has_normals()) out.normals.push_back(cloud.normals[i]);
+  }
+  return out;
 }
 
 SamplingEstimate estimate_sampling(const KnnIndex& index) {
@@ -319,14 +324,8 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
     merge.spacing = kNearDuplicate;
     merge.max_normal_angle_deg = 180;
     QC_ASSIGN_OR_RETURN(std::vector<int32_t> keep, subsample_poisson(cloud, merge, progress));
-    std::sort(keep.begin(), keep.end());
     diag.counts["near_duplicates_merged"] = static_cast<double>(cloud.size() - keep.size());
-    PointCloud merged;
-    for (int32_t i : keep) {
-      merged.positions.push_back(cloud.positions[i]);
-      if (cloud.has_normals()) merged.normals.push_back(cloud.normals[i]);
-    }
-    cloud = std::move(merged);
+    cloud = subset(cloud, std::move(keep));
     QC_RETURN_IF_ERROR(check_geometry(cloud));
     QC_ASSIGN_OR_RETURN(index, KnnIndex::build(cloud.positions));
     sampling = estimate_sampling(index);
@@ -374,11 +373,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
     SubsampleOptions thin;
     thin.spacing = working_spacing;
     QC_ASSIGN_OR_RETURN(std::vector<int32_t> keep, subsample_poisson(cloud, thin, progress));
-    std::sort(keep.begin(), keep.end());
-    for (int32_t i : keep) {
-      working.positions.push_back(cloud.positions[i]);
-      if (cloud.has_normals()) working.normals.push_back(cloud.normals[i]);
-    }
+    working = subset(cloud, std::move(keep));
   } else {
     working = cloud;
   }

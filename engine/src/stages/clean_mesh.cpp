@@ -105,6 +105,25 @@ int64_t split_nonmanifold_vertices(Mesh& mesh) {
   return split;
 }
 
+// Closes a loop with a vertex at its centroid (the caller projects it) and quads (loop[j],
+// loop[j + 1], loop[j + 2], centre) over pairs of its edges; an odd loop's last edge gets a triangle.
+void fill_around_centre(Mesh& mesh, const std::vector<int32_t>& loop, CleanMeshReport& report) {
+  const int n = static_cast<int>(loop.size());
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  for (int32_t u : loop) centre += mesh.vertices[u];
+  const int32_t c = static_cast<int32_t>(mesh.vertices.size());
+  mesh.vertices.push_back(centre / n);
+  for (int j = 0; j + 1 < n; j += 2) {
+    mesh.add_face({loop[j], loop[j + 1], loop[(j + 2) % n], c});
+    ++report.hole_faces_added;
+  }
+  if (n % 2 == 1) {
+    mesh.add_face({loop[n - 1], loop[0], c});
+    ++report.hole_faces_added;
+  }
+  ++report.large_holes_filled;
+}
+
 // Fill boundary loops of at most `max_edges` edges, oriented against the faces around them.
 void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshReport& report) {
   std::map<Edge, int> directed;
@@ -134,22 +153,7 @@ void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshRepo
     if (v != start || n < 3 || n > longest) continue;  // long, or not a simple loop
     if (options.quads_only && n % 2 == 1) continue;
     if (n > options.max_hole_edges) {
-      if (!options.fill_large_hole(loop)) continue;
-      // A centre vertex and quads (loop[i], loop[i+1], loop[i+2], centre); the caller projects it.
-      Eigen::Vector3d centre = Eigen::Vector3d::Zero();
-      for (int32_t u : loop) centre += mesh.vertices[u];
-      const int32_t c = static_cast<int32_t>(mesh.vertices.size());
-      mesh.vertices.push_back(centre / n);
-      // Quads over edge pairs (j, j + 1); an odd loop's last edge closes with a triangle.
-      for (int j = 0; j + 1 < n; j += 2) {
-        mesh.add_face({loop[j], loop[j + 1], loop[(j + 2) % n], c});
-        ++report.hole_faces_added;
-      }
-      if (n % 2 == 1) {
-        mesh.add_face({loop[n - 1], loop[0], c});
-        ++report.hole_faces_added;
-      }
-      ++report.large_holes_filled;
+      if (options.fill_large_hole(loop)) fill_around_centre(mesh, loop, report);
       continue;
     }
     int32_t i = 1;

@@ -7,7 +7,6 @@
 #include <Eigen/SparseCholesky>
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 #include <cstring>
 #include <limits>
 #include <map>
@@ -22,10 +21,6 @@ namespace {
 
 constexpr char kStage[] = "rounding";
 constexpr double kZero = 1e-12;
-
-}  // namespace
-
-namespace {
 
 // CHOLMOD's BLAS (OpenBLAS) and OpenMP threads: one each. The systems are at the output's
 // resolution, where more threads did not lower the wall time and spun on the other core (measured,
@@ -75,7 +70,6 @@ namespace {
 // A factor P A P^T = L D L^T in compressed columns: column j holds rows > j, after its diagonal
 // entry when `diagonal_first` (then L is not unit and D = I), else L is unit and D is `d`.
 struct LowerFactor {
-  int n = 0;
   const int* p = nullptr;
   const int* i = nullptr;
   const double* x = nullptr;
@@ -207,7 +201,6 @@ Eigen::MatrixXd SpdSolver::inverse_form(const Eigen::SparseMatrix<double>& b) {
   Impl& m = *impl_;
   const int k = static_cast<int>(b.cols());
   LowerFactor f;
-  f.n = m.n;
   f.new_of_old.resize(m.n);
   Eigen::SparseMatrix<double> eigen_l;
   Eigen::VectorXd eigen_d;

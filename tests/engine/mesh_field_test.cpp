@@ -124,5 +124,40 @@ TEST(MeshField, BoundaryFacesAlignWithTheBoundary) {
   }
 }
 
+TEST(MeshField, IterativeSolveMatchesTheFactorization) {
+  // A genus-2 mesh with a rough guide (ring directions turned by a pseudo-random angle per vertex,
+  // some vertices unguided): conjugate gradients and the factorization give the same field.
+  const Mesh tri = testing::make_genus2_mesh(48, 20, 1.0, 0.4, 0.3);
+  auto topo = build_tri_topology(tri);
+  ASSERT_TRUE(topo.is_ok());
+  std::vector<Vec3> dirs;
+  std::vector<double> weights;
+  uint64_t state = 12345;
+  for (const Vec3& p : tri.vertices) {
+    state = state * 6364136223846793005ull + 1442695040888963407ull;
+    const double turn = 0.8 * (static_cast<double>(state >> 11) / 9007199254740992.0 - 0.5);
+    const Vec3 ring = Vec3(-p.y(), p.x(), 0).normalized();
+    dirs.push_back(std::cos(turn) * ring + std::sin(turn) * Vec3(0, 0, 1));
+    weights.push_back((state >> 60) == 0 ? 0.0 : 1.0);  // one in 16 unguided
+  }
+  MeshFieldOptions direct_options;
+  direct_options.iterative_min_guided_share = 2;  // never iterative
+  auto iterative = solve_mesh_field(tri, *topo, dirs, weights, MeshFieldOptions{}, nullptr);
+  auto direct = solve_mesh_field(tri, *topo, dirs, weights, direct_options, nullptr);
+  ASSERT_TRUE(iterative.is_ok()) << iterative.status().to_string();
+  ASSERT_TRUE(direct.is_ok()) << direct.status().to_string();
+  double worst = 0;
+  for (int f = 0; f < topo->num_faces; ++f) {
+    const double d = std::remainder(iterative->angle[f] - direct->angle[f], std::numbers::pi / 2);
+    worst = std::max(worst, std::abs(d));
+  }
+  EXPECT_LT(worst, 1e-4);
+  EXPECT_EQ(iterative->index4, direct->index4);
+  EXPECT_EQ(iterative->matching, direct->matching);
+  int singular = 0;
+  for (int i : iterative->index4) singular += i != 0;
+  EXPECT_GT(singular, 0);  // the rough guide makes a field with singularities: not a trivial case
+}
+
 }  // namespace
 }  // namespace quadcloud::param

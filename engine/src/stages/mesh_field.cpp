@@ -6,6 +6,7 @@
 #include <numbers>
 #include <string>
 #include <utility>
+#include <complex>
 #include <limits>
 
 #include "stages/rounding.h"
@@ -119,17 +120,29 @@ void build_frames(const Mesh& mesh, const TriTopology& topo, CrossField& field) 
 
 using SpMat = Eigen::SparseMatrix<double>;
 
-// Smoothness matrix on the power vectors (2 reals per face): sum |z_g - rot(4 transport) z_f|^2.
-// Edge weight 3 |e|^2 / (A_f + A_g), the dual-edge weight of a face-based Dirichlet energy.
-SpMat smoothness_matrix(const Mesh& mesh, const TriTopology& topo, const CrossField& field) {
+// Per halfedge the smoothness weight of its edge (0 on the boundary): 3 |e|^2 / (A_f + A_g), the
+// dual-edge weight of a face-based Dirichlet energy, capped for slivers.
+std::vector<double> edge_weights(const Mesh& mesh, const TriTopology& topo, const CrossField& field) {
+  std::vector<double> weight(3 * topo.num_faces, 0.0);
+  for (int h = 0; h < 3 * topo.num_faces; ++h) {
+    const int t = topo.twin[h];
+    if (t < 0) continue;
+    const double len2 = (mesh.vertices[topo.to(h)] - mesh.vertices[topo.from(h)]).squaredNorm();
+    const double area = field.area[h / 3] + field.area[t / 3];
+    weight[h] = area > 0 ? std::min(3 * len2 / area, 1e3) : 1.0;
+  }
+  return weight;
+}
+
+// Smoothness matrix on the power vectors (2 reals per face): sum |z_g - rot(4 transport) z_f|^2,
+// each interior edge weighted by edge_weights().
+SpMat smoothness_matrix(const TriTopology& topo, const CrossField& field, const std::vector<double>& weight) {
   std::vector<Eigen::Triplet<double>> trip;
   for (int h = 0; h < 3 * topo.num_faces; ++h) {
     const int t = topo.twin[h];
     if (t < 0 || t < h) continue;
     const int f = h / 3, g = t / 3;
-    const double len2 = (mesh.vertices[topo.to(h)] - mesh.vertices[topo.from(h)]).squaredNorm();
-    const double area = field.area[f] + field.area[g];
-    const double w = area > 0 ? std::min(3 * len2 / area, 1e3) : 1.0;
+    const double w = weight[h];
     const double c = std::cos(4 * field.transport[h]), s = std::sin(4 * field.transport[h]);
     const double m[2][2] = {{c, -s}, {s, c}};
     for (int i = 0; i < 2; ++i) {
@@ -144,6 +157,79 @@ SpMat smoothness_matrix(const Mesh& mesh, const TriTopology& topo, const CrossFi
   SpMat a(2 * topo.num_faces, 2 * topo.num_faces);
   a.setFromTriplets(trip.begin(), trip.end());
   return a;
+}
+
+// The same system as smoothness_matrix() plus `diag_extra` on the diagonal, applied without a
+// matrix: (A z)_f = D_f z_f - sum_h w_h rot(-4 transport_h) z_g over the interior halfedges h of f
+// (g across h), as complex numbers (z_f = z[2f] + i z[2f+1]).
+class FieldOperator {
+ public:
+  FieldOperator(const TriTopology& topo, const CrossField& field, const std::vector<double>& weight,
+                const Eigen::VectorXd& diag_extra)
+      : topo_(topo), weight_(weight), rot_(3 * topo.num_faces), diag_(topo.num_faces) {
+    for (int f = 0; f < topo.num_faces; ++f) {
+      double d = diag_extra[2 * f];
+      for (int h = 3 * f; h < 3 * f + 3; ++h) {
+        d += weight[h];
+        rot_[h] = std::polar(1.0, -4 * field.transport[h]);
+      }
+      diag_[f] = d;
+    }
+  }
+  void apply(const Eigen::VectorXd& x, Eigen::VectorXd& y) const {
+    for (int f = 0; f < topo_.num_faces; ++f) {
+      std::complex<double> sum = diag_[f] * std::complex<double>(x[2 * f], x[2 * f + 1]);
+      for (int h = 3 * f; h < 3 * f + 3; ++h) {
+        const int t = topo_.twin[h];
+        if (t < 0) continue;
+        const int g = t / 3;
+        sum -= weight_[h] * rot_[h] * std::complex<double>(x[2 * g], x[2 * g + 1]);
+      }
+      y[2 * f] = sum.real();
+      y[2 * f + 1] = sum.imag();
+    }
+  }
+  double diagonal(int f) const { return diag_[f]; }
+
+ private:
+  const TriTopology& topo_;
+  const std::vector<double>& weight_;
+  std::vector<std::complex<double>> rot_;
+  std::vector<double> diag_;
+};
+
+// Jacobi-preconditioned conjugate gradients on `op` from `x`; true when the relative residual
+// reached `tolerance` within `max_iterations`.
+bool solve_by_cg(const FieldOperator& op, const Eigen::VectorXd& b, double tolerance, int max_iterations,
+                 Eigen::VectorXd& x, int* iterations) {
+  const Eigen::Index n = b.size();
+  Eigen::VectorXd inv_diag(n);
+  for (Eigen::Index i = 0; i < n; ++i) inv_diag[i] = 1.0 / op.diagonal(static_cast<int>(i / 2));
+  Eigen::VectorXd r(n), z(n), p(n), ap(n);
+  op.apply(x, ap);
+  r = b - ap;
+  const double b_norm = b.norm();
+  if (!(b_norm > 0)) {
+    x.setZero();
+    return true;
+  }
+  z = inv_diag.cwiseProduct(r);
+  p = z;
+  double rz = r.dot(z);
+  for (*iterations = 0; *iterations < max_iterations; ++*iterations) {
+    if (r.norm() <= tolerance * b_norm) return x.allFinite();
+    op.apply(p, ap);
+    const double pap = p.dot(ap);
+    if (!(pap > 0)) return false;  // not positive definite (or broken): the factorization decides
+    const double alpha = rz / pap;
+    x += alpha * p;
+    r -= alpha * ap;
+    z = inv_diag.cwiseProduct(r);
+    const double rz_next = r.dot(z);
+    p = z + (rz_next / rz) * p;
+    rz = rz_next;
+  }
+  return r.norm() <= tolerance * b_norm && x.allFinite();
 }
 
 // Target power vectors q_f (weighted) and weights W_f from the guide and the boundary.
@@ -326,7 +412,7 @@ StatusOr<CrossField> solve_mesh_field(const Mesh& mesh, const TriTopology& topo,
   CrossField field;
   build_frames(mesh, topo, field);
   const int nf = topo.num_faces;
-  SpMat a = smoothness_matrix(mesh, topo, field);
+  const std::vector<double> weight = edge_weights(mesh, topo, field);
   Eigen::VectorXd q;
   std::vector<double> w;
   alignment_targets(mesh, topo, field, guide_dirs, guide_weights, options, q, w);
@@ -337,27 +423,50 @@ StatusOr<CrossField> solve_mesh_field(const Mesh& mesh, const TriTopology& topo,
   if (!(mean_area > 0)) return degenerate("the triangle mesh has zero area");
   Eigen::VectorXd mass(2 * nf);
   for (int f = 0; f < nf; ++f) mass[2 * f] = mass[2 * f + 1] = field.area[f] / mean_area;
-  const double shift = 1e-8 * (a.diagonal().sum() / std::max(1, 2 * nf) + 1.0);
+  double smooth_diagonal = 0;  // the trace of the smoothness matrix
+  for (double x : weight) smooth_diagonal += 2 * x;
+  const double shift = 1e-8 * (smooth_diagonal / std::max(1, 2 * nf) + 1.0);
+  Eigen::VectorXd diag_extra(2 * nf);
   for (int f = 0; f < nf; ++f) {
     for (int i = 0; i < 2; ++i) {
-      a.coeffRef(2 * f + i, 2 * f + i) += (w[f] + shift) * mass[2 * f];
+      diag_extra[2 * f + i] = (w[f] + shift) * mass[2 * f];
       q[2 * f + i] *= mass[2 * f];
     }
   }
-  a.makeCompressed();
-  SpdSolver solver;
-  QC_RETURN_IF_ERROR(solver.factorize(a));
-  QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.5));
-  // Components with a guide (or a boundary) take the direct solve; the others the smoothest field.
+  // Components with a guide (or a boundary) take the solve; the others the smoothest field.
   std::vector<int> comp;
   const int ncomp = face_components(topo, comp);
   std::vector<double> comp_w(ncomp, 0.0);
-  for (int f = 0; f < nf; ++f) comp_w[comp[f]] += w[f];
-  Eigen::VectorXd z = solver.solve(q);
+  int guided = 0;
+  for (int f = 0; f < nf; ++f) {
+    comp_w[comp[f]] += w[f];
+    guided += w[f] > 0;
+  }
   std::vector<char> free_comp(ncomp, 0);
   bool any_free = false;
   for (int c = 0; c < ncomp; ++c) any_free = any_free || (free_comp[c] = comp_w[c] <= 0);
-  if (any_free) smoothest_field(a, mass, comp, free_comp, solver, z);
+  Eigen::VectorXd z;
+  bool solved = false;
+  if (!any_free && guided >= options.iterative_min_guided_share * nf) {
+    // From the guide itself (each face's mean guide power vector).
+    z = Eigen::VectorXd::Zero(2 * nf);
+    for (int f = 0; f < nf; ++f) {
+      if (diag_extra[2 * f] > 0) z.segment<2>(2 * f) = q.segment<2>(2 * f) / diag_extra[2 * f];
+    }
+    const FieldOperator op(topo, field, weight, diag_extra);
+    int iterations = 0;
+    solved = solve_by_cg(op, q, options.iterative_tolerance, options.iterative_max_iterations, z, &iterations);
+  }
+  if (!solved) {
+    SpMat a = smoothness_matrix(topo, field, weight);
+    for (int i = 0; i < 2 * nf; ++i) a.coeffRef(i, i) += diag_extra[i];
+    a.makeCompressed();
+    SpdSolver solver;
+    QC_RETURN_IF_ERROR(solver.factorize(a));
+    QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.5));
+    z = solver.solve(q);
+    if (any_free) smoothest_field(a, mass, comp, free_comp, solver, z);
+  }
   if (!z.allFinite()) return Status(StatusCode::kInternal, kStage, "the field solve diverged");
   field.angle.resize(nf);
   for (int f = 0; f < nf; ++f) field.angle[f] = std::atan2(z[2 * f + 1], z[2 * f]) / 4;

@@ -32,6 +32,13 @@ struct MeshFieldOptions {
   // Weight pulling boundary faces toward their boundary edge (so that quads run along open
   // boundaries). 0 = free boundary.
   double boundary_alignment = 1.0;
+  // When at least this share of the faces carries a guide or boundary weight, the system is well
+  // conditioned (the data term bounds its smallest eigenvalue) and is solved by conjugate gradients
+  // from the guide itself; otherwise, or if CG does not converge, by a sparse factorization.
+  // Above 1: always the factorization.
+  double iterative_min_guided_share = 0.9;
+  double iterative_tolerance = 1e-6;  // relative residual |b - A z| / |b|
+  int iterative_max_iterations = 1000;
 };
 
 // Cross field on `mesh`. `guide_dirs`: V tangent directions (any length, zero = none) and

@@ -42,6 +42,35 @@ TEST(KnnGraph, IndexMatchesBruteForce) {
   }
 }
 
+TEST(KnnGraph, BoundedKnnIsTheKnnPrefixWithinTheRadius) {
+  const std::vector<Vec3> pts = random_points(2000, 3);
+  StatusOr<KnnIndex> index = KnnIndex::build(pts);
+  ASSERT_TRUE(index.is_ok());
+  int32_t idx[64], all_idx[64];
+  double d2[64], all_d2[64];
+  int full = 0, partial = 0;
+  for (int q = 0; q < 200; ++q) {
+    const Vec3 query = pts[q * 9] + Vec3(0.003, 0.001, -0.002);
+    for (double r : {0.0, 0.05, 0.15, 0.3, 0.6}) {
+      const int found = index->knn_within(query, 64, r, idx, d2);
+      const int all = index->knn(query, 64, all_idx, all_d2);
+      ASSERT_EQ(all, 64);
+      int inside = 0;
+      while (inside < all && all_d2[inside] <= r * r) ++inside;
+      ASSERT_EQ(found, inside) << "query " << q << " radius " << r;
+      for (int c = 0; c < found; ++c) {
+        EXPECT_EQ(idx[c], all_idx[c]) << "query " << q << " radius " << r << " rank " << c;
+        EXPECT_EQ(d2[c], all_d2[c]);
+      }
+      (found == 64 ? full : partial) += 1;
+    }
+  }
+  // Both regimes were exercised: the bound cut the search short, and k cut it first.
+  EXPECT_GT(full, 0);
+  EXPECT_GT(partial, 0);
+  EXPECT_EQ(index->knn_within(pts[0], 8, -1.0, idx, d2), 0);
+}
+
 TEST(KnnGraph, IndexSurvivesDuplicatePoints) {
   std::vector<Vec3> pts(20000, Vec3(0.5, 0.5, 0.5));
   const std::vector<Vec3> extra = random_points(100, 2);

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <exception>
+#include <limits>
 #include <nanoflann.hpp>
 #include <numeric>
 #include <utility>
@@ -63,14 +64,21 @@ StatusOr<KnnIndex> KnnIndex::build(std::vector<Vec3> points) {
 std::size_t KnnIndex::size() const { return impl_->points.size(); }
 const std::vector<Vec3>& KnnIndex::points() const { return impl_->points; }
 
-int KnnIndex::knn(const Vec3& query, int k, int32_t* out_indices, double* out_sqdist) const {
-  if (k <= 0 || impl_->points.empty()) return 0;
-  const std::size_t want = std::min<std::size_t>(static_cast<std::size_t>(k), impl_->points.size());
+namespace {
+
+// The k nearest within squared distance `bound` (all of them when `bound` is infinite), sorted.
+int bounded_knn(const Tree& tree, std::size_t size, const Vec3& query, int k, double bound, int32_t* out_indices,
+                double* out_sqdist) {
+  if (k <= 0 || size == 0) return 0;
+  const std::size_t want = std::min<std::size_t>(static_cast<std::size_t>(k), size);
   // nanoflann writes uint32_t indices; int32_t has the same layout for indices < 2^31.
   static_assert(sizeof(int32_t) == sizeof(uint32_t));
   nanoflann::KNNResultSet<double, uint32_t> result(want);
   result.init(reinterpret_cast<uint32_t*>(out_indices), out_sqdist);
-  impl_->tree->findNeighbors(result, query.data(), nanoflann::SearchParams());
+  // init() puts the "worst distance" sentinel in the last slot: a finite one bounds the search
+  // (points are taken while closer than it, cells pruned beyond it) until k are found.
+  if (bound < std::numeric_limits<double>::max()) out_sqdist[want - 1] = bound;
+  tree.findNeighbors(result, query.data(), nanoflann::SearchParams());
   const int count = static_cast<int>(result.size());
   // Order ties by index so results do not depend on the tree's traversal.
   for (int a = 1; a < count; ++a) {
@@ -79,6 +87,18 @@ int KnnIndex::knn(const Vec3& query, int k, int32_t* out_indices, double* out_sq
     }
   }
   return count;
+}
+
+}  // namespace
+
+int KnnIndex::knn(const Vec3& query, int k, int32_t* out_indices, double* out_sqdist) const {
+  return bounded_knn(*impl_->tree, impl_->points.size(), query, k, std::numeric_limits<double>::max(), out_indices,
+                     out_sqdist);
+}
+
+int KnnIndex::knn_within(const Vec3& query, int k, double r, int32_t* out_indices, double* out_sqdist) const {
+  if (!(r >= 0)) return 0;
+  return bounded_knn(*impl_->tree, impl_->points.size(), query, k, r * r * (1 + 1e-12), out_indices, out_sqdist);
 }
 
 void KnnIndex::knn(const Vec3& query, int k, std::vector<int32_t>& out_indices, std::vector<double>& out_sqdist) const {

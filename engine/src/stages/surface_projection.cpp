@@ -79,17 +79,34 @@ int neighbourhood(const KnnIndex& index, const std::vector<Vec3>& cloud_normals,
                   double min_cos, const SurfaceProjectionOptions& options, int k, int32_t* nb, double* d2) {
   const bool filter = !cloud_normals.empty() && ref.squaredNorm() > 0;
   const int want = options.radius > 0 || filter ? std::max(k, std::min(options.max_k, kMaxNeighbours)) : k;
-  const int count = index.knn(x, want, nb, d2);
   const double r2 = options.radius > 0 ? options.radius * options.radius : 0;
-  int kept = 0;
-  for (int j = 0; j < count; ++j) {
-    if (filter && cloud_normals[nb[j]].dot(ref) < min_cos) continue;
-    if (kept >= k && (options.radius <= 0 || d2[j] > r2)) break;
-    nb[kept] = nb[j];
-    d2[kept] = d2[j];
-    ++kept;
+  // Keep the candidates in place, nearest first: past the radius only while fewer than k are kept.
+  // Returns the count kept and whether the loop stopped at a point (else it ran out of candidates).
+  auto select = [&](int count, bool& stopped) {
+    int kept = 0;
+    stopped = false;
+    for (int j = 0; j < count; ++j) {
+      if (filter && cloud_normals[nb[j]].dot(ref) < min_cos) continue;
+      if (kept >= k && (options.radius <= 0 || d2[j] > r2)) {
+        stopped = true;
+        break;
+      }
+      nb[kept] = nb[j];
+      d2[kept] = d2[j];
+      ++kept;
+    }
+    return kept;
+  };
+  bool stopped = false;
+  if (options.radius > 0) {
+    // The `want` nearest within the radius first (a bounded search, much cheaper when most of them
+    // lie beyond it). It decides alone unless it ran out of candidates with fewer than k kept: then
+    // the fit reaches past the radius, over the `want` nearest as below. Same result either way.
+    const int count = index.knn_within(x, want, options.radius, nb, d2);
+    const int kept = select(count, stopped);
+    if (stopped || count == want || kept >= k) return kept;
   }
-  return kept;
+  return select(index.knn(x, want, nb, d2), stopped);
 }
 
 }  // namespace

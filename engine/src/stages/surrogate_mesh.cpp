@@ -7,7 +7,6 @@
 #include <numbers>
 #include <numeric>
 #include <string>
-#include <unordered_map>
 #include <utility>
 
 #include <Eigen/Geometry>
@@ -28,10 +27,6 @@ double radians(double degrees) { return degrees * std::numbers::pi / 180; }
 Tri canonical(Tri t) {
   const int m = t[0] < t[1] ? (t[0] < t[2] ? 0 : 2) : (t[1] < t[2] ? 1 : 2);
   return {t[m], t[(m + 1) % 3], t[(m + 2) % 3]};
-}
-
-uint64_t edge_key(int32_t u, int32_t v) {
-  return static_cast<uint64_t>(static_cast<uint32_t>(u)) << 32 | static_cast<uint32_t>(v);
 }
 
 // Neighbours of every sample within `radius`, nearest first (ties by index), at most `max_k`.
@@ -201,7 +196,7 @@ class TriangleSet {
   bool can_add(const Tri& t) const {
     if (t[0] == t[1] || t[1] == t[2] || t[2] == t[0]) return false;
     for (int k = 0; k < 3; ++k) {
-      if (half_edges_.count(edge_key(t[k], t[(k + 1) % 3])) != 0) return false;
+      if (face_of(t[k], t[(k + 1) % 3]) >= 0) return false;
     }
     return true;
   }
@@ -209,10 +204,7 @@ class TriangleSet {
     const auto f = static_cast<int32_t>(faces_.size());
     faces_.push_back(t);
     alive_.push_back(1);
-    for (int k = 0; k < 3; ++k) {
-      half_edges_[edge_key(t[k], t[(k + 1) % 3])] = f;
-      vertex_faces_[t[k]].push_back(f);
-    }
+    for (int k = 0; k < 3; ++k) vertex_faces_[t[k]].push_back(f);
     ++alive_count_;
     return f;
   }
@@ -221,16 +213,19 @@ class TriangleSet {
     alive_[f] = 0;
     const Tri& t = faces_[f];
     for (int k = 0; k < 3; ++k) {
-      half_edges_.erase(edge_key(t[k], t[(k + 1) % 3]));
       auto& vf = vertex_faces_[t[k]];
       vf.erase(std::find(vf.begin(), vf.end(), f));
     }
     --alive_count_;
   }
-  // Face using the directed edge u -> v, or -1.
+  // Face using the directed edge u -> v, or -1: a scan of u's few faces (a hash map of half-edges
+  // cost more, mostly in the edge flips).
   int32_t face_of(int32_t u, int32_t v) const {
-    auto it = half_edges_.find(edge_key(u, v));
-    return it == half_edges_.end() ? -1 : it->second;
+    for (const int32_t f : vertex_faces_[u]) {
+      const Tri& t = faces_[f];
+      if ((t[0] == u && t[1] == v) || (t[1] == u && t[2] == v) || (t[2] == u && t[0] == v)) return f;
+    }
+    return -1;
   }
   bool has_edge(int32_t u, int32_t v) const { return face_of(u, v) >= 0 || face_of(v, u) >= 0; }
   bool alive(int32_t f) const { return alive_[f] != 0; }
@@ -243,7 +238,6 @@ class TriangleSet {
  private:
   std::vector<Tri> faces_;
   std::vector<char> alive_;
-  std::unordered_map<uint64_t, int32_t> half_edges_;
   std::vector<std::vector<int32_t>> vertex_faces_;  // alive faces only
   std::size_t alive_count_ = 0;
 };

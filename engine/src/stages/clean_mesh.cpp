@@ -1,7 +1,7 @@
 #include "stages/clean_mesh.h"
 
 #include <algorithm>
-#include <map>
+#include <array>
 #include <numeric>
 #include <utility>
 #include <vector>
@@ -33,30 +33,38 @@ Mesh keep_faces(const Mesh& mesh, const std::vector<char>& keep) {
 
 // Drop degenerate faces and faces on an edge used by > 2 faces or twice in one direction.
 int64_t remove_bad_faces(Mesh& mesh) {
-  std::map<Edge, int> undirected, directed;
+  // Every side of a valid face as (lo, hi, runs lo -> hi, face), sorted: the uses of one edge are a run.
+  struct Side {
+    int32_t lo, hi;
+    bool forward;
+    int32_t face;
+    bool operator<(const Side& o) const { return lo != o.lo ? lo < o.lo : hi < o.hi; }
+  };
+  std::vector<char> keep(mesh.face_count(), 1);
+  std::vector<Side> sides;
+  sides.reserve(mesh.face_indices.size());
   for (std::size_t f = 0; f < mesh.face_count(); ++f) {
     auto v = mesh.face(f);
-    if (degenerate(v, mesh.vertices.size())) continue;
+    if (degenerate(v, mesh.vertices.size())) {
+      keep[f] = 0;
+      continue;
+    }
     for (std::size_t i = 0; i < v.size(); ++i) {
       const int32_t a = v[i], b = v[(i + 1) % v.size()];
-      ++undirected[std::minmax(a, b)];
-      ++directed[{a, b}];
+      sides.push_back({std::min(a, b), std::max(a, b), a < b, static_cast<int32_t>(f)});
     }
   }
-  std::vector<char> keep(mesh.face_count(), 1);
-  int64_t removed = 0;
-  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
-    auto v = mesh.face(f);
-    bool bad = degenerate(v, mesh.vertices.size());
-    for (std::size_t i = 0; !bad && i < v.size(); ++i) {
-      const int32_t a = v[i], b = v[(i + 1) % v.size()];
-      bad = undirected[std::minmax(a, b)] > 2 || directed[{a, b}] > 1;
+  std::sort(sides.begin(), sides.end());
+  for (std::size_t i = 0; i < sides.size();) {
+    std::size_t j = i + 1;
+    while (j < sides.size() && sides[j].lo == sides[i].lo && sides[j].hi == sides[i].hi) ++j;
+    // More than two faces, or two running the same way.
+    if (j - i > 2 || (j - i == 2 && sides[i].forward == sides[i + 1].forward)) {
+      for (std::size_t k = i; k < j; ++k) keep[sides[k].face] = 0;
     }
-    if (bad) {
-      keep[f] = 0;
-      ++removed;
-    }
+    i = j;
   }
+  const auto removed = static_cast<int64_t>(std::count(keep.begin(), keep.end(), 0));
   if (removed > 0) mesh = keep_faces(mesh, keep);
   return removed;
 }
@@ -72,17 +80,23 @@ int64_t split_nonmanifold_vertices(Mesh& mesh) {
     while (parent[x] != x) x = parent[x] = parent[parent[x]];
     return x;
   };
-  std::map<Edge, int32_t> corner_of_edge;  // (vertex, neighbour) -> a corner at vertex using that edge
+  // (vertex, neighbour, corner) for both edges of every corner, sorted: the corners at a vertex on
+  // one edge are a run.
+  std::vector<std::array<int32_t, 3>> corner_edges;
+  corner_edges.reserve(2 * nc);
   for (std::size_t f = 0; f < mesh.face_count(); ++f) {
     const int32_t begin = mesh.face_offsets[f], n = mesh.face_size(f);
     for (int32_t i = 0; i < n; ++i) {
       const int32_t c = begin + i;
       const int32_t v = mesh.face_indices[c];
-      for (int32_t w : {mesh.face_indices[begin + (i + 1) % n], mesh.face_indices[begin + (i + n - 1) % n]}) {
-        auto [it, fresh] = corner_of_edge.emplace(Edge{v, w}, c);
-        if (!fresh) parent[find(c)] = find(it->second);
-      }
+      corner_edges.push_back({v, mesh.face_indices[begin + (i + 1) % n], c});
+      corner_edges.push_back({v, mesh.face_indices[begin + (i + n - 1) % n], c});
     }
+  }
+  std::sort(corner_edges.begin(), corner_edges.end());
+  for (std::size_t i = 1; i < corner_edges.size(); ++i) {
+    const auto &a = corner_edges[i - 1], &b = corner_edges[i];
+    if (a[0] == b[0] && a[1] == b[1]) parent[find(b[2])] = find(a[2]);
   }
   std::vector<int32_t> group_vertex(nc, -1);
   std::vector<char> vertex_taken(mesh.vertices.size(), 0);
@@ -126,28 +140,33 @@ void fill_around_centre(Mesh& mesh, const std::vector<int32_t>& loop, CleanMeshR
 
 // Fill boundary loops of at most `max_edges` edges, oriented against the faces around them.
 void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshReport& report) {
-  std::map<Edge, int> directed;
+  std::vector<Edge> directed;  // every directed face edge, sorted, once
+  directed.reserve(mesh.face_indices.size());
   for (std::size_t f = 0; f < mesh.face_count(); ++f) {
     auto v = mesh.face(f);
-    for (std::size_t i = 0; i < v.size(); ++i) ++directed[{v[i], v[(i + 1) % v.size()]}];
+    for (std::size_t i = 0; i < v.size(); ++i) directed.emplace_back(v[i], v[(i + 1) % v.size()]);
   }
-  // A hole edge b -> a runs against a face edge a -> b that has no twin; one per loop vertex.
-  std::map<int32_t, int32_t> hole_next;
-  for (const auto& [e, count] : directed) {
-    if (!directed.count({e.second, e.first})) hole_next[e.second] = e.first;
+  std::sort(directed.begin(), directed.end());
+  directed.erase(std::unique(directed.begin(), directed.end()), directed.end());
+  // A hole edge b -> a runs against a face edge a -> b that has no twin; one per loop vertex (the
+  // last in edge order if a vertex had more).
+  const std::size_t nv = mesh.vertices.size();
+  std::vector<int32_t> hole_next(nv, -1);
+  for (const Edge& e : directed) {
+    if (!std::binary_search(directed.begin(), directed.end(), Edge{e.second, e.first})) hole_next[e.second] = e.first;
   }
-  std::map<int32_t, char> visited;
-  for (const auto& [start, unused] : hole_next) {
-    if (visited[start]) continue;
+  std::vector<char> visited(nv, 0);
+  for (std::size_t s = 0; s < nv; ++s) {
+    const auto start = static_cast<int32_t>(s);
+    if (hole_next[start] < 0 || visited[start]) continue;
     std::vector<int32_t> loop;
     int32_t v = start;
     const int longest = std::max(options.max_hole_edges, options.fill_large_hole ? options.max_large_hole_edges : 0);
     while (!visited[v] && static_cast<int>(loop.size()) <= longest) {
       visited[v] = 1;
       loop.push_back(v);
-      auto it = hole_next.find(v);
-      if (it == hole_next.end()) break;
-      v = it->second;
+      if (hole_next[v] < 0) break;
+      v = hole_next[v];
     }
     const int n = static_cast<int>(loop.size());
     if (v != start || n < 3 || n > longest) continue;  // long, or not a simple loop

@@ -34,18 +34,18 @@ StatusOr<std::vector<std::vector<int32_t>>> gather_neighbours(const std::vector<
                                                               int max_k) {
   QC_ASSIGN_OR_RETURN(const KnnIndex index, KnnIndex::build(points));
   std::vector<std::vector<int32_t>> result(points.size());
-  parallel_for(static_cast<int64_t>(points.size()), [&](int64_t i) {
-    std::vector<int32_t> found;
-    index.radius(points[i], radius, found);
-    std::vector<std::pair<double, int32_t>> ranked;
-    ranked.reserve(found.size());
-    for (int32_t j : found) {
-      if (j != i) ranked.emplace_back((points[j] - points[i]).squaredNorm(), j);
+  parallel_for_chunks(static_cast<int64_t>(points.size()), [&](int64_t begin, int64_t end) {
+    // The max_k + 1 nearest within the radius (the sample itself among them), by a bounded search:
+    // the radius is set by the sparsest sample and holds far more than max_k samples elsewhere.
+    std::vector<int32_t> found(max_k + 1);
+    std::vector<double> d2(max_k + 1);
+    for (int64_t i = begin; i < end; ++i) {
+      const int count = index.knn_within(points[i], max_k + 1, radius, found.data(), d2.data());
+      result[i].reserve(std::min(count, max_k));
+      for (int c = 0; c < count && static_cast<int>(result[i].size()) < max_k; ++c) {
+        if (found[c] != i) result[i].push_back(found[c]);
+      }
     }
-    std::sort(ranked.begin(), ranked.end());
-    if (static_cast<int>(ranked.size()) > max_k) ranked.resize(max_k);
-    result[i].reserve(ranked.size());
-    for (const auto& [d2, j] : ranked) result[i].push_back(j);
   }, 256);
   return result;
 }
@@ -557,10 +557,18 @@ int64_t flip_edges(TriangleSet& set, const std::vector<Vec3>& pos, const std::ve
     return fn.dot(vn) > min_cos * len;
   };
   int64_t flips = 0;
-  for (int pass = 0; pass < passes; ++pass) {
+  // The last pass that flipped an edge at each vertex. An edge's test reads only its two faces, the
+  // faces' vertices and their face counts, so it cannot change unless a flip touched a vertex of
+  // one of them: a face none of whose vertices was touched in the last pass or so far in this one
+  // was tested last pass, with the same outcome (no flip). Later passes test only the others.
+  std::vector<int> touched(set.vertex_count(), 0);
+  for (int pass = 1; pass <= passes; ++pass) {
     int64_t flips_this_pass = 0;
     const std::size_t slots = set.face_slots();
     for (std::size_t f1 = 0; f1 < slots; ++f1) {
+      if (!set.alive(static_cast<int32_t>(f1))) continue;
+      const Tri& t0 = set.face(static_cast<int32_t>(f1));
+      if (touched[t0[0]] < pass - 1 && touched[t0[1]] < pass - 1 && touched[t0[2]] < pass - 1) continue;
       for (int k = 0; k < 3 && set.alive(static_cast<int32_t>(f1)); ++k) {
         const Tri t1 = set.face(static_cast<int32_t>(f1));
         const int32_t a = t1[k], b = t1[(k + 1) % 3], c = t1[(k + 2) % 3];
@@ -578,6 +586,7 @@ int64_t flip_edges(TriangleSet& set, const std::vector<Vec3>& pos, const std::ve
         set.remove(f2);
         set.add(n1);
         set.add(n2);
+        touched[a] = touched[b] = touched[c] = touched[d] = pass;
         ++flips_this_pass;
       }
     }

@@ -9,7 +9,6 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
-#include <map>
 #include <mutex>
 #include <string>
 #include <vector>
@@ -45,7 +44,6 @@ struct SpdSolver::Impl {
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt;
   cholmod_common common;
   cholmod_factor* factor = nullptr;
-  cholmod_factor* simplicial = nullptr;  // a column-form copy of `factor`, made by inverse_form()
   int n = 0;
 
   Impl() {
@@ -60,65 +58,70 @@ struct SpdSolver::Impl {
   }
   ~Impl() {
     if (factor != nullptr) cholmod_free_factor(&factor, &common);
-    if (simplicial != nullptr) cholmod_free_factor(&simplicial, &common);
     cholmod_finish(&common);
   }
 };
 
 namespace {
 
-// A factor P A P^T = L D L^T in compressed columns: column j holds rows > j, after its diagonal
-// entry when `diagonal_first` (then L is not unit and D = I), else L is unit and D is `d`.
+// A factor P A P^T = L D L^T in compressed columns: column j holds its entries at p[j] ..
+// p[j] + count(j) - 1, the diagonal first when `diagonal_first`, then rows > j. L is unit (the
+// diagonal entry, if stored, is D's) unless `ll`, where the diagonal entry is L's and D = I. D is
+// the stored diagonal or `d`.
 struct LowerFactor {
   const int* p = nullptr;
+  const int* nz = nullptr;  // entries per column, or null: p[j + 1] - p[j]
   const int* i = nullptr;
   const double* x = nullptr;
   bool diagonal_first = false;
+  bool ll = false;
   const double* d = nullptr;
   std::vector<int> new_of_old;  // P: row r of A is row new_of_old[r] of P A P^T
+  std::vector<int> parent;      // elimination tree: the smallest row > j of column j, -1 at a root
+
+  int begin(int j) const { return p[j] + (diagonal_first ? 1 : 0); }
+  int end(int j) const { return nz != nullptr ? p[j] + nz[j] : p[j + 1]; }
+  double diagonal(int j) const { return d != nullptr ? d[j] : x[p[j]]; }
+  void build_tree(int n) {
+    parent.assign(n, -1);
+    for (int j = 0; j < n; ++j) {
+      int low = n;
+      for (int q = begin(j); q < end(j); ++q) low = std::min(low, i[q]);
+      if (low < n) parent[j] = low;
+    }
+  }
 };
 
-// Column c of W = D^-1/2 L^-1 P B, as (row, value); `work` (n zeros) and `mark` (n zeros) come back clean.
+// Column c of W = D^-1/2 L^-1 P B, as (row, value) over its whole reach. The rows it reaches are the elimination-tree
+// ancestors of B's nonzeros; `stack` collects them in a topological order (each path pushed in
+// front of the earlier ones, below the node it stopped at). `work` and `mark` (n zeros) come back
+// clean; `path` and `stack` hold n ints.
 void forward_column(const LowerFactor& f, const Eigen::SparseMatrix<double>& b, int c, std::vector<double>& work,
-                    std::vector<char>& mark, std::vector<int>& stack, std::vector<int>& next,
-                    std::vector<int>& order, std::vector<std::pair<int, double>>& out) {
-  order.clear();
-  // Reach of the column's nonzeros in the graph of L (depth-first, post-order).
+                    std::vector<char>& mark, std::vector<int>& path, std::vector<int>& stack,
+                    std::vector<std::pair<int, double>>& out) {
+  const int n = static_cast<int>(stack.size());
+  int top = n;
   for (Eigen::SparseMatrix<double>::InnerIterator it(b, c); it; ++it) {
     const int start = f.new_of_old[it.row()];
     work[start] += it.value();
-    if (mark[start]) continue;
-    mark[start] = 1;
-    stack.push_back(start);
-    next.push_back(f.p[start] + (f.diagonal_first ? 1 : 0));
-    while (!stack.empty()) {
-      const int j = stack.back();
-      int& q = next.back();
-      while (q < f.p[j + 1] && mark[f.i[q]]) ++q;
-      if (q < f.p[j + 1]) {
-        const int child = f.i[q++];
-        mark[child] = 1;
-        stack.push_back(child);
-        next.push_back(f.p[child] + (f.diagonal_first ? 1 : 0));
-      } else {
-        order.push_back(j);
-        stack.pop_back();
-        next.pop_back();
-      }
+    int len = 0;
+    for (int j = start; j >= 0 && !mark[j]; j = f.parent[j]) {
+      mark[j] = 1;
+      path[len++] = j;
     }
+    while (len > 0) stack[--top] = path[--len];
   }
-  // Reverse post-order is a topological order of the triangular solve.
-  out.clear();
-  for (auto it = order.rbegin(); it != order.rend(); ++it) {
-    const int j = *it;
-    int q = f.p[j];
-    if (f.diagonal_first) work[j] /= f.x[q++];
+  for (int t = top; t < n; ++t) {
+    const int j = stack[t];
+    if (f.ll) work[j] /= f.x[f.p[j]];
     const double xj = work[j];
-    for (; q < f.p[j + 1]; ++q) work[f.i[q]] -= f.x[q] * xj;
+    if (xj == 0) continue;
+    for (int q = f.begin(j), e = f.end(j); q < e; ++q) work[f.i[q]] -= f.x[q] * xj;
   }
-  for (const int j : order) {
-    const double scale = f.d != nullptr ? 1.0 / std::sqrt(f.d[j]) : 1.0;
-    if (work[j] != 0) out.emplace_back(j, work[j] * scale);
+  out.clear();
+  for (int t = top; t < n; ++t) {
+    const int j = stack[t];
+    out.emplace_back(j, f.ll ? work[j] : work[j] / std::sqrt(f.diagonal(j)));  // zeros too: whole reach
     work[j] = 0;
     mark[j] = 0;
   }
@@ -205,18 +208,18 @@ Eigen::MatrixXd SpdSolver::inverse_form(const Eigen::SparseMatrix<double>& b) {
   Eigen::SparseMatrix<double> eigen_l;
   Eigen::VectorXd eigen_d;
   if (m.use_cholmod) {
-    if (m.simplicial != nullptr) cholmod_free_factor(&m.simplicial, &m.common);
-    m.simplicial = cholmod_copy_factor(m.factor, &m.common);
-    if (m.simplicial == nullptr ||
-        !cholmod_change_factor(CHOLMOD_REAL, /*to_ll=*/1, /*to_super=*/0, /*to_packed=*/1, /*to_monotonic=*/1,
-                               m.simplicial, &m.common)) {
+    // The simplicial factor as it is (LDL^T, or LL^T), read in place: no copy, no conversion.
+    const cholmod_factor* l = m.factor;
+    if (l == nullptr || l->is_super || l->xtype != CHOLMOD_REAL) {
       return Eigen::MatrixXd::Constant(k, k, std::numeric_limits<double>::quiet_NaN());
     }
-    f.p = static_cast<const int*>(m.simplicial->p);
-    f.i = static_cast<const int*>(m.simplicial->i);
-    f.x = static_cast<const double*>(m.simplicial->x);
+    f.p = static_cast<const int*>(l->p);
+    f.nz = static_cast<const int*>(l->nz);
+    f.i = static_cast<const int*>(l->i);
+    f.x = static_cast<const double*>(l->x);
     f.diagonal_first = true;
-    const int* perm = static_cast<const int*>(m.simplicial->Perm);
+    f.ll = l->is_ll != 0;
+    const int* perm = static_cast<const int*>(l->Perm);
     for (int j = 0; j < m.n; ++j) f.new_of_old[perm[j]] = j;
   } else {
     eigen_l = m.ldlt.matrixL().nestedExpression();  // strictly lower, unit diagonal implied
@@ -229,53 +232,94 @@ Eigen::MatrixXd SpdSolver::inverse_form(const Eigen::SparseMatrix<double>& b) {
     const auto& indices = m.ldlt.permutationP().indices();
     for (int j = 0; j < m.n; ++j) f.new_of_old[j] = indices.size() == m.n ? indices[j] : j;
   }
+  f.build_tree(m.n);
   std::vector<std::vector<std::pair<int, double>>> columns(k);
   parallel_for_chunks(
       k,
       [&](int64_t begin, int64_t end) {
         std::vector<double> work(m.n, 0.0);
         std::vector<char> mark(m.n, 0);
-        std::vector<int> stack, next, order;
+        std::vector<int> path(m.n), stack(m.n);
         for (int64_t c = begin; c < end; ++c) {
-          forward_column(f, b, static_cast<int>(c), work, mark, stack, next, order, columns[c]);
+          forward_column(f, b, static_cast<int>(c), work, mark, path, stack, columns[c]);
         }
       },
       8);
-  // W^T W by rows of W: the rows most columns reach (the top separators of the ordering) as one
-  // dense product, the others pair by pair.
-  std::vector<int> count(m.n, 0);
-  for (const auto& column : columns) {
-    for (const auto& entry : column) ++count[entry.first];
-  }
-  std::vector<int> dense_row(m.n, -1);
-  int dense_rows = 0;
-  for (int r = 0; r < m.n; ++r) {
-    if (count[r] * 8 >= k) dense_row[r] = dense_rows++;
-  }
+  // W^T W by rows of W. A row's columns (those whose reach contains it) include those of its
+  // descendants, so along a chain of the tree rows of equal count have the same columns: each such
+  // group is one dense block G (rows x its columns), and W^T W the sum of the small G^T G.
   std::vector<int> offset(m.n + 1, 0);
-  for (int r = 0; r < m.n; ++r) offset[r + 1] = offset[r] + (dense_row[r] < 0 ? count[r] : 0);
-  std::vector<std::pair<int, double>> by_row(offset[m.n]);
-  std::vector<int> fill(offset.begin(), offset.end() - 1);
-  Eigen::MatrixXd dense = Eigen::MatrixXd::Zero(dense_rows, k);
-  for (int c = 0; c < k; ++c) {
-    for (const auto& [row, value] : columns[c]) {
-      if (dense_row[row] >= 0) {
-        dense(dense_row[row], c) = value;
-      } else {
-        by_row[fill[row]++] = {c, value};
-      }
+  for (const auto& column : columns) {
+    for (const auto& entry : column) ++offset[entry.first + 1];
+  }
+  for (int r = 0; r < m.n; ++r) offset[r + 1] += offset[r];
+  std::vector<std::pair<int, double>> by_row(offset[m.n]);  // per row, by column
+  {
+    std::vector<int> fill(offset.begin(), offset.end() - 1);
+    for (int c = 0; c < k; ++c) {
+      for (const auto& [row, value] : columns[c]) by_row[fill[row]++] = {c, value};
     }
   }
-  Eigen::MatrixXd form = Eigen::MatrixXd::Zero(k, k);
-  if (dense_rows > 0) form.selfadjointView<Eigen::Lower>().rankUpdate(dense.transpose());
-  for (int r = 0; r < m.n; ++r) {
-    for (int a = offset[r]; a < offset[r + 1]; ++a) {
-      for (int b2 = offset[r]; b2 < offset[r + 1]; ++b2) {
-        const int ca = by_row[a].first, cb = by_row[b2].first;
-        if (ca >= cb) form(ca, cb) += by_row[a].second * by_row[b2].second;
+  struct Group {
+    int first, rows, count;
+  };
+  std::vector<Group> groups;
+  double total_work = 0;
+  for (int r = 0; r < m.n;) {
+    const int count = offset[r + 1] - offset[r];
+    int last = r;
+    while (last + 1 < m.n && f.parent[last] == last + 1 && offset[last + 2] - offset[last + 1] == count) ++last;
+    if (count > 0) {
+      groups.push_back({r, last - r + 1, count});
+      total_work += static_cast<double>(last - r + 1) * count * count;
+    }
+    r = last + 1;
+  }
+  // Two parts of about equal work, each summed into its own matrix (fixed split: deterministic).
+  std::size_t split = 0;
+  for (double work = 0; split < groups.size() && 2 * work < total_work; ++split) {
+    work += static_cast<double>(groups[split].rows) * groups[split].count * groups[split].count;
+  }
+  Eigen::MatrixXd form = Eigen::MatrixXd::Zero(k, k), form2 = Eigen::MatrixXd::Zero(k, k);
+  auto accumulate = [&](std::size_t g0, std::size_t g1, Eigen::MatrixXd& out) {
+    Eigen::MatrixXd block, local;
+    for (std::size_t gi = g0; gi < g1; ++gi) {
+      const Group& g = groups[gi];
+      const std::pair<int, double>* cols = &by_row[offset[g.first]];
+      if (g.rows * g.count < 64) {
+        for (int t = 0; t < g.rows; ++t) {
+          const std::pair<int, double>* row = &by_row[offset[g.first + t]];
+          for (int a = 0; a < g.count; ++a) {
+            for (int b2 = 0; b2 <= a; ++b2) out(row[a].first, row[b2].first) += row[a].second * row[b2].second;
+          }
+        }
+        continue;
+      }
+      block.resize(g.rows, g.count);
+      for (int t = 0; t < g.rows; ++t) {
+        const std::pair<int, double>* row = &by_row[offset[g.first + t]];
+        for (int a = 0; a < g.count; ++a) block(t, a) = row[a].second;
+      }
+      local.setZero(g.count, g.count);
+      local.selfadjointView<Eigen::Lower>().rankUpdate(block.transpose());
+      for (int b2 = 0; b2 < g.count; ++b2) {
+        for (int a = b2; a < g.count; ++a) out(cols[a].first, cols[b2].first) += local(a, b2);
       }
     }
-  }
+  };
+  parallel_for_chunks(
+      2,
+      [&](int64_t begin, int64_t end) {
+        for (int64_t part = begin; part < end; ++part) {
+          if (part == 0) {
+            accumulate(0, split, form);
+          } else {
+            accumulate(split, groups.size(), form2);
+          }
+        }
+      },
+      total_work >= 4e6 ? 1 : 2);
+  form += form2;
   form.triangularView<Eigen::StrictlyUpper>() = form.transpose();
   return form;
 }
@@ -291,19 +335,23 @@ MixedIntegerSolver::MixedIntegerSolver(int variables)
 }
 
 void MixedIntegerSolver::add_constraint(const LinearConstraint& constraint) {
-  // Express the constraint in the current free variables.
-  std::map<int, double> acc;
+  // Express the constraint in the current free variables (terms summed per variable in order).
+  std::vector<std::pair<int, double>> terms;
   double cst = 0;
   for (const auto& [var, coef] : constraint.terms) {
     if (eliminated_[var]) {
-      for (const auto& [j, c] : expr_[var]) acc[j] += coef * c;
+      for (const auto& [j, c] : expr_[var]) terms.emplace_back(j, coef * c);
       cst += coef * constant_[var];
     } else {
-      acc[var] += coef;
+      terms.emplace_back(var, coef);
     }
   }
+  std::stable_sort(terms.begin(), terms.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
   Expr row;
-  for (const auto& [j, c] : acc) {
+  for (std::size_t t = 0; t < terms.size();) {
+    const int j = terms[t].first;
+    double c = 0;
+    for (; t < terms.size() && terms[t].first == j; ++t) c += terms[t].second;
     if (std::abs(c) > kZero) row.emplace_back(j, c);
   }
   const double rhs = constraint.rhs - cst;
@@ -359,20 +407,30 @@ void MixedIntegerSolver::substitute(int pivot) {
   std::sort(users.begin(), users.end());
   users.erase(std::unique(users.begin(), users.end()), users.end());
   const Expr& ep = expr_[pivot];
+  Expr merged;
   for (int q : users) {
     Expr& eq = expr_[q];
-    auto it = std::find_if(eq.begin(), eq.end(), [&](const auto& t) { return t.first == pivot; });
-    if (it == eq.end()) continue;
+    auto it = std::lower_bound(eq.begin(), eq.end(), pivot, [](const auto& t, int v) { return t.first < v; });
+    if (it == eq.end() || it->first != pivot) continue;
     const double factor = it->second;
     eq.erase(it);
     constant_[q] += factor * constant_[pivot];
-    std::map<int, double> acc(eq.begin(), eq.end());
+    // eq + factor * ep, both sorted by variable.
+    merged.clear();
+    auto a = eq.begin();
     for (const auto& [j, c] : ep) {
-      if (acc.find(j) == acc.end()) occurrences_[j].push_back(q);
-      acc[j] += factor * c;
+      for (; a != eq.end() && a->first < j; ++a) merged.push_back(*a);
+      if (a != eq.end() && a->first == j) {
+        merged.emplace_back(j, a->second + factor * c);
+        ++a;
+      } else {
+        occurrences_[j].push_back(q);
+        merged.emplace_back(j, 0.0 + factor * c);
+      }
     }
+    merged.insert(merged.end(), a, eq.end());
     eq.clear();
-    for (const auto& [j, c] : acc) {
+    for (const auto& [j, c] : merged) {
       if (std::abs(c) > kZero) eq.emplace_back(j, c);
     }
   }

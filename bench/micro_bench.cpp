@@ -62,6 +62,42 @@ void BM_SurrogateMesh(benchmark::State& state) {
 }
 BENCHMARK(BM_SurrogateMesh)->Unit(benchmark::kMillisecond)->UseRealTime();
 
+// Poisson-disk subsampling of a 100k torus cloud (spacing about 0.0126) at spacing arg / 1000, with
+// normals (the surrogate's samples) and, at arg 0, at 1e-5 without (like the near-duplicate merge:
+// a grid too fine to be dense).
+void BM_SubsamplePoisson(benchmark::State& state) {
+  PointCloud c = testing::sample_torus(100'000, 1.0, 0.4, 1);
+  SubsampleOptions so;
+  so.spacing = static_cast<double>(state.range(0)) / 1000;
+  if (state.range(0) == 0) {
+    so.spacing = 1e-5;
+    so.max_normal_angle_deg = 180;
+  }
+  std::size_t kept = 0;
+  for (auto _ : state) {
+    StatusOr<std::vector<int32_t>> samples = subsample_poisson(c, so);
+    kept = samples.is_ok() ? samples->size() : 0;
+    benchmark::DoNotOptimize(samples);
+  }
+  state.counters["samples"] = static_cast<double>(kept);
+}
+BENCHMARK(BM_SubsamplePoisson)->Arg(20)->Arg(40)->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The engine's stage 10 on a quad mesh and its triangulation (36k quads, 72k triangles) against a 100k cloud.
+void BM_MetricsQuadsAndTriangles(benchmark::State& state) {
+  const Mesh tris = testing::make_torus_mesh(300, 120, 1.0, 0.4);
+  Mesh quads;
+  quads.vertices = tris.vertices;
+  for (std::size_t f = 0; f + 1 < tris.face_count(); f += 2) {
+    // A grid cell's triangles are (a, b, c) and (a, c, d): its quad is (a, b, c, d).
+    auto t1 = tris.face(f), t2 = tris.face(f + 1);
+    quads.add_face({t1[0], t1[1], t1[2], t2[2]});
+  }
+  PointCloud c = torus_cloud(static_cast<int>(state.range(0)));
+  for (auto _ : state) benchmark::DoNotOptimize(compute_metrics({&quads, &tris}, &c));
+}
+BENCHMARK(BM_MetricsQuadsAndTriangles)->Arg(100'000)->Unit(benchmark::kMillisecond)->UseRealTime();
+
 // Parameterization + extraction on a torus triangle mesh of about 2 * nu * nv faces, in grid units.
 void BM_ParameterizeExtract(benchmark::State& state) {
   const int nu = static_cast<int>(state.range(0));

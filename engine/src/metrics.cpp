@@ -263,7 +263,8 @@ TopologyReport compute_topology(const Mesh& mesh) {
 
 namespace {
 
-MeshMetrics compute_one(const Mesh& mesh, const PointCloud* reference, const KnnIndex* reference_tree) {
+// Everything but the mesh -> points distances (they need the reference's tree).
+MeshMetrics compute_one(const Mesh& mesh, const PointCloud* reference) {
   MeshMetrics m;
   m.topology = compute_topology(mesh);
   const std::size_t nv = mesh.vertices.size();
@@ -353,26 +354,52 @@ MeshMetrics compute_one(const Mesh& mesh, const PointCloud* reference, const Knn
     DistanceStats a = points_to_mesh(mesh, *reference, diag);
     m.points_to_mesh_rms = a.rms;
     m.points_to_mesh_max = a.max;
-    if (reference_tree != nullptr) {
-      DistanceStats b = mesh_to_points(mesh, *reference_tree, diag);
-      m.mesh_to_points_rms = b.rms;
-      m.mesh_to_points_max = b.max;
-    }
   }
   return m;
+}
+
+// Whether compute_one() got as far as the distances (it stops early on unusable indices).
+bool has_distances(const Mesh& mesh, const MeshMetrics& m) {
+  if (mesh.face_count() == 0) return false;
+  if (m.topology.degenerate_faces > 0) {
+    for (int32_t v : mesh.face_indices) {
+      if (v < 0 || static_cast<std::size_t>(v) >= mesh.vertices.size()) return false;
+    }
+  }
+  return true;
 }
 
 }  // namespace
 
 std::vector<MeshMetrics> compute_metrics(const std::vector<const Mesh*>& meshes, const PointCloud* reference) {
+  const bool with_reference = reference != nullptr && !reference->empty();
+  // The reference's tree and each mesh's metrics are independent tasks, mostly serial code (tree
+  // builds, sorts): they run side by side, each on one thread, then the mesh -> points queries
+  // share the tree in parallel.
   std::optional<KnnIndex> tree;
-  if (reference != nullptr && !reference->empty()) {
-    StatusOr<KnnIndex> built = KnnIndex::build(reference->positions);
-    if (built.is_ok()) tree.emplace(std::move(built).value());
+  std::vector<MeshMetrics> out(meshes.size());
+  const int64_t tasks = static_cast<int64_t>(meshes.size()) + (with_reference ? 1 : 0);
+  parallel_for(
+      tasks,
+      [&](int64_t t) {
+        ScopedWorkerLimit serial(1);
+        if (t < static_cast<int64_t>(meshes.size())) {
+          out[t] = compute_one(*meshes[t], reference);
+          return;
+        }
+        StatusOr<KnnIndex> built = KnnIndex::build(reference->positions);
+        if (built.is_ok()) tree.emplace(std::move(built).value());
+      },
+      1);
+  if (tree) {
+    const double diag = bounding_box(reference->positions).diagonal();
+    for (std::size_t i = 0; i < meshes.size(); ++i) {
+      if (!has_distances(*meshes[i], out[i])) continue;
+      DistanceStats b = mesh_to_points(*meshes[i], *tree, diag);
+      out[i].mesh_to_points_rms = b.rms;
+      out[i].mesh_to_points_max = b.max;
+    }
   }
-  std::vector<MeshMetrics> out;
-  out.reserve(meshes.size());
-  for (const Mesh* mesh : meshes) out.push_back(compute_one(*mesh, reference, tree ? &*tree : nullptr));
   return out;
 }
 

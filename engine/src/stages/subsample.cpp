@@ -30,6 +30,13 @@ uint64_t morton_code(uint64_t x, uint64_t y, uint64_t z) {
   return spread_bits(x) | spread_bits(y) << 1 | spread_bits(z) << 2;
 }
 
+// A dense grid of cell heads is used up to this many cells per point (or this many in all).
+constexpr int64_t kDenseCellsPerPoint = 4;
+constexpr int64_t kDenseCellsMin = int64_t{1} << 21;
+
+// Cells along an axis of this extent (units of the cell size): indices 0 .. floor(extent).
+int64_t cells_per_axis(double extent) { return static_cast<int64_t>(extent) + 1; }
+
 struct Cell {
   int64_t x, y, z;
 };
@@ -64,12 +71,26 @@ StatusOr<std::vector<int32_t>> subsample_poisson(const PointCloud& cloud, const 
   std::sort(order.begin(), order.end());
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.1));
 
-  // Kept samples by grid cell (cell size = spacing, so conflicts are in the 27 cells around).
+  // Kept samples by grid cell (cell size = spacing, so conflicts are in the 27 cells around), as
+  // linked lists: the cell's last kept sample, then next_kept[sample]. The cells' heads are a dense
+  // grid when it is small (array reads), else a hash map of the cells that have one.
+  const int64_t nx = cells_per_axis(extent.x()), ny = cells_per_axis(extent.y()), nz = cells_per_axis(extent.z());
+  const bool dense = static_cast<double>(nx) * static_cast<double>(ny) * static_cast<double>(nz) <=
+                     static_cast<double>(std::max<int64_t>(kDenseCellsPerPoint * static_cast<int64_t>(n), kDenseCellsMin));
+  std::vector<int32_t> dense_head(dense ? nx * ny * nz : 0, -1);
+  std::unordered_map<uint64_t, int32_t> sparse_head;
   auto key = [](int64_t x, int64_t y, int64_t z) {
     return static_cast<uint64_t>(x + 1) | static_cast<uint64_t>(y + 1) << 22 | static_cast<uint64_t>(z + 1) << 44;
   };
-  std::unordered_map<uint64_t, std::vector<int32_t>> kept_by_cell;
-  std::vector<int32_t> samples;
+  auto head = [&](int64_t x, int64_t y, int64_t z) -> int32_t {
+    if (dense) {
+      if (x < 0 || y < 0 || z < 0 || x >= nx || y >= ny || z >= nz) return -1;
+      return dense_head[(z * ny + y) * nx + x];
+    }
+    const auto it = sparse_head.find(key(x, y, z));
+    return it == sparse_head.end() ? -1 : it->second;
+  };
+  std::vector<int32_t> samples, next_kept;
   const double s2 = s * s;
   for (std::size_t k = 0; k < n; ++k) {
     if (k % kProgressEvery == 0 && k > 0) {
@@ -82,9 +103,8 @@ StatusOr<std::vector<int32_t>> subsample_poisson(const PointCloud& cloud, const 
     for (int64_t dz = -1; dz <= 1 && !suppressed; ++dz) {
       for (int64_t dy = -1; dy <= 1 && !suppressed; ++dy) {
         for (int64_t dx = -1; dx <= 1 && !suppressed; ++dx) {
-          auto it = kept_by_cell.find(key(c.x + dx, c.y + dy, c.z + dz));
-          if (it == kept_by_cell.end()) continue;
-          for (int32_t j : it->second) {
+          for (int32_t m = head(c.x + dx, c.y + dy, c.z + dz); m >= 0; m = next_kept[m]) {
+            const int32_t j = samples[m];
             if ((cloud.positions[j] - p).squaredNorm() >= s2) continue;
             if (use_normals && cloud.normals[j].dot(cloud.normals[i]) < min_cos) continue;
             suppressed = true;
@@ -94,7 +114,11 @@ StatusOr<std::vector<int32_t>> subsample_poisson(const PointCloud& cloud, const 
       }
     }
     if (suppressed) continue;
-    kept_by_cell[key(c.x, c.y, c.z)].push_back(i);
+    const auto m = static_cast<int32_t>(samples.size());
+    int32_t& cell_head =
+        dense ? dense_head[(c.z * ny + c.y) * nx + c.x] : sparse_head.try_emplace(key(c.x, c.y, c.z), -1).first->second;
+    next_kept.push_back(cell_head);
+    cell_head = m;
     samples.push_back(i);
   }
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 1.0));

@@ -64,6 +64,25 @@ TEST(CrossField, CoarseSolveForLargeInputsKeepsTheTorusField) {
   EXPECT_EQ(r->singularities.singularities.size(), 0u);
 }
 
+TEST(CrossField, TwoLevelIterationMatchesTheFactorization) {
+  // Above max_factored_unknowns the field system is solved by preconditioned CG: the same field.
+  PointCloud cloud = testing::sample_torus(12000, 1.0, 0.4, 36);
+  cloud.normals.clear();
+  FieldOptions factored;
+  factored.field.max_factored_unknowns = 1 << 30;
+  StatusOr<FieldResult> a = compute_field(cloud);
+  StatusOr<FieldResult> b = compute_field(cloud, factored);
+  ASSERT_TRUE(a.is_ok()) << a.status().to_string();
+  ASSERT_TRUE(b.is_ok()) << b.status().to_string();
+  ASSERT_GT(a->points_used, FieldOptions().field.max_factored_unknowns);
+  ASSERT_EQ(a->field.angle.size(), b->field.angle.size());
+  double worst = 0;
+  for (std::size_t i = 0; i < a->field.angle.size(); ++i) {
+    worst = std::max(worst, std::abs(std::remainder(a->field.angle[i] - b->field.angle[i], 3.14159265358979 / 2)));
+  }
+  EXPECT_LT(worst * kDeg, 0.01);
+}
+
 TEST(CrossField, CylinderFieldAlongTheAxis) {
   const PointCloud cloud = testing::sample_cylinder(10000, 0.5, 2.0, 32);
   const FieldResult r = run(cloud);

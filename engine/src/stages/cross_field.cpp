@@ -25,6 +25,209 @@ double wrap_pi(double a) {
 
 double ramp(double x, double lo, double hi) { return hi > lo ? std::clamp((x - lo) / (hi - lo), 0.0, 1.0) : (x >= hi ? 1.0 : 0.0); }
 
+using ComplexMatrix = Eigen::SparseMatrix<Complex>;
+
+// y = M^H x, one output per column of M (compressed). For a Hermitian matrix stored in full this is
+// the product M x. Serial: each product takes about a millisecond, and with another job running
+// on the other core, starting threads for it made the solves slower, not faster (measured).
+void adjoint_times(const ComplexMatrix& m, const Eigen::VectorXcd& x, Eigen::VectorXcd& y) {
+  y.resize(m.cols());
+  const int* outer = m.outerIndexPtr();
+  const int* inner = m.innerIndexPtr();
+  // As interleaved doubles: through std::complex this loop ran 5x slower (g++ 12 -O3).
+  const double* value = reinterpret_cast<const double*>(m.valuePtr());
+  const double* in = reinterpret_cast<const double*>(x.data());
+  double* out = reinterpret_cast<double*>(y.data());
+  for (Eigen::Index c = 0; c < m.cols(); ++c) {
+    double re = 0, im = 0;
+    for (int k = outer[c]; k < outer[c + 1]; ++k) {
+      const double vr = value[2 * k], vi = value[2 * k + 1];
+      const double xr = in[2 * inner[k]], xi = in[2 * inner[k] + 1];
+      re += vr * xr + vi * xi;
+      im += vr * xi - vi * xr;
+    }
+    out[2 * c] = re;
+    out[2 * c + 1] = im;
+  }
+}
+
+// Conjugate gradients on the field system A = L + eps I (Hermitian positive definite),
+// preconditioned by a two-level cycle: a Jacobi step, an exact solve on aggregates of graph
+// neighbours (a coarse system about a sixth the size, P^H A P with P carrying each aggregate's
+// field to its members by parallel transport), a Jacobi step. The coarse level takes the smooth
+// modes Jacobi cannot reach, so the iteration count stays small as eps -> 0 and with the size
+// (measured: 15-21 iterations per solve to 1e-8 on 12k-30k unknowns); the result is the direct
+// solve's to the tolerance.
+class TwoLevelSolver {
+ public:
+  static constexpr double kJacobiDamping = 2.0 / 3.0;
+
+  // `a_lower`: the lower triangle; `var`: point -> unknown (-1 inactive); `transport`: per graph
+  // entry (i -> j), rho_ij.
+  bool compute(const ComplexMatrix& a_lower, const KnnGraph& graph, const std::vector<int32_t>& var,
+               const std::vector<double>& transport) {
+    const Eigen::Index m = a_lower.rows();
+    a_ = a_lower.selfadjointView<Eigen::Lower>();
+    a_.makeCompressed();
+    damped_inv_diag_.resize(m);
+    for (Eigen::Index i = 0; i < m; ++i) damped_inv_diag_[i] = kJacobiDamping / a_lower.coeff(i, i).real();
+    // Aggregates: a point not yet taken starts one and takes its untaken graph neighbours.
+    const std::size_t n = var.size();
+    aggregate_.assign(m, -1);
+    coefficient_.resize(m);
+    int32_t nc = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      if (var[i] < 0 || aggregate_[var[i]] >= 0) continue;
+      aggregate_[var[i]] = nc;
+      coefficient_[var[i]] = Complex(1, 0);
+      for (int32_t e = graph.offsets[i]; e < graph.offsets[i + 1]; ++e) {
+        const int32_t j = graph.neighbors[e];
+        if (var[j] < 0 || aggregate_[var[j]] >= 0) continue;
+        aggregate_[var[j]] = nc;
+        // z_j = e^{4 i rho_ij} z_i for a field parallel along the edge.
+        coefficient_[var[j]] = std::polar(1.0, 4 * transport[e]);
+      }
+      ++nc;
+    }
+    std::vector<Eigen::Triplet<Complex>> trip;
+    trip.reserve(m);
+    for (Eigen::Index i = 0; i < m; ++i) trip.emplace_back(i, aggregate_[i], coefficient_[i]);
+    p_.resize(m, nc);
+    p_.setFromTriplets(trip.begin(), trip.end());
+    const ComplexMatrix ap = a_ * p_;
+    ap_adjoint_ = ap.adjoint();
+    const ComplexMatrix coarse = ComplexMatrix(p_.adjoint()) * ap;
+    coarse_.compute(coarse);
+    return coarse_.info() == Eigen::Success;
+  }
+
+  // Solves A x = b from the start `x` to the relative residual `tolerance`; false if it did not.
+  bool solve(const Eigen::VectorXcd& b, double tolerance, int max_iterations, Eigen::VectorXcd& x, int* iterations) {
+    const double b_norm = b.norm();
+    if (!(b_norm > 0)) {
+      x.setZero();
+      return true;
+    }
+    adjoint_times(a_, x, ap_);
+    r_ = b - ap_;
+    precondition(r_, z_);
+    p_dir_ = z_;
+    double rz = r_.dot(z_).real();
+    for (int it = 0; it < max_iterations; ++it) {
+      if (r_.norm() <= tolerance * b_norm) {
+        *iterations += it;
+        return x.allFinite();
+      }
+      adjoint_times(a_, p_dir_, ap_);
+      const double pap = p_dir_.dot(ap_).real();
+      if (!(pap > 0) || !(rz > 0)) break;
+      const double alpha = rz / pap;
+      x += alpha * p_dir_;
+      r_ -= alpha * ap_;
+      precondition(r_, z_);
+      const double rz_next = r_.dot(z_).real();
+      p_dir_ = z_ + (rz_next / rz) * p_dir_;
+      rz = rz_next;
+    }
+    *iterations += max_iterations;
+    return false;
+  }
+
+  // `iterations` inverse iterations toward the smoothest field on the coarse level alone, from z
+  // restricted (each aggregate's mean, transported); returns the result carried to all unknowns.
+  Eigen::VectorXcd coarse_inverse_iteration(const Eigen::VectorXcd& z, int iterations) {
+    Eigen::VectorXcd size = Eigen::VectorXcd::Zero(p_.cols());
+    for (int32_t c : aggregate_) size[c] += 1.0;
+    Eigen::VectorXcd y;
+    adjoint_times(p_, z, y);
+    y = y.cwiseQuotient(size);
+    for (int it = 0; it < iterations; ++it) {
+      y = coarse_.solve(size.cwiseProduct(y));
+      const double norm = y.norm();
+      if (!(norm > 0)) break;
+      y /= norm;
+    }
+    Eigen::VectorXcd out(p_.rows());
+    for (Eigen::Index i = 0; i < out.size(); ++i) out[i] = coefficient_[i] * y[aggregate_[i]];
+    return out;
+  }
+
+ private:
+  // One symmetric two-level cycle from zero for the residual r: x = M^-1 r. The residual after
+  // the coarse correction comes from A P (a third of A's entries) instead of a product with A.
+  void precondition(const Eigen::VectorXcd& r, Eigen::VectorXcd& x) {
+    x = damped_inv_diag_.cwiseProduct(r);
+    adjoint_times(a_, x, ax_);
+    residual_ = r - ax_;
+    adjoint_times(p_, residual_, coarse_rhs_);
+    coarse_x_ = coarse_.solve(coarse_rhs_);
+    for (Eigen::Index i = 0; i < x.size(); ++i) x[i] += coefficient_[i] * coarse_x_[aggregate_[i]];
+    adjoint_times(ap_adjoint_, coarse_x_, ax_);
+    residual_ -= ax_;
+    x += damped_inv_diag_.cwiseProduct(residual_);
+  }
+
+  ComplexMatrix a_;            // both triangles
+  ComplexMatrix p_;            // m x coarse: the prolongation, one entry per row
+  ComplexMatrix ap_adjoint_;   // (A P)^H, coarse x m
+  std::vector<int32_t> aggregate_;   // unknown -> its aggregate (P's column)
+  std::vector<Complex> coefficient_; // unknown -> its entry of P
+  Eigen::VectorXcd damped_inv_diag_;
+  Eigen::SimplicialLDLT<ComplexMatrix, Eigen::Lower> coarse_;
+  Eigen::VectorXcd r_, z_, p_dir_, ap_, ax_, residual_, coarse_rhs_, coarse_x_;  // work vectors
+};
+
+// (L + eps I)^-1 for the field: a sparse LDLT up to `max_factored` unknowns, the two-level iteration
+// above (measured, the 20k working points of a 100k sphere at 10k quads: Eigen's complex LDLT 0.5-0.8
+// s for its 1.49M-entry factor), with the LDLT as its fallback.
+class FieldSystem {
+ public:
+  static constexpr double kTolerance = 1e-8;
+  static constexpr int kMaxIterations = 300;
+
+  Status compute(const ComplexMatrix& a, const KnnGraph& graph, const std::vector<int32_t>& var,
+                 const std::vector<double>& transport, int32_t max_factored) {
+    a_ = &a;
+    if (a.rows() > max_factored && two_level_.compute(a, graph, var, transport)) {
+      iterative_ = true;
+      return Status::ok();
+    }
+    return factorize();
+  }
+  // A^-1 b, the iteration starting from b scaled by its Rayleigh quotient (exact for an eigenvector:
+  // the inverse iterations converge toward one).
+  StatusOr<Eigen::VectorXcd> solve(const Eigen::VectorXcd& b) {
+    if (iterative_) {
+      const double bab = b.dot(a_->selfadjointView<Eigen::Lower>() * b).real();
+      Eigen::VectorXcd x = bab > 0 ? Eigen::VectorXcd(b * (b.squaredNorm() / bab)) : Eigen::VectorXcd::Zero(b.size());
+      if (two_level_.solve(b, kTolerance, kMaxIterations, x, &iterations_)) return x;
+      iterative_ = false;
+      QC_RETURN_IF_ERROR(factorize());
+    }
+    return Eigen::VectorXcd(ldlt_.solve(b));
+  }
+  int iterations() const { return iterations_; }
+  bool iterative() const { return iterative_; }
+  Eigen::VectorXcd coarse_inverse_iteration(const Eigen::VectorXcd& z, int iterations) {
+    return two_level_.coarse_inverse_iteration(z, iterations);
+  }
+
+ private:
+  Status factorize() {
+    ldlt_.compute(*a_);
+    if (ldlt_.info() != Eigen::Success) {
+      return Status(StatusCode::kDegenerateInput, "cross_field", "factorization of the field system failed");
+    }
+    return Status::ok();
+  }
+
+  const ComplexMatrix* a_ = nullptr;
+  bool iterative_ = false;
+  int iterations_ = 0;
+  TwoLevelSolver two_level_;
+  Eigen::SimplicialLDLT<ComplexMatrix, Eigen::Lower> ldlt_;
+};
+
 // The power-vector system (L + eps I) z = q on the unknowns `var`, solved by one sparse LDLT
 // factorization and `options.solves` back-substitutions (or inverse iteration when nothing is salient).
 StatusOr<Eigen::VectorXcd> solve_direct(const std::vector<Vec3>& points, const std::vector<Vec3>& normals,
@@ -56,11 +259,8 @@ StatusOr<Eigen::VectorXcd> solve_direct(const std::vector<Vec3>& points, const s
   QC_RETURN_IF_ERROR(check_progress(progress, "cross_field", 0.2));
   Eigen::VectorXcd z;
   try {
-    Eigen::SimplicialLDLT<Eigen::SparseMatrix<Complex>, Eigen::Lower> solver;
-    solver.compute(a);
-    if (solver.info() != Eigen::Success) {
-      return Status(StatusCode::kDegenerateInput, "cross_field", "factorization of the field system failed");
-    }
+    FieldSystem solver;
+    QC_RETURN_IF_ERROR(solver.compute(a, graph, var, transport, options.max_factored_unknowns));
     QC_RETURN_IF_ERROR(check_progress(progress, "cross_field", 0.7));
     if (weight_sum < 1e-3 * std::max<int32_t>(m, 1)) {
       // Nothing salient: the smoothest field by inverse iteration from the cloud's main axis.
@@ -80,17 +280,34 @@ StatusOr<Eigen::VectorXcd> solve_direct(const std::vector<Vec3>& points, const s
         q[var[i]] += std::pow(c, 4) + Complex(1e-9, 0);
       }
       z = q;
-      for (int it = 0; it < options.fallback_iterations; ++it) {
-        z = solver.solve(z);
+      int fine_iterations = options.fallback_iterations;
+      if (solver.iterative()) {
+        // Most of the way on the coarse level (its smooth modes are the fine level's), then as
+        // many fine iterations as the salient case takes.
+        z = solver.coarse_inverse_iteration(z, options.fallback_iterations);
+        fine_iterations = std::max(1, options.solves);
+      }
+      for (int it = 0; it < fine_iterations; ++it) {
+        QC_ASSIGN_OR_RETURN(z, solver.solve(z));
         const double norm = z.norm();
         if (!(norm > 0)) break;
         z /= norm;
       }
+      // Unit crosses: z <- A^-1 (z / |z|) pulls toward the field of unit crosses, which spreads the
+      // singularities apart (measured, spheres of 10k-200k points at 5000 quads: angle RMS 5.5-12.2
+      // -> 4.0-6.1 deg with 5 iterations).
+      for (int it = 0; it < options.fallback_unit_iterations; ++it) {
+        for (Complex& c : z) {
+          const double len = std::abs(c);
+          if (len > 0) c /= len;
+        }
+        QC_ASSIGN_OR_RETURN(z, solver.solve(z));
+      }
     } else {
       // Each further solve damps the rough (noise) modes of the alignment data by another 1/lambda.
-      z = solver.solve(q);
+      QC_ASSIGN_OR_RETURN(z, solver.solve(q));
       for (int it = 1; it < options.solves; ++it) {
-        z = solver.solve(z);
+        QC_ASSIGN_OR_RETURN(z, solver.solve(z));
         const double norm = z.norm();
         if (!(norm > 0)) break;
         z /= norm;

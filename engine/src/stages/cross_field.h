@@ -25,6 +25,9 @@ struct CrossFieldOptions {
   double regularization = 1e-6;   // epsilon of (L + epsilon * degree_mean * I) z = q; small = smoothest
   int solves = 3;                 // z = (L + eps)^-solves q: more = smoother, less tied to the principal directions
   int fallback_iterations = 12;   // inverse iterations toward the smoothest field when nothing is salient
+  int fallback_unit_iterations = 5;  // then iterations z <- A^-1 (z / |z|) toward a field of unit crosses
+  int32_t max_factored_unknowns = 6000;  // up to this: a sparse LDLT of the system; above: conjugate
+                                         // gradients with a two-level preconditioner (same solution)
   int32_t max_direct_unknowns = 200000;  // above: solve on a coarse subset (recursively), carry the field to
                                          // all points and smooth it; 0 = always solve directly
   int prolongation_sweeps = 10;    // averaging sweeps after carrying a coarse field to the full resolution

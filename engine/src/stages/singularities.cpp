@@ -175,25 +175,27 @@ StatusOr<SingularityResult> find_singularities(const std::vector<Vec3>& points, 
   }, 256);
   SingularityResult r;
   std::vector<Singularity> raw;
-  // Directed half-edges of kept triangles, to find the holes between them.
-  std::unordered_map<uint64_t, int32_t> half_edges;
+  // Directed half-edges of kept triangles (sorted keys), to find the holes between them.
+  std::vector<uint64_t> half_edges;
   auto key = [](int32_t a, int32_t b) { return (static_cast<uint64_t>(static_cast<uint32_t>(a)) << 32) | static_cast<uint32_t>(b); };
   for (std::size_t i = 0; i < n; ++i) {
     for (const Tri& t : per_point[i]) {
       ++r.triangles;
-      for (int c = 0; c < 3; ++c) half_edges.emplace(key(t.v[c], t.v[(c + 1) % 3]), t.v[(c + 2) % 3]);
+      for (int c = 0; c < 3; ++c) half_edges.push_back(key(t.v[c], t.v[(c + 1) % 3]));
       if (t.index != 0) {
         raw.push_back({(points[t.v[0]] + points[t.v[1]] + points[t.v[2]]) / 3, t.index, t.v[0]});
       }
     }
   }
   per_point.clear();
+  std::sort(half_edges.begin(), half_edges.end());
+  half_edges.erase(std::unique(half_edges.begin(), half_edges.end()), half_edges.end());
   QC_RETURN_IF_ERROR(check_progress(progress, "singularities", 0.6));
   // Hole half-edges: twins of boundary half-edges, traversed with the hole on their left.
   std::unordered_map<int32_t, std::vector<int32_t>> hole_out;
-  for (const auto& [k, third] : half_edges) {
+  for (const uint64_t k : half_edges) {
     const int32_t a = static_cast<int32_t>(k >> 32), b = static_cast<int32_t>(k & 0xffffffffu);
-    if (!half_edges.count(key(b, a))) hole_out[b].push_back(a);
+    if (!std::binary_search(half_edges.begin(), half_edges.end(), key(b, a))) hole_out[b].push_back(a);
   }
   std::unordered_map<uint64_t, uint8_t> used;
   std::vector<int32_t> loop;

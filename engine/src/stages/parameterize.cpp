@@ -167,45 +167,100 @@ void add_constraints(const Mesh& mesh, const TriTopology& topo, const CrossField
   }
 }
 
-// Energy sum_f area weight (|G u - d1/h|^2 + |G v - d2/h|^2) as x^T A x - 2 b^T x.
-void assemble_energy(const Mesh& mesh, const TriTopology& topo, const CrossField& field,
-                     const CutMesh& cut, double h, const std::vector<double>& weight, int n,
-                     Eigen::SparseMatrix<double>& a, Eigen::VectorXd& b) {
-  std::vector<Eigen::Triplet<double>> trip;
-  b = Eigen::VectorXd::Zero(n);
-  for (int f = 0; f < topo.num_faces; ++f) {
-    const double area = field.area[f];
-    if (!(area > 1e-20)) continue;
-    const Vec3& x = field.frame_x[f];
-    const Vec3 y = field.normal[f].cross(x);
-    std::array<Eigen::Vector2d, 3> p;
-    for (int k = 0; k < 3; ++k) {
-      const Vec3 d = mesh.vertices[topo.faces[f][k]] - mesh.vertices[topo.faces[f][0]];
-      p[k] = Eigen::Vector2d(d.dot(x), d.dot(y));
-    }
-    std::array<Eigen::Vector2d, 3> g;  // gradients of the barycentric coordinates
-    for (int k = 0; k < 3; ++k) {
-      const Eigen::Vector2d e = p[(k + 2) % 3] - p[(k + 1) % 3];
-      g[k] = Eigen::Vector2d(-e.y(), e.x()) / (2 * area);
-    }
-    const double th = field.angle[f];
-    const Eigen::Vector2d t1(std::cos(th) / h, std::sin(th) / h), t2(-std::sin(th) / h, std::cos(th) / h);
-    const double s = area * weight[f];
-    for (int i = 0; i < 3; ++i) {
-      const int wi = cut.corner_wedge[3 * f + i];
-      for (int j = 0; j < 3; ++j) {
-        const int wj = cut.corner_wedge[3 * f + j];
-        const double kij = s * g[i].dot(g[j]);
-        trip.emplace_back(2 * wi, 2 * wj, kij);
-        trip.emplace_back(2 * wi + 1, 2 * wj + 1, kij);
+// Energy sum_f area weight (|G u - d1/h|^2 + |G v - d2/h|^2) as x^T A x - 2 b^T x. The face
+// geometry (gradients, field directions) and the pattern of A are made once; assemble() then
+// writes the values for new weights or h straight into A's slots, in the order setFromTriplets
+// summed them (the same matrix bit for bit).
+class EnergyAssembler {
+ public:
+  EnergyAssembler(const Mesh& mesh, const TriTopology& topo, const CrossField& field, const CutMesh& cut, int n)
+      : field_(field), cut_(cut), n_(n) {
+    faces_.reserve(topo.num_faces);
+    for (int f = 0; f < topo.num_faces; ++f) {
+      const double area = field.area[f];
+      if (!(area > 1e-20)) continue;
+      const Vec3& x = field.frame_x[f];
+      const Vec3 y = field.normal[f].cross(x);
+      std::array<Eigen::Vector2d, 3> p;
+      for (int k = 0; k < 3; ++k) {
+        const Vec3 d = mesh.vertices[topo.faces[f][k]] - mesh.vertices[topo.faces[f][0]];
+        p[k] = Eigen::Vector2d(d.dot(x), d.dot(y));
       }
-      b[2 * wi] += s * g[i].dot(t1);
-      b[2 * wi + 1] += s * g[i].dot(t2);
+      Face face;
+      face.f = f;
+      for (int k = 0; k < 3; ++k) {  // gradients of the barycentric coordinates
+        const Eigen::Vector2d e = p[(k + 2) % 3] - p[(k + 1) % 3];
+        face.g[k] = Eigen::Vector2d(-e.y(), e.x()) / (2 * area);
+      }
+      face.cos = std::cos(field.angle[f]);
+      face.sin = std::sin(field.angle[f]);
+      for (int i = 0; i < 3; ++i) {
+        for (int j = 0; j < 3; ++j) face.gg[3 * i + j] = face.g[i].dot(face.g[j]);
+      }
+      faces_.push_back(face);
+    }
+    // The pattern, from the triplets in assembly order, and each triplet's slot in it.
+    std::vector<Eigen::Triplet<double>> trip;
+    trip.reserve(18 * faces_.size());
+    for (const Face& face : faces_) {
+      for (int i = 0; i < 3; ++i) {
+        const int wi = cut.corner_wedge[3 * face.f + i];
+        for (int j = 0; j < 3; ++j) {
+          const int wj = cut.corner_wedge[3 * face.f + j];
+          trip.emplace_back(2 * wi, 2 * wj, 0.0);
+          trip.emplace_back(2 * wi + 1, 2 * wj + 1, 0.0);
+        }
+      }
+    }
+    a_.resize(n, n);
+    a_.setFromTriplets(trip.begin(), trip.end());
+    a_.makeCompressed();
+    slot_.resize(trip.size());
+    const int* outer = a_.outerIndexPtr();
+    const int* inner = a_.innerIndexPtr();
+    for (std::size_t t = 0; t < trip.size(); ++t) {
+      const int col = trip[t].col(), row = trip[t].row();
+      slot_[t] = static_cast<int>(std::lower_bound(inner + outer[col], inner + outer[col + 1], row) - inner);
     }
   }
-  a.resize(n, n);
-  a.setFromTriplets(trip.begin(), trip.end());
-}
+
+  // A and b for the face weights and h.
+  void assemble(double h, const std::vector<double>& weight, Eigen::SparseMatrix<double>*& a, Eigen::VectorXd& b) {
+    double* values = a_.valuePtr();
+    std::fill(values, values + a_.nonZeros(), 0.0);
+    b = Eigen::VectorXd::Zero(n_);
+    std::size_t t = 0;
+    for (const Face& face : faces_) {
+      const Eigen::Vector2d t1(face.cos / h, face.sin / h), t2(-face.sin / h, face.cos / h);
+      const double s = field_.area[face.f] * weight[face.f];
+      for (int i = 0; i < 3; ++i) {
+        const int wi = cut_.corner_wedge[3 * face.f + i];
+        for (int j = 0; j < 3; ++j) {
+          const double kij = s * face.gg[3 * i + j];
+          values[slot_[t++]] += kij;
+          values[slot_[t++]] += kij;
+        }
+        b[2 * wi] += s * face.g[i].dot(t1);
+        b[2 * wi + 1] += s * face.g[i].dot(t2);
+      }
+    }
+    a = &a_;
+  }
+
+ private:
+  struct Face {
+    int f = 0;
+    std::array<Eigen::Vector2d, 3> g;
+    std::array<double, 9> gg{};
+    double cos = 1, sin = 0;
+  };
+  const CrossField& field_;
+  const CutMesh& cut_;
+  int n_;
+  std::vector<Face> faces_;
+  Eigen::SparseMatrix<double> a_;
+  std::vector<int> slot_;  // per triplet, in assembly order
+};
 
 std::vector<std::array<double, 2>> corner_values(const TriTopology& topo, const CutMesh& cut,
                                                  const Eigen::VectorXd& x) {
@@ -323,7 +378,8 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
   MixedIntegerSolver mi(n);
   add_constraints(mesh, topo, field, cut, options.edge_length, mi);
   std::vector<double> weight(topo.num_faces, 1.0);
-  Eigen::SparseMatrix<double> a;
+  EnergyAssembler energy(mesh, topo, field, cut, n);
+  Eigen::SparseMatrix<double>* a = nullptr;
   Eigen::VectorXd b;
   SeamlessResult result;
   // The least-squares gradients of a curled field come out shorter than the target: measure the
@@ -349,8 +405,8 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
       return 1.0 / result.scale_compensation;
     };
   }
-  assemble_energy(mesh, topo, field, cut, h, weight, n, a, b);
-  QC_ASSIGN_OR_RETURN(Eigen::VectorXd x, mi.solve(a, b, true, options.rounding, progress, compensate));
+  energy.assemble(h, weight, a, b);
+  QC_ASSIGN_OR_RETURN(Eigen::VectorXd x, mi.solve(*a, b, true, options.rounding, progress, compensate));
   result.corner_uv = corner_values(topo, cut, x);
   std::vector<char> flipped;
   result.foldovers_before = count_foldovers(result.corner_uv, field.area, h, &flipped);
@@ -359,8 +415,8 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
   for (int round = 0; round < options.repair_rounds && result.foldovers_after > 0; ++round) {
     QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.9));
     stiffen(topo, flipped, options.stiffening, weight);
-    assemble_energy(mesh, topo, field, cut, h, weight, n, a, b);
-    QC_ASSIGN_OR_RETURN(x, mi.solve(a, b, false, options.rounding, progress));
+    energy.assemble(h, weight, a, b);
+    QC_ASSIGN_OR_RETURN(x, mi.solve(*a, b, false, options.rounding, progress));
     const auto uv = corner_values(topo, cut, x);
     std::vector<char> now;
     const int count = count_foldovers(uv, field.area, h, &now);

@@ -457,6 +457,7 @@ void MixedIntegerSolver::build_reduction() {
   }
   p_.resize(n_, m);
   p_.setFromTriplets(trip.begin(), trip.end());
+  pt_ = p_.transpose();
   fixed_.assign(m, 0);
   fixed_value_.assign(m, 0.0);
   stats_.free_variables = m;
@@ -513,9 +514,10 @@ StatusOr<Eigen::VectorXd> MixedIntegerSolver::solve(const Eigen::SparseMatrix<do
   using SpMat = Eigen::SparseMatrix<double>;
   if (!reduced_) build_reduction();
   const int m = static_cast<int>(column_var_.size());
-  const SpMat pt = p_.transpose();
-  SpMat k = pt * a * p_;
-  const Eigen::VectorXd r_b = pt * b, r_c = -(pt * (a * c_));  // r = r_b + r_c, linear in b
+  SpMat k = pt_ * (a * p_);
+  const Eigen::VectorXd r_b = pt_ * b;
+  Eigen::VectorXd r_c = Eigen::VectorXd::Zero(m);  // r = r_b + r_c, linear in b
+  if (!c_.isZero(0)) r_c = -(pt_ * (a * c_));
   const Eigen::VectorXd r = r_b + r_c;
   double mean_diag = m > 0 ? k.diagonal().cwiseAbs().sum() / m : 1.0;
   if (!(mean_diag > 0)) mean_diag = 1.0;

@@ -114,6 +114,7 @@ class MixedIntegerSolver {
   std::vector<int> column_;         // free var -> column of P, -1 otherwise
   std::vector<int> column_var_;     // column -> var
   Eigen::SparseMatrix<double> p_;   // n x m
+  Eigen::SparseMatrix<double> pt_;  // P^T, made once
   Eigen::VectorXd c_;               // n
   std::vector<char> fixed_;         // column -> fixed by rounding
   std::vector<double> fixed_value_;

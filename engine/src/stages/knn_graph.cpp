@@ -241,8 +241,9 @@ StatusOr<KnnGraph> build_knn_graph(const std::vector<Vec3>& points, const Neighb
     }
   });
   KnnGraph g;
-  std::vector<std::pair<int32_t, int32_t>> edges;
+  std::vector<std::pair<int32_t, int32_t>> edges;  // accepted (i, j), one direction
   edges.reserve(n * k);
+  std::vector<int32_t> offsets(n + 1, 0);
   for (std::size_t i = 0; i < n; ++i) {
     for (int c = 0; c < k; ++c) {
       const uint8_t v = verdict[i * k + c];
@@ -254,19 +255,40 @@ StatusOr<KnnGraph> build_knn_graph(const std::vector<Vec3>& points, const Neighb
       const int32_t j = nb.indices[i * nb.k + c];
       if (j == static_cast<int32_t>(i)) continue;
       edges.emplace_back(static_cast<int32_t>(i), j);
-      edges.emplace_back(j, static_cast<int32_t>(i));
+      ++offsets[i + 1];
+      ++offsets[j + 1];
     }
   }
   QC_RETURN_IF_ERROR(check_progress(progress, "knn_graph", 0.5));
-  std::sort(edges.begin(), edges.end());
-  edges.erase(std::unique(edges.begin(), edges.end()), edges.end());
-  std::vector<int32_t> offsets(n + 1, 0);
-  for (const auto& e : edges) ++offsets[e.first + 1];
+  // Rows by counting (both directions), then each row sorted and deduplicated on its own: the same
+  // CSR as sorting all 2E pairs, which took 4% of a 50k-point run.
   for (std::size_t i = 0; i < n; ++i) offsets[i + 1] += offsets[i];
-  std::vector<int32_t> neighbors(edges.size());
-  for (std::size_t e = 0; e < edges.size(); ++e) neighbors[e] = edges[e].second;
+  std::vector<int32_t> all(offsets[n]);
+  {
+    std::vector<int32_t> cursor(offsets.begin(), offsets.end() - 1);
+    for (const auto& [i, j] : edges) {
+      all[cursor[i]++] = j;
+      all[cursor[j]++] = i;
+    }
+  }
   edges.clear();
   edges.shrink_to_fit();
+  std::vector<int32_t> row_size(n);
+  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+    int32_t* begin = all.data() + offsets[i];
+    int32_t* end = all.data() + offsets[i + 1];
+    std::sort(begin, end);
+    row_size[i] = static_cast<int32_t>(std::unique(begin, end) - begin);
+  });
+  std::vector<int32_t> neighbors;
+  neighbors.reserve(all.size());
+  for (std::size_t i = 0; i < n; ++i) {
+    neighbors.insert(neighbors.end(), all.begin() + offsets[i], all.begin() + offsets[i] + row_size[i]);
+    offsets[i] = static_cast<int32_t>(neighbors.size()) - row_size[i];
+  }
+  offsets[n] = static_cast<int32_t>(neighbors.size());
+  all.clear();
+  all.shrink_to_fit();
 
   // Drop tiny components by rebuilding the rows without their points.
   std::vector<int32_t> label;

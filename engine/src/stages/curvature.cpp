@@ -35,7 +35,7 @@ Shape2 fit_shape(const std::vector<Vec3>& points, const std::vector<Vec3>& norma
   if (m < 3 || h2 <= 0) return s;
   // Spatial weights: nearer neighbours count more.
   for (int q = 0; q < m; ++q) samples[q].w = std::exp(-(samples[q].x * samples[q].x + samples[q].y * samples[q].y) / h2);
-  std::vector<double> base(m);
+  double base[64], res[64], sorted[64];  // on the stack: this runs once per point
   for (int q = 0; q < m; ++q) base[q] = samples[q].w;
   for (int it = 0; it <= options.irls_iterations; ++it) {
     Eigen::Matrix3d ata = Eigen::Matrix3d::Zero();
@@ -53,13 +53,12 @@ Shape2 fit_shape(const std::vector<Vec3>& points, const std::vector<Vec3>& norma
     s = {x[0], x[1], x[2]};
     if (it == options.irls_iterations) break;
     // Cauchy weights on the residuals relative to their median.
-    std::vector<double> res(m);
     for (int q = 0; q < m; ++q) {
       const Sample& p = samples[q];
       res[q] = std::hypot(s.a * p.x + s.b * p.y - p.nx, s.b * p.x + s.c * p.y - p.ny);
     }
-    std::vector<double> sorted = res;
-    std::nth_element(sorted.begin(), sorted.begin() + m / 2, sorted.end());
+    std::copy(res, res + m, sorted);
+    std::nth_element(sorted, sorted + m / 2, sorted + m);
     const double scale = 2.5 * std::max(sorted[m / 2], 1e-12);
     for (int q = 0; q < m; ++q) samples[q].w = base[q] / (1 + (res[q] / scale) * (res[q] / scale));
   }

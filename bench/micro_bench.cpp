@@ -10,6 +10,7 @@
 #include "stages/parameterize.h"
 #include "stages/rounding.h"
 #include "stages/subsample.h"
+#include "stages/surface_projection.h"
 #include "stages/surrogate_mesh.h"
 #include "support/shapes.h"
 
@@ -82,6 +83,29 @@ void BM_SubsamplePoisson(benchmark::State& state) {
   state.counters["samples"] = static_cast<double>(kept);
 }
 BENCHMARK(BM_SubsamplePoisson)->Arg(20)->Arg(40)->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Projection of 10k points, 0.005 off a 100k torus cloud (spacing about 0.0126), onto it: arg 0 as
+// the final vertices (20 nearest, 3 rounds), arg 1 as the surrogate's samples (radius 0.03, at most
+// 64, the cloud's normals, 2 rounds).
+void BM_ProjectToSurface(benchmark::State& state) {
+  const PointCloud c = testing::sample_torus(100'000, 1.0, 0.4, 1);
+  StatusOr<KnnIndex> index = KnnIndex::build(c.positions);
+  std::vector<Vec3> points, normals;
+  for (std::size_t i = 0; i < c.size(); i += 10) {
+    points.push_back(c.positions[i] + 0.005 * c.normals[i]);
+    normals.push_back(c.normals[i]);
+  }
+  SurfaceProjectionOptions options;
+  if (state.range(0) == 1) options = {.k = 10, .radius = 0.03, .max_k = 64, .iterations = 2, .quadric = true};
+  for (auto _ : state) {
+    if (state.range(0) == 1) {
+      benchmark::DoNotOptimize(project_to_surface_frames(*index, c.normals, points, normals, options));
+    } else {
+      benchmark::DoNotOptimize(project_to_surface(*index, points, options));
+    }
+  }
+}
+BENCHMARK(BM_ProjectToSurface)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // The engine's stage 10 on a quad mesh and its triangulation (36k quads, 72k triangles) against a 100k cloud.
 void BM_MetricsQuadsAndTriangles(benchmark::State& state) {

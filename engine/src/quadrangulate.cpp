@@ -129,17 +129,10 @@ double median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
-// The vertices on boundary edges of a triangle mesh, as a search tree; none if it is closed.
-StatusOr<std::optional<KnnIndex>> boundary_vertex_index(const Mesh& mesh) {
-  QC_ASSIGN_OR_RETURN(param::TriTopology topo, param::build_tri_topology(mesh));
-  std::vector<char> on_boundary(mesh.vertex_count(), 0);
-  for (int h = 0; h < 3 * topo.num_faces; ++h) {
-    if (topo.twin[h] < 0) on_boundary[topo.from(h)] = on_boundary[topo.to(h)] = 1;
-  }
+// The vertices on boundary edges of the surrogate, as a search tree; none if it is closed.
+StatusOr<std::optional<KnnIndex>> boundary_vertex_index(const SurrogateMesh& surrogate) {
   std::vector<Vec3> points;
-  for (std::size_t v = 0; v < on_boundary.size(); ++v) {
-    if (on_boundary[v]) points.push_back(mesh.vertices[v]);
-  }
+  for (int32_t v : surrogate.boundary_vertices) points.push_back(surrogate.mesh.vertices[v]);
   if (points.empty()) return std::optional<KnnIndex>();
   QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(std::move(points)));
   return std::optional<KnnIndex>(std::move(index));
@@ -498,7 +491,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   // What extraction left broken (a non-manifold edge or vertex, a hole by failed traces). A hole
   // of any size is filled when it is not along a boundary of the surrogate: the surface has no
   // boundary there (scan edges and open ends are boundaries of the surrogate too).
-  QC_ASSIGN_OR_RETURN(std::optional<KnnIndex> surrogate_boundary, boundary_vertex_index(surrogate.mesh));
+  QC_ASSIGN_OR_RETURN(std::optional<KnnIndex> surrogate_boundary, boundary_vertex_index(surrogate));
   CleanMeshOptions clean_options;
   clean_options.quads_only = options.pure_quad;
   clean_options.fill_large_hole = [&](const std::vector<int32_t>& loop) {

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -131,6 +132,20 @@ TEST_P(SurrogateMeshTest, ManifoldOrientedWithTheInputsTopology) {
   EXPECT_EQ(topo.unreferenced_vertices, 0);
   EXPECT_EQ(s.boundary_loops, topo.boundary_loops);
   EXPECT_EQ(s.components, topo.components);
+  // boundary_vertices: exactly the ends of the edges one face uses.
+  std::map<std::pair<int32_t, int32_t>, int> edge_uses;
+  for (std::size_t f = 0; f < s.mesh.face_count(); ++f) {
+    auto v = s.mesh.face(f);
+    for (std::size_t k = 0; k < v.size(); ++k) ++edge_uses[std::minmax(v[k], v[(k + 1) % v.size()])];
+  }
+  std::vector<int32_t> on_boundary;
+  for (const auto& [e, uses] : edge_uses) {
+    if (uses == 1) on_boundary.insert(on_boundary.end(), {e.first, e.second});
+  }
+  std::sort(on_boundary.begin(), on_boundary.end());
+  on_boundary.erase(std::unique(on_boundary.begin(), on_boundary.end()), on_boundary.end());
+  EXPECT_EQ(s.boundary_vertices, on_boundary) << what;
+  EXPECT_EQ(on_boundary.empty(), shape.boundary_loops == 0) << what;
   ASSERT_EQ(s.source.size(), s.mesh.vertex_count());
   for (std::size_t i = 0; i < s.source.size(); ++i) {
     ASSERT_LT((s.mesh.vertices[i] - cloud.positions[s.source[i]]).norm(), 0.3 * shape.spacing + 5 * noise_sigma);

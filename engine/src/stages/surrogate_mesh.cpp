@@ -289,8 +289,17 @@ int64_t accept_by_votes(std::vector<Candidate>& candidates, int min_votes, const
 int fans_at(const TriangleSet& set, int32_t v, std::vector<int>& fan_of) {
   const std::vector<int32_t>& faces = set.faces_at(v);
   const int n = static_cast<int>(faces.size());
-  std::vector<int> parent(n);
-  std::iota(parent.begin(), parent.end(), 0);
+  // Union-find over the faces, on the stack for the usual few (this runs for every vertex).
+  constexpr int kOnStack = 32;
+  int parent_stack[kOnStack], id_stack[kOnStack];
+  std::vector<int> parent_heap, id_heap;
+  if (n > kOnStack) {
+    parent_heap.resize(n);
+    id_heap.resize(n);
+  }
+  int* parent = n > kOnStack ? parent_heap.data() : parent_stack;
+  int* id = n > kOnStack ? id_heap.data() : id_stack;
+  std::iota(parent, parent + n, 0);
   auto find = [&](int x) {
     while (parent[x] != x) x = parent[x] = parent[parent[x]];
     return x;
@@ -306,7 +315,7 @@ int fans_at(const TriangleSet& set, int32_t v, std::vector<int>& fan_of) {
   }
   fan_of.assign(n, -1);
   int fans = 0;
-  std::vector<int> id(n, -1);
+  std::fill(id, id + n, -1);
   for (int a = 0; a < n; ++a) {
     const int r = find(a);
     if (id[r] < 0) id[r] = fans++;
@@ -576,10 +585,12 @@ int64_t flip_edges(TriangleSet& set, const std::vector<Vec3>& pos, const std::ve
         if (f2 < 0 || f2 < static_cast<int32_t>(f1)) continue;  // each interior edge once per pass
         const Tri& t2 = set.face(f2);
         const int32_t d = t2[0] != a && t2[0] != b ? t2[0] : (t2[1] != a && t2[1] != b ? t2[1] : t2[2]);
-        if (c == d || set.has_edge(c, d)) continue;
-        if (set.faces_at(a).size() < 4 || set.faces_at(b).size() < 4) continue;
+        // The angle test first (it rejects most edges): two acute opposite angles sum below pi.
+        if ((pos[a] - pos[c]).dot(pos[b] - pos[c]) > 0 && (pos[b] - pos[d]).dot(pos[a] - pos[d]) > 0) continue;
         const double opposite = corner_angle(pos[c], pos[a], pos[b]) + corner_angle(pos[d], pos[b], pos[a]);
         if (opposite <= std::numbers::pi + 1e-9) continue;
+        if (c == d || set.has_edge(c, d)) continue;
+        if (set.faces_at(a).size() < 4 || set.faces_at(b).size() < 4) continue;
         const Tri n1{a, d, c}, n2{d, b, c};
         if (!agrees(n1) || !agrees(n2)) continue;
         set.remove(static_cast<int32_t>(f1));
@@ -680,7 +691,12 @@ Status emit_mesh(const TriangleSet& set, const std::vector<Vec3>& pos, const std
     const Tri& t = set.face(static_cast<int32_t>(f));
     out.mesh.add_face({remap[t[0]], remap[t[1]], remap[t[2]]});
   }
-  out.boundary_loops = static_cast<int>(boundary_loops(set).size());
+  const std::vector<std::vector<int32_t>> loops = boundary_loops(set);
+  out.boundary_loops = static_cast<int>(loops.size());
+  for (const std::vector<int32_t>& loop : loops) {
+    for (int32_t v : loop) out.boundary_vertices.push_back(remap[v]);
+  }
+  std::sort(out.boundary_vertices.begin(), out.boundary_vertices.end());
   std::vector<int> component;
   out.components = face_components(set, component);
   return Status::ok();

@@ -70,6 +70,7 @@ struct SurrogateMesh {
   int64_t faces_in_dropped_components = 0;
   int64_t samples_merged = 0;     // samples dropped by min_separation after the surface fit
   int64_t samples_unused = 0;     // samples no kept face uses (not vertices of `mesh`)
+  std::vector<int32_t> boundary_vertices;  // vertices of `mesh` on a boundary edge (one face), increasing
   int boundary_loops = 0;         // of the final mesh
   int components = 0;             // of the final mesh
 };

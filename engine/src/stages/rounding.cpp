@@ -286,11 +286,13 @@ Eigen::MatrixXd SpdSolver::inverse_form(const Eigen::SparseMatrix<double>& b) {
     for (std::size_t gi = g0; gi < g1; ++gi) {
       const Group& g = groups[gi];
       const std::pair<int, double>* cols = &by_row[offset[g.first]];
-      if (g.rows * g.count < 64) {
+      if (g.rows < 8) {  // a few rows: straight into `out`, down its columns
         for (int t = 0; t < g.rows; ++t) {
           const std::pair<int, double>* row = &by_row[offset[g.first + t]];
-          for (int a = 0; a < g.count; ++a) {
-            for (int b2 = 0; b2 <= a; ++b2) out(row[a].first, row[b2].first) += row[a].second * row[b2].second;
+          for (int b2 = 0; b2 < g.count; ++b2) {
+            double* column = &out(0, row[b2].first);
+            const double vb = row[b2].second;
+            for (int a = b2; a < g.count; ++a) column[row[a].first] += row[a].second * vb;
           }
         }
         continue;
@@ -323,6 +325,69 @@ Eigen::MatrixXd SpdSolver::inverse_form(const Eigen::SparseMatrix<double>& b) {
   form.triangularView<Eigen::StrictlyUpper>() = form.transpose();
   return form;
 }
+
+namespace {
+
+// l * r with the columns of r in two halves, one per worker: each column of a sparse product is
+// computed on its own, so the result is the same bit for bit.
+Eigen::SparseMatrix<double> product_by_columns(const Eigen::SparseMatrix<double>& l,
+                                               const Eigen::SparseMatrix<double>& r) {
+  using SpMat = Eigen::SparseMatrix<double>;
+  const Eigen::Index cols = r.cols(), half = cols / 2;
+  if (cols < 2048 || worker_count() < 2) return SpMat(l * r);
+  SpMat parts[2];
+  parallel_for_chunks(
+      2,
+      [&](int64_t begin, int64_t end) {
+        for (int64_t part = begin; part < end; ++part) {
+          parts[part] = part == 0 ? SpMat(l * r.leftCols(half)) : SpMat(l * r.rightCols(cols - half));
+        }
+      },
+      1);
+  SpMat out(l.rows(), cols);
+  const Eigen::Index nnz0 = parts[0].nonZeros(), nnz1 = parts[1].nonZeros();
+  out.resizeNonZeros(nnz0 + nnz1);
+  std::copy(parts[0].innerIndexPtr(), parts[0].innerIndexPtr() + nnz0, out.innerIndexPtr());
+  std::copy(parts[1].innerIndexPtr(), parts[1].innerIndexPtr() + nnz1, out.innerIndexPtr() + nnz0);
+  std::copy(parts[0].valuePtr(), parts[0].valuePtr() + nnz0, out.valuePtr());
+  std::copy(parts[1].valuePtr(), parts[1].valuePtr() + nnz1, out.valuePtr() + nnz0);
+  int* outer = out.outerIndexPtr();
+  for (Eigen::Index c = 0; c <= half; ++c) outer[c] = parts[0].outerIndexPtr()[c];
+  for (Eigen::Index c = 1; c <= cols - half; ++c) {
+    outer[half + c] = static_cast<int>(nnz0) + parts[1].outerIndexPtr()[c];
+  }
+  return out;
+}
+
+// (K + E D E^T) y = rhs, K factored in `solver`, E the unit columns `cols`, D dense (Woodbury):
+// y = K^-1 (rhs - E c) with (I + D G) c = D (K^-1 rhs)_cols, G = E^T K^-1 E by sparse forward
+// solves. Two solves and |cols| short forward solves instead of a factorization. False (y
+// unusable) unless the residual on `k_new` = K + E D E^T is at round-off level.
+bool solve_low_rank(SpdSolver& solver, const Eigen::SparseMatrix<double>& k_new, const std::vector<int>& cols,
+                    const Eigen::MatrixXd& d, const Eigen::VectorXd& rhs, Eigen::VectorXd& y) {
+  const int n = static_cast<int>(rhs.size()), nc = static_cast<int>(cols.size());
+  Eigen::VectorXd corrected = rhs;
+  if (nc > 0) {
+    std::vector<Eigen::Triplet<double>> unit;
+    for (int a = 0; a < nc; ++a) unit.emplace_back(cols[a], a, 1.0);
+    Eigen::SparseMatrix<double> e(n, nc);
+    e.setFromTriplets(unit.begin(), unit.end());
+    const Eigen::MatrixXd g = solver.inverse_form(e);
+    const Eigen::VectorXd z = solver.solve(rhs);
+    Eigen::VectorXd zc(nc);
+    for (int a = 0; a < nc; ++a) zc[a] = z[cols[a]];
+    const Eigen::MatrixXd m = Eigen::MatrixXd::Identity(nc, nc) + d * g;
+    const Eigen::VectorXd c = m.partialPivLu().solve(d * zc);
+    if (!c.allFinite()) return false;
+    for (int a = 0; a < nc; ++a) corrected[cols[a]] -= c[a];
+  }
+  y = solver.solve(corrected);
+  if (!y.allFinite()) return false;
+  const double residual = (k_new * y - rhs).norm();
+  return residual <= 1e-10 * rhs.norm();
+}
+
+}  // namespace
 
 MixedIntegerSolver::MixedIntegerSolver(int variables)
     : n_(variables),
@@ -514,7 +579,7 @@ StatusOr<Eigen::VectorXd> MixedIntegerSolver::solve(const Eigen::SparseMatrix<do
   using SpMat = Eigen::SparseMatrix<double>;
   if (!reduced_) build_reduction();
   const int m = static_cast<int>(column_var_.size());
-  SpMat k = pt_ * (a * p_);
+  SpMat k = product_by_columns(pt_, product_by_columns(a, p_));
   const Eigen::VectorXd r_b = pt_ * b;
   Eigen::VectorXd r_c = Eigen::VectorXd::Zero(m);  // r = r_b + r_c, linear in b
   if (!c_.isZero(0)) r_c = -(pt_ * (a * c_));
@@ -578,17 +643,66 @@ StatusOr<Eigen::VectorXd> MixedIntegerSolver::solve(const Eigen::SparseMatrix<do
   const std::vector<int> rows(krr.innerIndexPtr(), krr.innerIndexPtr() + krr.nonZeros());
   if (solver_ == nullptr || solver_icol_ != icol || solver_outer_ != pattern || solver_inner_ != rows) {
     solver_ = std::make_unique<SpdSolver>();
+    factored_values_.clear();
     solver_icol_ = icol;
     solver_outer_ = pattern;
     solver_inner_ = rows;
   }
   SpdSolver& solver = *solver_;
-  if (nr > 0) {
-    QC_RETURN_IF_ERROR(solver.factorize(krr));
-    ++stats_.solves;
-  }
   int remaining = 0;
   for (int j = 0; j < ni; ++j) remaining += fixed_[icol[j]] ? 0 : 1;
+  // A repair round (integers all fixed, the same split and pattern) that changed K_RR in a few
+  // columns only solves with the last factorization and a low-rank correction (see
+  // solve_low_rank), on K_RR with the regularization of that factorization.
+  const double regularization = 1e-9 * mean_diag;
+  constexpr double kChanged = 1e-13;  // relative change of an entry beyond round-off
+  std::vector<int> changed;
+  Eigen::MatrixXd change;
+  SpMat krr_low_rank;
+  bool low_rank = false;
+  if (nr > 0 && !round_integers && remaining == 0 &&
+      static_cast<Eigen::Index>(factored_values_.size()) == krr.nonZeros()) {
+    krr_low_rank = krr;
+    for (int j = 0; j < nr; ++j) krr_low_rank.coeffRef(j, j) += factored_regularization_ - regularization;
+    const double* now = krr_low_rank.valuePtr();
+    const int* outer = krr_low_rank.outerIndexPtr();
+    std::vector<int> position(nr, -1);
+    for (int j = 0; j < nr && static_cast<int>(changed.size()) <= kLowRankColumns; ++j) {
+      for (int q = outer[j]; q < outer[j + 1]; ++q) {
+        if (std::abs(now[q] - factored_values_[q]) > kChanged * std::abs(factored_values_[q])) {
+          position[j] = static_cast<int>(changed.size());
+          changed.push_back(j);
+          break;
+        }
+      }
+    }
+    if (static_cast<int>(changed.size()) <= kLowRankColumns) {
+      low_rank = true;
+      const int nc = static_cast<int>(changed.size());
+      change = Eigen::MatrixXd::Zero(nc, nc);
+      const int* inner = krr_low_rank.innerIndexPtr();
+      for (int a_ = 0; a_ < nc && low_rank; ++a_) {
+        const int j = changed[a_];
+        for (int q = outer[j]; q < outer[j + 1]; ++q) {
+          const double d = now[q] - factored_values_[q];
+          if (!(std::abs(d) > kChanged * std::abs(factored_values_[q]))) continue;  // round-off
+          if (position[inner[q]] < 0) {
+            low_rank = false;  // not symmetric in its changes: refactorize
+            break;
+          }
+          change(position[inner[q]], a_) = d;
+        }
+      }
+    }
+  }
+  auto factorize_krr = [&]() -> Status {
+    QC_RETURN_IF_ERROR(solver.factorize(krr));
+    ++stats_.solves;
+    factored_values_.assign(krr.valuePtr(), krr.valuePtr() + krr.nonZeros());
+    factored_regularization_ = regularization;
+    return Status::ok();
+  };
+  if (nr > 0 && !low_rank) QC_RETURN_IF_ERROR(factorize_krr());
   Eigen::MatrixXd schur = kii;
   Eigen::VectorXd g = ri;
   if (nr > 0 && remaining > 0) {
@@ -646,7 +760,14 @@ StatusOr<Eigen::VectorXd> MixedIntegerSolver::solve(const Eigen::SparseMatrix<do
   // The real unknowns with the integers fixed.
   Eigen::VectorXd y(m);
   if (nr > 0) {
-    const Eigen::VectorXd yr = solver.solve(rr - kri * yi);
+    const Eigen::VectorXd rhs = rr - kri * yi;
+    Eigen::VectorXd yr;
+    if (low_rank && solve_low_rank(solver, krr_low_rank, changed, change, rhs, yr)) {
+      ++stats_.low_rank_solves;
+    } else {
+      if (low_rank) QC_RETURN_IF_ERROR(factorize_krr());
+      yr = solver.solve(rhs);
+    }
     if (!yr.allFinite()) return Status(StatusCode::kInternal, kStage, "the parameterization solve diverged");
     for (int col = 0; col < m; ++col) {
       if (rpos[col] >= 0) y[col] = yr[rpos[col]];

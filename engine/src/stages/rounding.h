@@ -9,7 +9,9 @@
 // through the Schur complement on the integers: K_RR (the real unknowns) is factored once
 // (SpdSolver), S = K_II - K_IR K_RR^-1 K_RI formed with one solve per integer; the free integers are
 // then fixed in batches on the small dense system, those nearest to an integer first, re-solving in
-// between (CoMISo's "multiple rounding"), and the reals are solved last.
+// between (CoMISo's "multiple rounding"), and the reals are solved last. A later call with the
+// integers kept (a foldover repair round) refactorizes K_RR, or, when its values changed in at most
+// kLowRankColumns columns, corrects the last factorization by a low-rank update (Woodbury).
 #pragma once
 
 #include <Eigen/Core>
@@ -43,7 +45,8 @@ class SpdSolver {
   Eigen::VectorXd solve(const Eigen::VectorXd& b);
   Eigen::MatrixXd solve_columns(const Eigen::MatrixXd& b);  // one solve per column, in one pass
   // B^T A^-1 B (k x k) for a sparse B (n x k) with local columns: forward solves with the sparse
-  // factor touch only what each column reaches in it, a small part of the factor.
+  // factor touch only what each column reaches in it (its nonzeros' ancestors in the elimination
+  // tree), a small part of the factor; columns in parallel.
   Eigen::MatrixXd inverse_form(const Eigen::SparseMatrix<double>& b);
 
  private:
@@ -69,7 +72,8 @@ struct RoundingStats {
   int free_variables = 0;      // after elimination (columns of P)
   int integer_variables = 0;   // free integer columns to round
   int rounded = 0;             // integers fixed by rounding
-  int solves = 0;              // sparse factorizations (one per solve() call)
+  int solves = 0;              // sparse factorizations (at most one per solve() call)
+  int low_rank_solves = 0;     // solve() calls that corrected the last factorization instead
   int batches = 0;             // rounding batches (dense re-solves of the integer Schur complement)
   int redundant_constraints = 0;
   int inconsistent_constraints = 0;  // contradicted by earlier ones (ignored)
@@ -79,6 +83,9 @@ struct RoundingStats {
 
 class MixedIntegerSolver {
  public:
+  // Repair rounds that change K_RR in at most this many columns correct the last factorization
+  // (Woodbury) instead of refactorizing.
+  static constexpr int kLowRankColumns = 96;
   explicit MixedIntegerSolver(int variables);
 
   void set_integer(int var) { is_integer_[var] = 1; }
@@ -122,6 +129,9 @@ class MixedIntegerSolver {
   RoundingStats stats_;
   std::unique_ptr<SpdSolver> solver_;  // the last K_RR factorization, and the split and pattern it is for
   std::vector<int> solver_icol_, solver_outer_, solver_inner_;
+  // Values of the factored K_RR and its regularization, for the low-rank repair solves.
+  std::vector<double> factored_values_;
+  double factored_regularization_ = 0;
 };
 
 }  // namespace quadcloud::param

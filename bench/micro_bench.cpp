@@ -63,11 +63,11 @@ void BM_SurrogateMesh(benchmark::State& state) {
 }
 BENCHMARK(BM_SurrogateMesh)->Unit(benchmark::kMillisecond)->UseRealTime();
 
-// Poisson-disk subsampling of a 100k torus cloud (spacing about 0.0126) at spacing arg / 1000, with
-// normals (the surrogate's samples) and, at arg 0, at 1e-5 without (like the near-duplicate merge:
-// a grid too fine to be dense).
+// Poisson-disk subsampling of a torus cloud of args[1] thousand points (spacing about 0.0126 at
+// 100k) at spacing args[0] / 1000, with normals (the surrogate's samples) and, at args[0] = 0, at
+// 1e-5 without (like the near-duplicate merge: a grid too fine to be dense).
 void BM_SubsamplePoisson(benchmark::State& state) {
-  PointCloud c = testing::sample_torus(100'000, 1.0, 0.4, 1);
+  PointCloud c = testing::sample_torus(static_cast<int>(state.range(1)) * 1000, 1.0, 0.4, 1);
   SubsampleOptions so;
   so.spacing = static_cast<double>(state.range(0)) / 1000;
   if (state.range(0) == 0) {
@@ -82,7 +82,13 @@ void BM_SubsamplePoisson(benchmark::State& state) {
   }
   state.counters["samples"] = static_cast<double>(kept);
 }
-BENCHMARK(BM_SubsamplePoisson)->Arg(20)->Arg(40)->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_SubsamplePoisson)
+    ->Args({20, 100})
+    ->Args({40, 100})
+    ->Args({0, 100})
+    ->Args({40, 1000})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 // Projection of 10k points, 0.005 off a 100k torus cloud (spacing about 0.0126), onto it: arg 0 as
 // the final vertices (20 nearest, 3 rounds), arg 1 as the surrogate's samples (radius 0.03, at most

@@ -99,17 +99,22 @@ StatusOr<std::vector<int32_t>> subsample_poisson(const PointCloud& cloud, const 
     const int32_t i = order[k].second;
     const Vec3& p = cloud.positions[i];
     const Cell c = cells[i];
-    bool suppressed = false;
+    // Whether a kept sample in cell (x, y, z) suppresses the point.
+    auto suppresses = [&](int64_t x, int64_t y, int64_t z) {
+      for (int32_t m = head(x, y, z); m >= 0; m = next_kept[m]) {
+        const int32_t j = samples[m];
+        if ((cloud.positions[j] - p).squaredNorm() >= s2) continue;
+        if (use_normals && cloud.normals[j].dot(cloud.normals[i]) < min_cos) continue;
+        return true;
+      }
+      return false;
+    };
+    // The point's own cell first: on a dense cloud most points fall to a sample there.
+    bool suppressed = suppresses(c.x, c.y, c.z);
     for (int64_t dz = -1; dz <= 1 && !suppressed; ++dz) {
       for (int64_t dy = -1; dy <= 1 && !suppressed; ++dy) {
         for (int64_t dx = -1; dx <= 1 && !suppressed; ++dx) {
-          for (int32_t m = head(c.x + dx, c.y + dy, c.z + dz); m >= 0; m = next_kept[m]) {
-            const int32_t j = samples[m];
-            if ((cloud.positions[j] - p).squaredNorm() >= s2) continue;
-            if (use_normals && cloud.normals[j].dot(cloud.normals[i]) < min_cos) continue;
-            suppressed = true;
-            break;
-          }
+          if (dx != 0 || dy != 0 || dz != 0) suppressed = suppresses(c.x + dx, c.y + dy, c.z + dz);
         }
       }
     }

@@ -132,5 +132,56 @@ TEST(MixedIntegerSolver, RhsScaleSeesTheRelaxedSolution) {
   EXPECT_NEAR((*x)[1], 1.4, 1e-6);
 }
 
+// A repair round (integers kept) on a grid energy whose values changed on a few unknowns (a patch
+// stiffened 4x) corrects the last factorization instead of refactorizing, and lands on the
+// solution of a fresh factorization; a change on many unknowns refactorizes.
+void expect_repair_matches_fresh_solve(int patch, bool low_rank) {
+  const int side = 150, n = side * side;  // CHOLMOD
+  const Eigen::SparseMatrix<double> a = grid_laplacian(side, 0.01);
+  Eigen::VectorXd b(n);
+  for (int i = 0; i < n; ++i) b[i] = std::sin(0.01 * i) + 0.3 * std::cos(0.037 * i);
+  // Stiffen the block of a patch x patch square in the middle: a + 3 a_SS stays SPD.
+  std::vector<char> in_patch(n, 0);
+  for (int y = 0; y < patch; ++y) {
+    for (int x = 0; x < patch; ++x) in_patch[(side / 2 + y) * side + side / 2 + x] = 1;
+  }
+  Eigen::SparseMatrix<double> stiff = a;
+  for (int col = 0; col < n; ++col) {
+    for (Eigen::SparseMatrix<double>::InnerIterator it(stiff, col); it; ++it) {
+      if (in_patch[it.row()] && in_patch[col]) it.valueRef() *= 4.0;
+    }
+  }
+  auto make = [&](MixedIntegerSolver& mi) {
+    mi.set_integer(0);
+    mi.set_integer(n - 1);
+    mi.add_constraint({{{1, 1.0}, {0, -1.0}}, 0.0});  // x_1 = x_0: one elimination
+  };
+  MixedIntegerSolver repaired(n);
+  make(repaired);
+  ASSERT_TRUE(repaired.solve(a, b, true, RoundingOptions{}, nullptr).is_ok());
+  StatusOr<Eigen::VectorXd> x = repaired.solve(stiff, b, false, RoundingOptions{}, nullptr);
+  ASSERT_TRUE(x.is_ok()) << x.status().message();
+  EXPECT_EQ(repaired.stats().solves, low_rank ? 1 : 2);
+  EXPECT_EQ(repaired.stats().low_rank_solves, low_rank ? 1 : 0);
+  // A fresh solver on the stiffened energy with the integers held at the repaired values.
+  MixedIntegerSolver reference(n);
+  make(reference);
+  reference.add_constraint({{{0, 1.0}}, (*x)[0]});
+  reference.add_constraint({{{n - 1, 1.0}}, (*x)[n - 1]});
+  StatusOr<Eigen::VectorXd> y = reference.solve(stiff, b, false, RoundingOptions{}, nullptr);
+  ASSERT_TRUE(y.is_ok()) << y.status().message();
+  EXPECT_LT((*x - *y).norm(), 1e-8 * y->norm());
+  EXPECT_NEAR((*x)[0], std::round((*x)[0]), 1e-12);
+}
+
+TEST(MixedIntegerSolver, RepairOfAFewUnknownsCorrectsTheFactorization) {
+  expect_repair_matches_fresh_solve(6, true);  // 36 unknowns changed
+}
+
+TEST(MixedIntegerSolver, RepairOfManyUnknownsRefactorizes) {
+  expect_repair_matches_fresh_solve(30, false);  // 900 > kLowRankColumns
+  static_assert(30 * 30 > MixedIntegerSolver::kLowRankColumns);
+}
+
 }  // namespace
 }  // namespace quadcloud::param

@@ -85,7 +85,7 @@ class MixedIntegerSolver {
  public:
   // Repair rounds that change K_RR in at most this many columns correct the last factorization
   // (Woodbury) instead of refactorizing.
-  static constexpr int kLowRankColumns = 96;
+  static constexpr int kLowRankColumns = 512;
   explicit MixedIntegerSolver(int variables);
 
   void set_integer(int var) { is_integer_[var] = 1; }

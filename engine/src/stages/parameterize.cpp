@@ -173,7 +173,8 @@ void add_constraints(const Mesh& mesh, const TriTopology& topo, const CrossField
 // summed them (the same matrix bit for bit).
 class EnergyAssembler {
  public:
-  EnergyAssembler(const Mesh& mesh, const TriTopology& topo, const CrossField& field, const CutMesh& cut, int n)
+  EnergyAssembler(const Mesh& mesh, const TriTopology& topo, const CrossField& field, const CutMesh& cut,
+                  int n)
       : field_(field), cut_(cut), n_(n) {
     faces_.reserve(topo.num_faces);
     for (int f = 0; f < topo.num_faces; ++f) {
@@ -224,8 +225,8 @@ class EnergyAssembler {
     }
   }
 
-  // A and b for the face weights and h.
-  void assemble(double h, const std::vector<double>& weight, Eigen::SparseMatrix<double>*& a, Eigen::VectorXd& b) {
+  // matrix() and b for the face weights and h.
+  void assemble(double h, const std::vector<double>& weight, Eigen::VectorXd& b) {
     double* values = a_.valuePtr();
     std::fill(values, values + a_.nonZeros(), 0.0);
     b = Eigen::VectorXd::Zero(n_);
@@ -244,8 +245,8 @@ class EnergyAssembler {
         b[2 * wi + 1] += s * face.g[i].dot(t2);
       }
     }
-    a = &a_;
   }
+  const Eigen::SparseMatrix<double>& matrix() const { return a_; }
 
  private:
   struct Face {
@@ -379,7 +380,6 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
   add_constraints(mesh, topo, field, cut, options.edge_length, mi);
   std::vector<double> weight(topo.num_faces, 1.0);
   EnergyAssembler energy(mesh, topo, field, cut, n);
-  Eigen::SparseMatrix<double>* a = nullptr;
   Eigen::VectorXd b;
   SeamlessResult result;
   // The least-squares gradients of a curled field come out shorter than the target: measure the
@@ -405,8 +405,9 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
       return 1.0 / result.scale_compensation;
     };
   }
-  energy.assemble(h, weight, a, b);
-  QC_ASSIGN_OR_RETURN(Eigen::VectorXd x, mi.solve(*a, b, true, options.rounding, progress, compensate));
+  energy.assemble(h, weight, b);
+  QC_ASSIGN_OR_RETURN(Eigen::VectorXd x,
+                      mi.solve(energy.matrix(), b, true, options.rounding, progress, compensate));
   result.corner_uv = corner_values(topo, cut, x);
   std::vector<char> flipped;
   result.foldovers_before = count_foldovers(result.corner_uv, field.area, h, &flipped);
@@ -415,8 +416,8 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
   for (int round = 0; round < options.repair_rounds && result.foldovers_after > 0; ++round) {
     QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.9));
     stiffen(topo, flipped, options.stiffening, weight);
-    energy.assemble(h, weight, a, b);
-    QC_ASSIGN_OR_RETURN(x, mi.solve(*a, b, false, options.rounding, progress));
+    energy.assemble(h, weight, b);
+    QC_ASSIGN_OR_RETURN(x, mi.solve(energy.matrix(), b, false, options.rounding, progress));
     const auto uv = corner_values(topo, cut, x);
     std::vector<char> now;
     const int count = count_foldovers(uv, field.area, h, &now);

@@ -92,8 +92,8 @@ struct LowerFactor {
   }
 };
 
-// Column c of W = D^-1/2 L^-1 P B, as (row, value) over its whole reach. The rows it reaches are the elimination-tree
-// ancestors of B's nonzeros; `stack` collects them in a topological order (each path pushed in
+// Column c of W = D^-1/2 L^-1 P B, as (row, value) over its whole reach: the rows it reaches are
+// the elimination-tree ancestors of B's nonzeros; `stack` collects them in a topological order (each path pushed in
 // front of the earlier ones, below the node it stopped at). `work` and `mark` (n zeros) come back
 // clean; `path` and `stack` hold n ints.
 void forward_column(const LowerFactor& f, const Eigen::SparseMatrix<double>& b, int c, std::vector<double>& work,

@@ -1,4 +1,6 @@
 // quadcloud: point clouds to quad meshes, locally or through a quadcloud server.
+#include <malloc.h>
+
 #include <cstdio>
 #include <cstring>
 #include <string_view>
@@ -44,6 +46,13 @@ void print_usage(std::FILE* out) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // A local run is one process per mesh, and the engine frees and reallocates arrays of a few MB
+  // stage after stage: with glibc's defaults each goes back to the kernel and its pages fault in
+  // again. Keep them in the heap (measured, armadillo_100k at 10k quads: 47k -> 37k minor page
+  // faults, system time 0.40 -> 0.31 s; peak memory +2%). The server keeps the defaults: it runs for
+  // days and should hand memory back between jobs.
+  mallopt(M_MMAP_THRESHOLD, 64 << 20);
+  mallopt(M_TRIM_THRESHOLD, 128 << 20);
   if (argc < 2 || std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0) {
     print_usage(argc < 2 ? stderr : stdout);
     return argc < 2 ? quadcloud::cli::kExitUsage : quadcloud::cli::kExitOk;

@@ -5,7 +5,10 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <atomic>
 #include <exception>
+#include <future>
+#include <mutex>
 #include <string>
 #include <optional>
 
@@ -73,6 +76,40 @@ constexpr double kSurrogateSpacingPerEdge = 0.5;
 constexpr double kAreaPerSpacingSquared = 1.046;
 
 using Clock = std::chrono::steady_clock;
+
+// Progress for work on a second thread: it passes on only the start of each of its stages (the
+// main thread's stages report the fractions, so that a display does not flicker between the two),
+// and it is cancelled when the caller cancels or when the main thread gives up (StopOnExit).
+class SideProgress : public Progress {
+ public:
+  explicit SideProgress(Progress* caller) : caller_(caller) {}
+  void report(std::string_view stage, double fraction) override {
+    if (caller_ == nullptr) return;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (stage == stage_) return;
+      stage_.assign(stage);
+    }
+    caller_->report(stage, fraction);
+  }
+  bool cancelled() const override { return stop_.load() || (caller_ != nullptr && caller_->cancelled()); }
+  class StopOnExit {
+   public:
+    explicit StopOnExit(SideProgress& p) : p_(p) {}
+    ~StopOnExit() { p_.stop_.store(true); }
+    StopOnExit(const StopOnExit&) = delete;
+    StopOnExit& operator=(const StopOnExit&) = delete;
+
+   private:
+    SideProgress& p_;
+  };
+
+ private:
+  Progress* caller_;
+  std::mutex mutex_;
+  std::string stage_;
+  std::atomic<bool> stop_{false};
+};
 
 class StageClock {
  public:
@@ -294,6 +331,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   QuadrangulateResult result;
   Diagnostics& diag = result.diagnostics;
   StageClock clock(diag);
+  const auto run_start = std::chrono::steady_clock::now();
 
   // Stage 1: clean, check, normalize to a unit bounding-box diagonal.
   PointCloud cloud = input;
@@ -388,16 +426,32 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
     field_options.thin.radius = kThinPartRadiusPerEdge * h;
     field_options.thin.min_offset = kThinPartMinOffsetInSpacings * spacing;
   }
-  QC_ASSIGN_OR_RETURN(FieldResult field, compute_field(working, field_options, progress));
+  QC_ASSIGN_OR_RETURN(FieldHalfway halfway, compute_field_normals(working, field_options, progress));
+  const FieldResult& field = halfway.result;
   for (const StageTiming& t : field.timings) diag.timings.push_back(t);
+  const std::size_t first_half_timings = field.timings.size();
   clock.restart();
   diag.counts["points_used"] = static_cast<double>(field.points_used);
   diag.counts["graph_edges"] = static_cast<double>(field.graph.num_edges());
   diag.counts["graph_components_dropped"] = field.graph.dropped_components;
   diag.counts["graph_points_dropped"] = static_cast<double>(field.graph.dropped_points);
-  diag.counts["field_singularities_plus"] = field.singularities.count_plus;
-  diag.counts["field_singularities_minus"] = field.singularities.count_minus;
-  diag.counts["field_singularities_other"] = field.singularities.count_other;
+  // Stages 4-6 (curvature, cross field, singularities) need the working cloud and its normals; the
+  // transfer and the surrogate (stage 7) need the normals but not the field, which only the
+  // surrogate's guide reads. With two workers or more the two run side by side; the side thread
+  // stops on cancellation, and when this function returns early.
+  SideProgress side_progress(progress);
+  std::future<Status> directions;
+  const bool side_by_side = worker_count() >= 2;
+  if (side_by_side) {
+    const int limit = t_worker_limit;
+    directions = std::async(std::launch::async, [&halfway, &field_options, &side_progress, limit] {
+      ScopedWorkerLimit same(limit);
+      return compute_field_directions(halfway, field_options, &side_progress);
+    });
+  } else {
+    QC_RETURN_IF_ERROR(compute_field_directions(halfway, field_options, progress));
+  }
+  SideProgress::StopOnExit stop_side(side_progress);
 
   // Every input point takes the oriented normal and the cross direction of its nearest working
   // point: the surrogate samples the full cloud, whose density its surface fits and hole tests need
@@ -451,6 +505,12 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.counts["surrogate_holes_left_open"] = static_cast<double>(surrogate.holes_uncovered);
   diag.counts["surrogate_holes_unfillable"] = static_cast<double>(surrogate.holes_unfillable);
   diag.counts["surrogate_samples_merged"] = static_cast<double>(surrogate.samples_merged);
+
+  if (side_by_side) QC_RETURN_IF_ERROR(directions.get());
+  for (std::size_t t = first_half_timings; t < field.timings.size(); ++t) diag.timings.push_back(field.timings[t]);
+  diag.counts["field_singularities_plus"] = field.singularities.count_plus;
+  diag.counts["field_singularities_minus"] = field.singularities.count_minus;
+  diag.counts["field_singularities_other"] = field.singularities.count_other;
 
   // The guide of the parameterization: each surrogate vertex takes its cloud point's cross
   // direction, which the kNN-graph field already made smooth everywhere (flat regions included).
@@ -535,6 +595,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.triangle_metrics = std::move(metrics[1]);
   QC_RETURN_IF_ERROR(check_progress(progress, "metrics", 1.0));
   clock.lap("metrics");
+  diag.total_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count();
   return result;
 }
 

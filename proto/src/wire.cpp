@@ -411,6 +411,7 @@ json diagnostics_to_json(const Diagnostics& d) {
     timings.push_back({{"stage", t.stage}, {"seconds", t.seconds}});
     total += t.seconds;
   }
+  if (d.total_seconds > 0) total = d.total_seconds;  // stages may overlap: their sum overstates the run
   return json{{"cleaning",
                {{"points_in", d.cleaning.points_in},
                 {"non_finite_dropped", d.cleaning.non_finite_dropped},

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <random>
 #include <functional>
+#include <mutex>
 #include <set>
 #include <string>
 
@@ -319,16 +320,21 @@ TEST(Quadrangulate, CleanCloudsMeasureTinyNoiseAndKeepTheirEdgeLength) {
 class CancelAtStage : public Progress {
  public:
   explicit CancelAtStage(std::string stage) : stage_(std::move(stage)) {}
-  void report(std::string_view stage, double) override {
+  void report(std::string_view stage, double) override {  // called from several threads
+    std::lock_guard<std::mutex> lock(mutex_);
     seen_.insert(std::string(stage));
     if (stage == stage_) hit_ = true;
   }
   bool cancelled() const override { return hit_; }
-  const std::set<std::string>& seen() const { return seen_; }
+  std::set<std::string> seen() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return seen_;
+  }
 
  private:
   std::string stage_;
   std::atomic<bool> hit_{false};
+  mutable std::mutex mutex_;
   std::set<std::string> seen_;
 };
 
@@ -349,6 +355,25 @@ TEST(Quadrangulate, ReportsProgressOfEveryStage) {
   for (const char* stage : {"normals", "curvature", "cross_field", "surrogate_mesh", "parameterize", "metrics"}) {
     EXPECT_TRUE(progress.seen().count(stage)) << "no progress from " << stage;
   }
+}
+
+TEST(Quadrangulate, TotalTimeIsTheWallTimeOfTheRun) {
+  // Stages 4-6 run beside stage 7 on two workers: the total is the run's wall time, at most the
+  // sum of the stage timings and at least its longest stage.
+  PointCloud cloud = testing::sample_torus(8000, 1.0, 0.4, 21);
+  QuadrangulateResult r = mesh_or_die(cloud, {});
+  const Diagnostics& d = r.diagnostics;
+  double sum = 0, longest = 0;
+  for (const StageTiming& t : d.timings) {
+    sum += t.seconds;
+    longest = std::max(longest, t.seconds);
+  }
+  EXPECT_GT(d.total_seconds, 0);
+  EXPECT_GE(d.total_seconds, longest);
+  EXPECT_LE(d.total_seconds, sum * 1.01 + 1e-3);
+  std::set<std::string> names;
+  for (const StageTiming& t : d.timings) EXPECT_TRUE(names.insert(t.stage).second) << "twice: " << t.stage;
+  EXPECT_TRUE(names.count("cross_field") && names.count("surrogate_mesh") && names.count("singularities"));
 }
 
 TEST(Quadrangulate, RefusesDegenerateCloudsWithAReason) {

@@ -21,7 +21,7 @@ class Stopwatch {
   std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
 };
 
-StatusOr<FieldResult> run_stages(const PointCloud& cloud, const FieldOptions& options, Progress* progress) {
+StatusOr<FieldHalfway> run_first_half(const PointCloud& cloud, const FieldOptions& options, Progress* progress) {
   const std::size_t n = cloud.size();
   if (n < 10) return Status(StatusCode::kDegenerateInput, "neighborhoods", "fewer than 10 points");
   const BoundingBox box = bounding_box(cloud.positions);
@@ -33,9 +33,9 @@ StatusOr<FieldResult> run_stages(const PointCloud& cloud, const FieldOptions& op
   std::vector<Vec3> pts(n);
   for (std::size_t i = 0; i < n; ++i) pts[i] = (cloud.positions[i] - center) / diag;
 
-  FieldResult r;
+  FieldHalfway h;
+  FieldResult& r = h.result;
   Stopwatch clock;
-  const auto total_start = std::chrono::steady_clock::now();
   auto timed = [&](const char* stage) { r.timings.push_back({stage, clock.lap()}); };
 
   QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(pts));
@@ -62,45 +62,81 @@ StatusOr<FieldResult> run_stages(const PointCloud& cloud, const FieldOptions& op
   if (r.graph.num_components == 0) return Status(StatusCode::kDegenerateInput, "knn_graph", "no graph component left");
   timed("knn_graph");
 
-  QC_ASSIGN_OR_RETURN(std::vector<PrincipalCurvature> curvature,
-                      estimate_curvature(pts, nb, normals, options.curvature, progress));
-  timed("curvature");
-
-  QC_ASSIGN_OR_RETURN(r.field, solve_cross_field(pts, normals, r.graph, curvature, spacing, options.field, progress));
-  timed("cross_field");
-
-  QC_ASSIGN_OR_RETURN(r.singularities,
-                      find_singularities(pts, normals, r.graph, nb, r.field, spacing, options.singularities, progress));
-  timed("singularities");
-
-  // Back to the input's units.
-  for (Singularity& s : r.singularities.singularities) s.position = s.position * diag + center;
-  for (PrincipalCurvature& c : curvature) {
-    c.kappa1 /= diag;
-    c.kappa2 /= diag;
-  }
-  for (double& s : spacing) s *= diag;
+  // The input's units for the result; the unit-frame copies for the second half.
   for (std::size_t i = 0; i < n; ++i) r.points_used += r.graph.active(i) ? 1 : 0;
   r.positions.resize(n);
   for (std::size_t i = 0; i < n; ++i) r.positions[i] = pts[i] * diag + center;
+  r.spacing.resize(n);
+  for (std::size_t i = 0; i < n; ++i) r.spacing[i] = spacing[i] * diag;
   r.normals = std::move(normals);
-  r.curvature = std::move(curvature);
-  r.spacing = std::move(spacing);
-  r.d1 = r.field.d1;
-  r.total_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - total_start).count();
-  return r;
+  h.unit_points = std::move(pts);
+  h.unit_spacing = std::move(spacing);
+  h.neighborhoods = std::move(nb);
+  h.center = center;
+  h.diagonal = diag;
+  return h;
 }
 
-}  // namespace
+Status run_second_half(FieldHalfway& h, const FieldOptions& options, Progress* progress) {
+  FieldResult& r = h.result;
+  Stopwatch clock;
+  std::vector<StageTiming> timings;
+  auto timed = [&](const char* stage) { timings.push_back({stage, clock.lap()}); };
+  QC_ASSIGN_OR_RETURN(std::vector<PrincipalCurvature> curvature,
+                      estimate_curvature(h.unit_points, h.neighborhoods, r.normals, options.curvature, progress));
+  timed("curvature");
 
-StatusOr<FieldResult> compute_field(const PointCloud& cloud, const FieldOptions& options, Progress* progress) {
+  QC_ASSIGN_OR_RETURN(CrossField field, solve_cross_field(h.unit_points, r.normals, r.graph, curvature,
+                                                          h.unit_spacing, options.field, progress));
+  timed("cross_field");
+
+  QC_ASSIGN_OR_RETURN(SingularityResult singularities,
+                      find_singularities(h.unit_points, r.normals, r.graph, h.neighborhoods, field, h.unit_spacing,
+                                         options.singularities, progress));
+  timed("singularities");
+
+  // Back to the input's units.
+  for (Singularity& s : singularities.singularities) s.position = s.position * h.diagonal + h.center;
+  for (PrincipalCurvature& c : curvature) {
+    c.kappa1 /= h.diagonal;
+    c.kappa2 /= h.diagonal;
+  }
+  r.curvature = std::move(curvature);
+  r.d1 = field.d1;
+  r.field = std::move(field);
+  r.singularities = std::move(singularities);
+  r.timings.insert(r.timings.end(), timings.begin(), timings.end());
+  return Status::ok();
+}
+
+template <typename F>
+auto guarded(F&& body) -> decltype(body()) {
   try {
-    return run_stages(cloud, options, progress);
+    return body();
   } catch (const std::bad_alloc&) {
     return Status(StatusCode::kTooLarge, "field", "out of memory");
   } catch (const std::exception& e) {
     return Status(StatusCode::kInternal, "field", e.what());
   }
+}
+
+}  // namespace
+
+StatusOr<FieldHalfway> compute_field_normals(const PointCloud& cloud, const FieldOptions& options, Progress* progress) {
+  return guarded([&]() -> StatusOr<FieldHalfway> { return run_first_half(cloud, options, progress); });
+}
+
+Status compute_field_directions(FieldHalfway& halfway, const FieldOptions& options, Progress* progress) {
+  return guarded([&]() -> Status { return run_second_half(halfway, options, progress); });
+}
+
+StatusOr<FieldResult> compute_field(const PointCloud& cloud, const FieldOptions& options, Progress* progress) {
+  const auto start = std::chrono::steady_clock::now();
+  QC_ASSIGN_OR_RETURN(FieldHalfway halfway, compute_field_normals(cloud, options, progress));
+  QC_RETURN_IF_ERROR(compute_field_directions(halfway, options, progress));
+  FieldResult r = std::move(halfway.result);
+  r.total_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return r;
 }
 
 }  // namespace quadcloud

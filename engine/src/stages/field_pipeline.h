@@ -61,6 +61,24 @@ struct FieldResult {
   double total_seconds = 0;
 };
 
+// compute_field() in two halves, for a caller with other work once the normals are known (the
+// surrogate mesh needs the normals, not the field): stages 2-3 (neighbourhoods, normals, the graph),
+// then stages 4-6 on their result. After the first half `result` holds points_used, graph,
+// positions, normals, spacing, orientation, thin and the first timings; the second half adds
+// curvature, d1, field, singularities and its timings, and reads only what the first half left (so
+// another thread may read those fields of `result` meanwhile).
+struct FieldHalfway {
+  FieldResult result;
+  std::vector<Vec3> unit_points;     // the denoised points, centred and scaled to a unit diagonal
+  std::vector<double> unit_spacing;  // spacing in those units
+  Neighborhoods neighborhoods;
+  Vec3 center = Vec3::Zero();
+  double diagonal = 1;
+};
+StatusOr<FieldHalfway> compute_field_normals(const PointCloud& cloud, const FieldOptions& options = {},
+                                             Progress* progress = nullptr);
+Status compute_field_directions(FieldHalfway& halfway, const FieldOptions& options = {}, Progress* progress = nullptr);
+
 // Runs stages 2-6. `cloud` should be cleaned (no NaN, no duplicates: io's clean_point_cloud); its
 // normals, if any, are used when consistent. Errors: kDegenerateInput (fewer than 10 points, or no
 // component left), kInvalidArgument, kCancelled (through `progress`).

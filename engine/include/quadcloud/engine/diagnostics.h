@@ -25,7 +25,8 @@ struct StageTiming {
 
 struct Diagnostics {
   CleaningReport cleaning;
-  std::vector<StageTiming> timings;      // in pipeline order
+  std::vector<StageTiming> timings;      // in pipeline order; some stages run side by side
+  double total_seconds = 0;              // wall time of the whole run (0: unknown, the timings' sum)
   std::vector<std::string> warnings;     // human-readable, one line each
   std::map<std::string, double> counts;  // named figures of the stages: "graph_edges", "singularities_plus", ...
   MeshMetrics quad_metrics;

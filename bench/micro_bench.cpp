@@ -6,6 +6,7 @@
 #include "quadcloud/engine/quadrangulate.h"
 #include "stages/field_pipeline.h"
 #include "stages/knn_graph.h"
+#include "stages/mesh_field.h"
 #include "stages/normals.h"
 #include "stages/parameterize.h"
 #include "stages/rounding.h"
@@ -198,6 +199,36 @@ void BM_Metrics(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(compute_metrics(m, &c));
 }
 BENCHMARK(BM_Metrics)->Arg(100'000)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The cross-field solve on the kNN graph of a 20k-point torus: arg 0 a sparse LDLT of the system,
+// arg 1 conjugate gradients with the two-level preconditioner (the default above 6000 unknowns).
+void BM_CrossFieldSolve(benchmark::State& state) {
+  const PointCloud c = torus_cloud(20'000);
+  StatusOr<FieldHalfway> h = compute_field_normals(c);
+  StatusOr<std::vector<PrincipalCurvature>> curvature =
+      estimate_curvature(h->unit_points, h->neighborhoods, h->result.normals, CurvatureOptions{});
+  CrossFieldOptions options;
+  if (state.range(0) == 0) options.max_factored_unknowns = 1 << 30;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(solve_cross_field(h->unit_points, h->result.normals, h->result.graph, *curvature,
+                                               h->unit_spacing, options));
+  }
+}
+BENCHMARK(BM_CrossFieldSolve)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The per-face field on a 40k-face torus mesh guided along its rings: arg 0 the factorization,
+// arg 1 matrix-free conjugate gradients (the default when the faces are guided).
+void BM_MeshFieldSolve(benchmark::State& state) {
+  const Mesh tri = testing::make_torus_mesh(200, 100, 1.0, 0.4);
+  StatusOr<param::TriTopology> topo = param::build_tri_topology(tri);
+  std::vector<Vec3> dirs;
+  for (const Vec3& p : tri.vertices) dirs.push_back(Vec3(-p.y(), p.x(), 0).normalized());
+  const std::vector<double> weights(tri.vertex_count(), 1.0);
+  param::MeshFieldOptions options;
+  if (state.range(0) == 0) options.iterative_min_guided_share = 2;
+  for (auto _ : state) benchmark::DoNotOptimize(param::solve_mesh_field(tri, *topo, dirs, weights, options, nullptr));
+}
+BENCHMARK(BM_MeshFieldSolve)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 }  // namespace quadcloud

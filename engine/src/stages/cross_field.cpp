@@ -8,6 +8,7 @@
 #include <complex>
 #include <exception>
 
+#include "conjugate_gradient.h"
 #include "parallel.h"
 #include "stages/knn_graph.h"
 
@@ -51,6 +52,33 @@ void adjoint_times(const ComplexMatrix& m, const Eigen::VectorXcd& x, Eigen::Vec
   }
 }
 
+// Greedy aggregation over the graph: each active point (var >= 0) not yet taken, in index order,
+// becomes a seed and takes its untaken active neighbours. Per point: its aggregate (the seed's
+// position in `seeds`, -1 inactive) and the graph entry seed -> point that took it (-1 for a seed).
+struct NeighbourAggregates {
+  std::vector<int32_t> seeds, aggregate, via;
+};
+
+NeighbourAggregates aggregate_neighbours(const KnnGraph& graph, const std::vector<int32_t>& var) {
+  const std::size_t n = var.size();
+  NeighbourAggregates a;
+  a.aggregate.assign(n, -1);
+  a.via.assign(n, -1);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (var[i] < 0 || a.aggregate[i] >= 0) continue;
+    const int32_t c = static_cast<int32_t>(a.seeds.size());
+    a.seeds.push_back(static_cast<int32_t>(i));
+    a.aggregate[i] = c;
+    for (int32_t e = graph.offsets[i]; e < graph.offsets[i + 1]; ++e) {
+      const int32_t j = graph.neighbors[e];
+      if (var[j] < 0 || a.aggregate[j] >= 0) continue;
+      a.aggregate[j] = c;
+      a.via[j] = e;
+    }
+  }
+  return a;
+}
+
 // Conjugate gradients on the field system A = L + eps I (Hermitian positive definite),
 // preconditioned by a two-level cycle: a Jacobi step, an exact solve on aggregates of graph
 // neighbours (a coarse system about a sixth the size, P^H A P with P carrying each aggregate's
@@ -71,23 +99,16 @@ class TwoLevelSolver {
     a_.makeCompressed();
     damped_inv_diag_.resize(m);
     for (Eigen::Index i = 0; i < m; ++i) damped_inv_diag_[i] = kJacobiDamping / a_lower.coeff(i, i).real();
-    // Aggregates: a point not yet taken starts one and takes its untaken graph neighbours.
-    const std::size_t n = var.size();
+    // Aggregates of graph neighbours; P carries the seed's field to each member: z_j = e^{4 i rho_ij}
+    // z_i for a field parallel along the edge i -> j.
+    const NeighbourAggregates groups = aggregate_neighbours(graph, var);
+    const int32_t nc = static_cast<int32_t>(groups.seeds.size());
     aggregate_.assign(m, -1);
     coefficient_.resize(m);
-    int32_t nc = 0;
-    for (std::size_t i = 0; i < n; ++i) {
-      if (var[i] < 0 || aggregate_[var[i]] >= 0) continue;
-      aggregate_[var[i]] = nc;
-      coefficient_[var[i]] = Complex(1, 0);
-      for (int32_t e = graph.offsets[i]; e < graph.offsets[i + 1]; ++e) {
-        const int32_t j = graph.neighbors[e];
-        if (var[j] < 0 || aggregate_[var[j]] >= 0) continue;
-        aggregate_[var[j]] = nc;
-        // z_j = e^{4 i rho_ij} z_i for a field parallel along the edge.
-        coefficient_[var[j]] = std::polar(1.0, 4 * transport[e]);
-      }
-      ++nc;
+    for (std::size_t i = 0; i < var.size(); ++i) {
+      if (var[i] < 0) continue;
+      aggregate_[var[i]] = groups.aggregate[i];
+      coefficient_[var[i]] = groups.via[i] < 0 ? Complex(1, 0) : std::polar(1.0, 4 * transport[groups.via[i]]);
     }
     std::vector<Eigen::Triplet<Complex>> trip;
     trip.reserve(m);
@@ -102,35 +123,11 @@ class TwoLevelSolver {
   }
 
   // Solves A x = b from the start `x` to the relative residual `tolerance`; false if it did not.
-  bool solve(const Eigen::VectorXcd& b, double tolerance, int max_iterations, Eigen::VectorXcd& x, int* iterations) {
-    const double b_norm = b.norm();
-    if (!(b_norm > 0)) {
-      x.setZero();
-      return true;
-    }
-    adjoint_times(a_, x, ap_);
-    r_ = b - ap_;
-    precondition(r_, z_);
-    p_dir_ = z_;
-    double rz = r_.dot(z_).real();
-    for (int it = 0; it < max_iterations; ++it) {
-      if (r_.norm() <= tolerance * b_norm) {
-        *iterations += it;
-        return x.allFinite();
-      }
-      adjoint_times(a_, p_dir_, ap_);
-      const double pap = p_dir_.dot(ap_).real();
-      if (!(pap > 0) || !(rz > 0)) break;
-      const double alpha = rz / pap;
-      x += alpha * p_dir_;
-      r_ -= alpha * ap_;
-      precondition(r_, z_);
-      const double rz_next = r_.dot(z_).real();
-      p_dir_ = z_ + (rz_next / rz) * p_dir_;
-      rz = rz_next;
-    }
-    *iterations += max_iterations;
-    return false;
+  bool solve(const Eigen::VectorXcd& b, double tolerance, int max_iterations, Eigen::VectorXcd& x) {
+    return conjugate_gradient(
+        [this](const Eigen::VectorXcd& v, Eigen::VectorXcd& out) { adjoint_times(a_, v, out); },
+        [this](const Eigen::VectorXcd& r, Eigen::VectorXcd& out) { precondition(r, out); }, b, tolerance,
+        max_iterations, x);
   }
 
   // `iterations` inverse iterations toward the smoothest field on the coarse level alone, from z
@@ -174,7 +171,7 @@ class TwoLevelSolver {
   std::vector<Complex> coefficient_; // unknown -> its entry of P
   Eigen::VectorXcd damped_inv_diag_;
   Eigen::SimplicialLDLT<ComplexMatrix, Eigen::Lower> coarse_;
-  Eigen::VectorXcd r_, z_, p_dir_, ap_, ax_, residual_, coarse_rhs_, coarse_x_;  // work vectors
+  Eigen::VectorXcd ax_, residual_, coarse_rhs_, coarse_x_;  // the preconditioner's work vectors
 };
 
 // (L + eps I)^-1 for the field: a sparse LDLT up to `max_factored` unknowns, the two-level iteration
@@ -200,13 +197,12 @@ class FieldSystem {
     if (iterative_) {
       const double bab = b.dot(a_->selfadjointView<Eigen::Lower>() * b).real();
       Eigen::VectorXcd x = bab > 0 ? Eigen::VectorXcd(b * (b.squaredNorm() / bab)) : Eigen::VectorXcd::Zero(b.size());
-      if (two_level_.solve(b, kTolerance, kMaxIterations, x, &iterations_)) return x;
+      if (two_level_.solve(b, kTolerance, kMaxIterations, x)) return x;
       iterative_ = false;
       QC_RETURN_IF_ERROR(factorize());
     }
     return Eigen::VectorXcd(ldlt_.solve(b));
   }
-  int iterations() const { return iterations_; }
   bool iterative() const { return iterative_; }
   Eigen::VectorXcd coarse_inverse_iteration(const Eigen::VectorXcd& z, int iterations) {
     return two_level_.coarse_inverse_iteration(z, iterations);
@@ -223,13 +219,13 @@ class FieldSystem {
 
   const ComplexMatrix* a_ = nullptr;
   bool iterative_ = false;
-  int iterations_ = 0;
   TwoLevelSolver two_level_;
   Eigen::SimplicialLDLT<ComplexMatrix, Eigen::Lower> ldlt_;
 };
 
-// The power-vector system (L + eps I) z = q on the unknowns `var`, solved by one sparse LDLT
-// factorization and `options.solves` back-substitutions (or inverse iteration when nothing is salient).
+// The power-vector system (L + eps I) z = q on the unknowns `var` (FieldSystem: a sparse LDLT or the
+// two-level iteration), solved `options.solves` times in a row (or by inverse iteration when nothing
+// is salient).
 StatusOr<Eigen::VectorXcd> solve_direct(const std::vector<Vec3>& points, const std::vector<Vec3>& normals,
                                         const KnnGraph& graph, const CrossFieldOptions& options,
                                         const std::vector<int32_t>& var, int32_t m, const std::vector<double>& transport,
@@ -329,14 +325,7 @@ StatusOr<Eigen::VectorXcd> solve_on_coarse_points(const std::vector<Vec3>& point
                                                   int32_t m, const std::vector<double>& transport, int* levels,
                                                   bool* used_fallback, Progress* progress) {
   const std::size_t n = points.size();
-  std::vector<uint8_t> covered(n, 0);
-  std::vector<int32_t> picked;
-  for (std::size_t i = 0; i < n; ++i) {
-    if (var[i] < 0 || covered[i]) continue;
-    picked.push_back(static_cast<int32_t>(i));
-    covered[i] = 1;
-    for (int32_t e = graph.offsets[i]; e < graph.offsets[i + 1]; ++e) covered[graph.neighbors[e]] = 1;
-  }
+  const std::vector<int32_t> picked = aggregate_neighbours(graph, var).seeds;
   std::vector<Vec3> cp(picked.size()), cn(picked.size());
   std::vector<PrincipalCurvature> cc(picked.size());
   for (std::size_t c = 0; c < picked.size(); ++c) {

@@ -9,6 +9,7 @@
 #include <complex>
 #include <limits>
 
+#include "conjugate_gradient.h"
 #include "stages/rounding.h"
 
 namespace quadcloud::param {
@@ -197,40 +198,6 @@ class FieldOperator {
   std::vector<std::complex<double>> rot_;
   std::vector<double> diag_;
 };
-
-// Jacobi-preconditioned conjugate gradients on `op` from `x`; true when the relative residual
-// reached `tolerance` within `max_iterations`.
-bool solve_by_cg(const FieldOperator& op, const Eigen::VectorXd& b, double tolerance, int max_iterations,
-                 Eigen::VectorXd& x, int* iterations) {
-  const Eigen::Index n = b.size();
-  Eigen::VectorXd inv_diag(n);
-  for (Eigen::Index i = 0; i < n; ++i) inv_diag[i] = 1.0 / op.diagonal(static_cast<int>(i / 2));
-  Eigen::VectorXd r(n), z(n), p(n), ap(n);
-  op.apply(x, ap);
-  r = b - ap;
-  const double b_norm = b.norm();
-  if (!(b_norm > 0)) {
-    x.setZero();
-    return true;
-  }
-  z = inv_diag.cwiseProduct(r);
-  p = z;
-  double rz = r.dot(z);
-  for (*iterations = 0; *iterations < max_iterations; ++*iterations) {
-    if (r.norm() <= tolerance * b_norm) return x.allFinite();
-    op.apply(p, ap);
-    const double pap = p.dot(ap);
-    if (!(pap > 0)) return false;  // not positive definite (or broken): the factorization decides
-    const double alpha = rz / pap;
-    x += alpha * p;
-    r -= alpha * ap;
-    z = inv_diag.cwiseProduct(r);
-    const double rz_next = r.dot(z);
-    p = z + (rz_next / rz) * p;
-    rz = rz_next;
-  }
-  return r.norm() <= tolerance * b_norm && x.allFinite();
-}
 
 // Target power vectors q_f (weighted) and weights W_f from the guide and the boundary.
 void alignment_targets(const Mesh& mesh, const TriTopology& topo, const CrossField& field,
@@ -454,8 +421,15 @@ StatusOr<CrossField> solve_mesh_field(const Mesh& mesh, const TriTopology& topo,
       if (diag_extra[2 * f] > 0) z.segment<2>(2 * f) = q.segment<2>(2 * f) / diag_extra[2 * f];
     }
     const FieldOperator op(topo, field, weight, diag_extra);
-    int iterations = 0;
-    solved = solve_by_cg(op, q, options.iterative_tolerance, options.iterative_max_iterations, z, &iterations);
+    Eigen::VectorXd inv_diag(2 * nf);
+    for (int i = 0; i < 2 * nf; ++i) inv_diag[i] = 1.0 / op.diagonal(i / 2);
+    solved = conjugate_gradient(
+        [&](const Eigen::VectorXd& v, Eigen::VectorXd& out) {
+          out.resize(v.size());
+          op.apply(v, out);
+        },
+        [&](const Eigen::VectorXd& r, Eigen::VectorXd& out) { out = inv_diag.cwiseProduct(r); }, q,
+        options.iterative_tolerance, options.iterative_max_iterations, z);
   }
   if (!solved) {
     SpMat a = smoothness_matrix(topo, field, weight);

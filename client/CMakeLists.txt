@@ -14,3 +14,4 @@ target_compile_definitions(quadcloud PRIVATE QUADCLOUD_VERSION="${PROJECT_VERSIO
 target_link_libraries(quadcloud PRIVATE quadcloud_proto Boost::headers Threads::Threads)
 # cmd_field.cpp runs the engine stages directly (engine/src/stages/field_pipeline.h).
 target_include_directories(quadcloud PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+install(TARGETS quadcloud RUNTIME DESTINATION bin)

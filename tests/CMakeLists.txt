@@ -58,3 +58,15 @@ if(QUADCLOUD_FUZZ)
 endif()
 quadcloud_add_test(pipeline_test SOURCES engine/quadrangulate_test.cpp engine/clean_mesh_test.cpp LIBS quadcloud_engine)
 target_include_directories(pipeline_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+
+# The image and its runtime package list (no Docker engine here): the Dockerfile's stages, user and
+# health check parsed, and every shared library of the shipped binaries covered by
+# docker/runtime-packages.txt (tests/deploy/check_deploy.py).
+find_package(Python3 COMPONENTS Interpreter)
+if(Python3_Interpreter_FOUND)
+  add_test(NAME Deploy.Dockerfile
+    COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_deploy.py dockerfile ${PROJECT_SOURCE_DIR})
+  add_test(NAME Deploy.RuntimeLibraries
+    COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_deploy.py runtime-libs ${PROJECT_SOURCE_DIR}
+            $<TARGET_FILE:quadcloud-server> $<TARGET_FILE:quadcloud>)
+endif()

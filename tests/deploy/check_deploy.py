@@ -88,45 +88,52 @@ def runtime_packages(src):
         return [l.strip() for l in f if l.strip() and not l.startswith("#")]
 
 
-def installed_depends(pkg):
-    """Names this installed package depends on (all alternatives that are installed); None if not installed."""
-    r = subprocess.run(["dpkg-query", "-W", "-f=${Status}\t${Depends}, ${Pre-Depends}", pkg],
-                       capture_output=True, text=True)
-    if r.returncode != 0 or "install ok installed" not in r.stdout:
-        return None
-    deps = set()
-    for clause in r.stdout.split("\t", 1)[1].split(","):
-        for alt in clause.split("|"):
-            name = alt.strip().split(" ")[0].split(":")[0]
-            if name:
-                deps.add(name)
-    return deps
+def installed_packages():
+    """{name: set of names it depends on (every alternative)} for every installed package, one dpkg-query."""
+    r = subprocess.run(["dpkg-query", "-W", "-f=${Package}\t${Status}\t${Depends}, ${Pre-Depends}\n"],
+                       capture_output=True, text=True, check=True)
+    packages = {}
+    for line in r.stdout.splitlines():
+        name, status, depends = (line.split("\t") + ["", ""])[:3]
+        if "install ok installed" not in status:
+            continue
+        deps = set()
+        for clause in depends.split(","):
+            for alt in clause.split("|"):
+                dep = alt.strip().split(" ")[0].split(":")[0]
+                if dep:
+                    deps.add(dep)
+        packages[name] = deps
+    return packages
+
+
+def library_owners(libs):
+    """{library path: [owning packages]} by one `dpkg -S` over the real and the linked paths."""
+    paths = sorted({p for lib in libs for p in (lib, os.path.realpath(lib))})
+    r = subprocess.run(["dpkg", "-S"] + paths, capture_output=True, text=True)
+    by_path = {}
+    for line in r.stdout.splitlines():
+        pkgs, _, path = line.partition(": ")
+        by_path[path.strip()] = [p.split(":")[0].strip() for p in pkgs.split(",")]
+    return {lib: by_path.get(os.path.realpath(lib)) or by_path.get(lib) or [] for lib in libs}
 
 
 def check_runtime_libs(src, binaries):
+    installed = installed_packages()
     closure, todo = set(), list(runtime_packages(src))
     for p in todo:
-        check(installed_depends(p) is not None, f"runtime package {p} is not installed here: cannot check it")
+        check(p in installed, f"runtime package {p} is not installed here: cannot check it")
     while todo:
         p = todo.pop()
-        if p in closure:
+        if p in closure or p not in installed:
             continue
         closure.add(p)
-        deps = installed_depends(p)
-        todo.extend(d for d in (deps or ()) if d not in closure and installed_depends(d) is not None)
+        todo.extend(d for d in installed[p] if d not in closure)
     for binary in binaries:
         out = subprocess.run(["ldd", binary], capture_output=True, text=True, check=True).stdout
-        for line in out.splitlines():
-            m = re.search(r"=>\s+(/\S+)", line)
-            if not m:
-                continue
-            lib = m.group(1)
-            owners = []
-            for candidate in (os.path.realpath(lib), lib):
-                r = subprocess.run(["dpkg", "-S", candidate], capture_output=True, text=True)
-                if r.returncode == 0:
-                    owners = [o.split(":")[0].strip() for o in r.stdout.split(": ")[0].split(",")]
-                    break
+        libs = [m.group(1) for m in (re.search(r"=>\s+(/\S+)", l) for l in out.splitlines()) if m]
+        check(bool(libs), f"{binary}: ldd lists no shared library")
+        for lib, owners in library_owners(libs).items():
             check(bool(owners), f"{binary}: {lib} belongs to no Debian package")
             check(any(o in closure for o in owners),
                   f"{binary}: {lib} (package {', '.join(owners)}) is not in docker/runtime-packages.txt's closure")

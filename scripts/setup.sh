@@ -19,6 +19,13 @@ packages=(
 )
 # jq: the README's curl workflow picks fields out of the JSON answers (its test runs those commands).
 packages+=(jq)
+# The web page (web/, issue 15): nodejs and npm install its pinned three.js (web/package-lock.json)
+# and run its browser test, which drives Debian's chromium headless (playwright-core, no browser
+# download). node/npm may come from elsewhere (a newer nodejs bundles npm): only a missing command
+# pulls the Debian package in.
+command -v node >/dev/null 2>&1 || packages+=(nodejs)
+command -v npm >/dev/null 2>&1 || packages+=(npm)
+packages+=(chromium)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -29,6 +36,12 @@ if [ ${#missing[@]} -gt 0 ]; then
   [ "$(id -u)" -eq 0 ] || sudo_cmd="sudo"
   $sudo_cmd apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+
+# npm packages of the page, exactly as locked; again only when the lock changed.
+if [ ! -f web/node_modules/.package-lock.json ] || [ web/package-lock.json -nt web/node_modules/.package-lock.json ]; then
+  echo "setup: npm ci (web/)"
+  npm ci --prefix web --no-audit --no-fund --loglevel=error
 fi
 
 jobs=$(nproc)

@@ -12,6 +12,7 @@ add_library(quadcloud_server_lib
   router.cpp
   run_server.cpp
   sha256.cpp
+  static_files.cpp
 )
 target_include_directories(quadcloud_server_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(quadcloud_server_lib

@@ -47,6 +47,8 @@ StatusOr<ServerConfig> parse_server_config(int argc, char** argv, int* exit_code
       ->envname("QUADCLOUD_MAX_ATTEMPTS")->check(CLI::Range(1, 100));
   app.add_option("--log-level", c.log_level, "debug, info, warn or error")
       ->envname("QUADCLOUD_LOG_LEVEL")->check(CLI::IsMember({"debug", "info", "warn", "error"}));
+  app.add_option("--web-dir", c.web_dir, "the web page's files (default: ../share/quadcloud/web from the executable)")
+      ->envname("QUADCLOUD_WEB_DIR");
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

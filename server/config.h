@@ -30,6 +30,7 @@ struct ServerConfig {
   double max_wait_s = 60;                    // cap of ?wait=                     (QUADCLOUD_MAX_WAIT)
   int max_attempts = 3;                      // runs interrupted by restarts      (QUADCLOUD_MAX_ATTEMPTS)
   std::string log_level = "info";            // debug, info, warn, error          (QUADCLOUD_LOG_LEVEL)
+  std::string web_dir;                       // the page; "" = <exe dir>/../share/quadcloud/web (QUADCLOUD_WEB_DIR)
 };
 
 // Parse flags and environment. Returns kInvalidArgument with CLI11's message on a bad command line;

@@ -7,6 +7,7 @@
 #include <filesystem>
 
 #include "multipart.h"
+#include "static_files.h"
 
 namespace quadcloud::server {
 namespace {
@@ -134,7 +135,8 @@ std::pair<std::string, std::map<std::string, std::string>> split_target(std::str
 }
 
 Router::Router(JobManager& jobs, JobStore& store, Metrics& metrics, const ServerConfig& config)
-    : jobs_(jobs), store_(store), metrics_(metrics), config_(config) {}
+    : jobs_(jobs), store_(store), metrics_(metrics), config_(config),
+      static_files_(std::make_shared<const StaticFiles>(config.web_dir)) {}
 
 const std::vector<RouteInfo>& Router::routes() {
   static const std::vector<RouteInfo> kRoutes = {
@@ -145,6 +147,8 @@ const std::vector<RouteInfo>& Router::routes() {
       {"GET", "/v1/jobs/{id}/events"},
       {"GET", "/v1/jobs/{id}/result"},
       {"GET", "/v1/jobs/{id}/diagnostics"},
+      {"GET", "/v1/jobs/{id}/input"},
+      {"GET", "/v1/limits"},
       {"GET", "/livez"},
       {"GET", "/readyz"},
       {"GET", "/metrics"},
@@ -184,6 +188,7 @@ std::optional<HttpResponse> Router::admit(const HttpRequest& request) const {
 
 HttpResponse Router::handle(const HttpRequest& request) const {
   auto [path, query] = split_target(request.target);
+  if (auto page = static_files_->handle(request, path)) return *page;  // the web page (static_files.h)
   std::string id;
   const std::string route = match_route(path, &id);
   HttpResponse r;
@@ -217,6 +222,10 @@ HttpResponse Router::handle(const HttpRequest& request) const {
     r = result(request, id, query, path);
   } else if (route == "/v1/jobs/{id}/diagnostics") {
     r = diagnostics(id, path);
+  } else if (route == "/v1/jobs/{id}/input") {
+    r = input_preview(jobs_, store_, config_, id, query, path);
+  } else if (route == "/v1/limits") {
+    r = limits_response(config_);
   } else if (route == "/livez") {
     r = json_response(200, {{"status", "ok"}});
   } else if (route == "/readyz") {

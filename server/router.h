@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <map>
+#include <memory>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -59,6 +60,8 @@ struct RouteInfo {
 std::pair<std::string, std::map<std::string, std::string>> split_target(std::string_view target);
 std::string percent_decode(std::string_view text);
 
+class StaticFiles;  // static_files.h: the web page
+
 class Router {
  public:
   Router(JobManager& jobs, JobStore& store, Metrics& metrics, const ServerConfig& config);
@@ -101,6 +104,7 @@ class Router {
   JobStore& store_;
   Metrics& metrics_;
   const ServerConfig& config_;
+  std::shared_ptr<const StaticFiles> static_files_;
 };
 
 }  // namespace quadcloud::server

@@ -27,7 +27,7 @@ quadcloud_add_test(param_test SOURCES engine/rounding_test.cpp engine/mesh_field
 target_include_directories(param_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 
 # The service (issue 5): router, job manager and store without sockets ...
-quadcloud_add_test(server_test SOURCES server/router_test.cpp LIBS quadcloud_server_lib)
+quadcloud_add_test(server_test SOURCES server/router_test.cpp server/static_files_test.cpp LIBS quadcloud_server_lib)
 target_include_directories(server_test PRIVATE server)
 # ... and integration tests against real server processes: quadcloud-test-server is the server
 # program with the box test engine; RealEngine.* runs the shipped quadcloud-server.
@@ -58,3 +58,20 @@ if(QUADCLOUD_FUZZ)
 endif()
 quadcloud_add_test(pipeline_test SOURCES engine/quadrangulate_test.cpp engine/clean_mesh_test.cpp LIBS quadcloud_engine)
 target_include_directories(pipeline_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+
+# The web page (issue 15) in headless Debian chromium (playwright-core, resolved from web/node_modules)
+# against the real quadcloud-server; skipped, with the reason, when node or chromium is missing.
+find_program(QUADCLOUD_NODE node)
+if(QUADCLOUD_NODE)
+  add_test(NAME WebPage.Browser
+    COMMAND ${QUADCLOUD_NODE} ${PROJECT_SOURCE_DIR}/web/test/browser_test.mjs
+            --server $<TARGET_FILE:quadcloud-server> --out ${CMAKE_BINARY_DIR}/web-test)
+else()
+  add_test(NAME WebPage.Browser COMMAND sh -c "echo 'SKIP: node is not installed (Debian package nodejs)'; exit 77")
+endif()
+set_tests_properties(WebPage.Browser PROPERTIES SKIP_RETURN_CODE 77 RESOURCE_LOCK server TIMEOUT 180 LABELS web)
+if(QUADCLOUD_NODE)
+  # The page's reading of quadcloud's Draco polygons (web/app/topology.js), in node alone.
+  add_test(NAME WebPage.Topology COMMAND ${QUADCLOUD_NODE} --test ${PROJECT_SOURCE_DIR}/web/test/topology_test.mjs)
+  set_tests_properties(WebPage.Topology PROPERTIES LABELS web)
+endif()

@@ -317,6 +317,10 @@ function watch(id) {
 function showEnd(job) {
   showState(job.state);
   const e = job.error;
+  const stage = e && e.stage ? e.stage : job.stage;
+  $('job-stage').textContent = stage ? `stopped at: ${stageLabel(stage)}` : '';
+  $('job-progress').value = 0;
+  $('job-progress-text').textContent = '';
   $('job-error').textContent = job.state === 'cancelled' ? 'The job was cancelled.' :
     `The job ${job.state}${e ? ` at ${stageLabel(e.stage)}: ${e.message} (${e.code})` : ''}.`;
 }
@@ -472,6 +476,7 @@ function setupViewControls() {
 
 function route() {
   const m = location.pathname.match(/^\/jobs\/([^/]+)$/);
+  document.body.classList.toggle('job-open', !!m);  // on a phone the job comes first
   if (m) {
     openJob(decodeURIComponent(m[1]));
   } else {

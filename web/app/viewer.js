@@ -171,7 +171,10 @@ export class Viewer {
   fit(sphere) {
     const r = sphere.radius || 1;
     this.controls.target.copy(sphere.center);
-    const distance = r / Math.sin(THREE.MathUtils.degToRad(this.camera.fov / 2)) * 1.05;
+    // The narrower of the two fields of view decides (a phone held upright is narrow).
+    const vertical = THREE.MathUtils.degToRad(this.camera.fov);
+    const horizontal = 2 * Math.atan(Math.tan(vertical / 2) * this.camera.aspect);
+    const distance = r / Math.sin(Math.min(vertical, horizontal) / 2) * 1.05;
     this.camera.near = distance / 100;
     this.camera.far = distance * 10;
     this.camera.position.copy(sphere.center).add(new THREE.Vector3(0.25, 0.3, 1).normalize().multiplyScalar(distance));

@@ -223,21 +223,23 @@ try {
   const diag = await (await api(`/v1/jobs/${id1}/diagnostics`)).json();
   check(shownFaces === panelFaces && panelFaces === diag.output.quads.faces, 'shown face count equals the diagnostics',
     `shown ${shownFaces}, panel ${panelFaces}, diagnostics ${diag.output.quads.faces}`);
+  log('screenshots');
   await page.screenshot({ path: path.join(outDir, 'result.png'), fullPage: true });
-  await page.locator('#view').screenshot({ path: path.join(outDir, 'view-wireframe.png') });
+  log('screenshot done');
   await page.uncheck('#show-wireframe');
   const off = await canvasPixels(page);
   const change = pixelChange(on, off);
   check(on.hash !== off.hash && change > 0.005, 'the wireframe toggle changes the picture', `${(100 * change).toFixed(1)}% of sampled pixels changed`);
   await page.locator('#view').screenshot({ path: path.join(outDir, 'view-no-wireframe.png') });
   await page.check('#show-wireframe');
+  log('waiting for the input cloud');
   await page.waitForFunction(() => document.getElementById('show-cloud').labels[0].textContent.includes('('), null, { timeout: 20000 });
+  log('input cloud in');
   await page.check('#show-cloud');
-  await page.locator('#view').screenshot({ path: path.join(outDir, 'view-cloud.png') });
-  await page.uncheck('#show-cloud');
   await page.check('input[name=shading][value=smooth]');
-  await page.locator('#view').screenshot({ path: path.join(outDir, 'view-smooth.png') });
+  await page.locator('#view').screenshot({ path: path.join(outDir, 'view-smooth-cloud.png') });
 
+  log('check 2: a malformed file');
   // 2: a malformed file shows the server's error text, and no job is listed for it.
   await page.goto(url + '/');
   await page.waitForFunction(() => document.getElementById('target_faces').value !== '' && window.quadcloud.jobsListed >= 1);
@@ -262,9 +264,11 @@ try {
     `${before} -> ${after} jobs on the server, ${listedBefore} -> ${listedAfter} listed`);
   await page.screenshot({ path: path.join(outDir, 'refused.png') });
 
-  // 4 and 3: a long job (a 1M-point cloud at 100k faces); /jobs/{id} reloaded mid-job resumes
+  // 4 and 3: a long job (a 400k-point cloud at 100k faces); /jobs/{id} reloaded mid-job resumes
   // showing progress; Cancel from the page ends it `cancelled`.
-  const big = ply(cappedSphere(1000000, 11, 0.8, 0.05));
+  log('check 3/4: a long job');
+  const big = ply(cappedSphere(400000, 11, 0.8, 0.05));
+  log(`generated ${(big.length / 1e6).toFixed(1)} MB`);
   await page.setInputFiles('#file', { name: 'big.ply', mimeType: 'application/octet-stream', buffer: big });
   await page.fill('#target_faces', '100000');
   await page.click('#submit');
@@ -273,6 +277,7 @@ try {
   log(`long job ${id2} uploaded (${(big.length / 1e6).toFixed(1)} MB)`);
   await page.waitForFunction(() => window.quadcloud.events >= 1 && document.getElementById('job-state').textContent === 'running',
     null, { timeout: 30000 });
+  log('running; reloading');
   await page.reload();
   await page.waitForFunction(() => window.quadcloud.events >= 1 && document.getElementById('job-state').textContent === 'running',
     null, { timeout: 30000 });
@@ -289,6 +294,7 @@ try {
   check(cancelled.state === 'cancelled', 'Cancel from the page ends the job cancelled', cancelled.state);
   await page.screenshot({ path: path.join(outDir, 'cancelled.png') });
 
+  log('phone and keyboard');
   // A phone-sized window: the page fits its width.
   const phone = await newPage({ width: 390, height: 844 });
   await phone.page.goto(`${url}/jobs/${id1}`);

@@ -183,16 +183,20 @@ function upload(event) {
 
 function setupUpload() {
   $('file').addEventListener('change', (e) => chooseFile(e.target.files[0]));
+  // A file dropped anywhere on the page is taken (and never opened by the browser instead).
   const drop = $('drop');
-  drop.addEventListener('dragover', (e) => {
+  document.addEventListener('dragover', (e) => {
     e.preventDefault();
     drop.classList.add('over');
   });
-  drop.addEventListener('dragleave', () => drop.classList.remove('over'));
-  drop.addEventListener('drop', (e) => {
+  document.addEventListener('dragleave', (e) => { if (!e.relatedTarget) drop.classList.remove('over'); });
+  document.addEventListener('drop', (e) => {
     e.preventDefault();
     drop.classList.remove('over');
-    if (e.dataTransfer.files.length) chooseFile(e.dataTransfer.files[0]);
+    if (e.dataTransfer && e.dataTransfer.files.length) {
+      chooseFile(e.dataTransfer.files[0]);
+      $('file').value = '';
+    }
   });
   $('size-mode').addEventListener('change', () => {
     const edge = $('size-mode').value === 'edge';

@@ -334,15 +334,21 @@ try {
       await fresh.page.goto(`${url}/jobs/${id}`, { waitUntil: 'load' });
       const loaded = Date.now() - t1;
       await fresh.page.waitForFunction((i) => window.quadcloud.rendered === i, id, { timeout: 600000 });
-      const q = await fresh.page.evaluate(() => ({ ...window.quadcloud, nav: performance.getEntriesByType('navigation')[0].loadEventEnd }));
-      rows.push({ loaded, nav: q.nav, decode: q.decodeMs, analyse: q.analyseMs, build: q.buildMs, total: q.decodeToRenderMs, bytes: q.resultBytes, faces: q.stats.faces });
+      await fresh.page.waitForFunction(() => document.getElementById('show-cloud').labels[0].textContent.includes('('), null, { timeout: 600000 });
+      const q = await fresh.page.evaluate(() => ({ ...window.quadcloud, nav: performance.getEntriesByType('navigation')[0].loadEventEnd,
+        resources: performance.getEntriesByType('resource').map((r) => [new URL(r.name).pathname + new URL(r.name).search, r.encodedBodySize]) }));
+      const bytesOf = (re) => q.resources.filter(([p]) => re.test(p)).reduce((a, [, b]) => a + b, 0);
+      rows.push({ loaded, nav: q.nav, ready: q.readyMs, decode: q.decodeMs, analyse: q.analyseMs, build: q.buildMs, total: q.decodeToRenderMs,
+        bytes: q.resultBytes, faces: q.stats.faces, page_bytes: bytesOf(/^\/(app|vendor)\//), input_preview_bytes: bytesOf(/\/input\?/),
+        all_bytes: q.resources.reduce((a, [, b]) => a + b, 0) });
       await fresh.context.close();
     }
     const obj = (await (await api(`/v1/jobs/${id}/result?format=obj`)).arrayBuffer()).byteLength;
     const plyBytes = (await (await api(`/v1/jobs/${id}/result?format=ply`)).arrayBuffer()).byteLength;
     const median = (k) => rows.map((r) => r[k]).sort((a, b) => a - b)[Math.floor(rows.length / 2)];
-    const summary = { job: id, runs: rows, median: { load_ms: median('nav'), decode_ms: median('decode'), topology_ms: median('analyse'),
-      build_render_ms: median('build'), decode_to_first_render_ms: median('total') }, draco_bytes: rows[0].bytes, obj_bytes: obj, ply_bytes: plyBytes };
+    const summary = { job: id, runs: rows, median: { load_ms: median('nav'), script_ready_ms: median('ready'), decode_ms: median('decode'), topology_ms: median('analyse'),
+      build_render_ms: median('build'), decode_to_first_render_ms: median('total') }, draco_bytes: rows[0].bytes, obj_bytes: obj, ply_bytes: plyBytes,
+      page_bytes: rows[0].page_bytes, input_preview_bytes: rows[0].input_preview_bytes, all_bytes_cold: rows[0].all_bytes };
     writeFileSync(path.join(outDir, 'measure.json'), JSON.stringify(summary, null, 2));
     console.log(JSON.stringify(summary.median), `draco ${summary.draco_bytes} B, obj ${obj} B, ply ${plyBytes} B`);
     await m.page.locator('#view').screenshot({ path: path.join(outDir, 'measure-view.png') });

@@ -441,12 +441,19 @@ async function showResult(id) {
     const resultBytes = buffer.byteLength;  // the decoder's worker takes the buffer
     const shown = await viewer.showMesh(buffer);
     if (current.id !== id) return;
+    // Past about one face per 8x8 pixels the edges paint the whole surface dark: start without them.
+    const canvas = $('view');
+    const dense = shown.stats.faces > (canvas.clientWidth * canvas.clientHeight) / 64;
+    if (dense && !wireframeTouched) $('show-wireframe').checked = false;
     applyViewControls();
     const s = shown.stats;
     $('view-summary').textContent = `Shown: ${s.faces.toLocaleString('en')} faces (${s.quads.toLocaleString('en')} quads), ` +
       `${s.vertices.toLocaleString('en')} vertices, ${s.edges.toLocaleString('en')} edges; ` +
       `${s.valence3.toLocaleString('en')} interior vertices of valence 3 (red) and ${s.valence5.toLocaleString('en')} of ` +
       `valence 5 or more (blue); ${s.boundaryLoops} boundary loop${s.boundaryLoops === 1 ? '' : 's'} (orange).`;
+    if (dense && !$('show-wireframe').checked) {
+      $('view-summary').textContent += ' Quad edges are off: at this size they would cover the surface; zoom in and turn them on.';
+    }
     $('view-summary').dataset.faces = s.faces;
     Object.assign(timing, { resultBytes, fetchMs: t1 - t0, decodeMs: shown.decodeMs,
       analyseMs: shown.analyseMs, buildMs: shown.buildMs, decodeToRenderMs: shown.totalMs, stats: s });
@@ -471,8 +478,11 @@ function applyViewControls() {
   v.setVisible('cloud', $('show-cloud').checked);
 }
 
+let wireframeTouched = false;
+
 function setupViewControls() {
   for (const el of document.querySelectorAll('.view-controls input')) el.addEventListener('change', applyViewControls);
+  $('show-wireframe').addEventListener('change', () => { wireframeTouched = true; });
   $('reset-view').addEventListener('click', () => current.viewer.resetView());
 }
 

@@ -251,8 +251,28 @@ export function analyse(index, positions, added) {
     if (valence[v] <= 3) low.push(v);
     else if (valence[v] >= 5) high.push(v);
   }
+  // Smooth-shading normals (area-weighted face normals), here rather than on the page's thread.
+  const normals = new Float32Array(3 * vertexCount);
+  for (let t = 0; t < triangles; t++) {
+    const a = 3 * tri[3 * t], b = 3 * tri[3 * t + 1], c = 3 * tri[3 * t + 2];
+    const ux = vertices[b] - vertices[a], uy = vertices[b + 1] - vertices[a + 1], uz = vertices[b + 2] - vertices[a + 2];
+    const vx = vertices[c] - vertices[a], vy = vertices[c + 1] - vertices[a + 1], vz = vertices[c + 2] - vertices[a + 2];
+    const nx = uy * vz - uz * vy, ny = uz * vx - ux * vz, nz = ux * vy - uy * vx;
+    for (const v of [a, b, c]) {
+      normals[v] += nx;
+      normals[v + 1] += ny;
+      normals[v + 2] += nz;
+    }
+  }
+  for (let v = 0; v < normals.length; v += 3) {
+    const l = Math.hypot(normals[v], normals[v + 1], normals[v + 2]) || 1;
+    normals[v] /= l;
+    normals[v + 1] /= l;
+    normals[v + 2] /= l;
+  }
   return {
     vertices,
+    normals,
     index: tri,
     quadEdges,
     boundaryEdges: Uint32Array.from(boundary),
@@ -270,7 +290,7 @@ if (typeof WorkerGlobalScope !== 'undefined' && self instanceof WorkerGlobalScop
       const { index, positions, added } = event.data;
       const r = analyse(index, positions, added);
       self.postMessage({ ok: true, result: r },
-        [r.vertices.buffer, r.index.buffer, r.quadEdges.buffer, r.boundaryEdges.buffer, r.valence3.buffer, r.valence5.buffer]);
+        [r.vertices.buffer, r.normals.buffer, r.index.buffer, r.quadEdges.buffer, r.boundaryEdges.buffer, r.valence3.buffer, r.valence5.buffer]);
     } catch (error) {
       self.postMessage({ ok: false, error: String(error && error.message || error) });
     }

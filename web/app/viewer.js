@@ -28,6 +28,22 @@ function draco() {
   return dracoLoader;
 }
 
+// A round point sprite, drawn here (no image to fetch).
+let discTexture = null;
+function disc() {
+  if (!discTexture) {
+    const c = document.createElement('canvas');
+    c.width = c.height = 32;
+    const ctx = c.getContext('2d');
+    ctx.fillStyle = '#fff';
+    ctx.beginPath();
+    ctx.arc(16, 16, 14, 0, 2 * Math.PI);
+    ctx.fill();
+    discTexture = new THREE.CanvasTexture(c);
+  }
+  return discTexture;
+}
+
 export function decodeDraco(buffer) {
   return new Promise((resolve, reject) => {
     draco().decodeDracoFile(buffer, resolve, null, null, THREE.LinearSRGBColorSpace, reject).catch(reject);
@@ -101,11 +117,11 @@ export class Viewer {
   }
 
   clear() {
-    for (const obj of [...this.group.children]) {
-      this.group.remove(obj);
-      obj.geometry && obj.geometry.dispose();
+    this.group.traverse((obj) => {
+      if (obj.geometry) obj.geometry.dispose();
       if (obj.material && obj.material !== this.material) obj.material.dispose();
-    }
+    });
+    this.group.clear();
     this.layers = {};
     this.render();
   }
@@ -122,7 +138,7 @@ export class Viewer {
     const geometry = new THREE.BufferGeometry();
     geometry.setAttribute('position', new THREE.BufferAttribute(a.vertices, 3));
     geometry.setIndex(new THREE.BufferAttribute(a.index, 1));
-    geometry.computeVertexNormals();
+    geometry.setAttribute('normal', new THREE.BufferAttribute(a.normals, 3));
     geometry.computeBoundingSphere();
     const surface = new THREE.Mesh(geometry, this.material);
     const positions = geometry.attributes.position;
@@ -142,14 +158,14 @@ export class Viewer {
         p[3 * i + 2] = a.vertices[3 * ids[i] + 2];
       }
       g.setAttribute('position', new THREE.BufferAttribute(p, 3));
-      return new THREE.Points(g, new THREE.PointsMaterial({ color, size, sizeAttenuation: false, depthTest: true }));
+      return new THREE.Points(g, new THREE.PointsMaterial({ color, size, sizeAttenuation: false, map: disc(), alphaTest: 0.5 }));
     };
     this.layers.surface = surface;
     this.layers.wireframe = lines(a.quadEdges, COLORS.wire);
     this.layers.boundary = lines(a.boundaryEdges, COLORS.boundary);
     this.layers.boundary.renderOrder = 2;
     this.layers.irregular = new THREE.Group();
-    this.layers.irregular.add(dots(a.valence3, COLORS.valence3, 7), dots(a.valence5, COLORS.valence5, 7));
+    this.layers.irregular.add(dots(a.valence3, COLORS.valence3, 9), dots(a.valence5, COLORS.valence5, 9));
     for (const layer of Object.values(this.layers)) this.group.add(layer);
     this.fit(geometry.boundingSphere);
     this.render();

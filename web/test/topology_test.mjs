@@ -47,6 +47,8 @@ test('a quad grid: its quads, its edges, one boundary loop, no interior irregula
   assert.equal(r.stats.boundaryLoops, 1);
   assert.equal(r.boundaryEdges.length / 2, 16);
   assert.equal(r.stats.irregular, 0);  // boundary vertices are not counted
+  // A flat grid: every smooth-shading normal is the plane's (the fans are all oriented alike).
+  for (let v = 0; v < r.stats.vertices; v++) assert.ok(Math.abs(r.normals[3 * v + 2] - 1) < 1e-6, `normal of ${v}`);
 });
 
 test('a cube: six quads, twelve edges, eight vertices of valence 3, closed', () => {

@@ -4,7 +4,7 @@
 FROM debian:12
 WORKDIR /src
 COPY . /src
-RUN scripts/setup.sh build && rm -rf /var/lib/apt/lists/*
+RUN QUADCLOUD_NO_BROWSER=1 scripts/setup.sh build && rm -rf /var/lib/apt/lists/*
 EXPOSE 8080
 VOLUME /data
 ENTRYPOINT ["/src/build/server/quadcloud-server", "--listen", "0.0.0.0:8080", "--data-dir", "/data"]

@@ -25,7 +25,9 @@ packages+=(jq)
 # pulls the Debian package in.
 command -v node >/dev/null 2>&1 || packages+=(nodejs)
 command -v npm >/dev/null 2>&1 || packages+=(npm)
-packages+=(chromium)
+# QUADCLOUD_NO_BROWSER=1 (docker/Dockerfile): a server only, without the browser test's chromium
+# and playwright-core.
+[ -n "${QUADCLOUD_NO_BROWSER:-}" ] || packages+=(chromium)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -39,9 +41,10 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 # npm packages of the page, exactly as locked; again only when the lock changed.
-if [ ! -f web/node_modules/.package-lock.json ] || [ web/package-lock.json -nt web/node_modules/.package-lock.json ]; then
+if [ ! -f web/node_modules/.package-lock.json ] || [ web/package-lock.json -nt web/node_modules/.package-lock.json ] ||
+   { [ -z "${QUADCLOUD_NO_BROWSER:-}" ] && [ ! -d web/node_modules/playwright-core ]; }; then
   echo "setup: npm ci (web/)"
-  npm ci --prefix web --no-audit --no-fund --loglevel=error
+  npm ci --prefix web --no-audit --no-fund --loglevel=error ${QUADCLOUD_NO_BROWSER:+--omit=dev}
 fi
 
 jobs=$(nproc)

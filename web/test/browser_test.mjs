@@ -17,6 +17,7 @@ const args = Object.fromEntries(process.argv.slice(2).reduce((acc, a, i, all) =>
 }, []));
 const CHROMIUM = process.env.QUADCLOUD_CHROMIUM || '/usr/bin/chromium';
 const SKIP = 77;
+const MAX_UPLOAD = 6_000_000;  // the server's limit here: the 4.8 MB cloud below fits, 6.5 MB does not
 
 if (!existsSync(CHROMIUM)) {
   console.log(`SKIP: no chromium at ${CHROMIUM} (Debian package chromium; scripts/setup.sh installs it)`);
@@ -83,7 +84,7 @@ function cappedSphere(n, seed, zmax = 0.7, bumps = 0) {
 function startServer() {
   return new Promise((resolve, reject) => {
     const server = spawn(args.server, ['--listen', '127.0.0.1:0', '--data-dir', dataDir, '--workers', '2',
-      '--log-level', 'warn'], { stdio: ['ignore', 'pipe', 'pipe'] });
+      '--max-upload-bytes', String(MAX_UPLOAD), '--log-level', 'warn'], { stdio: ['ignore', 'pipe', 'pipe'] });
     let out = '';
     const timer = setTimeout(() => reject(new Error(`no "listening" line in 20 s: ${out}`)), 20000);
     server.stdout.on('data', (d) => {
@@ -263,6 +264,13 @@ try {
   check(after === before && listedAfter === listedBefore && !page.url().includes('/jobs/'), 'no job is listed for it',
     `${before} -> ${after} jobs on the server, ${listedBefore} -> ${listedAfter} listed`);
   await page.screenshot({ path: path.join(outDir, 'refused.png') });
+  // Larger than the server takes: said before anything is sent.
+  const posts = [];
+  page.on('request', (r) => { if (r.method() === 'POST') posts.push(r.url()); });
+  await page.setInputFiles('#file', { name: 'huge.ply', mimeType: 'application/octet-stream', buffer: Buffer.alloc(6_500_000, 32) });
+  const sizeError = await page.textContent('#upload-error');
+  check(/larger than this server accepts \(5\.7 MiB\)/.test(sizeError) && await page.isDisabled('#submit') && posts.length === 0,
+    "a file over the server's limit is refused before upload", sizeError);
 
   // 4 and 3: a long job (a 400k-point cloud at 100k faces); /jobs/{id} reloaded mid-job resumes
   // showing progress; Cancel from the page ends it `cancelled`.

@@ -1,13 +1,13 @@
 # quadcloud image, one for every role. Two stages:
 #   builder: the sources and the same scripts/setup.sh the README uses (toolchain, headers, build);
 #   runtime: debian:12 with only the runtime libraries of docker/runtime-packages.txt, the installed
-#            binaries (and the web page's files once installed under share/), as a non-root user.
+#            binaries and the web page (share/quadcloud/web), as a non-root user.
 #   docker build -f docker/Dockerfile -t quadcloud .
 #   docker run -p 8080:8080 -v quadcloud-data:/data quadcloud
 FROM debian:12 AS builder
 WORKDIR /src
 COPY . /src
-RUN QUADCLOUD_CMAKE_ARGS="-DQUADCLOUD_BUILD_TESTS=OFF -DQUADCLOUD_BUILD_BENCH=OFF" scripts/setup.sh build \
+RUN QUADCLOUD_NO_BROWSER=1 QUADCLOUD_CMAKE_ARGS="-DQUADCLOUD_BUILD_TESTS=OFF -DQUADCLOUD_BUILD_BENCH=OFF" scripts/setup.sh build \
  && cmake --install build --prefix /opt/quadcloud
 
 FROM debian:12 AS runtime

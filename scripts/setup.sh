@@ -19,6 +19,9 @@ packages=(
 )
 # jq: the README's curl workflow picks fields out of the JSON answers (its test runs those commands).
 packages+=(jq)
+# libhiredis-dev: the C client of the Redis backend (server/redis, issue 12); redis-server (7.0 in
+# Debian 12): the real Redis its tests start on a loopback port (they skip without it).
+packages+=(libhiredis-dev redis-server)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

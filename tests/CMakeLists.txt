@@ -58,3 +58,22 @@ if(QUADCLOUD_FUZZ)
 endif()
 quadcloud_add_test(pipeline_test SOURCES engine/quadrangulate_test.cpp engine/clean_mesh_test.cpp LIBS quadcloud_engine)
 target_include_directories(pipeline_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+
+# The Redis building blocks of issue 12 (server/redis) against a real redis-server on a free
+# loopback port; skipped when redis-server is not installed. RESOURCE_LOCK redis: they start servers.
+if(TARGET quadcloud_redis)
+  add_library(quadcloud_redis_test_support redis/redis_server.cpp)
+  target_include_directories(quadcloud_redis_test_support PUBLIC redis)
+  target_link_libraries(quadcloud_redis_test_support PUBLIC quadcloud_redis)
+  add_executable(redis_test_worker redis/redis_test_worker.cpp)
+  target_link_libraries(redis_test_worker PRIVATE quadcloud_redis)
+  add_executable(redis_test redis/redis_client_test.cpp redis/redis_queue_test.cpp redis/redis_jobs_test.cpp
+    redis/redis_outage_test.cpp)
+  target_link_libraries(redis_test PRIVATE quadcloud_redis_test_support GTest::gtest_main)
+  target_compile_definitions(redis_test PRIVATE QUADCLOUD_REDIS_TEST_WORKER="$<TARGET_FILE:redis_test_worker>")
+  add_dependencies(redis_test redis_test_worker)
+  gtest_discover_tests(redis_test DISCOVERY_TIMEOUT 60 PROPERTIES LABELS redis_test RESOURCE_LOCK redis TIMEOUT 120)
+  # Latency per operation and round trips per job lifecycle (run by hand: build/tests/redis_bench).
+  add_executable(redis_bench redis/redis_bench.cpp)
+  target_link_libraries(redis_bench PRIVATE quadcloud_redis_test_support)
+endif()

@@ -1,0 +1,126 @@
+// Redis stopped (SIGKILL, then SIGTERM) and restarted on the same AOF: calls fail with a clean
+// "unavailable" Status while it is down (no hang, no crash), the same clients reconnect by
+// themselves afterwards, and nothing that was accepted is lost.
+#include <gtest/gtest.h>
+#include <signal.h>
+
+#include <set>
+#include <thread>
+
+#include "redis_events.h"
+#include "redis_fixture.h"
+
+namespace quadcloud::redis {
+namespace {
+
+using redis_testing::eventually;
+using redis_testing::find_redis_server;
+using redis_testing::new_record;
+using redis_testing::now_ms;
+using redis_testing::RedisServerProcess;
+using std::chrono::milliseconds;
+
+TEST(RedisOutage, DownIsACleanErrorAndNothingAcceptedIsLost) {
+  const std::string bin = find_redis_server();
+  if (bin.empty()) GTEST_SKIP() << "redis-server is not installed (Debian: redis-server)";
+  RedisServerProcess server(bin);
+  ASSERT_TRUE(server.start().is_ok());
+  auto url = *parse_redis_url(server.url());
+  RedisClientOptions o;
+  o.backoff_min = milliseconds(20);
+  o.backoff_max = milliseconds(200);
+  RedisClient api_conn(url, o), worker_conn(url, o), watch_conn(url, o);
+  RedisJobRecords api(api_conn);
+  RedisJobQueue api_queue(api_conn, QueueOptions{"qc:queue", "workers", "api"});
+  RedisJobRecords worker(worker_conn);
+  RedisJobQueue worker_queue(worker_conn, QueueOptions{"qc:queue", "workers", "w1"});
+  RedisJobEvents events(watch_conn);
+  ASSERT_TRUE(api_queue.ensure_group().is_ok());
+
+  std::set<std::string> accepted;
+  int next = 0;
+  auto submit = [&]() -> Status {
+    const std::string id = "job-" + std::to_string(next);
+    auto r = api.create(new_record(id, "idem-" + std::to_string(next)), &api_queue);
+    if (!r.is_ok()) return r.status();
+    ++next;
+    accepted.insert(id);
+    return Status::ok();
+  };
+  for (int i = 0; i < 20; ++i) ASSERT_TRUE(submit().is_ok());
+  // One job is running on the worker when Redis dies.
+  auto first = worker_queue.take(1, milliseconds(100));
+  ASSERT_EQ(first->size(), 1u);
+  const int attempt = worker.begin_attempt(first->front().job_id, "w1", first->front().entry_id, now_ms())->attempt;
+
+  // A watcher blocked on an event stream when Redis is killed gets an error, not a hang.
+  StatusOr<std::vector<JobEvent>> blocked = std::vector<JobEvent>{};
+  std::thread watcher([&] { blocked = events.read("no-such-job", "0-0", 10, milliseconds(20000)); });
+  std::this_thread::sleep_for(milliseconds(100));  // let it block (the test holds either way)
+
+  for (int signal : {SIGKILL, SIGTERM}) {
+    SCOPED_TRACE(signal == SIGKILL ? "SIGKILL" : "SIGTERM");
+    server.stop(signal);
+    if (watcher.joinable()) {
+      watcher.join();
+      ASSERT_FALSE(blocked.is_ok());
+      EXPECT_TRUE(is_redis_unavailable(blocked.status())) << blocked.status().to_string();
+    }
+    // Down: every kind of call answers with an unavailable Status.
+    Status s = submit();
+    EXPECT_TRUE(is_redis_unavailable(s)) << s.to_string();
+    auto t = worker_queue.take(1, milliseconds(100));
+    ASSERT_FALSE(t.is_ok());
+    EXPECT_TRUE(is_redis_unavailable(t.status())) << t.status().to_string();
+    auto hb = worker_queue.heartbeat({first->front().entry_id});
+    EXPECT_TRUE(!hb.is_ok() && is_redis_unavailable(hb.status())) << hb.status().to_string();
+    auto p = worker.progress(first->front().job_id, attempt, "normals", 0.5);
+    EXPECT_TRUE(!p.is_ok() && is_redis_unavailable(p.status()));
+    auto c = api_queue.counts();
+    EXPECT_TRUE(!c.is_ok() && is_redis_unavailable(c.status()));
+    auto g = api.get("job-0");
+    EXPECT_TRUE(!g.is_ok() && is_redis_unavailable(g.status()));
+
+    ASSERT_TRUE(server.start().is_ok());
+    // The same clients reconnect by themselves (after their backoff).
+    ASSERT_TRUE(eventually([&] { return submit().is_ok(); })) << "the API client did not reconnect";
+    ASSERT_TRUE(eventually([&] { return worker_queue.heartbeat({first->front().entry_id}).is_ok(); }));
+    auto still = worker_queue.heartbeat({first->front().entry_id});
+    EXPECT_TRUE(still->empty()) << "the running job's entry was lost from the pending list";
+    EXPECT_TRUE(worker.progress(first->front().job_id, attempt, "normals", 0.6)->applied);
+    for (int i = 0; i < 5; ++i) ASSERT_TRUE(submit().is_ok());
+    // Every accepted job is there, with its queue entry.
+    for (const auto& id : accepted) {
+      auto rec = api.get(id);
+      ASSERT_TRUE(rec.is_ok()) << id << ": " << rec.status().to_string();
+    }
+    auto counts = api_queue.counts();
+    ASSERT_TRUE(counts.is_ok()) << counts.status().to_string();
+    EXPECT_EQ(counts->length, static_cast<int64_t>(accepted.size()));
+    EXPECT_EQ(counts->pending, 1);
+  }
+  // Idempotency keys survived too: a retry of job-0 makes no new job.
+  auto retry = api.create(new_record("job-retry", "idem-0"), &api_queue);
+  ASSERT_TRUE(retry.is_ok());
+  EXPECT_FALSE(retry->created);
+  EXPECT_EQ(retry->job_id, "job-0");
+
+  // The running job finishes and reports now that Redis is back; every queued job gets taken.
+  EXPECT_TRUE(worker.finish(first->front().job_id, attempt, proto::JobState::kSucceeded, std::nullopt, now_ms(),
+                            &worker_queue, first->front().entry_id)->applied);
+  std::set<std::string> taken{first->front().job_id};
+  for (;;) {
+    auto batch = worker_queue.take(10, milliseconds(50));
+    ASSERT_TRUE(batch.is_ok()) << batch.status().to_string();
+    if (batch->empty()) break;
+    for (const auto& e : *batch) {
+      EXPECT_TRUE(taken.insert(e.job_id).second) << e.job_id << " delivered twice";
+      EXPECT_TRUE(*worker_queue.ack(e.entry_id));
+    }
+  }
+  EXPECT_EQ(taken, accepted);
+  EXPECT_GE(api_conn.stats().connects, 3u);
+}
+
+}  // namespace
+}  // namespace quadcloud::redis

@@ -122,5 +122,37 @@ TEST(RedisOutage, DownIsACleanErrorAndNothingAcceptedIsLost) {
   EXPECT_GE(api_conn.stats().connects, 3u);
 }
 
+// A Redis that hangs (SIGSTOP) makes calls time out after the command timeout instead of blocking
+// the caller, and the client reconnects once it resumes.
+TEST(RedisOutage, AHungRedisTimesOutAndRecovers) {
+  const std::string bin = find_redis_server();
+  if (bin.empty()) GTEST_SKIP() << "redis-server is not installed (Debian: redis-server)";
+  RedisServerProcess server(bin);
+  ASSERT_TRUE(server.start().is_ok());
+  RedisClientOptions o;
+  o.connect_timeout = milliseconds(300);
+  o.command_timeout = milliseconds(300);
+  o.backoff_min = milliseconds(20);
+  o.backoff_max = milliseconds(100);
+  RedisClient c(*parse_redis_url(server.url()), o);
+  RedisJobQueue q(c, QueueOptions{"qc:queue", "workers", "w1"});
+  ASSERT_TRUE(q.ensure_group().is_ok());
+  ASSERT_TRUE(q.enqueue("job-0").is_ok());
+  server.signal(SIGSTOP);
+  const auto t0 = std::chrono::steady_clock::now();
+  auto r = q.enqueue("job-1");
+  const auto waited = std::chrono::duration_cast<milliseconds>(std::chrono::steady_clock::now() - t0);
+  server.signal(SIGCONT);
+  ASSERT_FALSE(r.is_ok());
+  EXPECT_TRUE(is_redis_unavailable(r.status())) << r.status().to_string();
+  EXPECT_LT(waited.count(), 10000) << "the call waited far past its 300 ms timeout";
+  // job-1 may or may not have been added (the command was sent before the timeout): the reason
+  // submits carry an idempotency key. job-0 is there, and the client works again.
+  ASSERT_TRUE(eventually([&] { return q.enqueue("job-2").is_ok(); }));
+  auto counts = q.counts();
+  ASSERT_TRUE(counts.is_ok()) << counts.status().to_string();
+  EXPECT_GE(counts->length, 2);
+}
+
 }  // namespace
 }  // namespace quadcloud::redis

@@ -149,6 +149,10 @@ void RedisServerProcess::stop(int signal) {
   pid_ = -1;
 }
 
+void RedisServerProcess::signal(int signal) {
+  if (pid_ > 0) ::kill(pid_, signal);
+}
+
 ChildProcess::~ChildProcess() {
   kill_and_wait(SIGKILL);
   if (out_fd_ >= 0) ::close(out_fd_);

@@ -27,6 +27,8 @@ class RedisServerProcess {
   Status start();
   // Send `signal` and wait for the process to exit.
   void stop(int signal);
+  // Send `signal` without waiting (SIGSTOP / SIGCONT: a hung Redis).
+  void signal(int signal);
   bool running() const { return pid_ > 0; }
 
   int port() const { return port_; }

@@ -5,6 +5,8 @@
 #include <sys/time.h>
 
 #include <algorithm>
+#include <cctype>
+#include <cerrno>
 #include <charconv>
 #include <mutex>
 
@@ -73,6 +75,17 @@ StatusOr<std::string> percent_decode(std::string_view s) {
     i += 2;
   }
   return out;
+}
+
+// Commands that change nothing, safe to send twice.
+bool is_read_only(const std::vector<std::string>& args) {
+  static const char* const kReadOnly[] = {"PING", "GET", "HGET", "HGETALL", "HMGET", "EXISTS", "XLEN", "XPENDING",
+                                          "XREAD", "XRANGE", "XINFO", "ZRANGE", "ZREVRANGE", "ZCARD"};
+  if (args.empty()) return false;
+  std::string name = args[0];
+  for (char& ch : name) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+  if (name == "SCRIPT") return args.size() > 1 && (args[1] == "LOAD" || args[1] == "load");
+  return std::any_of(std::begin(kReadOnly), std::end(kReadOnly), [&](const char* c) { return name == c; });
 }
 
 bool parse_int(std::string_view s, int lo, int hi, int* out) {
@@ -294,6 +307,12 @@ Status RedisClient::ensure_connected_locked() {
 }
 
 Status RedisClient::fail_locked(const std::string& what) {
+  const int err = errno;
+  last_failure_was_timeout_ =
+      ctx_ != nullptr && ctx_->err == REDIS_ERR_IO &&
+      (err == EAGAIN || err == EWOULDBLOCK || err == ETIMEDOUT ||
+       std::string_view(ctx_->errstr).find("temporarily unavailable") != std::string_view::npos ||
+       std::string_view(ctx_->errstr).find("timed out") != std::string_view::npos);
   const std::string why = what + " on " + url_.redacted() + ": " + (ctx_ != nullptr ? ctx_->errstr : "no connection");
   drop_locked(why);
   // Reconnect right away on the next call (a restarted Redis is usually back); backoff only
@@ -304,6 +323,21 @@ Status RedisClient::fail_locked(const std::string& what) {
 
 StatusOr<std::vector<RedisReply>> RedisClient::exchange_locked(const std::vector<std::vector<std::string>>& commands,
                                                                std::chrono::milliseconds extra_timeout) {
+  const bool reused = ctx_ != nullptr;
+  auto replies = exchange_once_locked(commands, extra_timeout);
+  // A connection that went stale while idle (Redis restarted since) fails on its first use. For
+  // commands that change nothing, one retry on a fresh connection hides that; the others fail, as
+  // they may have run before the connection broke. A timeout is not retried (Redis is hung).
+  if (!replies.is_ok() && reused && !last_failure_was_timeout_ &&
+      std::all_of(commands.begin(), commands.end(), [](const auto& c) { return is_read_only(c); })) {
+    ++stats_.retries;
+    replies = exchange_once_locked(commands, extra_timeout);
+  }
+  return replies;
+}
+
+StatusOr<std::vector<RedisReply>> RedisClient::exchange_once_locked(const std::vector<std::vector<std::string>>& commands,
+                                                                    std::chrono::milliseconds extra_timeout) {
   QC_RETURN_IF_ERROR(ensure_connected_locked());
   for (const auto& args : commands) {
     std::vector<const char*> argv;

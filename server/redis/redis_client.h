@@ -6,6 +6,9 @@
 // stage "redis" (is_redis_unavailable() tells them apart); a reply of type error is kInternal with
 // Redis' message. A failed connection is dropped; the next call reconnects once the backoff since
 // the last failed attempt has passed (before that it fails fast, without touching the network).
+// A read-only command (GET, HGETALL, XLEN, XPENDING, XREAD, ...) that fails on a connection which
+// went stale (Redis restarted since its last use) is sent once more on a fresh connection; a
+// command that writes is not (it may have run), and neither is one that timed out.
 //
 // The first RedisClient sets SIGPIPE to ignored for the process (hiredis writes with write(2)).
 // One connection, one thread at a time: calls are serialized by a mutex, and a blocking read
@@ -77,6 +80,7 @@ struct RedisClientStats {
   uint64_t connect_failures = 0;
   uint64_t errors = 0;        // calls that returned a non-ok Status (any kind)
   uint64_t script_loads = 0;  // SCRIPT LOAD round trips (also counted in round_trips)
+  uint64_t retries = 0;       // read-only commands sent again after a stale connection broke
 };
 
 // A Lua script run by EVALSHA; loaded on first use and again after NOSCRIPT (a restarted Redis).
@@ -124,6 +128,8 @@ class RedisClient {
   Status fail_locked(const std::string& what);
   StatusOr<std::vector<RedisReply>> exchange_locked(const std::vector<std::vector<std::string>>& commands,
                                                     std::chrono::milliseconds extra_timeout);
+  StatusOr<std::vector<RedisReply>> exchange_once_locked(const std::vector<std::vector<std::string>>& commands,
+                                                         std::chrono::milliseconds extra_timeout);
 
   const RedisUrl url_;
   const RedisClientOptions options_;
@@ -132,6 +138,7 @@ class RedisClient {
   std::chrono::steady_clock::time_point next_attempt_{};
   std::chrono::milliseconds backoff_{0};
   std::string last_error_;
+  bool last_failure_was_timeout_ = false;
   RedisClientStats stats_;
 };
 

@@ -122,6 +122,34 @@ TEST(RedisOutage, DownIsACleanErrorAndNothingAcceptedIsLost) {
   EXPECT_GE(api_conn.stats().connects, 3u);
 }
 
+// After a restart, the first read on a connection that went stale while idle is retried once on
+// a fresh connection (so it succeeds); the first write fails cleanly (it might have run) and the
+// next one reconnects.
+TEST(RedisOutage, AStaleConnectionRetriesReadsButNotWrites) {
+  const std::string bin = find_redis_server();
+  if (bin.empty()) GTEST_SKIP() << "redis-server is not installed (Debian: redis-server)";
+  RedisServerProcess server(bin);
+  ASSERT_TRUE(server.start().is_ok());
+  RedisClient c(*parse_redis_url(server.url()));
+  ASSERT_TRUE(c.command({"SET", "k", "v"}).is_ok());
+  server.stop(SIGTERM);
+  ASSERT_TRUE(server.start().is_ok());
+  auto read = c.command({"GET", "k"});
+  ASSERT_TRUE(read.is_ok()) << read.status().to_string();
+  EXPECT_EQ(read->str, "v");
+  EXPECT_EQ(c.stats().retries, 1u);
+  EXPECT_EQ(c.stats().connects, 2u);
+  server.stop(SIGKILL);
+  ASSERT_TRUE(server.start().is_ok());
+  auto write = c.command({"INCR", "n"});
+  ASSERT_FALSE(write.is_ok());
+  EXPECT_TRUE(is_redis_unavailable(write.status())) << write.status().to_string();
+  EXPECT_EQ(c.stats().retries, 1u);
+  auto again = c.command({"INCR", "n"});
+  ASSERT_TRUE(again.is_ok()) << again.status().to_string();
+  EXPECT_EQ(again->integer, 1);  // the failed INCR never reached the restarted Redis
+}
+
 // A Redis that hangs (SIGSTOP) makes calls time out after the command timeout instead of blocking
 // the caller, and the client reconnects once it resumes.
 TEST(RedisOutage, AHungRedisTimesOutAndRecovers) {

@@ -28,6 +28,9 @@ command -v npm >/dev/null 2>&1 || packages+=(npm)
 # QUADCLOUD_NO_BROWSER=1 (docker/Dockerfile): a server only, without the browser test's chromium
 # and playwright-core.
 [ -n "${QUADCLOUD_NO_BROWSER:-}" ] || packages+=(chromium)
+# libhiredis-dev: the C client of the Redis backend (server/redis, issue 12); redis-server (7.0 in
+# Debian 12): the real Redis its tests start on a loopback port (they skip without it).
+packages+=(libhiredis-dev redis-server)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

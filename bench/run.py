@@ -8,6 +8,11 @@ wall time) and writes everything to a JSON file.
 
   bench/run.py [--build build] [--runs 3] [--models spot,kitten,...] [--sizes 10000,100000,1000000]
                [--out bench/results/latest.json] [--data ../shared/data] [-- extra quadcloud mesh flags]
+               [--tubes 1000000,10000000,100000000 --cloud-dir DIR]
+
+--tubes adds open cylinders (r 1, h 2; genus 0, 2 boundary loops) of those sizes, written by gen_cloud as
+float32 binary PLY (12 bytes a point: 120 MB at 10M, 1.2 GB at 100M) into --cloud-dir, where they are
+kept and reused by later runs (default: the temporary folder, removed at the end).
 """
 import argparse
 import json
@@ -36,6 +41,7 @@ MODELS = {
     "bunny-merged": ("bunny-scans/derived/bunny_merged.ply", None, None),
 }
 GENERATED = {"sphere": (0, 0), "torus": (1, 0)}
+TUBE = (0, 2)  # gen_cloud cylinder: open at both ends
 
 
 def run_once(cmd):
@@ -78,7 +84,8 @@ def bench_model(quadcloud, name, path, genus, loops, runs, extra, workdir):
     counts = diag.get("counts", {})
     target = counts.get("target_edge_length")
     row.update({
-        "points": diag["cleaning"]["points_out"],
+        # A streamed cloud: the points read (the engine saw the voxel-thinned ones, counts.stream_points_kept).
+        "points": int(diag.get("counts", {}).get("stream_points_read", diag["cleaning"]["points_out"])),
         "wall_median": statistics.median(walls), "wall_min": min(walls), "wall_max": max(walls),
         "peak_rss_mib_median": statistics.median(rss) / 2**20,
         "stage_median": {k: statistics.median(v) for k, v in stage_times.items()},
@@ -139,6 +146,8 @@ def main():
     ap.add_argument("--models", default=",".join(MODELS))
     ap.add_argument("--sizes", default="10000,100000,1000000", help="generated sphere/torus sizes")
     ap.add_argument("--data", default=os.path.join(ROOT, "..", "shared", "data"))
+    ap.add_argument("--tubes", default="", help="generated float32 cylinder sizes (e.g. 1000000,10000000)")
+    ap.add_argument("--cloud-dir", default=None, help="where generated tubes are kept between runs")
     ap.add_argument("--out", default=os.path.join(HERE, "results", "latest.json"))
     ap.add_argument("extra", nargs="*", help="extra flags for quadcloud mesh (after --)")
     args = ap.parse_args()
@@ -164,6 +173,16 @@ def main():
                 rows.append(bench_model(quadcloud, f"{shape}-{size // 1000}k", path, genus, loops,
                                         args.runs, args.extra, work))
                 print_progress(rows[-1])
+        for size in [int(s) for s in args.tubes.split(",") if s]:
+            folder = args.cloud_dir or work
+            os.makedirs(folder, exist_ok=True)
+            path = os.path.join(folder, f"tube_{size}.ply")
+            if not os.path.exists(path):
+                subprocess.run([gen, "cylinder", str(size), path + ".part", "--float32"], check=True)
+                os.rename(path + ".part", path)
+            name = f"tube-{size // 1000000}m" if size >= 1000000 else f"tube-{size // 1000}k"
+            rows.append(bench_model(quadcloud, name, path, TUBE[0], TUBE[1], args.runs, args.extra, work))
+            print_progress(rows[-1])
     print()
     print_table(rows)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)

@@ -9,11 +9,13 @@
 #include <cstdio>
 #include <fstream>
 #include <mutex>
+#include <optional>
 #include <string>
 
 #include "commands.h"
 #include "quadcloud/engine/io.h"
 #include "quadcloud/engine/quadrangulate.h"
+#include "quadcloud/engine/stream.h"
 #include "quadcloud/proto/wire.h"
 
 namespace quadcloud::cli {
@@ -84,6 +86,14 @@ int run_mesh(int argc, char** argv) {
   app.add_option("--threads", options.threads, "worker threads, 0 = all cores")->capture_default_str()
       ->check(CLI::NonNegativeNumber);
   app.add_flag("-q,--quiet", quiet, "no progress display");
+  std::string stream_mode = "auto";
+  int64_t max_kept = 0;
+  app.add_option("--stream", stream_mode,
+                 "auto: a cloud of more points than --max-points is streamed from the file and voxel-thinned "
+                 "as it is read; always; never (read whole)")
+      ->capture_default_str()->check(CLI::IsMember({"auto", "always", "never"}));
+  app.add_option("--max-points", max_kept,
+                 "points kept of a streamed cloud (default 64 per target quad, 1M to 8M)")->check(CLI::PositiveNumber);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -97,22 +107,63 @@ int run_mesh(int argc, char** argv) {
     return kExitUsage;
   }
 
-  StatusOr<LoadedCloud> loaded = read_point_cloud_file(in);
-  if (!loaded.is_ok()) {
-    std::fprintf(stderr, "quadcloud mesh: %s: %s\n", in.c_str(), loaded.status().to_string().c_str());
-    return exit_code_for(loaded.status());
+  // Streamed and thinned: a cloud much denser than the target needs (about 64 points per quad
+  // keep 8 points per quad edge), or one too large to hold.
+  StreamOptions stream_options;
+  stream_options.max_points = max_kept > 0 ? max_kept
+                                           : std::clamp<int64_t>(int64_t{64} * options.target_faces, 1'000'000, 8'000'000);
+  if (options.target_edge_length > 0) {
+    stream_options.min_cell = options.target_edge_length / 8;
+    if (max_kept == 0) stream_options.max_points = 8'000'000;
+  }
+  stream_options.seed = options.seed + 1;
+  bool streamed = stream_mode == "always";
+  if (stream_mode == "auto") {
+    StatusOr<int64_t> estimate = estimate_point_count(in);
+    streamed = estimate.is_ok() && *estimate > stream_options.max_points;
   }
 
   std::signal(SIGINT, on_sigint);
   TerminalProgress progress(quiet);
-  StatusOr<QuadrangulateResult> result = quadrangulate(loaded->cloud, options, &progress);
+  PointCloud cloud;
+  CleaningReport cleaning;
+  std::optional<StreamedCloud> stream;
+  if (streamed) {
+    StatusOr<StreamedCloud> s = stream_point_cloud_file(in, stream_options, [&progress](int64_t done, int64_t total) {
+      return check_progress(&progress, "read", total > 0 ? static_cast<double>(done) / static_cast<double>(total) : 1.0);
+    });
+    if (!s.is_ok()) {
+      progress.finish();
+      std::fprintf(stderr, "quadcloud mesh: %s: %s\n", in.c_str(), s.status().to_string().c_str());
+      return exit_code_for(s.status());
+    }
+    stream.emplace(std::move(s).value());
+    cloud = std::move(stream->cloud);
+    cleaning = stream->cleaning;
+  } else {
+    StatusOr<LoadedCloud> loaded = read_point_cloud_file(in);
+    if (!loaded.is_ok()) {
+      std::fprintf(stderr, "quadcloud mesh: %s: %s\n", in.c_str(), loaded.status().to_string().c_str());
+      return exit_code_for(loaded.status());
+    }
+    cloud = std::move(loaded->cloud);
+    cleaning = loaded->cleaning;
+  }
+
+  StatusOr<QuadrangulateResult> result =
+      quadrangulate(cloud, options, &progress, stream ? &stream->summary : nullptr);
   progress.finish();
   std::signal(SIGINT, SIG_DFL);
   if (!result.is_ok()) {
     std::fprintf(stderr, "quadcloud mesh: %s\n", result.status().to_string().c_str());
     return exit_code_for(result.status());
   }
-  result->diagnostics.cleaning = loaded->cleaning;
+  result->diagnostics.cleaning = cleaning;
+  if (stream) {
+    result->diagnostics.counts["stream_points_read"] = static_cast<double>(stream->summary.points);
+    result->diagnostics.counts["stream_points_kept"] = static_cast<double>(cleaning.points_out);
+    result->diagnostics.counts["stream_voxel_edge"] = stream->cell;
+  }
 
   Status s = write_mesh_file(result->quads, out);
   if (s.is_ok() && !tri_out.empty()) s = write_mesh_file(result->triangles, tri_out);

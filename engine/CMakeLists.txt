@@ -11,6 +11,9 @@ target_link_libraries(quadcloud_core PUBLIC Eigen3::Eigen nanoflann::nanoflann)
 # Geometry I/O: the only code that parses bytes or includes Draco.
 add_library(quadcloud_io
   src/io/io.cpp
+  src/io/clean.cpp
+  src/io/stream.cpp
+  src/io/reducing_sink.cpp
   src/io/ply.cpp
   src/io/draco.cpp
   src/io/draco_preflight.cpp
@@ -19,7 +22,7 @@ add_library(quadcloud_io
   src/io/xyz.cpp
 )
 target_include_directories(quadcloud_io PUBLIC include PRIVATE src)
-target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco)
+target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco Threads::Threads)
 
 # The pipeline stages and quadrangulate().
 add_library(quadcloud_engine

@@ -58,3 +58,7 @@ if(QUADCLOUD_FUZZ)
 endif()
 quadcloud_add_test(pipeline_test SOURCES engine/quadrangulate_test.cpp engine/clean_mesh_test.cpp LIBS quadcloud_engine)
 target_include_directories(pipeline_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+
+# Streaming ingest and the O(N) input passes (issue 14): cleaning, PLY batches, the reducing sink.
+quadcloud_add_test(stream_test SOURCES io/stream_test.cpp LIBS quadcloud_engine quadcloud_io)
+target_include_directories(stream_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)

@@ -1,6 +1,7 @@
 #include "quadcloud/engine/metrics.h"
 
 #include "parallel.h"
+#include "metrics_reference.h"
 #include "stages/knn_graph.h"
 
 #include <algorithm>
@@ -150,8 +151,8 @@ DistanceStats summarize(const std::vector<double>& d, double scale) {
   return s;
 }
 
-// Input points -> mesh: for each (probed) point, the nearest of the triangles whose centroids are nearest.
-DistanceStats points_to_mesh(const Mesh& mesh, const PointCloud& cloud, double scale) {
+// Input points -> mesh: for each probe, the nearest of the triangles whose centroids are nearest.
+DistanceStats points_to_mesh(const Mesh& mesh, const std::vector<Vec3>& probes, double scale) {
   std::vector<std::array<int32_t, 3>> tris;
   std::vector<Vec3> centroids;
   for (std::size_t f = 0; f < mesh.face_count(); ++f) {
@@ -166,13 +167,11 @@ DistanceStats points_to_mesh(const Mesh& mesh, const PointCloud& cloud, double s
   StatusOr<KnnIndex> tree = KnnIndex::build(std::move(centroids));
   if (!tree.is_ok()) return {};
   const int k = static_cast<int>(std::min<std::size_t>(12, tris.size()));
-  // A statistic: a large cloud is probed at a stride, at most kMaxDistanceProbes points.
-  const std::size_t stride = std::max<std::size_t>(1, cloud.size() / kMaxDistanceProbes);
-  std::vector<double> dist((cloud.size() + stride - 1) / stride);
+  std::vector<double> dist(probes.size());
   parallel_for(static_cast<int64_t>(dist.size()), [&](int64_t i) {
     int32_t idx[12];
     double d2[12];
-    const Vec3& p = cloud.positions[i * stride];
+    const Vec3& p = probes[i];
     const int found = tree->knn(p, k, idx, d2);
     double best = std::numeric_limits<double>::infinity();
     for (int j = 0; j < found; ++j) {
@@ -186,8 +185,9 @@ DistanceStats points_to_mesh(const Mesh& mesh, const PointCloud& cloud, double s
 }
 
 // Mesh -> input points: vertices and face centroids to their nearest input point (`tree` is over
-// the cloud's points).
-DistanceStats mesh_to_points(const Mesh& mesh, const KnnIndex& tree, double scale) {
+// the cloud's points, mapped by (p - centre) / tree_scale).
+DistanceStats mesh_to_points(const Mesh& mesh, const KnnIndex& tree, const Vec3& centre, double tree_scale,
+                             double scale) {
   std::vector<Vec3> samples;
   for (std::size_t f = 0; f < mesh.face_count(); ++f) {
     if (!face_valid(mesh, f)) continue;
@@ -200,8 +200,13 @@ DistanceStats mesh_to_points(const Mesh& mesh, const KnnIndex& tree, double scal
   parallel_for(static_cast<int64_t>(samples.size()), [&](int64_t i) {
     int32_t id = 0;
     double d2 = 0;
-    tree.knn(samples[i], 1, &id, &d2);
-    dist[i] = std::sqrt(d2);
+    if (tree_scale == 1 && centre.isZero()) {
+      tree.knn(samples[i], 1, &id, &d2);
+      dist[i] = std::sqrt(d2);
+    } else {
+      tree.knn((samples[i] - centre) / tree_scale, 1, &id, &d2);
+      dist[i] = std::sqrt(d2) * tree_scale;
+    }
   });
   return summarize(dist, scale);
 }
@@ -264,7 +269,7 @@ TopologyReport compute_topology(const Mesh& mesh) {
 namespace {
 
 // Everything but the mesh -> points distances (they need the reference's tree).
-MeshMetrics compute_one(const Mesh& mesh, const PointCloud* reference) {
+MeshMetrics compute_one(const Mesh& mesh, const std::vector<Vec3>* probes, double diagonal) {
   MeshMetrics m;
   m.topology = compute_topology(mesh);
   const std::size_t nv = mesh.vertices.size();
@@ -349,9 +354,8 @@ MeshMetrics compute_one(const Mesh& mesh, const PointCloud* reference) {
     m.scaled_jacobian_min = 0;
   }
 
-  if (reference != nullptr && !reference->empty() && mesh.face_count() > 0) {
-    const double diag = bounding_box(reference->positions).diagonal();
-    DistanceStats a = points_to_mesh(mesh, *reference, diag);
+  if (probes != nullptr && !probes->empty() && mesh.face_count() > 0) {
+    DistanceStats a = points_to_mesh(mesh, *probes, diagonal);
     m.points_to_mesh_rms = a.rms;
     m.points_to_mesh_max = a.max;
   }
@@ -371,8 +375,41 @@ bool has_distances(const Mesh& mesh, const MeshMetrics& m) {
 
 }  // namespace
 
+std::vector<MeshMetrics> compute_metrics(const std::vector<const Mesh*>& meshes, const DistanceReference& reference) {
+  std::vector<MeshMetrics> out(meshes.size());
+  const bool with_probes = reference.probes != nullptr && !reference.probes->empty();
+  parallel_for(
+      static_cast<int64_t>(meshes.size()),
+      [&](int64_t t) {
+        ScopedWorkerLimit serial(1);
+        out[t] = compute_one(*meshes[t], with_probes ? reference.probes : nullptr, reference.diagonal);
+      },
+      1);
+  if (reference.index != nullptr && reference.index->size() > 0) {
+    for (std::size_t i = 0; i < meshes.size(); ++i) {
+      if (!has_distances(*meshes[i], out[i])) continue;
+      DistanceStats b = mesh_to_points(*meshes[i], *reference.index, reference.centre, reference.scale,
+                                       reference.diagonal);
+      out[i].mesh_to_points_rms = b.rms;
+      out[i].mesh_to_points_max = b.max;
+    }
+  }
+  return out;
+}
+
+std::vector<Vec3> distance_probes(const std::vector<Vec3>& points) {
+  // A statistic: a large cloud is probed at a stride, at most kMaxDistanceProbes points.
+  const std::size_t stride = std::max<std::size_t>(1, points.size() / kMaxDistanceProbes);
+  std::vector<Vec3> probes;
+  probes.reserve((points.size() + stride - 1) / stride);
+  for (std::size_t i = 0; i < points.size(); i += stride) probes.push_back(points[i]);
+  return probes;
+}
+
 std::vector<MeshMetrics> compute_metrics(const std::vector<const Mesh*>& meshes, const PointCloud* reference) {
   const bool with_reference = reference != nullptr && !reference->empty();
+  const std::vector<Vec3> probes = with_reference ? distance_probes(reference->positions) : std::vector<Vec3>();
+  const double diagonal = with_reference ? bounding_box(reference->positions).diagonal() : 0.0;
   // The reference's tree and each mesh's metrics are independent tasks, mostly serial code (tree
   // builds, sorts): they run side by side, each on one thread, then the mesh -> points queries
   // share the tree in parallel.
@@ -384,7 +421,7 @@ std::vector<MeshMetrics> compute_metrics(const std::vector<const Mesh*>& meshes,
       [&](int64_t t) {
         ScopedWorkerLimit serial(1);
         if (t < static_cast<int64_t>(meshes.size())) {
-          out[t] = compute_one(*meshes[t], reference);
+          out[t] = compute_one(*meshes[t], with_reference ? &probes : nullptr, diagonal);
           return;
         }
         StatusOr<KnnIndex> built = KnnIndex::build(reference->positions);
@@ -392,10 +429,9 @@ std::vector<MeshMetrics> compute_metrics(const std::vector<const Mesh*>& meshes,
       },
       1);
   if (tree) {
-    const double diag = bounding_box(reference->positions).diagonal();
     for (std::size_t i = 0; i < meshes.size(); ++i) {
       if (!has_distances(*meshes[i], out[i])) continue;
-      DistanceStats b = mesh_to_points(*meshes[i], *tree, diag);
+      DistanceStats b = mesh_to_points(*meshes[i], *tree, Vec3::Zero(), 1.0, diagonal);
       out[i].mesh_to_points_rms = b.rms;
       out[i].mesh_to_points_max = b.max;
     }

@@ -14,6 +14,7 @@
 
 #include "quadcloud/engine/io.h"
 #include "quadcloud/engine/metrics.h"
+#include "metrics_reference.h"
 #include "parallel.h"
 #include "stages/clean_mesh.h"
 #include "stages/extract_quads.h"
@@ -327,7 +328,8 @@ NoiseEstimate estimate_noise(const KnnIndex& index) {
   return e;
 }
 
-StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOptions& options, Progress* progress) {
+StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOptions& options, Progress* progress,
+                                  const InputSummary* summary) {
   QuadrangulateResult result;
   Diagnostics& diag = result.diagnostics;
   StageClock clock(diag);
@@ -589,8 +591,16 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   result.triangles = param::triangulate_polygons(result.quads);
   clock.lap("project");
 
-  // Stage 10: the metrics of both meshes against the input.
-  std::vector<MeshMetrics> metrics = compute_metrics({&result.quads, &result.triangles}, &input);
+  // Stage 10: the metrics of both meshes against the input: points -> mesh from (at most 50k) probes
+  // of it, mesh -> points against the search tree of the cleaned cloud built in stage 1.
+  const std::vector<Vec3> probes = summary != nullptr ? std::vector<Vec3>() : distance_probes(input.positions);
+  DistanceReference reference;
+  reference.probes = summary != nullptr ? &summary->probes : &probes;
+  reference.index = &index;
+  reference.centre = norm.centre;
+  reference.scale = norm.scale;
+  reference.diagonal = summary != nullptr ? summary->box.diagonal() : bounding_box(input.positions).diagonal();
+  std::vector<MeshMetrics> metrics = compute_metrics({&result.quads, &result.triangles}, reference);
   diag.quad_metrics = std::move(metrics[0]);
   diag.triangle_metrics = std::move(metrics[1]);
   QC_RETURN_IF_ERROR(check_progress(progress, "metrics", 1.0));
@@ -603,6 +613,11 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
 
 StatusOr<QuadrangulateResult> quadrangulate(const PointCloud& cloud, const QuadrangulateOptions& options,
                                             Progress* progress) {
+  return quadrangulate(cloud, options, progress, nullptr);
+}
+
+StatusOr<QuadrangulateResult> quadrangulate(const PointCloud& cloud, const QuadrangulateOptions& options,
+                                            Progress* progress, const InputSummary* input) {
   if (options.target_edge_length < 0 || !std::isfinite(options.target_edge_length)) {
     return Status(StatusCode::kInvalidArgument, "options", "target_edge_length must be >= 0 and finite");
   }
@@ -615,7 +630,7 @@ StatusOr<QuadrangulateResult> quadrangulate(const PointCloud& cloud, const Quadr
   if (options.threads < 0) return Status(StatusCode::kInvalidArgument, "options", "threads must be >= 0");
   ScopedWorkerLimit limit(options.threads);
   try {
-    return run(cloud, options, progress);
+    return run(cloud, options, progress, input);
   } catch (const std::bad_alloc&) {
     return Status(StatusCode::kTooLarge, "engine", "out of memory");
   } catch (const std::exception& e) {

@@ -179,50 +179,7 @@ FileFormat format_from_extension(std::string_view path) {
   return FileFormat::kUnknown;
 }
 
-CleaningReport clean_point_cloud(PointCloud& cloud) {
-  CleaningReport report;
-  const std::size_t n = cloud.positions.size();
-  report.points_in = static_cast<int64_t>(n);
-  const bool normals = cloud.has_normals();
-  const bool colors = cloud.has_colors();
-  // Indices of finite points, sorted by position (then index): equal positions are adjacent, the
-  // first in file order leads its run.
-  std::vector<uint32_t> order;
-  order.reserve(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    if (cloud.positions[i].allFinite()) order.push_back(static_cast<uint32_t>(i));
-  }
-  report.non_finite_dropped = static_cast<int64_t>(n - order.size());
-  auto less = [&](uint32_t a, uint32_t b) {
-    const Vec3& p = cloud.positions[a];
-    const Vec3& q = cloud.positions[b];
-    if (p.x() != q.x()) return p.x() < q.x();
-    if (p.y() != q.y()) return p.y() < q.y();
-    if (p.z() != q.z()) return p.z() < q.z();
-    return a < b;
-  };
-  std::sort(order.begin(), order.end(), less);
-  std::vector<bool> keep(n, false);
-  for (std::size_t k = 0; k < order.size(); ++k) {
-    keep[order[k]] = k == 0 || cloud.positions[order[k]] != cloud.positions[order[k - 1]];
-  }
-  std::size_t out = 0;
-  for (std::size_t i = 0; i < n; ++i) {
-    if (!keep[i]) continue;
-    cloud.positions[out] = cloud.positions[i];
-    if (normals) cloud.normals[out] = cloud.normals[i];
-    if (colors) cloud.colors[out] = cloud.colors[i];
-    ++out;
-  }
-  cloud.positions.resize(out);
-  if (normals) cloud.normals.resize(out);
-  else cloud.normals.clear();
-  if (colors) cloud.colors.resize(out);
-  else cloud.colors.clear();
-  report.points_out = static_cast<int64_t>(out);
-  report.duplicates_merged = static_cast<int64_t>(order.size() - out);
-  return report;
-}
+// clean_point_cloud() is in clean.cpp.
 
 StatusOr<LoadedCloud> read_point_cloud(std::span<const uint8_t> bytes, FileFormat format, const ReadLimits& limits) {
   return guarded<LoadedCloud>([&]() -> StatusOr<LoadedCloud> {

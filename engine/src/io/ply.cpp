@@ -1,17 +1,20 @@
 #include "io/ply.h"
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <functional>
 #include <limits>
 #include <optional>
 #include <string>
 #include <string_view>
 
 #include "io/text.h"
+#include "parallel.h"
 
 namespace quadcloud::io {
 namespace {
@@ -189,6 +192,10 @@ class DataReader {
 
   std::size_t remaining() const { return data_.size() - pos_; }
   bool ascii() const { return encoding_ == Encoding::kAscii; }
+  bool swapped() const { return (encoding_ == Encoding::kBinaryLittle) != (std::endian::native == std::endian::little); }
+  std::size_t position() const { return pos_; }
+  const uint8_t* here() const { return data_.data() + pos_; }
+  void advance(std::size_t bytes) { pos_ += bytes; }
 
   // One scalar as a double. False at the end of data or (ascii) on a malformed number.
   bool read_value(Scalar type, double* out) {
@@ -330,25 +337,94 @@ std::size_t min_item_bytes(const Element& element, const DataReader& reader) {
   return bytes;
 }
 
-Status read_vertices(const Element& element, const VertexLayout& layout, DataReader& reader, PointCloud& cloud) {
-  const std::size_t n = static_cast<std::size_t>(element.count);
-  cloud.positions.assign(n, Vec3::Zero());
-  if (layout.has_normals()) cloud.normals.assign(n, Vec3::Zero());
-  if (layout.has_colors()) cloud.colors.assign(n, {0, 0, 0});
-  // Property index -> (attribute, axis): 0 position, 1 normal, 2 colour; -1 skipped.
+// One scalar of a binary record as a double, as DataReader::read_value gives it.
+inline double load_binary(const uint8_t* at, Scalar type, bool swap) {
+  uint8_t raw[8];
+  const int size = scalar_size(type);
+  std::memcpy(raw, at, size);
+  if (swap) std::reverse(raw, raw + size);
+  auto load = [&raw](auto value) {
+    std::memcpy(&value, raw, sizeof value);
+    return static_cast<double>(value);
+  };
+  switch (type) {
+    case Scalar::kInt8: return static_cast<int8_t>(raw[0]);
+    case Scalar::kUint8: return raw[0];
+    case Scalar::kInt16: return load(int16_t{});
+    case Scalar::kUint16: return load(uint16_t{});
+    case Scalar::kInt32: return load(int32_t{});
+    case Scalar::kUint32: return load(uint32_t{});
+    case Scalar::kFloat32: return load(float{});
+    case Scalar::kFloat64: return load(double{});
+  }
+  return 0;
+}
+
+// Property index -> (attribute, axis): 0 position, 1 normal, 2 colour; -1 skipped.
+std::vector<std::pair<int, int>> vertex_targets(const Element& element, const VertexLayout& layout) {
   std::vector<std::pair<int, int>> target(element.properties.size(), {-1, 0});
   for (int axis = 0; axis < 3; ++axis) {
     target[layout.position[axis]] = {0, axis};
     if (layout.has_normals()) target[layout.normal[axis]] = {1, axis};
     if (layout.has_colors()) target[layout.color[axis]] = {2, axis};
   }
-  for (std::size_t v = 0; v < n; ++v) {
+  return target;
+}
+
+// Binary vertices of fixed size (no list property): the fields wanted, at their byte offsets in a
+// record. Read without a bounds check per value once the whole run is known to fit.
+struct FixedRecord {
+  std::size_t bytes = 0;
+  struct Field {
+    std::size_t offset;
+    Scalar type;
+    int attribute, axis;
+  };
+  std::vector<Field> fields;
+};
+
+std::optional<FixedRecord> fixed_record(const Element& element, const std::vector<std::pair<int, int>>& target,
+                                        const DataReader& reader) {
+  if (reader.ascii()) return std::nullopt;
+  FixedRecord r;
+  for (std::size_t i = 0; i < element.properties.size(); ++i) {
+    const Property& p = element.properties[i];
+    if (p.is_list) return std::nullopt;
+    if (target[i].first >= 0) r.fields.push_back({r.bytes, p.type, target[i].first, target[i].second});
+    r.bytes += scalar_size(p.type);
+  }
+  if (r.bytes == 0) return std::nullopt;
+  return r;
+}
+
+// Vertices [first, first + count) of a fixed-size binary run starting at `data` into the outputs
+// (normals, colours null when not read).
+void decode_fixed(const FixedRecord& r, const uint8_t* data, bool swap, std::size_t count, Vec3* positions,
+                  Vec3* normals, std::array<uint8_t, 3>* colors) {
+  for (std::size_t v = 0; v < count; ++v) {
+    const uint8_t* rec = data + v * r.bytes;
+    for (const FixedRecord::Field& f : r.fields) {
+      const double value = load_binary(rec + f.offset, f.type, swap);
+      if (f.attribute == 0) positions[v][f.axis] = value;
+      else if (f.attribute == 1) normals[v][f.axis] = value;
+      else colors[v][f.axis] = to_color_channel(value, f.type);
+    }
+  }
+}
+
+// Vertices [first, first + count) of n, value by value (ascii, or records with lists), into the
+// outputs (normals, colours null when not read).
+Status read_vertices_generic(const Element& element, const std::vector<std::pair<int, int>>& target, DataReader& reader,
+                             std::size_t first, std::size_t count, std::size_t n, Vec3* positions, Vec3* normals,
+                             std::array<uint8_t, 3>* colors) {
+  for (std::size_t k = 0; k < count; ++k) {
+    const std::size_t v = first + k;
     for (std::size_t i = 0; i < element.properties.size(); ++i) {
       const Property& p = element.properties[i];
       if (p.is_list) {
-        int64_t count = 0;
-        if (!reader.read_integer(p.count_type, &count) || count < 0 ||
-            !reader.may_hold(count, reader.min_bytes(p.type)) || !reader.skip(p.type, count)) {
+        int64_t list_count = 0;
+        if (!reader.read_integer(p.count_type, &list_count) || list_count < 0 ||
+            !reader.may_hold(list_count, reader.min_bytes(p.type)) || !reader.skip(p.type, list_count)) {
           return parse_error("vertex " + std::to_string(v) + ": list '" + p.name + "' is malformed or runs past the end");
         }
         continue;
@@ -359,10 +435,64 @@ Status read_vertices(const Element& element, const VertexLayout& layout, DataRea
                            "' is missing or not a number (file truncated?)");
       }
       const auto [attribute, axis] = target[i];
-      if (attribute == 0) cloud.positions[v][axis] = value;
-      else if (attribute == 1) cloud.normals[v][axis] = value;
-      else if (attribute == 2) cloud.colors[v][axis] = to_color_channel(value, p.type);
+      if (attribute == 0) positions[k][axis] = value;
+      else if (attribute == 1) normals[k][axis] = value;
+      else if (attribute == 2) colors[k][axis] = to_color_channel(value, p.type);
     }
+  }
+  return Status::ok();
+}
+
+Status read_vertices(const Element& element, const VertexLayout& layout, DataReader& reader, PointCloud& cloud) {
+  const std::size_t n = static_cast<std::size_t>(element.count);
+  cloud.positions.assign(n, Vec3::Zero());
+  if (layout.has_normals()) cloud.normals.assign(n, Vec3::Zero());
+  if (layout.has_colors()) cloud.colors.assign(n, {0, 0, 0});
+  const std::vector<std::pair<int, int>> target = vertex_targets(element, layout);
+  Vec3* normals = layout.has_normals() ? cloud.normals.data() : nullptr;
+  std::array<uint8_t, 3>* colors = layout.has_colors() ? cloud.colors.data() : nullptr;
+  // Binary records of one size: decoded in parallel, without a check per value.
+  if (const std::optional<FixedRecord> fixed = fixed_record(element, target, reader);
+      fixed && n <= reader.remaining() / fixed->bytes) {
+    const uint8_t* data = reader.here();
+    const bool swap = reader.swapped();
+    parallel_for_chunks(static_cast<int64_t>(n), [&](int64_t begin, int64_t end) {
+      decode_fixed(*fixed, data + begin * fixed->bytes, swap, static_cast<std::size_t>(end - begin),
+                   cloud.positions.data() + begin, normals ? normals + begin : nullptr, colors ? colors + begin : nullptr);
+    }, 1 << 16);
+    reader.advance(n * fixed->bytes);
+    return Status::ok();
+  }
+  return read_vertices_generic(element, target, reader, 0, n, n, cloud.positions.data(), normals, colors);
+}
+
+// The same in batches to a sink; `on_batch` is told the data bytes read after each.
+Status stream_vertices(const Element& element, const VertexLayout& layout, DataReader& reader, PointSink& sink,
+                       const std::function<Status(std::size_t)>& on_batch) {
+  constexpr std::size_t kBatch = std::size_t{1} << 16;
+  const std::size_t n = static_cast<std::size_t>(element.count);
+  const std::vector<std::pair<int, int>> target = vertex_targets(element, layout);
+  const std::optional<FixedRecord> fixed = fixed_record(element, target, reader);
+  const bool fast = fixed && n <= reader.remaining() / fixed->bytes;
+  const std::size_t batch = std::min(n, kBatch);
+  std::vector<Vec3> positions(batch, Vec3::Zero()), normals(layout.has_normals() ? batch : 0, Vec3::Zero());
+  std::vector<std::array<uint8_t, 3>> colors(layout.has_colors() ? batch : 0, {0, 0, 0});
+  for (std::size_t first = 0; first < n; first += batch) {
+    const std::size_t count = std::min(batch, n - first);
+    Vec3* nrm = normals.empty() ? nullptr : normals.data();
+    std::array<uint8_t, 3>* col = colors.empty() ? nullptr : colors.data();
+    if (fast) {
+      decode_fixed(*fixed, reader.here(), reader.swapped(), count, positions.data(), nrm, col);
+      reader.advance(count * fixed->bytes);
+    } else {
+      QC_RETURN_IF_ERROR(read_vertices_generic(element, target, reader, first, count, n, positions.data(), nrm, col));
+    }
+    PointBatch b;
+    b.positions = std::span<const Vec3>(positions.data(), count);
+    if (nrm) b.normals = std::span<const Vec3>(nrm, count);
+    if (col) b.colors = std::span<const std::array<uint8_t, 3>>(col, count);
+    QC_RETURN_IF_ERROR(sink.add(b));
+    if (on_batch) QC_RETURN_IF_ERROR(on_batch(reader.position()));
   }
   return Status::ok();
 }
@@ -508,15 +638,27 @@ void append_vertex(std::vector<uint8_t>& out, const PointCloud& cloud, const std
 
 }  // namespace
 
-StatusOr<ParsedGeometry> read_ply(std::span<const uint8_t> bytes, const ReadLimits& limits, bool keep_faces) {
-  QC_ASSIGN_OR_RETURN(Header header, parse_header(bytes));
-  DataReader reader(bytes.subspan(header.data_offset), header.encoding);
+namespace {
+
+// A parsed header whose elements were checked against the bytes and the limits.
+struct Prepared {
+  Header header;
+  int vertex_element = -1;
+  int face_element = -1;
+  VertexLayout layout;
+};
+
+StatusOr<Prepared> prepare(std::span<const uint8_t> bytes, const ReadLimits& limits) {
+  Prepared out;
+  QC_ASSIGN_OR_RETURN(out.header, parse_header(bytes));
+  const Header& header = out.header;
+  const DataReader reader(bytes.subspan(header.data_offset), header.encoding);
 
   // Every element must fit in the bytes left, each item taking at least its smallest size.
   uint64_t need = 0;
   const uint64_t room = reader.ascii() ? (reader.remaining() + 1) / 2 : reader.remaining();
-  int vertex_element = -1;
-  int face_element = -1;
+  int& vertex_element = out.vertex_element;
+  int& face_element = out.face_element;
   for (int e = 0; e < static_cast<int>(header.elements.size()); ++e) {
     const Element& element = header.elements[e];
     const std::size_t each = min_item_bytes(element, reader) / (reader.ascii() ? 2 : 1);
@@ -535,7 +677,7 @@ StatusOr<ParsedGeometry> read_ply(std::span<const uint8_t> bytes, const ReadLimi
   }
   if (vertex_element < 0) return parse_error("no vertex element");
   const Element& vertices = header.elements[vertex_element];
-  QC_ASSIGN_OR_RETURN(const VertexLayout layout, vertex_layout(vertices));
+  QC_ASSIGN_OR_RETURN(out.layout, vertex_layout(vertices));
   if (vertices.count > limits.max_points) {
     return Status(StatusCode::kTooLarge, kStage, std::to_string(vertices.count) + " vertices, more than the limit of " +
                                                      std::to_string(limits.max_points));
@@ -544,35 +686,79 @@ StatusOr<ParsedGeometry> read_ply(std::span<const uint8_t> bytes, const ReadLimi
     return Status(StatusCode::kTooLarge, kStage, std::to_string(header.elements[face_element].count) +
                                                      " faces, more than the limit of " + std::to_string(limits.max_faces));
   }
+  return out;
+}
 
+// Faces read before the vertices were checked only against 2^31: check them now.
+Status check_early_faces(const std::vector<int32_t>& indices, int64_t n) {
+  for (std::size_t i = 0; i < indices.size(); ++i) {
+    if (indices[i] >= n) {
+      return parse_error("a face has vertex index " + std::to_string(indices[i]) + " (out of range, " +
+                         std::to_string(n) + " vertices)");
+    }
+  }
+  return Status::ok();
+}
+
+}  // namespace
+
+StatusOr<ParsedGeometry> read_ply(std::span<const uint8_t> bytes, const ReadLimits& limits, bool keep_faces) {
+  QC_ASSIGN_OR_RETURN(const Prepared prepared, prepare(bytes, limits));
+  const Header& header = prepared.header;
+  DataReader reader(bytes.subspan(header.data_offset), header.encoding);
   ParsedGeometry out;
   FaceSink sink{keep_faces, -1, &out.face_offsets, &out.face_indices};
   for (int e = 0; e < static_cast<int>(header.elements.size()); ++e) {
     const Element& element = header.elements[e];
-    if (e == vertex_element) {
-      QC_RETURN_IF_ERROR(read_vertices(element, layout, reader, out.cloud));
+    if (e == prepared.vertex_element) {
+      QC_RETURN_IF_ERROR(read_vertices(element, prepared.layout, reader, out.cloud));
       sink.vertex_count = element.count;
-    } else if (e == face_element) {
+    } else if (e == prepared.face_element) {
       QC_RETURN_IF_ERROR(read_faces(element, face_list_index(element), reader, sink));
       out.faces_in_file = element.count;
     } else {
       QC_RETURN_IF_ERROR(skip_element(element, reader));
     }
   }
-  // Faces read before the vertices were checked only against 2^31: check them now.
-  const int64_t n = static_cast<int64_t>(out.cloud.positions.size());
-  for (std::size_t i = 0; i < out.face_indices.size(); ++i) {
-    if (out.face_indices[i] >= n) {
-      return parse_error("a face has vertex index " + std::to_string(out.face_indices[i]) + " (out of range, " +
-                         std::to_string(n) + " vertices)");
-    }
-  }
+  QC_RETURN_IF_ERROR(check_early_faces(out.face_indices, static_cast<int64_t>(out.cloud.positions.size())));
   if (!keep_faces) {
     out.face_offsets.assign(1, 0);
     out.face_indices.clear();
     out.face_indices.shrink_to_fit();
   }
   return out;
+}
+
+StatusOr<int64_t> stream_ply(std::span<const uint8_t> bytes, const ReadLimits& limits, PointSink& sink,
+                             const std::function<Status(std::size_t)>& on_batch) {
+  QC_ASSIGN_OR_RETURN(const Prepared prepared, prepare(bytes, limits));
+  const Header& header = prepared.header;
+  const Element& vertices = header.elements[prepared.vertex_element];
+  CloudHeader announced;
+  announced.declared_points = vertices.count;
+  announced.has_normals = prepared.layout.has_normals();
+  announced.has_colors = prepared.layout.has_colors();
+  QC_RETURN_IF_ERROR(sink.begin(announced));
+  DataReader reader(bytes.subspan(header.data_offset), header.encoding);
+  std::vector<int32_t> early_offsets{0}, early_indices;
+  FaceSink faces{false, -1, &early_offsets, &early_indices};
+  int64_t faces_in_file = 0;
+  auto report = [&](std::size_t data_bytes) { return on_batch ? on_batch(header.data_offset + data_bytes) : Status::ok(); };
+  for (int e = 0; e < static_cast<int>(header.elements.size()); ++e) {
+    const Element& element = header.elements[e];
+    if (e == prepared.vertex_element) {
+      QC_RETURN_IF_ERROR(stream_vertices(element, prepared.layout, reader, sink, report));
+      faces.vertex_count = element.count;
+    } else if (e == prepared.face_element) {
+      QC_RETURN_IF_ERROR(read_faces(element, face_list_index(element), reader, faces));
+      faces_in_file = element.count;
+    } else {
+      QC_RETURN_IF_ERROR(skip_element(element, reader));
+    }
+    QC_RETURN_IF_ERROR(report(reader.position()));
+  }
+  QC_RETURN_IF_ERROR(check_early_faces(early_indices, vertices.count));
+  return faces_in_file;
 }
 
 std::vector<uint8_t> write_ply_cloud(const PointCloud& cloud, bool binary, bool float64) {

@@ -8,10 +8,12 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <span>
 #include <vector>
 
 #include "io/geometry.h"
+#include "io/point_sink.h"
 #include "quadcloud/engine/io.h"
 #include "quadcloud/engine/mesh.h"
 #include "quadcloud/engine/status.h"
@@ -22,6 +24,13 @@ namespace quadcloud::io {
 // the result only when `keep_faces`. Errors: kParseError, kUnsupported (other format versions),
 // kTooLarge (more than `limits` allow).
 StatusOr<ParsedGeometry> read_ply(std::span<const uint8_t> bytes, const ReadLimits& limits, bool keep_faces);
+
+// The same, the vertices handed to `sink` in batches of 65536 in file order (faces validated and
+// counted, not kept); `on_batch`, when set, is told after each batch how many bytes of `bytes` were
+// read (progress, and releasing the pages of a memory map behind them); a non-ok status from it or
+// from the sink stops the read and is returned. Returns the number of faces in the file.
+StatusOr<int64_t> stream_ply(std::span<const uint8_t> bytes, const ReadLimits& limits, PointSink& sink,
+                             const std::function<Status(std::size_t)>& on_batch = {});
 
 // Write a cloud (no faces) or a mesh's vertices and faces, binary little endian or ascii. With
 // `float64` coordinates and normals are doubles (ascii %.17g), so round trips are bit-exact; else

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <vector>
 
 #include "quadcloud/engine/diagnostics.h"
 #include "quadcloud/engine/mesh.h"
@@ -33,5 +34,19 @@ struct QuadrangulateResult {
 // cancellation in every stage.
 StatusOr<QuadrangulateResult> quadrangulate(const PointCloud& cloud, const QuadrangulateOptions& options,
                                             Progress* progress = nullptr);
+
+// What a streamed input keeps of the full cloud it was reduced from (quadcloud/engine/stream.h makes
+// one), for the metrics: the points -> mesh distances are measured from `probes` and every distance
+// is a fraction of `box`'s diagonal.
+struct InputSummary {
+  std::vector<Vec3> probes;  // a uniform sample of the input's points, input units
+  BoundingBox box;           // of every finite input point
+  int64_t points = 0;        // points read
+};
+
+// The same for a cloud reduced from a larger input (`input` not null): the meshes come from `cloud`,
+// the distances of the metrics are measured against it and `input`'s probes.
+StatusOr<QuadrangulateResult> quadrangulate(const PointCloud& cloud, const QuadrangulateOptions& options,
+                                            Progress* progress, const InputSummary* input);
 
 }  // namespace quadcloud

@@ -1,0 +1,51 @@
+// Streaming ingest: a point cloud file read through a memory map in batches and reduced as it
+// streams, so that a cloud larger than memory allows (100M points, 1.2 GB of PLY) meshes within a
+// bounded footprint. What is kept: a voxel thinning of the cloud (of each voxel the first point in
+// file order; the voxel edge the smallest power of two, from `min_cell` up, that keeps at most
+// `max_points`), a uniform reservoir sample of every point for the metrics, and the exact bounding
+// box. Binary and ascii PLY stream; the other formats are read whole (within `limits`) and then
+// reduced the same way (libdraco decodes a whole bitstream at once).
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <string>
+
+#include "quadcloud/engine/io.h"
+#include "quadcloud/engine/point_cloud.h"
+#include "quadcloud/engine/quadrangulate.h"
+#include "quadcloud/engine/status.h"
+
+namespace quadcloud {
+
+struct StreamOptions {
+  int64_t max_points = 4'000'000;  // points kept, at most
+  double min_cell = 0;             // smallest voxel edge, input units (0: 2^-16 of the first batch's extent)
+  int64_t probes = 50'000;         // reservoir sample for the metrics
+  uint64_t seed = 1;
+  // For the formats read whole. A streamed PLY may declare any number of points (its size is
+  // bounded by the file's); its faces are counted against max_faces.
+  ReadLimits limits;
+};
+
+struct StreamedCloud {
+  PointCloud cloud;      // the kept points (and normals when the file has them), in file order
+  InputSummary summary;  // reservoir sample, bounding box and number of the points read
+  FileFormat format = FileFormat::kUnknown;
+  CleaningReport cleaning;  // points_in read, non_finite_dropped, duplicates_merged = finite points not
+                            // kept (exact duplicates and the thinned), points_out kept
+  int64_t faces_in_file = 0;
+  double cell = 0;          // the voxel edge used (input units)
+  bool has_colors = false;  // the file has colours (not kept)
+};
+
+// `progress(bytes_read, bytes_total)` is called now and then; a non-ok status from it stops the read
+// and is returned (cancellation). Errors as read_point_cloud_file's.
+StatusOr<StreamedCloud> stream_point_cloud_file(const std::string& path, const StreamOptions& options = {},
+                                                const std::function<Status(int64_t, int64_t)>& progress = {});
+
+// Points a file holds, cheaply: a PLY's declared vertex count; otherwise its size over 12 bytes (a
+// float32 point). kNotFound / kIoError when it cannot be opened.
+StatusOr<int64_t> estimate_point_count(const std::string& path);
+
+}  // namespace quadcloud

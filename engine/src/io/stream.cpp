@@ -1,0 +1,175 @@
+// stream_point_cloud_file(): a memory-mapped file through a reader that streams (PLY) or a whole-file
+// reader, into a ReducingSink. The pages behind what was read are dropped as the read goes on, so
+// the map adds little to the resident memory.
+#include "quadcloud/engine/stream.h"
+
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstring>
+#include <exception>
+#include <new>
+#include <span>
+
+#include "io/ply.h"
+#include "io/reducing_sink.h"
+
+namespace quadcloud {
+namespace {
+
+constexpr const char* kStage = "io";
+constexpr std::size_t kReleaseBytes = std::size_t{32} << 20;  // pages dropped in runs of this
+
+// A read-only private map of a whole file.
+class MappedFile {
+ public:
+  static StatusOr<MappedFile> open(const std::string& path) {
+    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) {
+      const int err = errno;
+      return Status(err == ENOENT ? StatusCode::kNotFound : StatusCode::kIoError, kStage,
+                    "cannot open " + path + ": " + std::strerror(err));
+    }
+    struct stat st {};
+    if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+      ::close(fd);
+      return Status(StatusCode::kIoError, kStage, path + " is not a regular file");
+    }
+    MappedFile m;
+    m.size_ = static_cast<std::size_t>(st.st_size);
+    if (m.size_ > 0) {
+      void* p = ::mmap(nullptr, m.size_, PROT_READ, MAP_PRIVATE, fd, 0);
+      if (p == MAP_FAILED) {
+        const int err = errno;
+        ::close(fd);
+        return Status(StatusCode::kIoError, kStage, "cannot map " + path + ": " + std::strerror(err));
+      }
+      m.data_ = static_cast<uint8_t*>(p);
+      ::madvise(p, m.size_, MADV_SEQUENTIAL);
+    }
+    ::close(fd);
+    return m;
+  }
+  MappedFile() = default;
+  MappedFile(MappedFile&& o) noexcept : data_(o.data_), size_(o.size_) { o.data_ = nullptr; }
+  MappedFile& operator=(MappedFile&&) = delete;
+  ~MappedFile() {
+    if (data_ != nullptr) ::munmap(data_, size_);
+  }
+  std::span<const uint8_t> bytes() const { return {data_, size_}; }
+  // Drop the resident pages before `offset` (they are read again from the file if touched).
+  void release_before(std::size_t offset) {
+    const std::size_t page = static_cast<std::size_t>(::sysconf(_SC_PAGESIZE));
+    const std::size_t end = std::min(offset, size_) / page * page;
+    if (data_ == nullptr || end < released_ + kReleaseBytes) return;
+    ::madvise(data_ + released_, end - released_, MADV_DONTNEED);
+    released_ = end;
+  }
+
+ private:
+  uint8_t* data_ = nullptr;
+  std::size_t size_ = 0;
+  std::size_t released_ = 0;
+};
+
+// A whole cloud into the sink, in batches.
+Status feed(const PointCloud& cloud, io::PointSink& sink) {
+  io::CloudHeader header;
+  header.declared_points = static_cast<int64_t>(cloud.size());
+  header.has_normals = cloud.has_normals();
+  header.has_colors = cloud.has_colors();
+  QC_RETURN_IF_ERROR(sink.begin(header));
+  constexpr std::size_t kBatch = std::size_t{1} << 16;
+  for (std::size_t first = 0; first < cloud.size(); first += kBatch) {
+    const std::size_t count = std::min(kBatch, cloud.size() - first);
+    io::PointBatch batch;
+    batch.positions = std::span<const Vec3>(cloud.positions.data() + first, count);
+    if (cloud.has_normals()) batch.normals = std::span<const Vec3>(cloud.normals.data() + first, count);
+    QC_RETURN_IF_ERROR(sink.add(batch));
+  }
+  return Status::ok();
+}
+
+StatusOr<StreamedCloud> stream(const std::string& path, const StreamOptions& options,
+                               const std::function<Status(int64_t, int64_t)>& progress) {
+  QC_ASSIGN_OR_RETURN(MappedFile file, MappedFile::open(path));
+  const std::span<const uint8_t> bytes = file.bytes();
+  FileFormat format = sniff_format(bytes.subspan(0, std::min<std::size_t>(bytes.size(), 16)));
+  if (format == FileFormat::kUnknown) format = format_from_extension(path);
+  io::ReduceOptions reduce;
+  reduce.max_points = options.max_points;
+  reduce.min_cell = options.min_cell;
+  reduce.probes = options.probes;
+  reduce.seed = options.seed;
+  io::ReducingSink sink(reduce);
+  StreamedCloud out;
+  out.format = format;
+  const int64_t total = static_cast<int64_t>(bytes.size());
+  if (format == FileFormat::kPly) {
+    ReadLimits limits = options.limits;
+    limits.max_points = std::numeric_limits<int64_t>::max();
+    QC_ASSIGN_OR_RETURN(out.faces_in_file, io::stream_ply(bytes, limits, sink, [&](std::size_t offset) {
+                          file.release_before(offset);
+                          return progress ? progress(static_cast<int64_t>(offset), total) : Status::ok();
+                        }));
+    out.has_colors = sink.header().has_colors;
+  } else {
+    QC_ASSIGN_OR_RETURN(LoadedCloud loaded, read_point_cloud(bytes, format, options.limits));
+    if (progress) QC_RETURN_IF_ERROR(progress(total, total));
+    out.faces_in_file = loaded.faces_in_file;
+    out.has_colors = loaded.cloud.has_colors();
+    loaded.cloud.colors.clear();
+    QC_RETURN_IF_ERROR(feed(loaded.cloud, sink));
+  }
+  out.cloud = sink.take();
+  out.cell = sink.cell();
+  out.summary.probes = sink.take_probes();
+  out.summary.box = sink.box();
+  out.summary.points = sink.points_read();
+  out.cleaning.points_in = sink.points_read();
+  out.cleaning.non_finite_dropped = sink.non_finite();
+  out.cleaning.points_out = static_cast<int64_t>(out.cloud.size());
+  out.cleaning.duplicates_merged = out.cleaning.points_in - out.cleaning.non_finite_dropped - out.cleaning.points_out;
+  return out;
+}
+
+}  // namespace
+
+StatusOr<StreamedCloud> stream_point_cloud_file(const std::string& path, const StreamOptions& options,
+                                                const std::function<Status(int64_t, int64_t)>& progress) {
+  try {
+    return stream(path, options, progress);
+  } catch (const std::bad_alloc&) {
+    return Status(StatusCode::kTooLarge, kStage, "not enough memory for this input");
+  } catch (const std::exception& e) {
+    return Status(StatusCode::kInternal, kStage, std::string("unexpected error: ") + e.what());
+  }
+}
+
+StatusOr<int64_t> estimate_point_count(const std::string& path) {
+  QC_ASSIGN_OR_RETURN(MappedFile file, MappedFile::open(path));
+  const std::span<const uint8_t> bytes = file.bytes();
+  if (sniff_format(bytes.subspan(0, std::min<std::size_t>(bytes.size(), 16))) == FileFormat::kPly) {
+    // The header only: a sink that stops at begin().
+    class Stop final : public io::PointSink {
+     public:
+      Status begin(const io::CloudHeader& header) override {
+        declared = header.declared_points;
+        return Status(StatusCode::kCancelled, "estimate", "header read");
+      }
+      Status add(const io::PointBatch&) override { return Status::ok(); }
+      int64_t declared = -1;
+    } stop;
+    ReadLimits limits;
+    limits.max_points = std::numeric_limits<int64_t>::max();
+    (void)io::stream_ply(bytes, limits, stop);
+    if (stop.declared >= 0) return stop.declared;
+  }
+  return static_cast<int64_t>(bytes.size() / 12);
+}
+
+}  // namespace quadcloud

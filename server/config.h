@@ -15,7 +15,7 @@ struct ServerConfig {
   int workers = 2;                           // engine worker threads             (QUADCLOUD_WORKERS)
   int io_threads = 2;                        // HTTP I/O threads                  (QUADCLOUD_IO_THREADS)
   int queue_length = 64;                     // queued jobs before 503            (QUADCLOUD_QUEUE_LENGTH)
-  int64_t max_upload_bytes = 512ll << 20;    // request body limit, 413 above     (QUADCLOUD_MAX_UPLOAD_BYTES)
+  int64_t max_upload_bytes = 2048ll << 20;   // request body limit, 413 above     (QUADCLOUD_MAX_UPLOAD_BYTES)
   int64_t max_header_bytes = 16 << 10;       // request header limit, 431 above   (QUADCLOUD_MAX_HEADER_BYTES)
   int64_t max_points = 50'000'000;           // declared points, 413 above        (QUADCLOUD_MAX_POINTS)
   int max_connections = 512;                 // open connections; more get 503    (QUADCLOUD_MAX_CONNECTIONS)

@@ -72,6 +72,8 @@ constexpr double kThinPartMarginPerEdge = 1.0;
 constexpr std::size_t kSamplingProbes = 20000;
 // The surrogate mesh is sampled at this fraction of the target edge length.
 constexpr double kSurrogateSpacingPerEdge = 0.5;
+// A streamed input's area is estimated from its reservoir when it has at least this many probes.
+constexpr std::size_t kMinAreaProbes = 1000;
 // Area per point of a uniform random sample, in units of its mean distance to 6 neighbours squared
 // (2D Poisson process: E[mean d_1..6] = 1.733 / sqrt(pi rho)).
 constexpr double kAreaPerSpacingSquared = 1.046;
@@ -364,6 +366,16 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
     sampling = estimate_sampling(index);
   }
   const double spacing = sampling.spacing_median;
+  if (summary != nullptr && summary->probes.size() >= kMinAreaProbes) {
+    // A streamed cloud was voxel-thinned: its spacing is the voxels', more regular than a scan's,
+    // and overstates the area (by about a fifth on a tube). The reservoir is a uniform sample of every
+    // input point, on which the same estimator measures the area as on the whole cloud.
+    std::vector<Vec3> probes;
+    probes.reserve(summary->probes.size());
+    for (const Vec3& p : summary->probes) probes.push_back((p - norm.centre) / norm.scale);
+    QC_ASSIGN_OR_RETURN(KnnIndex probe_index, KnnIndex::build(std::move(probes)));
+    sampling.area = estimate_sampling(probe_index).area;
+  }
   const NoiseEstimate noise = estimate_noise(index);
   const double sigma = noise.sigma;
   // Noisy: the local fits that follow (working cloud, surrogate, final projection) average over a

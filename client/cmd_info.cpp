@@ -6,6 +6,7 @@
 
 #include "commands.h"
 #include "quadcloud/engine/io.h"
+#include "quadcloud/engine/stream.h"
 
 namespace quadcloud::cli {
 namespace {
@@ -17,6 +18,8 @@ constexpr const char* kUsage =
     "cloud, cleans it as the service does (drops NaN/Inf points, merges exact duplicates), and prints\n"
     "one JSON object: format, points, normals, colors, bounding_box {min, max, diagonal},\n"
     "faces_in_file, cleaning {points_in, non_finite_dropped, duplicates_merged, points_out}.\n"
+    "A file of more points than can be held (over 50M) is streamed instead: the same object with\n"
+    "\"streamed\": true, duplicates_merged null and points_out the finite points.\n"
     "Exit 0, or 3 with a one-line reason on stderr when the file cannot be read.\n";
 
 nlohmann::json vec3(const Vec3& v) { return nlohmann::json::array({v.x(), v.y(), v.z()}); }
@@ -44,7 +47,39 @@ int run_info(int argc, char** argv) {
     std::fputs(kUsage, stderr);
     return kExitUsage;
   }
-  StatusOr<LoadedCloud> loaded = read_point_cloud_file(path);
+  const ReadLimits limits;
+  if (StatusOr<int64_t> estimate = estimate_point_count(path); estimate.is_ok() && *estimate > limits.max_points) {
+    StreamOptions so;
+    so.max_points = 1000;  // nothing kept: counts and the bounding box only
+    so.probes = 0;
+    StatusOr<StreamedCloud> s = stream_point_cloud_file(path, so);
+    if (!s.is_ok()) {
+      std::fprintf(stderr, "quadcloud info: %s: %s (%s)\n", path, s.status().to_string().c_str(),
+                   std::string(status_code_name(s.status().code())).c_str());
+      return kExitBadInput;
+    }
+    const BoundingBox& box = s->summary.box;
+    nlohmann::json out;
+    out["file"] = path;
+    out["format"] = std::string(file_format_name(s->format));
+    out["streamed"] = true;
+    out["points"] = s->summary.points - s->cleaning.non_finite_dropped;
+    out["normals"] = s->cloud.has_normals();
+    out["colors"] = s->has_colors;
+    if (box.empty()) {
+      out["bounding_box"] = nullptr;
+    } else {
+      out["bounding_box"] = {{"min", vec3(box.min)}, {"max", vec3(box.max)}, {"diagonal", box.diagonal()}};
+    }
+    out["faces_in_file"] = s->faces_in_file;
+    out["cleaning"] = {{"points_in", s->cleaning.points_in},
+                       {"non_finite_dropped", s->cleaning.non_finite_dropped},
+                       {"duplicates_merged", nullptr},
+                       {"points_out", s->summary.points - s->cleaning.non_finite_dropped}};
+    std::printf("%s\n", out.dump().c_str());
+    return kExitOk;
+  }
+  StatusOr<LoadedCloud> loaded = read_point_cloud_file(path, limits);
   if (!loaded.is_ok()) {
     std::fprintf(stderr, "quadcloud info: %s: %s (%s)\n", path, loaded.status().to_string().c_str(),
                  std::string(status_code_name(loaded.status().code())).c_str());

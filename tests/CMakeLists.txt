@@ -62,3 +62,6 @@ target_include_directories(pipeline_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/sr
 # Streaming ingest and the O(N) input passes (issue 14): cleaning, PLY batches, the reducing sink.
 quadcloud_add_test(stream_test SOURCES io/stream_test.cpp LIBS quadcloud_engine quadcloud_io)
 target_include_directories(stream_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+if(TARGET quadcloud)
+  target_compile_definitions(stream_test PRIVATE QUADCLOUD_CLI="$<TARGET_FILE:quadcloud>")
+endif()

@@ -13,11 +13,14 @@
 #include <map>
 #include <random>
 #include <tuple>
+#include <sstream>
+#include <sys/wait.h>
 
 #include "io/ply.h"
 #include "io/point_sink.h"
 #include "io/reducing_sink.h"
 #include "quadcloud/engine/io.h"
+#include "quadcloud/engine/metrics.h"
 #include "quadcloud/engine/quadrangulate.h"
 #include "quadcloud/engine/stream.h"
 #include "support/shapes.h"
@@ -350,6 +353,36 @@ TEST(StreamFile, SphereStreamedAndThinnedMeshesClosed) {
   std::filesystem::remove(path);
   EXPECT_EQ(stream_point_cloud_file(path).status().code(), StatusCode::kNotFound);
 }
+
+#ifdef QUADCLOUD_CLI
+// `quadcloud mesh --stream always`: read through the reducing sink, meshed, the counts reported.
+TEST(StreamCli, MeshStreamsAndReportsTheCounts) {
+  if (!std::filesystem::exists(QUADCLOUD_CLI)) GTEST_SKIP() << QUADCLOUD_CLI << " is not built";
+  const std::string dir = ::testing::TempDir() + "/stream_cli_" + std::to_string(::getpid());
+  std::filesystem::create_directories(dir);
+  PointCloud cloud;
+  cloud.positions = testing::sample_torus(60000, 1.0, 0.4, 3).positions;
+  ASSERT_TRUE(write_point_cloud_file(cloud, dir + "/t.ply").is_ok());
+  const std::string command = std::string(QUADCLOUD_CLI) + " mesh " + dir + "/t.ply -o " + dir +
+                              "/q.obj --stream always --max-points 20000 --faces 400 -q --diagnostics " + dir +
+                              "/d.json 2>" + dir + "/err.txt";
+  const int status = std::system(command.c_str());
+  ASSERT_TRUE(WIFEXITED(status));
+  ASSERT_EQ(WEXITSTATUS(status), 0) << command;
+  std::ifstream f(dir + "/d.json");
+  std::stringstream text;
+  text << f.rdbuf();
+  const std::string json = text.str();
+  EXPECT_NE(json.find("\"stream_points_read\": 60000"), std::string::npos) << json.substr(0, 400);
+  EXPECT_NE(json.find("\"stream_points_kept\""), std::string::npos);
+  StatusOr<Mesh> mesh = read_mesh_file(dir + "/q.obj");
+  ASSERT_TRUE(mesh.is_ok());
+  const TopologyReport t = compute_topology(*mesh);
+  EXPECT_EQ(t.euler, 0);  // a torus
+  EXPECT_EQ(t.boundary_loops, 0);
+  std::filesystem::remove_all(dir);
+}
+#endif
 
 }  // namespace
 }  // namespace quadcloud

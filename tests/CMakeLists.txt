@@ -106,3 +106,10 @@ if(TARGET quadcloud_redis)
   add_executable(redis_bench redis/redis_bench.cpp)
   target_link_libraries(redis_bench PRIVATE quadcloud_redis_test_support)
 endif()
+
+# Streaming ingest and the O(N) input passes (issue 14): cleaning, PLY batches, the reducing sink.
+quadcloud_add_test(stream_test SOURCES io/stream_test.cpp LIBS quadcloud_engine quadcloud_io)
+target_include_directories(stream_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+if(TARGET quadcloud)
+  target_compile_definitions(stream_test PRIVATE QUADCLOUD_CLI="$<TARGET_FILE:quadcloud>")
+endif()

@@ -14,6 +14,7 @@
 
 #include "quadcloud/engine/io.h"
 #include "quadcloud/engine/metrics.h"
+#include "metrics_reference.h"
 #include "parallel.h"
 #include "stages/clean_mesh.h"
 #include "stages/extract_quads.h"
@@ -71,6 +72,8 @@ constexpr double kThinPartMarginPerEdge = 1.0;
 constexpr std::size_t kSamplingProbes = 20000;
 // The surrogate mesh is sampled at this fraction of the target edge length.
 constexpr double kSurrogateSpacingPerEdge = 0.5;
+// A streamed input's area is estimated from its reservoir when it has at least this many probes.
+constexpr std::size_t kMinAreaProbes = 1000;
 // Area per point of a uniform random sample, in units of its mean distance to 6 neighbours squared
 // (2D Poisson process: E[mean d_1..6] = 1.733 / sqrt(pi rho)).
 constexpr double kAreaPerSpacingSquared = 1.046;
@@ -327,7 +330,8 @@ NoiseEstimate estimate_noise(const KnnIndex& index) {
   return e;
 }
 
-StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOptions& options, Progress* progress) {
+StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOptions& options, Progress* progress,
+                                  const InputSummary* summary) {
   QuadrangulateResult result;
   Diagnostics& diag = result.diagnostics;
   StageClock clock(diag);
@@ -362,6 +366,16 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
     sampling = estimate_sampling(index);
   }
   const double spacing = sampling.spacing_median;
+  if (summary != nullptr && summary->probes.size() >= kMinAreaProbes) {
+    // A streamed cloud was voxel-thinned: its spacing is the voxels', more regular than a scan's,
+    // and overstates the area (by about a fifth on a tube). The reservoir is a uniform sample of every
+    // input point, on which the same estimator measures the area as on the whole cloud.
+    std::vector<Vec3> probes;
+    probes.reserve(summary->probes.size());
+    for (const Vec3& p : summary->probes) probes.push_back((p - norm.centre) / norm.scale);
+    QC_ASSIGN_OR_RETURN(KnnIndex probe_index, KnnIndex::build(std::move(probes)));
+    sampling.area = estimate_sampling(probe_index).area;
+  }
   const NoiseEstimate noise = estimate_noise(index);
   const double sigma = noise.sigma;
   // Noisy: the local fits that follow (working cloud, surrogate, final projection) average over a
@@ -589,8 +603,16 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   result.triangles = param::triangulate_polygons(result.quads);
   clock.lap("project");
 
-  // Stage 10: the metrics of both meshes against the input.
-  std::vector<MeshMetrics> metrics = compute_metrics({&result.quads, &result.triangles}, &input);
+  // Stage 10: the metrics of both meshes against the input: points -> mesh from (at most 50k) probes
+  // of it, mesh -> points against the search tree of the cleaned cloud built in stage 1.
+  const std::vector<Vec3> probes = summary != nullptr ? std::vector<Vec3>() : distance_probes(input.positions);
+  DistanceReference reference;
+  reference.probes = summary != nullptr ? &summary->probes : &probes;
+  reference.index = &index;
+  reference.centre = norm.centre;
+  reference.scale = norm.scale;
+  reference.diagonal = summary != nullptr ? summary->box.diagonal() : bounding_box(input.positions).diagonal();
+  std::vector<MeshMetrics> metrics = compute_metrics({&result.quads, &result.triangles}, reference);
   diag.quad_metrics = std::move(metrics[0]);
   diag.triangle_metrics = std::move(metrics[1]);
   QC_RETURN_IF_ERROR(check_progress(progress, "metrics", 1.0));
@@ -603,6 +625,11 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
 
 StatusOr<QuadrangulateResult> quadrangulate(const PointCloud& cloud, const QuadrangulateOptions& options,
                                             Progress* progress) {
+  return quadrangulate(cloud, options, progress, nullptr);
+}
+
+StatusOr<QuadrangulateResult> quadrangulate(const PointCloud& cloud, const QuadrangulateOptions& options,
+                                            Progress* progress, const InputSummary* input) {
   if (options.target_edge_length < 0 || !std::isfinite(options.target_edge_length)) {
     return Status(StatusCode::kInvalidArgument, "options", "target_edge_length must be >= 0 and finite");
   }
@@ -615,7 +642,7 @@ StatusOr<QuadrangulateResult> quadrangulate(const PointCloud& cloud, const Quadr
   if (options.threads < 0) return Status(StatusCode::kInvalidArgument, "options", "threads must be >= 0");
   ScopedWorkerLimit limit(options.threads);
   try {
-    return run(cloud, options, progress);
+    return run(cloud, options, progress, input);
   } catch (const std::bad_alloc&) {
     return Status(StatusCode::kTooLarge, "engine", "out of memory");
   } catch (const std::exception& e) {

@@ -29,6 +29,7 @@ find_package(Threads REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(nanoflann REQUIRED)
 find_package(draco REQUIRED)
+find_package(pugixml REQUIRED)  # the E57 reader's XML section
 find_package(nlohmann_json 3 REQUIRED)
 find_package(boost_headers 1.81 REQUIRED CONFIG)
 

@@ -13,10 +13,12 @@ namespace {
 constexpr const char* kUsage =
     "usage: quadcloud info FILE\n"
     "\n"
-    "Reads FILE (.ply, .drc, .obj, .xyz/.pts; PLY and Draco are recognised by content) as a point\n"
-    "cloud, cleans it as the service does (drops NaN/Inf points, merges exact duplicates), and prints\n"
-    "one JSON object: format, points, normals, colors, bounding_box {min, max, diagonal},\n"
-    "faces_in_file, cleaning {points_in, non_finite_dropped, duplicates_merged, points_out}.\n"
+    "Reads FILE (.ply .drc .obj .xyz .pts .las .pcd .ptx .e57; PLY, Draco, LAS, PCD, PTX and E57 are\n"
+    "recognised by content) as a point cloud, its scans posed and merged, cleans it as the service does\n"
+    "(drops NaN/Inf points, merges exact duplicates), and prints one JSON object: format, scans, points,\n"
+    "normals, colors, intensities (read from the file; the engine does not use them), bounding_box\n"
+    "{min, max, diagonal}, faces_in_file, cleaning {points_in, non_finite_dropped, duplicates_merged,\n"
+    "points_out}.\n"
     "Exit 0, or 3 with a one-line reason on stderr when the file cannot be read.\n";
 
 nlohmann::json vec3(const Vec3& v) { return nlohmann::json::array({v.x(), v.y(), v.z()}); }
@@ -55,9 +57,11 @@ int run_info(int argc, char** argv) {
   nlohmann::json out;
   out["file"] = path;
   out["format"] = std::string(file_format_name(l.format));
+  out["scans"] = l.scans;
   out["points"] = l.cloud.size();
   out["normals"] = l.cloud.has_normals();
   out["colors"] = l.cloud.has_colors();
+  out["intensities"] = l.has_intensity;
   if (box.empty()) {
     out["bounding_box"] = nullptr;
   } else {

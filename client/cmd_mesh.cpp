@@ -9,7 +9,9 @@
 #include <cstdio>
 #include <fstream>
 #include <mutex>
+#include <optional>
 #include <string>
+#include <vector>
 
 #include "commands.h"
 #include "quadcloud/engine/io.h"
@@ -66,10 +68,14 @@ class TerminalProgress : public Progress {
 
 int run_mesh(int argc, char** argv) {
   CLI::App app{"Point cloud -> quad mesh (and triangle mesh), locally.", "quadcloud mesh"};
-  std::string in, out, tri_out, diag_out;
+  std::vector<std::string> inputs;
+  std::string out, tri_out, diag_out;
   QuadrangulateOptions options;
   bool quiet = false;
-  app.add_option("input", in, "input point cloud (.ply, .drc, .xyz, .obj)")->required();
+  app.add_option("input", inputs,
+                 "input point cloud(s) (.ply .drc .obj .xyz .pts .las .pcd .ptx .e57); several files are scans "
+                 "of one object in one frame, merged into one cloud")
+      ->required();
   app.add_option("-o,--output", out, "quad mesh to write (.obj, .ply, .drc)")->required();
   app.add_option("--triangles", tri_out, "also write the triangle mesh here");
   app.add_option("--diagnostics", diag_out, "write the diagnostics JSON here");
@@ -97,10 +103,21 @@ int run_mesh(int argc, char** argv) {
     return kExitUsage;
   }
 
-  StatusOr<LoadedCloud> loaded = read_point_cloud_file(in);
-  if (!loaded.is_ok()) {
-    std::fprintf(stderr, "quadcloud mesh: %s: %s\n", in.c_str(), loaded.status().to_string().c_str());
-    return exit_code_for(loaded.status());
+  std::vector<LoadedCloud> parts;
+  for (const std::string& in : inputs) {
+    StatusOr<LoadedCloud> part = read_point_cloud_file(in);
+    if (!part.is_ok()) {
+      std::fprintf(stderr, "quadcloud mesh: %s: %s\n", in.c_str(), part.status().to_string().c_str());
+      return exit_code_for(part.status());
+    }
+    parts.push_back(std::move(*part));
+  }
+  std::optional<LoadedCloud> loaded;
+  if (parts.size() == 1) loaded = std::move(parts.front());
+  else loaded = merge_clouds(std::move(parts));
+  if (!quiet && loaded->scans > 1) {
+    std::fprintf(stderr, "%d scans merged: %lld points after cleaning\n", loaded->scans,
+                 static_cast<long long>(loaded->cloud.size()));
   }
 
   std::signal(SIGINT, on_sigint);

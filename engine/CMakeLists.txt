@@ -17,9 +17,13 @@ add_library(quadcloud_io
   src/io/allocation_budget.cpp
   src/io/obj.cpp
   src/io/xyz.cpp
+  src/io/las.cpp
+  src/io/pcd.cpp
+  src/io/ptx.cpp
+  src/io/e57.cpp
 )
 target_include_directories(quadcloud_io PUBLIC include PRIVATE src)
-target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco)
+target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco pugixml::pugixml)
 
 # The pipeline stages and quadrangulate().
 add_library(quadcloud_engine

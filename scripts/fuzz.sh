@@ -1,22 +1,26 @@
 #!/usr/bin/env bash
-# Build the libFuzzer targets (PLY reader, Draco decoder) with clang in build-fuzz and run each for
-# SECONDS (default 60). Fails on any crash, sanitizer report, leak, timeout or out-of-memory; prints
-# each target's executions. Crash inputs land in build-fuzz/artifacts/.
-#   scripts/fuzz.sh [SECONDS]
+# Build the libFuzzer targets (PLY reader, Draco decoder, and the scanner formats' readers: LAS, PCD,
+# PTX, E57) with clang in build-fuzz and run PLY and Draco for SECONDS (default 60) each, the scanner
+# formats for SCAN_SECONDS each (default: SECONDS, at most 30, so that CI's fuzzing stays near four
+# minutes). Fails on any crash, sanitizer report, leak, timeout or out-of-memory; prints each
+# target's executions. Crash inputs land in build-fuzz/artifacts/.
+#   scripts/fuzz.sh [SECONDS] [SCAN_SECONDS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds=${1:-60}
+scan_seconds=${2:-$(( seconds < 30 ? seconds : 30 ))}
 build=build-fuzz
 jobs=$(nproc)
 
 CC=clang CXX=clang++ cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DQUADCLOUD_FUZZ=ON -DQUADCLOUD_SANITIZE=address -DQUADCLOUD_BUILD_BENCH=OFF \
   -DCMAKE_CXX_FLAGS="-fsanitize=fuzzer-no-link" >/dev/null
-cmake --build "$build" -j "$jobs" --target fuzz_ply fuzz_draco >/dev/null
+cmake --build "$build" -j "$jobs" --target fuzz_ply fuzz_draco fuzz_las fuzz_pcd fuzz_ptx fuzz_e57 >/dev/null
 
 mkdir -p "$build/artifacts"
 status=0
-for target in ply draco; do
+for target in ply draco las pcd ptx e57; do
+  case $target in ply|draco) t=$seconds ;; *) t=$scan_seconds ;; esac
   # New inputs go to a scratch corpus; the checked-in seeds stay as they are.
   scratch="$build/corpus/$target"
   mkdir -p "$scratch"
@@ -24,7 +28,7 @@ for target in ply draco; do
   set +e
   ASAN_OPTIONS=detect_leaks=1:allocator_may_return_null=0 \
     "$build/tests/fuzz/fuzz_$target" "$scratch" "tests/fuzz/corpus/$target" \
-    -max_total_time="$seconds" -max_len=16384 -rss_limit_mb=2048 -timeout=10 \
+    -max_total_time="$t" -max_len=16384 -rss_limit_mb=2048 -timeout=10 \
     -print_final_stats=1 -artifact_prefix="$build/artifacts/${target}-" >"$log" 2>&1
   rc=$?
   set -e
@@ -34,7 +38,7 @@ for target in ply draco; do
     grep -E 'ERROR|SUMMARY|Test unit written' "$log" | head -5
     status=1
   else
-    echo "fuzz_$target: ok, $execs executions in ${seconds}s, corpus $(ls "$scratch" | wc -l) new inputs"
+    echo "fuzz_$target: ok, $execs executions in ${t}s, corpus $(ls "$scratch" | wc -l) new inputs"
   fi
 done
 exit $status

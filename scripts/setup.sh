@@ -19,6 +19,8 @@ packages=(
 )
 # jq: the README's curl workflow picks fields out of the JSON answers (its test runs those commands).
 packages+=(jq)
+# libpugixml-dev: the XML section of E57 scans (Debian has no E57 library; the rest of E57 is ours).
+packages+=(libpugixml-dev)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -128,11 +128,13 @@ JobManager::SubmitResult JobManager::submit(Submission sub) {
   if (size == 0) {
     return reject(SubmitOutcome::kRejected, Status(StatusCode::kInvalidArgument, "upload", "empty body: send a PLY or Draco file"));
   }
-  const FileFormat format = sniff_format(read_head(sub.spool_path, 64));
-  if (format != FileFormat::kPly && format != FileFormat::kDraco) {
+  // Recognised by content: PLY, Draco, LAS (LAZ is refused by its reader with a message), PCD, PTX, E57.
+  const FileFormat format = sniff_format(read_head(sub.spool_path, kSniffBytes));
+  if (format == FileFormat::kUnknown) {
     return reject(SubmitOutcome::kRejected,
                   Status(StatusCode::kUnsupported, "upload",
-                         "the body is neither PLY (starts with \"ply\") nor Draco (starts with \"DRACO\")"));
+                         "the body is not PLY (starts with \"ply\"), Draco (\"DRACO\"), LAS (\"LASF\"), E57 "
+                         "(\"ASTM-E57\"), PCD (a \"# .PCD\" or \"VERSION\" line) or PTX (its numeric header lines)"));
   }
   const std::string input_sha = sha256_file(sub.spool_path);
   Sha256 request_sha;

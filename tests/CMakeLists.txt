@@ -46,7 +46,13 @@ add_dependencies(integration_test quadcloud-test-server quadcloud-server quadclo
 
 # Geometry I/O: round trips, malformed input, interop with Debian's draco tools, `quadcloud info/convert`.
 quadcloud_add_test(io_test SOURCES io/roundtrip_test.cpp io/malformed_test.cpp io/interop_test.cpp
-  LIBS quadcloud_io)
+  io/scan_formats_test.cpp LIBS quadcloud_io)
+# The scanner-format tests call the readers' helpers (crc32c, lzf_decompress) directly.
+target_include_directories(io_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+# Writes the scanner-format fixtures to a folder (fuzz seeds, checks by independent readers); not a test.
+add_executable(scan_fixtures_dump io/scan_fixtures_dump.cpp)
+target_link_libraries(scan_fixtures_dump PRIVATE quadcloud_core)
+target_include_directories(scan_fixtures_dump PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 # The CLI tests run the quadcloud binary when it is built (they skip otherwise, as in scripts/sanitize.sh).
 if(TARGET quadcloud)
   target_compile_definitions(io_test PRIVATE QUADCLOUD_CLI="$<TARGET_FILE:quadcloud>")

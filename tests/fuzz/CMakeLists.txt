@@ -4,9 +4,11 @@
 if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
   message(FATAL_ERROR "QUADCLOUD_FUZZ needs clang++ (CXX=clang++), found ${CMAKE_CXX_COMPILER_ID}")
 endif()
-foreach(target fuzz_ply fuzz_draco)
+foreach(target fuzz_ply fuzz_draco fuzz_las fuzz_pcd fuzz_ptx fuzz_e57)
   add_executable(${target} ${target}.cpp)
   target_link_libraries(${target} PRIVATE quadcloud_io)
   target_compile_options(${target} PRIVATE -fsanitize=fuzzer,address)
   target_link_options(${target} PRIVATE -fsanitize=fuzzer,address)
 endforeach()
+# fuzz_e57 writes the page checksums with the reader's crc32c.
+target_include_directories(fuzz_e57 PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)

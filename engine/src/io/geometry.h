@@ -17,6 +17,8 @@ struct ParsedGeometry {
   std::vector<int32_t> face_offsets{0};  // F + 1 offsets into face_indices (filled only when asked)
   std::vector<int32_t> face_indices;     // 0-based indices into cloud.positions
   int64_t faces_in_file = 0;             // faces the file holds (counted even when not kept)
+  int scans = 1;                         // scans merged (PTX, E57)
+  bool has_intensity = false;            // every point had an intensity (not kept)
 };
 
 // kInvalidArgument unless every face has 3+ corners with indices in [0, V) and offsets are sane.

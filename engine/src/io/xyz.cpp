@@ -56,7 +56,7 @@ StatusOr<ParsedGeometry> read_xyz(std::span<const uint8_t> bytes, const ReadLimi
     Tokens tokens(line);
     std::string_view token;
     if (!Tokens(line).next(&token) || token[0] == '#' || token.substr(0, 2) == "//") continue;
-    if (!have_layout && out.cloud.positions.empty() && is_count_line(line)) continue;  // PTS point count
+    if (is_count_line(line)) continue;  // a PTS section's point count (a file may hold several sections)
     double values[kMaxColumns];
     int n = 0;
     while (n < kMaxColumns && tokens.next(&token)) {
@@ -92,6 +92,7 @@ StatusOr<ParsedGeometry> read_xyz(std::span<const uint8_t> bytes, const ReadLimi
       out.cloud.colors.push_back(c);
     }
   }
+  out.has_intensity = layout == Layout::kIntensity || layout == Layout::kPts;
   return out;
 }
 

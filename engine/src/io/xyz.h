@@ -2,8 +2,8 @@
 //
 // Columns by the first data line: 3 `x y z`; 4 `x y z intensity`; 6 or more (not 7)
 // `x y z nx ny nz ...`; 7 `x y z intensity r g b` (Leica PTS, colours 0..255). Blank lines and lines
-// starting with `#` or `//` are skipped, as is a PTS count line (a single integer) before the first
-// point. A later line with fewer columns than the first is an error.
+// starting with `#` or `//` are skipped, as are PTS count lines (a single integer; a PTS file may hold
+// several sections, each after its count). A later line with fewer columns than the first is an error.
 #pragma once
 
 #include <cstdint>

@@ -1,8 +1,10 @@
 // Geometry I/O: reading point clouds and meshes from untrusted bytes, writing meshes and clouds.
 //
 // Formats: PLY (ascii, binary little and big endian), Draco (.drc point clouds and meshes; a mesh
-// gives its points), OBJ, XYZ/PTS text. Every reader checks each size against the bytes left
-// before allocating, and never hands untrusted PLY to Draco's own PLY reader.
+// gives its points), OBJ, XYZ/PTS text, and the scanners' formats (read only): LAS 1.0-1.4 (not
+// LAZ), PCD, PTX and E57, whose several scans are merged with their poses. Every reader checks each
+// size against the bytes left before allocating, and never hands untrusted PLY to Draco's own PLY
+// reader.
 #pragma once
 
 #include <cstdint>
@@ -18,13 +20,18 @@
 
 namespace quadcloud {
 
-enum class FileFormat { kUnknown, kPly, kDraco, kObj, kXyz };
+enum class FileFormat { kUnknown, kPly, kDraco, kObj, kXyz, kLas, kPcd, kPtx, kE57 };
 
-std::string_view file_format_name(FileFormat format);  // "ply", "draco", "obj", "xyz", "unknown"
+// "ply", "draco", "obj", "xyz", "las", "pcd", "ptx", "e57", "unknown"
+std::string_view file_format_name(FileFormat format);
 
-// Format from the first bytes ("ply" line, "DRACO" magic); kUnknown if neither (OBJ/XYZ are not sniffed).
+// Format from the first bytes ("ply" line, "DRACO", "LASF" or "ASTM-E57" magic, a PCD header's
+// "# .PCD" or "VERSION" line, a PTX scan's numeric header lines); kUnknown otherwise (OBJ/XYZ/PTS are
+// not sniffed). PTX needs its first ten lines or so in `head`: pass at least kSniffBytes.
 FileFormat sniff_format(std::span<const uint8_t> head);
-// Format from a path's extension (.ply, .drc, .obj, .xyz, .pts); kUnknown otherwise.
+inline constexpr std::size_t kSniffBytes = 4096;
+// Format from a path's extension (.ply, .drc, .obj, .xyz, .pts, .las, .laz, .pcd, .ptx, .e57);
+// kUnknown otherwise. (.laz is kLas: its reader refuses compressed LAS with a message.)
 FileFormat format_from_extension(std::string_view path);
 
 struct ReadLimits {
@@ -41,6 +48,8 @@ struct LoadedCloud {
   FileFormat format = FileFormat::kUnknown;
   CleaningReport cleaning;
   int64_t faces_in_file = 0;  // faces present (and ignored) in a mesh file
+  int scans = 1;               // scans merged into the cloud (PTX and E57 files may hold several)
+  bool has_intensity = false;  // the file gave intensities (read, then dropped: the engine uses none)
 };
 
 // Read a point cloud from bytes; `format` kUnknown sniffs it. Cleans (drops NaN/Inf, merges exact
@@ -48,7 +57,17 @@ struct LoadedCloud {
 StatusOr<LoadedCloud> read_point_cloud(std::span<const uint8_t> bytes, FileFormat format = FileFormat::kUnknown,
                                        const ReadLimits& limits = {});
 // Same from a file; the format from sniffing, then the extension. kNotFound / kIoError for the file.
+// A `.conf` path is a Stanford scan set (the Stanford 3D Scanning Repository's registration files):
+// lines `bmesh FILE tx ty tz qx qy qz qw` name scans (FILE relative to the .conf) and their poses,
+// each scan read, posed (p_world = R(q)^T p + t, the repository's convention; normals turned alike)
+// and merged as by merge_clouds; `camera` and other lines are ignored.
 StatusOr<LoadedCloud> read_point_cloud_file(const std::string& path, const ReadLimits& limits = {});
+
+// Several clouds (scans of one object, already in one frame) as one: points concatenated in order,
+// normals and colours kept only when every part has them, cleaned again so that points repeated
+// across parts are merged; the cleaning report adds up the parts' and the merge's. `format` is the
+// first part's, `scans` the sum.
+LoadedCloud merge_clouds(std::vector<LoadedCloud>&& parts);
 
 // Drop points with a non-finite coordinate, merge exact duplicates (keep the first); keeps normals
 // and colours aligned. Deterministic.

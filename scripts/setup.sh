@@ -21,6 +21,8 @@ packages=(
 packages+=(jq)
 # libpugixml-dev: the XML section of E57 scans (Debian has no E57 library; the rest of E57 is ours).
 packages+=(libpugixml-dev)
+# pcl-tools: PCL's writers of PCD (ascii, binary, binary_compressed), an independent writer for the PCD tests.
+packages+=(pcl-tools)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -57,7 +57,8 @@ int main(int argc, char** argv) {
                    static_cast<uint16_t>(0x0100 * i + 0x80)});
   }
   for (auto [minor, format, name] : {std::tuple{2, 3, "las12_format3.las"}, std::tuple{3, 5, "las13_format5.las"},
-                                     std::tuple{4, 7, "las14_format7.las"}, std::tuple{2, 0, "las12_format0.las"}}) {
+                                     std::tuple{4, 7, "las14_format7.las"}, std::tuple{2, 0, "las12_format0.las"},
+                                     std::tuple{3, 2, "las13_format2.las"}}) {
     write(dir + "/" + name, t::las_file(minor, format, las, scale, offset));
     Expected e{name, {}, {}};
     for (const auto& p : las) {

@@ -282,6 +282,41 @@ TEST(Pcd, Malformed) {
   truncations_are_clean(testing::pcd_file("ascii", pcd_points(40)), FileFormat::kPcd, 0);
 }
 
+// PCD files written by PCL (Debian's pcl-tools): ascii, binary and binary_compressed (PCL's own LZF).
+TEST(Pcd, ReadsWhatPclWrites) {
+  if (!testing::have_program("pcl_ply2pcd") || !testing::have_program("pcl_convert_pcd_ascii_binary")) {
+    GTEST_SKIP() << "pcl-tools is not installed";
+  }
+  const std::string dir = testing::temp_dir() + "/pcl";
+  std::filesystem::create_directories(dir);
+  PointCloud cloud = testing::random_cloud(2000, 9, false, true);
+  for (Vec3& p : cloud.positions) p = p.cast<float>().cast<double>();  // PCL keeps floats
+  WriteOptions ascii;
+  ascii.binary = false;
+  ascii.ply_float64 = false;
+  ASSERT_TRUE(write_point_cloud_file(cloud, dir + "/c.ply", FileFormat::kPly, ascii).is_ok());
+  ASSERT_EQ(std::system(("pcl_ply2pcd " + dir + "/c.ply " + dir + "/c.pcd >/dev/null 2>&1").c_str()), 0);
+  const char* kinds[3] = {"ascii", "binary", "binary_compressed"};
+  for (int mode = 0; mode < 3; ++mode) {
+    const std::string out = dir + "/c" + std::to_string(mode) + ".pcd";
+    ASSERT_EQ(std::system(("pcl_convert_pcd_ascii_binary " + dir + "/c.pcd " + out + " " + std::to_string(mode) +
+                           " >/dev/null 2>&1").c_str()), 0);
+    const std::string text = testing::read_text(out);
+    ASSERT_NE(text.find(std::string("DATA ") + kinds[mode] + "\n"), std::string::npos) << kinds[mode];
+    auto r = read(text);
+    ASSERT_TRUE(r.is_ok()) << kinds[mode] << ": " << r.status().to_string();
+    ASSERT_EQ(r->cloud.size(), cloud.size()) << kinds[mode];
+    ASSERT_TRUE(r->cloud.has_colors()) << kinds[mode];
+    int wrong = 0;
+    for (std::size_t i = 0; i < cloud.size(); ++i) {
+      // PCL's ascii keeps about 7 significant digits.
+      const double tolerance = mode == 0 ? 1e-5 * (1 + cloud.positions[i].norm()) : 0.0;
+      wrong += (r->cloud.positions[i] - cloud.positions[i]).norm() > tolerance || r->cloud.colors[i] != cloud.colors[i];
+    }
+    EXPECT_EQ(wrong, 0) << kinds[mode];
+  }
+}
+
 // ---------------------------------------------------------------------------------------------- PTX
 
 testing::PtxScan ptx_scan(int columns, int rows, double angle, Vec3 t, int seed) {
@@ -581,6 +616,43 @@ TEST(ScanFormats, MergeClouds) {
   EXPECT_EQ(m.cleaning.duplicates_merged, 1);
   EXPECT_EQ(m.cleaning.points_out, 79);
   EXPECT_EQ(std::count(m.cloud.positions.begin(), m.cloud.positions.end(), shared), 1);
+}
+
+TEST(ScanFormats, StanfordScanSet) {
+  const std::string dir = testing::temp_dir() + "/scan_set";
+  std::filesystem::create_directories(dir);
+  testing::write_text(dir + "/a.xyz", "1 0 0\n0 1 0\n");
+  testing::write_text(dir + "/b.xyz", "1 0 0\n0 0 2\n");
+  // b turned by 90 degrees about z (q = (0, 0, sin 45, cos 45), w last) and moved by (5, 0, 0).
+  const double h = std::sqrt(0.5);
+  testing::write_text(dir + "/set.conf", "camera 0 0 0 0 0 0 1\nbmesh a.xyz 0 0 0 0 0 0 1\nbmesh b.xyz 5 0 0 0 0 " +
+                                             std::to_string(h) + " " + std::to_string(h) + "\n");
+  auto r = read_point_cloud_file(dir + "/set.conf");
+  ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+  EXPECT_EQ(r->scans, 2);
+  ASSERT_EQ(r->cloud.size(), 4u);
+  // p' = R(q)^T p + t: R^T turns (1, 0, 0) to (0, -1, 0).
+  EXPECT_LT((r->cloud.positions[2] - Vec3(5, -1, 0)).norm(), 1e-5) << r->cloud.positions[2].transpose();
+  EXPECT_LT((r->cloud.positions[3] - Vec3(5, 0, 2)).norm(), 1e-5);
+  testing::write_text(dir + "/bad.conf", "bmesh missing.xyz 0 0 0 0 0 0 1\n");
+  EXPECT_EQ(read_point_cloud_file(dir + "/bad.conf").status().code(), StatusCode::kNotFound);
+  testing::write_text(dir + "/short.conf", "bmesh a.xyz 0 0 0\n");
+  EXPECT_EQ(read_point_cloud_file(dir + "/short.conf").status().code(), StatusCode::kParseError);
+}
+
+// The bunny's ten range scans posed by bun.conf are the repository's registered, merged cloud.
+TEST(ScanFormats, BunnyScansMatchTheRegisteredCloud) {
+  const std::string root = std::string(QUADCLOUD_SHARED_DATA) + "/bunny-scans";
+  if (!std::filesystem::exists(root + "/scans/bun.conf")) GTEST_SKIP() << root << " is absent";
+  auto scans = read_point_cloud_file(root + "/scans/bun.conf");
+  ASSERT_TRUE(scans.is_ok()) << scans.status().to_string();
+  auto merged = read_point_cloud_file(root + "/derived/bunny_merged.ply");
+  ASSERT_TRUE(merged.is_ok()) << merged.status().to_string();
+  EXPECT_EQ(scans->scans, 10);
+  EXPECT_EQ(scans->cleaning.points_in, merged->cleaning.points_in);
+  const BoundingBox a = bounding_box(scans->cloud.positions), b = bounding_box(merged->cloud.positions);
+  EXPECT_LT((a.min - b.min).norm(), 1e-6) << a.min.transpose() << " vs " << b.min.transpose();
+  EXPECT_LT((a.max - b.max).norm(), 1e-6) << a.max.transpose() << " vs " << b.max.transpose();
 }
 
 #ifdef QUADCLOUD_CLI

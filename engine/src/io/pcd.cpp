@@ -267,9 +267,14 @@ Status read_ascii(std::string_view text, const Header& h, const Roles& roles, Ba
       double v = 0;
       QC_RETURN_IF_ERROR(number(roles.rgb, &v));
       uint32_t bits = 0;
-      if (h.fields[static_cast<std::size_t>(roles.rgb)].type == 'F') {
+      const std::string_view token = values[static_cast<std::size_t>(h.fields[static_cast<std::size_t>(roles.rgb)].token)];
+      const bool digits_only = token.find_first_not_of("0123456789") == std::string_view::npos;
+      // PCL writes a float rgb field in ascii as the integer of its bits (older writers: the float).
+      if (h.fields[static_cast<std::size_t>(roles.rgb)].type == 'F' && !digits_only) {
         const float f = static_cast<float>(v);
         std::memcpy(&bits, &f, 4);
+      } else if (digits_only && v < 4294967296.0) {
+        bits = static_cast<uint32_t>(std::stoull(std::string(token)));
       } else if (v >= 0 && v < 4294967296.0) {
         bits = static_cast<uint32_t>(v);
       }

@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <map>
 #include <random>
 
 #include "io/e57.h"
@@ -686,6 +687,43 @@ TEST_F(ScanFormatsCli, InfoReportsScansAndAttributes) {
   testing::write_text(dir_ + "/c.laz", laz);
   EXPECT_EQ(run("info " + dir_ + "/c.laz 2>" + dir_ + "/err.txt"), 3);
   EXPECT_NE(testing::read_text(dir_ + "/err.txt").find("laszip"), std::string::npos);
+}
+
+// Two overlapping parts of one sphere, in two files, mesh as one closed surface.
+TEST_F(ScanFormatsCli, MeshMergesSeveralFiles) {
+  PointCloud sphere;
+  const int n = 3000;
+  for (int i = 0; i < n; ++i) {  // a Fibonacci sphere, radius 1
+    const double z = 1 - (2.0 * i + 1) / n, r = std::sqrt(1 - z * z), phi = i * 2.399963229728653;
+    sphere.positions.emplace_back(r * std::cos(phi), r * std::sin(phi), z);
+  }
+  PointCloud a, b;
+  for (const Vec3& p : sphere.positions) {
+    if (p.z() > -0.2) a.positions.push_back(p);
+    if (p.z() < 0.2) b.positions.push_back(p);
+  }
+  ASSERT_TRUE(write_point_cloud_file(a, dir_ + "/a.xyz").is_ok());
+  ASSERT_TRUE(write_point_cloud_file(b, dir_ + "/b.ply").is_ok());
+  ASSERT_EQ(run("mesh " + dir_ + "/a.xyz " + dir_ + "/b.ply -o " + dir_ + "/s.obj --faces 300 2>" + dir_ + "/err.txt"), 0)
+      << testing::read_text(dir_ + "/err.txt");
+  EXPECT_NE(testing::read_text(dir_ + "/err.txt").find("2 scans merged: 3000 points"), std::string::npos)
+      << testing::read_text(dir_ + "/err.txt");
+  auto mesh = read_mesh_file(dir_ + "/s.obj");
+  ASSERT_TRUE(mesh.is_ok()) << mesh.status().to_string();
+  // Closed: every edge has two faces (no seam or boundary where the parts overlap).
+  std::map<std::pair<int32_t, int32_t>, int> edges;
+  for (std::size_t f = 0; f < mesh->face_count(); ++f) {
+    const auto face = mesh->face(f);
+    for (std::size_t k = 0; k < face.size(); ++k) {
+      const int32_t u = face[k], v = face[(k + 1) % face.size()];
+      ++edges[{std::min(u, v), std::max(u, v)}];
+    }
+  }
+  int open = 0;
+  for (const auto& [e, count] : edges) open += count != 2;
+  EXPECT_GT(mesh->face_count(), 100u);
+  EXPECT_EQ(open, 0);
+  for (const Vec3& v : mesh->vertices) EXPECT_NEAR(v.norm(), 1.0, 0.05);
 }
 #endif
 

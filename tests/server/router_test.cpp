@@ -185,6 +185,37 @@ TEST_F(RouterTest, RejectsBadUploadsWithClearProblems) {
   EXPECT_TRUE(fs::is_empty(dir_ + "/tmp"));
 }
 
+// The scanners' formats are recognised by content: a PCD and a PTX upload run like a PLY one, and
+// LAZ fails its job with the reason (convert it first).
+TEST_F(RouterTest, ScannerFormatsAreRecognisedByContent) {
+  start();
+  const PointCloud sphere = testing::sample_sphere(300, 1.0, 3);
+  std::string pcd = "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 300\nHEIGHT 1\n"
+                    "POINTS 300\nDATA ascii\n";
+  std::string ptx = "300\n1\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n1 0 0 0\n0 1 0 0\n0 0 1 0\n5 0 0 1\n";
+  for (const Vec3& p : sphere.positions) {
+    const std::string xyz = std::to_string(p.x()) + " " + std::to_string(p.y()) + " " + std::to_string(p.z());
+    pcd += xyz + "\n";
+    ptx += xyz + " 0.5\n";
+  }
+  for (const auto& [body, format] : {std::pair{pcd, "pcd"}, std::pair{ptx, "ptx"}}) {
+    HttpResponse r = call("POST", "/v1/jobs?target_faces=200", {}, body);
+    ASSERT_EQ(r.status, 202) << format << ": " << r.body;
+    json job = json::parse(r.body);
+    EXPECT_EQ(job["input"]["format"], format);
+    json done = wait_for_end(job["id"]);
+    EXPECT_EQ(done["state"], "succeeded") << format << ": " << done.dump();
+  }
+  std::string laz = "LASF" + std::string(223, '\0');
+  laz[24] = 1, laz[25] = 2, laz[94] = static_cast<char>(227), laz[96] = static_cast<char>(227);
+  laz[104] = static_cast<char>(0x83);
+  const std::string id = submit(laz);
+  json done = wait_for_end(id);
+  EXPECT_EQ(done["state"], "failed");
+  EXPECT_EQ(done["error"]["code"], "unsupported") << done.dump();
+  EXPECT_NE(done.dump().find("laszip"), std::string::npos) << done.dump();
+}
+
 TEST_F(RouterTest, TruncatedPlyFailsTheJobWithAParseError) {
   start();
   const std::string id = submit("ply\nformat ascii 1.0\nelement vertex 100\nproperty float x\n");

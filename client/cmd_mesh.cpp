@@ -11,6 +11,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "commands.h"
 #include "quadcloud/engine/io.h"
@@ -68,10 +69,14 @@ class TerminalProgress : public Progress {
 
 int run_mesh(int argc, char** argv) {
   CLI::App app{"Point cloud -> quad mesh (and triangle mesh), locally.", "quadcloud mesh"};
-  std::string in, out, tri_out, diag_out;
+  std::vector<std::string> inputs;
+  std::string out, tri_out, diag_out;
   QuadrangulateOptions options;
   bool quiet = false;
-  app.add_option("input", in, "input point cloud (.ply, .drc, .xyz, .obj)")->required();
+  app.add_option("input", inputs,
+                 "input point cloud(s) (.ply .drc .obj .xyz .pts .las .pcd .ptx .e57); several files are scans "
+                 "of one object in one frame, merged into one cloud")
+      ->required();
   app.add_option("-o,--output", out, "quad mesh to write (.obj, .ply, .drc)")->required();
   app.add_option("--triangles", tri_out, "also write the triangle mesh here");
   app.add_option("--diagnostics", diag_out, "write the diagnostics JSON here");
@@ -107,8 +112,9 @@ int run_mesh(int argc, char** argv) {
     return kExitUsage;
   }
 
-  // Streamed and thinned: a cloud much denser than the target needs (about 64 points per quad
-  // keep 8 points per quad edge), or one too large to hold.
+  // Streamed and thinned: a single cloud much denser than the target needs (about 64 points per
+  // quad keep 8 points per quad edge), or one too large to hold. Several files (scans of one
+  // object) are read whole and merged.
   StreamOptions stream_options;
   stream_options.max_points = max_kept > 0 ? max_kept
                                            : std::clamp<int64_t>(int64_t{64} * options.target_faces, 1'000'000, 8'000'000);
@@ -117,9 +123,9 @@ int run_mesh(int argc, char** argv) {
     if (max_kept == 0) stream_options.max_points = 8'000'000;
   }
   stream_options.seed = options.seed + 1;
-  bool streamed = stream_mode == "always";
-  if (stream_mode == "auto") {
-    StatusOr<int64_t> estimate = estimate_point_count(in);
+  bool streamed = inputs.size() == 1 && stream_mode == "always";
+  if (inputs.size() == 1 && stream_mode == "auto") {
+    StatusOr<int64_t> estimate = estimate_point_count(inputs.front());
     streamed = estimate.is_ok() && *estimate > stream_options.max_points;
   }
 
@@ -129,6 +135,7 @@ int run_mesh(int argc, char** argv) {
   CleaningReport cleaning;
   std::optional<StreamedCloud> stream;
   if (streamed) {
+    const std::string& in = inputs.front();
     StatusOr<StreamedCloud> s = stream_point_cloud_file(in, stream_options, [&progress](int64_t done, int64_t total) {
       return check_progress(&progress, "read", total > 0 ? static_cast<double>(done) / static_cast<double>(total) : 1.0);
     });
@@ -141,13 +148,22 @@ int run_mesh(int argc, char** argv) {
     cloud = std::move(stream->cloud);
     cleaning = stream->cleaning;
   } else {
-    StatusOr<LoadedCloud> loaded = read_point_cloud_file(in);
-    if (!loaded.is_ok()) {
-      std::fprintf(stderr, "quadcloud mesh: %s: %s\n", in.c_str(), loaded.status().to_string().c_str());
-      return exit_code_for(loaded.status());
+    std::vector<LoadedCloud> parts;
+    for (const std::string& in : inputs) {
+      StatusOr<LoadedCloud> part = read_point_cloud_file(in);
+      if (!part.is_ok()) {
+        std::fprintf(stderr, "quadcloud mesh: %s: %s\n", in.c_str(), part.status().to_string().c_str());
+        return exit_code_for(part.status());
+      }
+      parts.push_back(std::move(*part));
     }
-    cloud = std::move(loaded->cloud);
-    cleaning = loaded->cleaning;
+    LoadedCloud loaded = parts.size() == 1 ? std::move(parts.front()) : merge_clouds(std::move(parts));
+    if (!quiet && loaded.scans > 1) {
+      std::fprintf(stderr, "%d scans merged: %lld points after cleaning\n", loaded.scans,
+                   static_cast<long long>(loaded.cloud.size()));
+    }
+    cloud = std::move(loaded.cloud);
+    cleaning = loaded.cleaning;
   }
 
   StatusOr<QuadrangulateResult> result =

@@ -20,9 +20,13 @@ add_library(quadcloud_io
   src/io/allocation_budget.cpp
   src/io/obj.cpp
   src/io/xyz.cpp
+  src/io/las.cpp
+  src/io/pcd.cpp
+  src/io/ptx.cpp
+  src/io/e57.cpp
 )
 target_include_directories(quadcloud_io PUBLIC include PRIVATE src)
-target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco Threads::Threads)
+target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco pugixml::pugixml Threads::Threads)
 
 # The pipeline stages and quadrangulate().
 add_library(quadcloud_engine

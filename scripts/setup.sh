@@ -31,6 +31,11 @@ command -v npm >/dev/null 2>&1 || packages+=(npm)
 # libhiredis-dev: the C client of the Redis backend (server/redis, issue 12); redis-server (7.0 in
 # Debian 12): the real Redis its tests start on a loopback port (they skip without it).
 packages+=(libhiredis-dev redis-server)
+# libpugixml-dev: the XML section of E57 scans (Debian has no E57 library; the rest of E57 is ours).
+packages+=(libpugixml-dev)
+# pcl-tools: PCL's writers of PCD (ascii, binary, binary_compressed), an independent writer for the PCD tests.
+# Test-only, and heavy (VTK, Qt): left out of the server image with the browser.
+[ -n "${QUADCLOUD_NO_BROWSER:-}" ] || packages+=(pcl-tools)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

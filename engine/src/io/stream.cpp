@@ -1,4 +1,4 @@
-// stream_point_cloud_file(): a memory-mapped file through a reader that streams (PLY) or a whole-file
+// stream_point_cloud_file(): a memory-mapped file through a reader that streams (PLY, LAS, PCD, PTX, E57) or a whole-file
 // reader, into a ReducingSink. The pages behind what was read are dropped as the read goes on, so
 // the map adds little to the resident memory.
 #include "quadcloud/engine/stream.h"
@@ -15,7 +15,11 @@
 #include <new>
 #include <span>
 
+#include "io/e57.h"
+#include "io/las.h"
+#include "io/pcd.h"
 #include "io/ply.h"
+#include "io/ptx.h"
 #include "io/reducing_sink.h"
 
 namespace quadcloud {
@@ -98,7 +102,7 @@ StatusOr<StreamedCloud> stream(const std::string& path, const StreamOptions& opt
                                const std::function<Status(int64_t, int64_t)>& progress) {
   QC_ASSIGN_OR_RETURN(MappedFile file, MappedFile::open(path));
   const std::span<const uint8_t> bytes = file.bytes();
-  FileFormat format = sniff_format(bytes.subspan(0, std::min<std::size_t>(bytes.size(), 16)));
+  FileFormat format = sniff_format(bytes.subspan(0, std::min<std::size_t>(bytes.size(), kSniffBytes)));
   if (format == FileFormat::kUnknown) format = format_from_extension(path);
   io::ReduceOptions reduce;
   reduce.max_points = options.max_points;
@@ -116,6 +120,18 @@ StatusOr<StreamedCloud> stream(const std::string& path, const StreamOptions& opt
                           file.release_before(offset);
                           return progress ? progress(static_cast<int64_t>(offset), total) : Status::ok();
                         }));
+    out.has_colors = sink.header().has_colors;
+  } else if (format == FileFormat::kLas || format == FileFormat::kPcd || format == FileFormat::kPtx ||
+             format == FileFormat::kE57) {
+    // The scanners' readers stream into any sink (their scans posed on the way).
+    ReadLimits limits = options.limits;
+    limits.max_points = std::numeric_limits<int64_t>::max();
+    const auto reader = format == FileFormat::kLas   ? io::read_las
+                        : format == FileFormat::kPcd ? io::read_pcd
+                        : format == FileFormat::kPtx ? io::read_ptx
+                                                     : io::read_e57;
+    QC_RETURN_IF_ERROR(reader(bytes, limits, sink));
+    if (progress) QC_RETURN_IF_ERROR(progress(total, total));
     out.has_colors = sink.header().has_colors;
   } else {
     QC_ASSIGN_OR_RETURN(LoadedCloud loaded, read_point_cloud(bytes, format, options.limits));

@@ -80,7 +80,6 @@ int run_mesh(int argc, char** argv) {
   app.add_flag("--pure-quad", options.pure_quad, "every face a quad");
   app.add_option("--alignment", options.alignment, "weight of principal-direction alignment, 0 = smooth only")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
-  app.add_option("--seed", options.seed, "seed; same input + options + seed = same output")->capture_default_str();
   app.add_option("--threads", options.threads, "worker threads, 0 = all cores")->capture_default_str()
       ->check(CLI::NonNegativeNumber);
   app.add_flag("-q,--quiet", quiet, "no progress display");

@@ -133,14 +133,12 @@ int run_submit(int argc, char** argv) {
   std::string file, key, format;
   double edge_length = -1, alignment = -1;
   int target_faces = 0;
-  int64_t seed = -1;
   bool pure_quad = false, print_json = false;
   app.add_option("file", file, "point cloud file (.ply or .drc)")->required();
   app.add_option("--faces,--target-faces", target_faces, "wanted number of quads (as in quadcloud mesh)");
   app.add_option("--edge-length", edge_length, "wanted edge length in input units (overrides --target-faces)");
   app.add_flag("--pure-quad", pure_quad, "every face a quad");
   app.add_option("--alignment", alignment, "principal-direction alignment weight, 0..10");
-  app.add_option("--seed", seed, "seed for a reproducible result");
   app.add_option("--format", format, "default result format: ply, obj or draco");
   app.add_option("--idempotency-key", key, "key that makes a resubmit safe (default: a fresh one per run)");
   app.add_flag("--json", print_json, "print the whole job record instead of the id");
@@ -158,7 +156,6 @@ int run_submit(int argc, char** argv) {
   if (edge_length >= 0) add("target_edge_length", std::to_string(edge_length));
   if (pure_quad) add("pure_quad", "true");
   if (alignment >= 0) add("alignment", std::to_string(alignment));
-  if (seed >= 0) add("seed", std::to_string(seed));
   if (!format.empty()) add("format", format);
   HttpCall call;
   call.method = "POST";

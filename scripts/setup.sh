@@ -19,6 +19,8 @@ packages=(
 )
 # jq: the README's curl workflow picks fields out of the JSON answers (its test runs those commands).
 packages+=(jq)
+# libssl-dev: OpenSSL's EVP SHA-256 hashes uploads while the server spools them (3x the old hand-written one).
+packages+=(libssl-dev)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

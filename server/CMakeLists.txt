@@ -3,6 +3,7 @@
 # without sockets (tests/server), and integration tests link a server with a test engine.
 add_library(quadcloud_server_lib
   config.cpp
+  digest.cpp
   http_server.cpp
   job_manager.cpp
   job_store.cpp
@@ -11,11 +12,13 @@ add_library(quadcloud_server_lib
   multipart.cpp
   router.cpp
   run_server.cpp
-  sha256.cpp
+  upload.cpp
 )
+# OpenSSL (libssl-dev) for SHA-256 through EVP: uploads are hashed while they are spooled.
+find_package(OpenSSL REQUIRED COMPONENTS Crypto)
 target_include_directories(quadcloud_server_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(quadcloud_server_lib
-  PUBLIC quadcloud_proto quadcloud_io quadcloud_core Boost::headers Threads::Threads)
+  PUBLIC quadcloud_proto quadcloud_io quadcloud_core Boost::headers Threads::Threads OpenSSL::Crypto)
 target_compile_definitions(quadcloud_server_lib PUBLIC BOOST_ASIO_NO_DEPRECATED)
 
 add_executable(quadcloud-server main.cpp)

@@ -15,13 +15,18 @@ StatusOr<ServerConfig> parse_server_config(int argc, char** argv, int* exit_code
   app.add_option("--data-dir", c.data_dir, "durable job store directory")->envname("QUADCLOUD_DATA_DIR");
   app.add_option("--workers", c.workers, "engine worker threads")->envname("QUADCLOUD_WORKERS")->check(CLI::Range(1, 256));
   app.add_option("--io-threads", c.io_threads, "HTTP I/O threads")->envname("QUADCLOUD_IO_THREADS")->check(CLI::Range(1, 64));
+  app.add_option("--threads-per-job", c.threads_per_job, "engine threads per job; 0 = cores / jobs running")
+      ->envname("QUADCLOUD_THREADS_PER_JOB")->check(CLI::Range(0, 1024));
+  app.add_option("--max-store-bytes", c.max_store_bytes,
+                 "bytes the job store may hold (inputs, results, records); uploads past it get 507; 0 = no limit")
+      ->envname("QUADCLOUD_MAX_STORE_BYTES")->check(CLI::NonNegativeNumber);
   app.add_option("--queue-length", c.queue_length, "queued jobs before POST answers 503")
       ->envname("QUADCLOUD_QUEUE_LENGTH")->check(CLI::Range(1, 1000000));
   app.add_option("--max-upload-bytes", c.max_upload_bytes, "request body limit (413 above)")
       ->envname("QUADCLOUD_MAX_UPLOAD_BYTES")->check(CLI::PositiveNumber);
   app.add_option("--max-header-bytes", c.max_header_bytes, "request header limit (431 above)")
       ->envname("QUADCLOUD_MAX_HEADER_BYTES")->check(CLI::Range(int64_t{1024}, int64_t{1} << 24));
-  app.add_option("--max-points", c.max_points, "most points an input may declare (413 above)")
+  app.add_option("--max-points", c.max_points, "most points an input may declare (413 at upload for a PLY header, else the job fails too_large)")
       ->envname("QUADCLOUD_MAX_POINTS")->check(CLI::PositiveNumber);
   app.add_option("--max-connections", c.max_connections, "open connections; more get 503 and are closed")
       ->envname("QUADCLOUD_MAX_CONNECTIONS")->check(CLI::Range(1, 1000000));

@@ -14,6 +14,8 @@ struct ServerConfig {
   std::string data_dir = "./quadcloud-data"; // job store root                     (QUADCLOUD_DATA_DIR)
   int workers = 2;                           // engine worker threads             (QUADCLOUD_WORKERS)
   int io_threads = 2;                        // HTTP I/O threads                  (QUADCLOUD_IO_THREADS)
+  int threads_per_job = 0;                   // engine threads per job, 0 = cores / running jobs (QUADCLOUD_THREADS_PER_JOB)
+  int64_t max_store_bytes = 0;               // job store limit, 507 above; 0 = none (QUADCLOUD_MAX_STORE_BYTES)
   int queue_length = 64;                     // queued jobs before 503            (QUADCLOUD_QUEUE_LENGTH)
   int64_t max_upload_bytes = 512ll << 20;    // request body limit, 413 above     (QUADCLOUD_MAX_UPLOAD_BYTES)
   int64_t max_header_bytes = 16 << 10;       // request header limit, 431 above   (QUADCLOUD_MAX_HEADER_BYTES)

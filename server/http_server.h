@@ -27,6 +27,7 @@ class HttpServer {
  public:
   HttpServer(boost::asio::io_context& io, const ServerConfig& config, Router& router, JobManager& jobs,
              JobStore& store, Metrics& metrics, const Logger& logger);
+  ~HttpServer();
 
   // Bind and listen; port 0 picks a free port (see local_endpoint()).
   Status listen(const std::string& host, uint16_t port);
@@ -36,6 +37,8 @@ class HttpServer {
   // Close the listening socket; open connections continue.
   void stop_accepting();
   int open_connections() const { return connections_.load(); }
+  // Long-polls and progress streams in progress (on shutdown they are ended with a message).
+  int open_streams() const { return streams_.load(); }
 
  private:
   boost::asio::awaitable<void> accept_loop();
@@ -51,6 +54,9 @@ class HttpServer {
   const Logger& logger_;
   boost::asio::ip::tcp::acceptor acceptor_;
   std::atomic<int> connections_{0};
+  std::atomic<int> streams_{0};
+  // Disk work of requests (spooling, fsync, rename, conversion, deletion): never on the I/O threads.
+  boost::asio::thread_pool pool_;
   std::atomic<uint64_t> next_connection_{1};
 };
 

@@ -6,8 +6,8 @@
 #include <filesystem>
 #include <random>
 
+#include "digest.h"
 #include "quadcloud/engine/io.h"
-#include "sha256.h"
 
 namespace quadcloud::server {
 namespace {
@@ -15,9 +15,6 @@ namespace {
 using proto::JobRecord;
 using proto::JobState;
 using Clock = std::chrono::steady_clock;
-
-constexpr proto::MeshFormat kAllFormats[] = {proto::MeshFormat::kPly, proto::MeshFormat::kObj,
-                                             proto::MeshFormat::kDraco};
 
 FileFormat to_file_format(proto::MeshFormat f) {
   switch (f) {
@@ -28,24 +25,50 @@ FileFormat to_file_format(proto::MeshFormat f) {
   return FileFormat::kPly;
 }
 
-// The first bytes of a file, up to `n`.
-std::vector<uint8_t> read_head(const std::string& path, size_t n) {
-  std::vector<uint8_t> head(n);
-  std::FILE* f = std::fopen(path.c_str(), "rb");
-  if (!f) return {};
-  head.resize(std::fread(head.data(), 1, n, f));
-  std::fclose(f);
-  return head;
+// The vertex count a PLY header declares ("element vertex N" before "end_header"); -1 if the
+// header is not complete within `head` or declares none.
+int64_t ply_declared_vertices(std::string_view head) {
+  const size_t end = head.find("end_header");
+  if (end == std::string_view::npos) return -1;
+  head = head.substr(0, end);
+  size_t at = 0;
+  while ((at = head.find("element", at)) != std::string_view::npos) {
+    const bool line_start = at == 0 || head[at - 1] == '\n' || head[at - 1] == '\r';
+    size_t p = at + 7;
+    at = p;
+    if (!line_start) continue;
+    while (p < head.size() && (head[p] == ' ' || head[p] == '\t')) ++p;
+    if (head.substr(p, 6) != "vertex") continue;
+    p += 6;
+    if (p >= head.size() || (head[p] != ' ' && head[p] != '\t')) continue;
+    while (p < head.size() && (head[p] == ' ' || head[p] == '\t')) ++p;
+    int64_t n = 0;
+    bool any = false;
+    while (p < head.size() && head[p] >= '0' && head[p] <= '9') {
+      n = n > (int64_t{1} << 58) ? n : n * 10 + (head[p] - '0');
+      ++p;
+      any = true;
+    }
+    return any ? n : -1;
+  }
+  return -1;
+}
+
+Clock::duration secs(double s) {
+  return std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s));
 }
 
 }  // namespace
 
 void RunProgress::report(std::string_view stage, double fraction) {
-  std::lock_guard lock(mu_);
-  if (stage == stage_ && std::abs(fraction - fraction_) < 1e-3) return;
-  stage_.assign(stage);
-  fraction_ = std::clamp(fraction, 0.0, 1.0);
-  ++seq_;
+  {
+    std::lock_guard lock(mu_);
+    if (stage == stage_ && std::abs(fraction - fraction_) < 1e-3) return;
+    stage_.assign(stage);
+    fraction_ = std::clamp(fraction, 0.0, 1.0);
+    ++seq_;
+  }
+  if (on_change_) on_change_();
 }
 
 bool RunProgress::cancelled() const { return user_cancel_ || requeue_ || deadline_passed(); }
@@ -69,15 +92,64 @@ std::string JobManager::new_job_id() {
   return id;
 }
 
-void JobManager::save_logged(const JobRecord& record) {
+Status JobManager::save_logged(const JobRecord& record) {
   Status s = store_.save(record);
-  if (!s.is_ok()) logger_.error("job record not saved", {{"job_id", record.id}, {"error", s.to_string()}});
+  if (!s.is_ok()) {
+    metrics_.count_event(is_no_space(s) ? "store_full" : "store_error");
+    logger_.error("job record not saved", {{"job_id", record.id}, {"error", s.to_string()}});
+  }
+  return s;
+}
+
+bool JobManager::save_until_durable(const JobRecord& record) {
+  for (int attempt = 0;; ++attempt) {
+    if (save_logged(record).is_ok()) return true;
+    std::unique_lock lock(mu_);
+    if (stopping_) return false;
+    cv_.wait_for(lock, std::chrono::milliseconds(std::min(2000, 100 << std::min(attempt, 4))), [&] { return stopping_; });
+    if (stopping_) return false;
+  }
+}
+
+uint64_t JobManager::watch(const std::string& id, WatchFn fn) {
+  std::lock_guard lock(watch_mu_);
+  const uint64_t token = next_watch_++;
+  watchers_.emplace(id, std::make_pair(token, std::move(fn)));
+  return token;
+}
+
+void JobManager::unwatch(uint64_t token) {
+  std::lock_guard lock(watch_mu_);
+  for (auto it = watchers_.begin(); it != watchers_.end(); ++it) {
+    if (it->second.first == token) {
+      watchers_.erase(it);
+      return;
+    }
+  }
+}
+
+void JobManager::notify(const std::string& id) {
+  std::vector<WatchFn> fns;
+  {
+    std::lock_guard lock(watch_mu_);
+    auto [first, last] = watchers_.equal_range(id);
+    for (auto it = first; it != last; ++it) fns.push_back(it->second.second);
+  }
+  for (const WatchFn& fn : fns) fn();
+}
+
+void JobManager::notify_all_watchers() {
+  std::vector<WatchFn> fns;
+  {
+    std::lock_guard lock(watch_mu_);
+    for (const auto& [id, w] : watchers_) fns.push_back(w.second);
+  }
+  for (const WatchFn& fn : fns) fn();
 }
 
 Status JobManager::start() {
-  std::vector<std::string> problems;
-  std::vector<JobRecord> records = store_.load_all(&problems);
-  for (const std::string& p : problems) logger_.warn("unreadable job record skipped", {{"detail", p}});
+  std::vector<UnreadableJob> unreadable;
+  std::vector<JobRecord> records = store_.load_all(&unreadable);
   std::sort(records.begin(), records.end(),
             [](const JobRecord& a, const JobRecord& b) { return a.created_ms < b.created_ms; });
   int requeued = 0, failed = 0;
@@ -103,9 +175,24 @@ Status JobManager::start() {
       if (!r.idempotency_key.empty()) idempotency_[r.idempotency_key] = r.id;
       jobs_[r.id] = Entry{r, nullptr};
     }
+    // Unreadable records stay visible as failed jobs (reason store_corrupt); their files are freed
+    // after retention. The record on disk is left as it is (evidence), never rewritten.
+    for (const UnreadableJob& u : unreadable) {
+      logger_.error("unreadable job record quarantined", {{"job_id", u.id}, {"reason", u.reason}});
+      if (u.id.size() != 25 || u.id[0] != 'j') continue;
+      JobRecord r;
+      r.id = u.id;
+      r.created_ms = u.modified_ms;
+      r.state = JobState::kFailed;
+      r.error = proto::JobError{"store_corrupt", "store", u.reason};
+      r.finished_ms = u.modified_ms ? u.modified_ms : now_unix_ms();
+      r.expires_ms = r.finished_ms + static_cast<int64_t>(options_.retention_s * 1000);
+      jobs_[r.id] = Entry{r, nullptr, true};
+    }
   }
   logger_.info("job store recovered", {{"jobs", records.size()}, {"queued", queue_.size()},
-                                       {"requeued_after_restart", requeued}, {"failed_after_restart", failed}});
+                                       {"requeued_after_restart", requeued}, {"failed_after_restart", failed},
+                                       {"unreadable", unreadable.size()}, {"store_bytes", store_.bytes_used()}});
   sweep_expired();
   for (int i = 0; i < options_.workers; ++i) workers_.emplace_back([this] { worker_loop(); });
   sweeper_ = std::thread([this] { sweeper_loop(); });
@@ -116,29 +203,33 @@ JobManager::SubmitResult JobManager::submit(Submission sub) {
   SubmitResult out;
   auto reject = [&](SubmitOutcome outcome, Status status) {
     std::error_code ec;
-    std::filesystem::remove(sub.spool_path, ec);
+    const auto size = std::filesystem::file_size(sub.spool_path, ec);
+    if (std::filesystem::remove(sub.spool_path, ec) && size > 0) store_.release(static_cast<int64_t>(size));
     out.outcome = outcome;
     out.status = std::move(status);
     return out;
   };
   if (draining()) return reject(SubmitOutcome::kDraining, Status::ok());
-  std::error_code ec;
-  const auto size = std::filesystem::file_size(sub.spool_path, ec);
-  if (ec) return reject(SubmitOutcome::kRejected, Status(StatusCode::kIoError, "upload", "spooled upload missing"));
-  if (size == 0) {
+  if (sub.bytes == 0) {
     return reject(SubmitOutcome::kRejected, Status(StatusCode::kInvalidArgument, "upload", "empty body: send a PLY or Draco file"));
   }
-  const FileFormat format = sniff_format(read_head(sub.spool_path, 64));
+  const std::span<const uint8_t> head(reinterpret_cast<const uint8_t*>(sub.head.data()), std::min<size_t>(sub.head.size(), 64));
+  const FileFormat format = sniff_format(head);
   if (format != FileFormat::kPly && format != FileFormat::kDraco) {
     return reject(SubmitOutcome::kRejected,
                   Status(StatusCode::kUnsupported, "upload",
                          "the body is neither PLY (starts with \"ply\") nor Draco (starts with \"DRACO\")"));
   }
-  const std::string input_sha = sha256_file(sub.spool_path);
-  Sha256 request_sha;
-  request_sha.update(input_sha);
-  request_sha.update(proto::to_json(sub.options).dump());
-  const std::string request_hash = request_sha.hex_digest();
+  if (format == FileFormat::kPly) {
+    const int64_t declared = ply_declared_vertices(sub.head);
+    if (declared > options_.max_points) {
+      return reject(SubmitOutcome::kRejected,
+                    Status(StatusCode::kTooLarge, "upload",
+                           "the PLY header declares " + std::to_string(declared) + " points; the limit is " +
+                               std::to_string(options_.max_points) + " (--max-points)"));
+    }
+  }
+  const std::string request_hash = sha256_hex(sub.sha256 + proto::to_json(sub.options).dump());
 
   std::lock_guard admission(submit_mu_);
   {
@@ -168,8 +259,8 @@ JobManager::SubmitResult JobManager::submit(Submission sub) {
   r.options = sub.options;
   r.created_ms = now_unix_ms();
   r.input_format = std::string(file_format_name(format));
-  r.input_bytes = static_cast<int64_t>(size);
-  r.input_sha256 = input_sha;
+  r.input_bytes = sub.bytes;
+  r.input_sha256 = sub.sha256;
   r.idempotency_key = sub.idempotency_key;
   r.request_hash = request_hash;
   Status s = store_.create(r, sub.spool_path);
@@ -194,7 +285,7 @@ std::optional<JobRecord> JobManager::get(const std::string& id) const {
   auto it = jobs_.find(id);
   if (it == jobs_.end()) return std::nullopt;
   JobRecord r = it->second.record;
-  if (it->second.progress) r.progress = it->second.progress->snapshot();
+  if (it->second.progress && r.state == JobState::kRunning) r.progress = it->second.progress->snapshot();
   return r;
 }
 
@@ -217,45 +308,83 @@ JobManager::Page JobManager::list(std::optional<JobState> state, size_t limit, c
   Page page;
   for (size_t i = start; i < all.size() && page.jobs.size() < limit; ++i) {
     JobRecord r = all[i]->record;
-    if (all[i]->progress) r.progress = all[i]->progress->snapshot();
+    if (all[i]->progress && r.state == JobState::kRunning) r.progress = all[i]->progress->snapshot();
     page.jobs.push_back(std::move(r));
   }
   if (start + page.jobs.size() < all.size() && !page.jobs.empty()) page.next_cursor = page.jobs.back().id;
   return page;
 }
 
-JobManager::CancelOutcome JobManager::cancel_or_delete(const std::string& id, JobRecord* record) {
+JobManager::CancelOutcome JobManager::cancel_or_delete(const std::string& id, JobRecord* record, Status* error) {
   std::unique_lock lock(mu_);
   auto it = jobs_.find(id);
   if (it == jobs_.end()) return CancelOutcome::kNotFound;
   Entry& e = it->second;
-  switch (e.record.state) {
-    case JobState::kQueued: {
-      queue_.erase(std::remove(queue_.begin(), queue_.end(), id), queue_.end());
-      finish(e.record, JobState::kCancelled, proto::JobError{"cancelled", "", "cancelled by DELETE while queued"});
-      *record = e.record;
-      lock.unlock();
-      save_logged(*record);
-      logger_.info("job cancelled", {{"job_id", id}, {"while", "queued"}});
-      return CancelOutcome::kCancelled;
-    }
-    case JobState::kRunning:
-      if (e.progress) e.progress->cancel_by_user();
-      *record = e.record;
-      if (e.progress) record->progress = e.progress->snapshot();
-      logger_.info("job cancellation requested", {{"job_id", id}});
-      return CancelOutcome::kCancelRequested;
-    default: {
-      *record = e.record;
-      if (!e.record.idempotency_key.empty()) idempotency_.erase(e.record.idempotency_key);
-      jobs_.erase(it);
-      lock.unlock();
-      Status s = store_.remove(id);
-      if (!s.is_ok()) logger_.error("job files not deleted", {{"job_id", id}, {"error", s.to_string()}});
-      logger_.info("job deleted", {{"job_id", id}});
-      return CancelOutcome::kDeleted;
-    }
+  // A job a worker has claimed (progress set) is as good as running: the engine stops at its first check.
+  if (e.record.state == JobState::kRunning || (e.record.state == JobState::kQueued && e.progress)) {
+    if (e.progress) e.progress->cancel_by_user();
+    *record = e.record;
+    if (e.progress && e.record.state == JobState::kRunning) record->progress = e.progress->snapshot();
+    logger_.info("job cancellation requested", {{"job_id", id}});
+    return CancelOutcome::kCancelRequested;
   }
+  if (e.record.state == JobState::kQueued) {
+    queue_.erase(std::remove(queue_.begin(), queue_.end(), id), queue_.end());
+    JobRecord cancelled = e.record;
+    finish(cancelled, JobState::kCancelled, proto::JobError{"cancelled", "", "cancelled by DELETE while queued"});
+    lock.unlock();
+    // Durable first, then visible: a cancellation that is not on disk is not reported.
+    Status s = save_logged(cancelled);
+    lock.lock();
+    auto again = jobs_.find(id);
+    if (!s.is_ok()) {
+      if (again != jobs_.end() && again->second.record.state == JobState::kQueued) queue_.push_front(id);
+      lock.unlock();
+      cv_.notify_all();
+      if (error) *error = s;
+      return CancelOutcome::kStoreError;
+    }
+    metrics_.count_job("cancelled");
+    if (again != jobs_.end()) again->second.record = cancelled;
+    *record = cancelled;
+    lock.unlock();
+    store_.remove_input(id);
+    notify(id);
+    logger_.info("job cancelled", {{"job_id", id}, {"while", "queued"}});
+    return CancelOutcome::kCancelled;
+  }
+  *record = e.record;
+  if (!e.record.idempotency_key.empty()) idempotency_.erase(e.record.idempotency_key);
+  jobs_.erase(it);
+  lock.unlock();
+  Status s = store_.remove(id);
+  if (!s.is_ok()) logger_.error("job files not deleted", {{"job_id", id}, {"error", s.to_string()}});
+  notify(id);
+  logger_.info("job deleted", {{"job_id", id}});
+  return CancelOutcome::kDeleted;
+}
+
+StatusOr<std::string> JobManager::result_file(const std::string& id, std::string_view kind, proto::MeshFormat format) {
+  const std::string canonical = store_.result_path(id, kind, proto::MeshFormat::kPly);
+  std::error_code ec;
+  if (!std::filesystem::exists(canonical, ec)) {
+    return Status(StatusCode::kNotFound, "store_missing_file",
+                  "the stored result " + std::string(kind) + ".ply of job " + id + " is missing");
+  }
+  if (format == proto::MeshFormat::kPly) return canonical;
+  const std::string cached = store_.result_path(id, kind, format);
+  if (std::filesystem::exists(cached, ec)) return cached;
+  // Convert on first request; the cache entry is published by rename, so a concurrent request
+  // either sees it whole or converts too.
+  std::filesystem::create_directories(std::filesystem::path(cached).parent_path(), ec);
+  QC_ASSIGN_OR_RETURN(Mesh mesh, read_mesh_file(canonical));
+  QC_ASSIGN_OR_RETURN(const std::vector<uint8_t> bytes, encode_mesh(mesh, to_file_format(format)));
+  if (store_.max_bytes() > 0 && store_.bytes_used() + static_cast<int64_t>(bytes.size()) > store_.max_bytes()) {
+    return Status(StatusCode::kIoError, "store", "the job store is full (--max-store-bytes); ask for format=ply");
+  }
+  QC_RETURN_IF_ERROR(write_file_durably(cached, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size())));
+  store_.account_file(cached);
+  return cached;
 }
 
 bool JobManager::draining() const {
@@ -271,6 +400,13 @@ bool JobManager::queue_full() const {
 int JobManager::queue_depth() const {
   std::lock_guard lock(mu_);
   return static_cast<int>(queue_.size());
+}
+
+int JobManager::queued_on_disk() const {
+  std::lock_guard lock(mu_);
+  int n = 0;
+  for (const auto& [id, e] : jobs_) n += e.record.state == JobState::kQueued ? 1 : 0;
+  return n;
 }
 
 int JobManager::running() const {
@@ -289,19 +425,19 @@ void JobManager::begin_drain() {
 bool JobManager::drain(double grace_s, double requeue_wait_s) {
   begin_drain();
   std::unique_lock lock(mu_);
-  const auto grace_end = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(grace_s));
-  cv_.wait_until(lock, grace_end, [&] { return running_ == 0; });
+  cv_.wait_until(lock, Clock::now() + secs(grace_s), [&] { return running_ == 0; });
   if (running_ > 0) {
     logger_.warn("grace period over: requeueing running jobs", {{"running", running_}});
     for (auto& [id, e] : jobs_) {
       if (e.progress) e.progress->cancel_for_requeue();
     }
-    const auto end = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(requeue_wait_s));
-    cv_.wait_until(lock, end, [&] { return running_ == 0; });
+    cv_.wait_until(lock, Clock::now() + secs(requeue_wait_s), [&] { return running_ == 0; });
   }
   const bool clean = running_ == 0;
   lock.unlock();
   if (clean) stop();
+  closing_ = true;
+  notify_all_watchers();
   return clean;
 }
 
@@ -324,32 +460,55 @@ void JobManager::stop() {
 
 void JobManager::sweep_expired() {
   const int64_t now = now_unix_ms();
+  const int64_t retention_ms = static_cast<int64_t>(options_.retention_s * 1000);
   std::vector<JobRecord> expired;
+  std::vector<std::string> pruned;
   {
     std::lock_guard lock(mu_);
-    for (auto& [id, e] : jobs_) {
-      JobRecord& r = e.record;
-      if (proto::is_terminal(r.state) && !r.expired && r.expires_ms != 0 && r.expires_ms <= now) {
-        r.expired = true;
-        expired.push_back(r);
+    for (auto it = jobs_.begin(); it != jobs_.end();) {
+      JobRecord& r = it->second.record;
+      const bool ended = proto::is_terminal(r.state) && r.expires_ms != 0;
+      // Records go one retention period after their results (410 meanwhile); unreadable jobs at once.
+      if (ended && (it->second.corrupt ? r.expires_ms <= now : r.expired && r.expires_ms + retention_ms <= now)) {
+        if (!r.idempotency_key.empty()) idempotency_.erase(r.idempotency_key);
+        pruned.push_back(r.id);
+        it = jobs_.erase(it);
+        continue;
       }
+      if (ended && !r.expired && !it->second.corrupt && r.expires_ms <= now) expired.push_back(r);
+      ++it;
     }
   }
-  for (const JobRecord& r : expired) {
+  for (JobRecord r : expired) {
+    r.expired = true;
     store_.remove_results(r.id);
-    save_logged(r);
+    if (!save_logged(r).is_ok()) continue;  // stays unexpired in memory; the next sweep retries
+    {
+      std::lock_guard lock(mu_);
+      auto it = jobs_.find(r.id);
+      if (it != jobs_.end()) it->second.record.expired = true;
+    }
+    notify(r.id);
     logger_.info("job results expired", {{"job_id", r.id}});
+  }
+  for (const std::string& id : pruned) {
+    Status s = store_.remove(id);
+    if (!s.is_ok()) logger_.error("expired job not removed", {{"job_id", id}, {"error", s.to_string()}});
+    notify(id);
+    logger_.info("expired job record pruned", {{"job_id", id}});
   }
 }
 
 void JobManager::sweeper_loop() {
   const auto period = std::chrono::duration<double>(std::clamp(options_.retention_s / 10, 0.05, 60.0));
   std::unique_lock lock(mu_);
+  int rounds = 0;
   while (!stopping_) {
     cv_.wait_for(lock, period, [&] { return stopping_; });
     if (stopping_) break;
     lock.unlock();
     sweep_expired();
+    if (++rounds % 20 == 0) store_.recount();
     lock.lock();
   }
 }
@@ -360,7 +519,12 @@ void JobManager::finish(JobRecord& r, JobState state, std::optional<proto::JobEr
   r.finished_ms = now_unix_ms();
   r.expires_ms = r.finished_ms + static_cast<int64_t>(options_.retention_s * 1000);
   ++r.progress.seq;
-  metrics_.count_job(std::string(proto::job_state_name(state)));
+}
+
+int JobManager::threads_for_next_job() const {
+  if (options_.threads_per_job > 0) return options_.threads_per_job;
+  const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  return std::max(1, cores / std::max(1, running_));
 }
 
 void JobManager::worker_loop() {
@@ -372,57 +536,83 @@ void JobManager::worker_loop() {
     queue_.pop_front();
     auto it = jobs_.find(id);
     if (it == jobs_.end() || it->second.record.state != JobState::kQueued) continue;
-    Entry& e = it->second;
-    e.record.state = JobState::kRunning;
-    e.record.started_ms = now_unix_ms();
-    e.record.finished_ms = 0;
-    e.record.error.reset();
-    ++e.record.attempts;
-    ++e.record.progress.seq;
-    const auto deadline = Clock::now() + std::chrono::duration_cast<Clock::duration>(
-                                             std::chrono::duration<double>(options_.job_deadline_s));
-    auto progress = std::make_shared<RunProgress>(deadline, e.record.progress.seq);
-    e.progress = progress;
-    JobRecord record = e.record;
+    JobRecord record = it->second.record;
+    record.state = JobState::kRunning;
+    record.started_ms = now_unix_ms();
+    record.finished_ms = 0;
+    record.error.reset();
+    ++record.attempts;
+    ++record.progress.seq;
+    auto progress = std::make_shared<RunProgress>(Clock::now() + secs(options_.job_deadline_s), record.progress.seq,
+                                                  [this, id] { notify(id); });
+    it->second.progress = progress;  // claimed: a DELETE now cancels through it
     ++running_;
+    const int threads = threads_for_next_job();
     lock.unlock();
 
-    save_logged(record);
-    logger_.info("job started", {{"job_id", id}, {"attempt", record.attempts}});
-    JobRecord done = run_job(record, *progress);
-    save_logged(done);
-    if (proto::is_terminal(done.state) && done.started_ms && done.state != JobState::kCancelled) {
-      metrics_.observe_job_duration(static_cast<double>(done.finished_ms - done.started_ms) / 1000.0);
+    // Durable, then reported: "running" is visible only once it is on disk.
+    if (!save_logged(record).is_ok()) {
+      lock.lock();
+      auto back = jobs_.find(id);
+      if (back != jobs_.end()) {
+        back->second.progress.reset();
+        queue_.push_front(id);  // still queued on disk; a DELETE meanwhile is answered 202 and retried
+      }
+      --running_;
+      cv_.notify_all();
+      cv_.wait_for(lock, std::chrono::seconds(1), [&] { return stopping_ || draining_; });
+      continue;
+    }
+    lock.lock();
+    if (auto now = jobs_.find(id); now != jobs_.end()) now->second.record = record;
+    lock.unlock();
+    notify(id);
+    logger_.info("job started", {{"job_id", id}, {"attempt", record.attempts}, {"threads", threads}});
+    const int64_t started_ms = record.started_ms;
+    JobRecord done = run_job(record, *progress, threads);
+    const bool durable = save_until_durable(done);
+    if (durable && proto::is_terminal(done.state)) {
+      metrics_.count_job(std::string(proto::job_state_name(done.state)));
+      if (done.state != JobState::kCancelled) {
+        metrics_.observe_job_duration(static_cast<double>(done.finished_ms - started_ms) / 1000.0);
+      }
     }
     logger_.info("job ended", {{"job_id", id},
                                {"state", proto::job_state_name(done.state)},
-                               {"seconds", static_cast<double>(now_unix_ms() - done.started_ms) / 1000.0},
+                               {"durable", durable},
+                               {"seconds", static_cast<double>(now_unix_ms() - started_ms) / 1000.0},
                                {"error", done.error ? done.error->message : ""}});
 
     lock.lock();
     auto again = jobs_.find(id);
     if (again != jobs_.end()) {
-      again->second.record = done;
+      // Not durable (the manager stopped while the disk was full): the record on disk says running,
+      // and so does this process until it exits; the next start runs the job again.
+      if (durable) again->second.record = done;
       again->second.progress.reset();
       // A requeued job (drain) stays on disk as queued for the next start; not rerun in this process.
     }
     --running_;
     cv_.notify_all();
+    lock.unlock();
+    if (durable && proto::is_terminal(done.state)) store_.remove_input(id);  // re-running is not a feature
+    notify(id);
+    lock.lock();
   }
 }
 
-JobRecord JobManager::run_job(JobRecord r, RunProgress& progress) {
+JobRecord JobManager::run_job(JobRecord r, RunProgress& progress, int threads) {
   auto fail = [&](const Status& s) {
     r.progress = progress.snapshot();
     finish(r, JobState::kFailed,
-           proto::JobError{std::string(status_code_name(s.code())), s.stage(), s.message()});
+           proto::JobError{is_no_space(s) ? "insufficient_storage" : std::string(status_code_name(s.code())), s.stage(),
+                           s.message()});
     return r;
   };
   auto stopped = [&](const Status& s) {
     r.progress = progress.snapshot();
     if (progress.requeue_requested() && !progress.user_cancelled()) {
       r.state = JobState::kQueued;
-      r.started_ms = 0;
       --r.attempts;  // a graceful checkpoint is not a failed attempt
       ++r.progress.seq;
       return r;
@@ -435,6 +625,7 @@ JobRecord JobManager::run_job(JobRecord r, RunProgress& progress) {
                        "the job ran past its deadline of " + std::to_string(options_.job_deadline_s) + " s"));
   };
 
+  if (progress.cancelled()) return stopped(Status(StatusCode::kCancelled, "load", "cancelled"));
   progress.report("load", 0);
   ReadLimits limits;
   limits.max_points = options_.max_points;
@@ -445,7 +636,9 @@ JobRecord JobManager::run_job(JobRecord r, RunProgress& progress) {
 
   StatusOr<QuadrangulateResult> result = Status(StatusCode::kInternal, "engine", "not run");
   try {
-    result = engine_(loaded->cloud, r.options.to_engine(), &progress);
+    QuadrangulateOptions engine_options = r.options.to_engine();
+    engine_options.threads = threads;  // the server's thread policy, not the wire's
+    result = engine_(loaded->cloud, engine_options, &progress);
   } catch (const std::exception& e) {
     result = Status(StatusCode::kInternal, "engine", std::string("exception: ") + e.what());
   } catch (...) {
@@ -462,9 +655,13 @@ JobRecord JobManager::run_job(JobRecord r, RunProgress& progress) {
                                   {"has_normals", loaded->cloud.has_normals()},
                                   {"has_colors", loaded->cloud.has_colors()},
                                   {"faces_in_file", loaded->faces_in_file}};
+  loaded = Status(StatusCode::kCancelled, "load", "released");  // free the cloud before writing
   progress.report("write", 0);
   Status written = write_results(r, *result, input_info);
-  if (!written.is_ok()) return fail(written);
+  if (!written.is_ok()) {
+    store_.remove_results(r.id);  // no half-written results, and room for the record that says so
+    return fail(written);
+  }
   progress.report("write", 1);
   r.progress = progress.snapshot();
   r.progress.stage = "done";
@@ -474,16 +671,27 @@ JobRecord JobManager::run_job(JobRecord r, RunProgress& progress) {
 }
 
 Status JobManager::write_results(const JobRecord& r, const QuadrangulateResult& result, const nlohmann::json& input_info) {
-  for (proto::MeshFormat f : kAllFormats) {
-    QC_RETURN_IF_ERROR(write_mesh_file(result.quads, store_.result_path(r.id, "quads", f), to_file_format(f)));
-    QC_RETURN_IF_ERROR(write_mesh_file(result.triangles, store_.result_path(r.id, "triangles", f), to_file_format(f)));
+  // One canonical encoding (binary PLY, float64: bit-exact); OBJ and Draco are made on request.
+  for (const auto& [kind, mesh] : {std::pair<const char*, const Mesh*>{"quads", &result.quads},
+                                   std::pair<const char*, const Mesh*>{"triangles", &result.triangles}}) {
+    QC_ASSIGN_OR_RETURN(const std::vector<uint8_t> bytes, encode_mesh(*mesh, FileFormat::kPly));
+    if (!store_.try_charge(static_cast<int64_t>(bytes.size()))) {
+      return Status(StatusCode::kIoError, "write", "the job store is full (--max-store-bytes)");
+    }
+    store_.release(static_cast<int64_t>(bytes.size()));
+    const std::string path = store_.result_path(r.id, kind, proto::MeshFormat::kPly);
+    QC_RETURN_IF_ERROR(write_file_durably(path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size())));
+    store_.account_file(path);
   }
   nlohmann::json diag = proto::diagnostics_to_json(result.diagnostics);
   diag["input"] = input_info;
   diag["job_id"] = r.id;
   diag["output"] = {{"quads", {{"vertices", result.quads.vertex_count()}, {"faces", result.quads.face_count()}}},
                     {"triangles", {{"vertices", result.triangles.vertex_count()}, {"faces", result.triangles.face_count()}}}};
-  return write_file_durably(store_.diagnostics_path(r.id), diag.dump(2));
+  const std::string path = store_.diagnostics_path(r.id);
+  QC_RETURN_IF_ERROR(write_file_durably(path, diag.dump(2, ' ', false, nlohmann::json::error_handler_t::replace)));
+  store_.account_file(path);
+  return Status::ok();
 }
 
 }  // namespace quadcloud::server

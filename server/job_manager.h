@@ -29,20 +29,25 @@ using EngineFn =
     std::function<StatusOr<QuadrangulateResult>(const PointCloud&, const QuadrangulateOptions&, Progress*)>;
 
 struct JobManagerOptions {
-  int workers = 2;              // engine threads
+  int workers = 2;              // jobs run at once (one worker thread each)
+  int threads_per_job = 0;      // engine threads per job; 0 = cores / jobs running (at the job's start)
   int queue_length = 64;        // queued jobs; one more is kQueueFull
   double job_deadline_s = 900;  // a run past this is cancelled and fails with deadline_exceeded
   double retention_s = 86400;   // results deleted this long after the job ends (then 410)
   int max_attempts = 3;         // a job found "running" after this many starts fails as interrupted
-  int64_t max_points = 50'000'000;  // passed to the reader (kTooLarge above)
+  int64_t max_points = 50'000'000;  // checked from the header at upload, and by the reader (kTooLarge)
 };
+
+// Called on every change of a watched job (state, progress), from any thread, with no lock held;
+// it must be cheap (post to an executor).
+using WatchFn = std::function<void()>;
 
 // Progress of one run: what the engine reports, and whether it must stop (user cancel, drain
 // requeue, deadline). Thread-safe; the engine polls it from any thread.
 class RunProgress final : public Progress {
  public:
-  RunProgress(std::chrono::steady_clock::time_point deadline, uint64_t first_seq)
-      : deadline_(deadline), seq_(first_seq) {}
+  RunProgress(std::chrono::steady_clock::time_point deadline, uint64_t first_seq, std::function<void()> on_change = {})
+      : deadline_(deadline), on_change_(std::move(on_change)), seq_(first_seq) {}
   void report(std::string_view stage, double fraction) override;
   bool cancelled() const override;
 
@@ -55,6 +60,7 @@ class RunProgress final : public Progress {
 
  private:
   const std::chrono::steady_clock::time_point deadline_;
+  const std::function<void()> on_change_;
   std::atomic<bool> user_cancel_{false};
   std::atomic<bool> requeue_{false};
   mutable std::mutex mu_;
@@ -75,7 +81,10 @@ class JobManager {
   Status start();
 
   struct Submission {
-    std::string spool_path;       // the uploaded geometry, spooled under the store's tmp/
+    std::string spool_path;       // the uploaded geometry, spooled (and fsynced) by the store's spool
+    int64_t bytes = 0;            // its size
+    std::string sha256;           // its digest, computed while spooling
+    std::string head;             // its first bytes (format, declared point count)
     proto::JobOptions options;
     std::string idempotency_key;  // "" = none
     std::string request_id;       // for the logs
@@ -99,10 +108,24 @@ class JobManager {
   };
   Page list(std::optional<proto::JobState> state, size_t limit, const std::string& after) const;
 
-  enum class CancelOutcome { kNotFound, kCancelled, kCancelRequested, kDeleted };
+  enum class CancelOutcome { kNotFound, kCancelled, kCancelRequested, kDeleted, kStoreError };
   // Queued: cancelled now. Running: cancellation requested (the engine stops at its next check).
-  // Finished: the job and its files deleted.
-  CancelOutcome cancel_or_delete(const std::string& id, proto::JobRecord* record);
+  // Finished: the job and its files deleted. kStoreError: the cancellation could not be recorded
+  // durably (the job stays queued; `error` says why).
+  CancelOutcome cancel_or_delete(const std::string& id, proto::JobRecord* record, Status* error = nullptr);
+
+  // The file of a succeeded job's result: the canonical PLY, or another format converted from it
+  // on first request and cached in the store. Blocking (disk, conversion): not on an I/O thread.
+  // kNotFound "store_missing_file" when the canonical file is gone while the record says it is there.
+  StatusOr<std::string> result_file(const std::string& id, std::string_view kind, proto::MeshFormat format);
+
+  // Watch a job: `fn` runs after every change of it, and once when the manager shuts down.
+  uint64_t watch(const std::string& id, WatchFn fn);
+  void unwatch(uint64_t token);
+  // True once the drain is over (streams end with a message saying the server stops).
+  bool closing() const { return closing_.load(); }
+  // Jobs whose record on disk says queued (after a drain: the ones the next start runs).
+  int queued_on_disk() const;
 
   bool draining() const;
   bool queue_full() const;
@@ -115,7 +138,8 @@ class JobManager {
   // on disk) and wait up to `requeue_wait_s` more. Joins the workers. False if a run did not stop.
   bool drain(double grace_s, double requeue_wait_s = 10);
 
-  // Delete results of jobs past retention (marks them expired). Run periodically and at start.
+  // Delete results of jobs past retention (marks them expired), and the records (and every file)
+  // of jobs expired for one more retention period. Run periodically and at start.
   void sweep_expired();
 
   // Stop the workers and the sweeper (after drain, or in tests). Running jobs are cancelled for requeue.
@@ -124,17 +148,23 @@ class JobManager {
  private:
   struct Entry {
     proto::JobRecord record;
-    std::shared_ptr<RunProgress> progress;  // set while running
+    std::shared_ptr<RunProgress> progress;  // set from when a worker claims the job until it ends
+    bool corrupt = false;                   // its record on disk is unreadable (shown as failed/store_corrupt)
   };
 
   void worker_loop();
   void sweeper_loop();
   // Run one job to its end state (or back to queued when requeued); returns the final record.
-  proto::JobRecord run_job(proto::JobRecord record, RunProgress& progress);
+  proto::JobRecord run_job(proto::JobRecord record, RunProgress& progress, int threads);
   Status write_results(const proto::JobRecord& record, const QuadrangulateResult& result,
                        const nlohmann::json& input_info);
   void finish(proto::JobRecord& record, proto::JobState state, std::optional<proto::JobError> error);
-  void save_logged(const proto::JobRecord& record);
+  Status save_logged(const proto::JobRecord& record);
+  // Save until it succeeds or the manager stops (a full disk): a state is reported only once durable.
+  bool save_until_durable(const proto::JobRecord& record);
+  void notify(const std::string& id);
+  void notify_all_watchers();
+  int threads_for_next_job() const;
   std::string new_job_id();
 
   JobStore& store_;
@@ -151,6 +181,11 @@ class JobManager {
   int running_ = 0;
   bool draining_ = false;
   bool stopping_ = false;
+
+  std::atomic<bool> closing_{false};
+  mutable std::mutex watch_mu_;
+  std::multimap<std::string, std::pair<uint64_t, WatchFn>> watchers_;
+  uint64_t next_watch_ = 1;
 
   std::mutex submit_mu_;  // serializes admission (idempotency check + durable create)
   std::vector<std::thread> workers_;

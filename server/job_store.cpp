@@ -1,10 +1,12 @@
 #include "job_store.h"
 
 #include <fcntl.h>
+#include <sys/file.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
-#include <atomic>
 #include <cerrno>
+#include <chrono>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -28,7 +30,33 @@ std::string random_hex(int digits) {
   return s;
 }
 
+int64_t tree_bytes(const std::string& root) {
+  int64_t total = 0;
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(root, ec); !ec && it != fs::recursive_directory_iterator();
+       it.increment(ec)) {
+    std::error_code size_ec;
+    if (it->is_regular_file(size_ec)) {
+      const auto n = it->file_size(size_ec);
+      if (!size_ec) total += static_cast<int64_t>(n);
+    }
+  }
+  return total;
+}
+
+int64_t file_bytes(const std::string& path) {
+  struct stat st {};
+  return ::stat(path.c_str(), &st) == 0 && S_ISREG(st.st_mode) ? static_cast<int64_t>(st.st_size) : 0;
+}
+
+
 }  // namespace
+
+bool is_no_space(const Status& status) {
+  const std::string& m = status.message();
+  return m.find(std::strerror(ENOSPC)) != std::string::npos || m.find(std::strerror(EDQUOT)) != std::string::npos ||
+         m.find("--max-store-bytes") != std::string::npos;
+}
 
 Status fsync_path(const std::string& path) {
   int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
@@ -49,6 +77,7 @@ Status write_file_durably(const std::string& path, std::string_view bytes) {
     ssize_t n = ::write(fd, p, left);
     if (n < 0 && errno == EINTR) continue;
     if (n <= 0) {
+      if (n == 0) errno = ENOSPC;
       Status s = io_error("write", tmp);
       ::close(fd);
       ::unlink(tmp.c_str());
@@ -72,11 +101,34 @@ Status write_file_durably(const std::string& path, std::string_view bytes) {
   return fsync_path(fs::path(path).parent_path().string());
 }
 
-JobStore::JobStore(std::string data_dir)
-    : data_dir_(std::move(data_dir)), jobs_dir_(data_dir_ + "/jobs"), tmp_dir_(data_dir_ + "/tmp") {}
+LocalJobStore::LocalJobStore(std::string data_dir, int64_t max_bytes)
+    : data_dir_(std::move(data_dir)), jobs_dir_(data_dir_ + "/jobs"), tmp_dir_(data_dir_ + "/tmp"), max_bytes_(max_bytes) {}
 
-Status JobStore::init() {
+LocalJobStore::~LocalJobStore() {
+  if (lock_fd_ >= 0) ::close(lock_fd_);  // releases the flock
+}
+
+Status LocalJobStore::init() {
   std::error_code ec;
+  fs::create_directories(data_dir_, ec);
+  if (ec) return Status(StatusCode::kIoError, "store", "create " + data_dir_ + ": " + ec.message());
+  // One server per data directory: a second one would wipe the first one's spool and run its jobs.
+  const std::string lock_path = data_dir_ + "/.lock";
+  lock_fd_ = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (lock_fd_ < 0) return io_error("open", lock_path);
+  if (::flock(lock_fd_, LOCK_EX | LOCK_NB) != 0) {
+    const bool held = errno == EWOULDBLOCK;
+    Status s = held ? Status(StatusCode::kIoError, "store",
+                             "the data directory " + data_dir_ +
+                                 " is in use by another quadcloud-server (it holds " + lock_path +
+                                 "); stop it or choose another --data-dir")
+                    : io_error("flock", lock_path);
+    ::close(lock_fd_);
+    lock_fd_ = -1;
+    return s;
+  }
+  const std::string pid = std::to_string(::getpid()) + "\n";
+  if (::ftruncate(lock_fd_, 0) == 0) (void)!::pwrite(lock_fd_, pid.data(), pid.size(), 0);
   fs::create_directories(jobs_dir_, ec);
   if (ec) return Status(StatusCode::kIoError, "store", "create " + jobs_dir_ + ": " + ec.message());
   fs::create_directories(tmp_dir_, ec);
@@ -85,19 +137,21 @@ Status JobStore::init() {
   for (const auto& entry : fs::directory_iterator(jobs_dir_, ec)) {
     if (entry.path().filename().string().rfind(".new-", 0) == 0) fs::remove_all(entry.path(), ec);
   }
+  recount();
   return Status::ok();
 }
 
-std::string JobStore::new_spool_path() { return tmp_dir_ + "/upload-" + random_hex(16); }
+std::string LocalJobStore::new_spool_path() { return tmp_dir_ + "/upload-" + random_hex(16); }
 
-std::string JobStore::job_dir(const std::string& id) const { return jobs_dir_ + "/" + id; }
-std::string JobStore::input_path(const std::string& id) const { return job_dir(id) + "/input"; }
-std::string JobStore::diagnostics_path(const std::string& id) const { return job_dir(id) + "/diagnostics.json"; }
-std::string JobStore::result_path(const std::string& id, std::string_view kind, proto::MeshFormat format) const {
-  return job_dir(id) + "/" + std::string(kind) + "." + std::string(proto::mesh_format_extension(format));
+std::string LocalJobStore::job_dir(const std::string& id) const { return jobs_dir_ + "/" + id; }
+std::string LocalJobStore::input_path(const std::string& id) const { return job_dir(id) + "/input"; }
+std::string LocalJobStore::diagnostics_path(const std::string& id) const { return job_dir(id) + "/diagnostics.json"; }
+std::string LocalJobStore::result_path(const std::string& id, std::string_view kind, proto::MeshFormat format) const {
+  const std::string name = std::string(kind) + "." + std::string(proto::mesh_format_extension(format));
+  return format == proto::MeshFormat::kPly ? job_dir(id) + "/" + name : job_dir(id) + "/cache/" + name;
 }
 
-Status JobStore::create(const proto::JobRecord& record, const std::string& spooled_input) {
+Status LocalJobStore::create(const proto::JobRecord& record, const std::string& spooled_input) {
   const std::string staging = jobs_dir_ + "/.new-" + record.id;
   const std::string final_dir = job_dir(record.id);
   std::error_code ec;
@@ -107,57 +161,108 @@ Status JobStore::create(const proto::JobRecord& record, const std::string& spool
     fs::remove_all(staging, ec);
     return s;
   };
-  QC_RETURN_IF_ERROR(fsync_path(spooled_input));
   if (::rename(spooled_input.c_str(), (staging + "/input").c_str()) != 0) {
     return fail(io_error("rename", spooled_input));
   }
-  Status s = write_file_durably(staging + "/job.json", proto::to_json(record, false).dump(2));
+  const std::string text = proto::to_json(record, false).dump(2, ' ', false, nlohmann::json::error_handler_t::replace);
+  Status s = write_file_durably(staging + "/job.json", text);
   if (!s.is_ok()) return fail(s);
+  account_file(staging + "/job.json");
   if (::rename(staging.c_str(), final_dir.c_str()) != 0) return fail(io_error("rename", staging));
   return fsync_path(jobs_dir_);
 }
 
-Status JobStore::save(const proto::JobRecord& record) {
-  return write_file_durably(job_dir(record.id) + "/job.json", proto::to_json(record, false).dump(2));
+Status LocalJobStore::save(const proto::JobRecord& record) {
+  const std::string path = job_dir(record.id) + "/job.json";
+  const int64_t before = file_bytes(path);
+  const std::string text = proto::to_json(record, false).dump(2, ' ', false, nlohmann::json::error_handler_t::replace);
+  Status s = write_file_durably(path, text);
+  if (s.is_ok()) used_ += static_cast<int64_t>(text.size()) - before;
+  return s;
 }
 
-std::vector<proto::JobRecord> JobStore::load_all(std::vector<std::string>* problems) {
+std::vector<proto::JobRecord> LocalJobStore::load_all(std::vector<UnreadableJob>* unreadable) {
   std::vector<proto::JobRecord> out;
   std::error_code ec;
   for (const auto& entry : fs::directory_iterator(jobs_dir_, ec)) {
     const std::string name = entry.path().filename().string();
     if (!entry.is_directory() || name.empty() || name[0] == '.') continue;
     const std::string path = entry.path().string() + "/job.json";
+    std::string reason;
     std::ifstream in(path, std::ios::binary);
-    std::stringstream text;
-    text << in.rdbuf();
-    auto json = nlohmann::json::parse(text.str(), nullptr, false);
-    auto record = proto::job_record_from_json(json);
-    if (!record.is_ok() || record->id != name) {
-      if (problems) problems->push_back(path + ": " + (record.is_ok() ? "id mismatch" : record.status().to_string()));
-      continue;
+    if (!in) {
+      reason = "job.json missing";
+    } else {
+      std::stringstream text;
+      text << in.rdbuf();
+      auto json = nlohmann::json::parse(text.str(), nullptr, false);
+      auto record = proto::job_record_from_json(json);
+      if (json.is_discarded()) {
+        reason = "job.json is not JSON";
+      } else if (!record.is_ok()) {
+        reason = "job.json unreadable: " + record.status().message();
+      } else if (record->id != name) {
+        reason = "job.json names another job (" + record->id + ")";
+      } else {
+        out.push_back(std::move(record).value());
+        continue;
+      }
     }
-    out.push_back(std::move(record).value());
+    if (unreadable) {
+      std::error_code time_ec;
+      const auto mtime = fs::last_write_time(entry.path(), time_ec);
+      int64_t ms = 0;
+      if (!time_ec) {
+        const auto sys = std::chrono::file_clock::to_sys(mtime);
+        ms = std::chrono::duration_cast<std::chrono::milliseconds>(sys.time_since_epoch()).count();
+      }
+      unreadable->push_back({name, reason, ms});
+    }
   }
   return out;
 }
 
-Status JobStore::remove_results(const std::string& id) {
+int64_t LocalJobStore::remove_counted(const std::string& path) {
+  const int64_t n = tree_bytes(path) + file_bytes(path);
   std::error_code ec;
-  for (const char* kind : {"quads", "triangles"}) {
-    for (auto f : {proto::MeshFormat::kPly, proto::MeshFormat::kObj, proto::MeshFormat::kDraco}) {
-      fs::remove(result_path(id, kind, f), ec);
-    }
-  }
-  fs::remove(diagnostics_path(id), ec);
+  fs::remove_all(path, ec);
+  if (!ec) used_ -= n;
+  return ec ? 0 : n;
+}
+
+Status LocalJobStore::remove_input(const std::string& id) {
+  remove_counted(input_path(id));
   return Status::ok();
 }
 
-Status JobStore::remove(const std::string& id) {
+Status LocalJobStore::remove_results(const std::string& id) {
+  for (const char* kind : {"quads", "triangles"}) remove_counted(result_path(id, kind, proto::MeshFormat::kPly));
+  remove_counted(job_dir(id) + "/cache");
+  remove_counted(diagnostics_path(id));
+  return Status::ok();
+}
+
+Status LocalJobStore::remove(const std::string& id) {
+  const int64_t n = tree_bytes(job_dir(id));
   std::error_code ec;
   fs::remove_all(job_dir(id), ec);
   if (ec) return Status(StatusCode::kIoError, "store", "remove " + job_dir(id) + ": " + ec.message());
+  used_ -= n;
   return fsync_path(jobs_dir_);
 }
+
+bool LocalJobStore::try_charge(int64_t bytes) {
+  int64_t now = used_.load();
+  for (;;) {
+    if (max_bytes_ > 0 && bytes > 0 && now + bytes > max_bytes_) return false;
+    if (used_.compare_exchange_weak(now, now + bytes)) return true;
+  }
+}
+
+void LocalJobStore::release(int64_t bytes) { used_ -= bytes; }
+
+void LocalJobStore::account_file(const std::string& path) { used_ += file_bytes(path); }
+
+void LocalJobStore::recount() { used_ = tree_bytes(jobs_dir_) + tree_bytes(tmp_dir_); }
 
 }  // namespace quadcloud::server

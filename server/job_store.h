@@ -1,15 +1,24 @@
-// JobStore: the durable job store on local disk (the embedded default, nothing to install).
+// JobStore: where jobs live (records, inputs, results), behind one seam. LocalJobStore is the
+// embedded default, on local disk, nothing to install. A shared-directory or Redis-backed store
+// (issue 12: records and idempotency keys in Redis, files on a shared volume) implements the same
+// interface: records are whole documents written atomically, files are written by the caller under
+// the paths the store hands out and published by rename, and the store accounts the bytes it holds.
 //
-//   DATA_DIR/tmp/                 spooled uploads (deleted on start)
+// LocalJobStore's layout:
+//   DATA_DIR/.lock                exclusive flock(2) of the running server (a second one refuses)
+//   DATA_DIR/tmp/                 uploads being spooled (deleted on start)
 //   DATA_DIR/jobs/<id>/job.json   the job record (proto::JobRecord JSON)
-//   DATA_DIR/jobs/<id>/input      the uploaded geometry, as received
-//   DATA_DIR/jobs/<id>/{quads,triangles}.{ply,obj,drc}, diagnostics.json   results
+//   DATA_DIR/jobs/<id>/input      the uploaded geometry, until the job ends
+//   DATA_DIR/jobs/<id>/{quads,triangles}.ply, diagnostics.json   the canonical results
+//   DATA_DIR/jobs/<id>/cache/{quads,triangles}.{obj,drc}         other formats, made on request
 //
 // Every write goes to a temporary name, is fsynced, renamed into place, and the directory fsynced,
 // so after a crash a file is either the old or the new version. A job directory appears whole:
 // it is built as jobs/.new-<id> and renamed.
 #pragma once
 
+#include <atomic>
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -18,42 +27,92 @@
 
 namespace quadcloud::server {
 
+// A job whose record cannot be read: the store keeps its files until the job manager frees them.
+struct UnreadableJob {
+  std::string id;
+  std::string reason;
+  int64_t modified_ms = 0;  // when its files were last written (for retention)
+};
+
 class JobStore {
  public:
-  explicit JobStore(std::string data_dir);
+  virtual ~JobStore() = default;
 
-  // Create the directories, remove leftovers of an interrupted write (tmp/*, jobs/.new-*).
-  Status init();
+  // Take the store for this process (kFailedPrecondition-like kIoError if another holds it),
+  // create what is missing, remove leftovers of interrupted writes, count the bytes held.
+  virtual Status init() = 0;
 
-  // A fresh path under tmp/ for spooling an upload.
-  std::string new_spool_path();
+  // A fresh path for spooling an upload.
+  virtual std::string new_spool_path() = 0;
 
+  virtual std::string input_path(const std::string& id) const = 0;
+  virtual std::string diagnostics_path(const std::string& id) const = 0;
+  // kind: "quads" or "triangles". PLY is the canonical result; other formats are cache entries.
+  virtual std::string result_path(const std::string& id, std::string_view kind, proto::MeshFormat format) const = 0;
+
+  // Publish a new job: `spooled_input` moved in beside `record`, durably (fsync before return).
+  virtual Status create(const proto::JobRecord& record, const std::string& spooled_input) = 0;
+  // Replace the record atomically and durably.
+  virtual Status save(const proto::JobRecord& record) = 0;
+  // Every readable record; unreadable ones in `unreadable`.
+  virtual std::vector<proto::JobRecord> load_all(std::vector<UnreadableJob>* unreadable) = 0;
+  virtual Status remove_input(const std::string& id) = 0;
+  // Results, diagnostics and cached conversions (retention); the record stays.
+  virtual Status remove_results(const std::string& id) = 0;
+  // The whole job.
+  virtual Status remove(const std::string& id) = 0;
+
+  // Bytes: try_charge() before writing n more (false: past --max-store-bytes), release() for bytes
+  // charged and not kept, account_file() for a file written under a job's paths.
+  virtual bool try_charge(int64_t bytes) = 0;
+  virtual void release(int64_t bytes) = 0;
+  virtual void account_file(const std::string& path) = 0;
+  virtual int64_t bytes_used() const = 0;
+  virtual int64_t max_bytes() const = 0;  // 0 = no limit
+  // Recount from the backing store (corrects drift; the sweeper calls it).
+  virtual void recount() = 0;
+};
+
+class LocalJobStore final : public JobStore {
+ public:
+  explicit LocalJobStore(std::string data_dir, int64_t max_bytes = 0);
+  ~LocalJobStore() override;
+
+  Status init() override;
+  std::string new_spool_path() override;
   std::string job_dir(const std::string& id) const;
-  std::string input_path(const std::string& id) const;
-  std::string diagnostics_path(const std::string& id) const;
-  // kind: "quads" or "triangles".
-  std::string result_path(const std::string& id, std::string_view kind, proto::MeshFormat format) const;
-
-  // Move `spooled_input` into a new job directory with `record`, durably (fsync before return).
-  Status create(const proto::JobRecord& record, const std::string& spooled_input);
-  // Replace job.json atomically and durably.
-  Status save(const proto::JobRecord& record);
-  // Every readable record; unreadable ones are logged into `problems` and skipped.
-  std::vector<proto::JobRecord> load_all(std::vector<std::string>* problems);
-  // Delete result files and diagnostics (retention), keep the record and input.
-  Status remove_results(const std::string& id);
-  // Delete the whole job directory.
-  Status remove(const std::string& id);
+  std::string input_path(const std::string& id) const override;
+  std::string diagnostics_path(const std::string& id) const override;
+  std::string result_path(const std::string& id, std::string_view kind, proto::MeshFormat format) const override;
+  Status create(const proto::JobRecord& record, const std::string& spooled_input) override;
+  Status save(const proto::JobRecord& record) override;
+  std::vector<proto::JobRecord> load_all(std::vector<UnreadableJob>* unreadable) override;
+  Status remove_input(const std::string& id) override;
+  Status remove_results(const std::string& id) override;
+  Status remove(const std::string& id) override;
+  bool try_charge(int64_t bytes) override;
+  void release(int64_t bytes) override;
+  void account_file(const std::string& path) override;
+  int64_t bytes_used() const override { return used_.load(); }
+  int64_t max_bytes() const override { return max_bytes_; }
+  void recount() override;
 
  private:
+  int64_t remove_counted(const std::string& path);
+
   std::string data_dir_;
   std::string jobs_dir_;
   std::string tmp_dir_;
+  const int64_t max_bytes_;
+  std::atomic<int64_t> used_{0};
+  int lock_fd_ = -1;
 };
 
 // Write `bytes` to `path` through a temporary file, fsync, rename, fsync the directory.
 Status write_file_durably(const std::string& path, std::string_view bytes);
 // fsync a file or directory by path.
 Status fsync_path(const std::string& path);
+// True when a status came from a full disk (ENOSPC, EDQUOT).
+bool is_no_space(const Status& status);
 
 }  // namespace quadcloud::server

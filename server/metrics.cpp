@@ -14,6 +14,17 @@ void Metrics::count_job(const std::string& state) {
   ++jobs_[state];
 }
 
+void Metrics::count_event(const std::string& event) {
+  std::lock_guard lock(mu_);
+  ++events_[event];
+}
+
+void Metrics::set_store_bytes(int64_t used, int64_t limit) {
+  std::lock_guard lock(mu_);
+  store_bytes_ = used;
+  store_limit_ = limit;
+}
+
 void Metrics::observe_job_duration(double seconds) {
   std::lock_guard lock(mu_);
   size_t i = 0;
@@ -48,6 +59,15 @@ std::string Metrics::render(int queue_depth, int jobs_running) const {
   out << "job_duration_seconds_bucket{le=\"+Inf\"} " << cumulative << "\n"
       << "job_duration_seconds_sum " << duration_sum_ << "\n"
       << "job_duration_seconds_count " << duration_count_ << "\n";
+  out << "# HELP events_total Service events: store_full (refused or failed for disk space), store_error.\n"
+         "# TYPE events_total counter\n";
+  for (const char* event : {"store_full", "store_error"}) {
+    auto it = events_.find(event);
+    out << "events_total{event=\"" << event << "\"} " << (it == events_.end() ? 0 : it->second) << "\n";
+  }
+  out << "# HELP store_bytes Bytes the job store holds; store_limit_bytes is --max-store-bytes (0: none).\n"
+         "# TYPE store_bytes gauge\nstore_bytes " << store_bytes_ << "\n# TYPE store_limit_bytes gauge\nstore_limit_bytes "
+      << store_limit_ << "\n";
   out << "# HELP queue_depth Jobs waiting for a worker.\n# TYPE queue_depth gauge\nqueue_depth " << queue_depth
       << "\n# HELP jobs_running Jobs running on a worker now.\n# TYPE jobs_running gauge\njobs_running "
       << jobs_running << "\n";

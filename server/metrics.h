@@ -17,6 +17,9 @@ class Metrics {
   void count_request(const std::string& route, int code);
   void count_job(const std::string& state);
   void observe_job_duration(double seconds);
+  // events_total{event}: store_full (a write or an upload refused for space), store_error, ...
+  void count_event(const std::string& event);
+  void set_store_bytes(int64_t used, int64_t limit);
   // The exposition text, with the two gauges supplied by the caller.
   std::string render(int queue_depth, int jobs_running) const;
 
@@ -27,6 +30,9 @@ class Metrics {
   mutable std::mutex mu_;
   std::map<std::pair<std::string, int>, uint64_t> requests_;
   std::map<std::string, uint64_t> jobs_;
+  std::map<std::string, uint64_t> events_;
+  int64_t store_bytes_ = 0;
+  int64_t store_limit_ = 0;
   std::array<uint64_t, kBuckets.size() + 1> duration_counts_{};
   double duration_sum_ = 0;
   uint64_t duration_count_ = 0;

@@ -21,7 +21,13 @@ HttpResponse json_response(int status, const json& body) {
   HttpResponse r;
   r.status = status;
   r.headers.emplace_back("Content-Type", std::string(kJson));
-  r.body = body.dump(2) + "\n";
+  r.body = body.dump(2, ' ', false, json::error_handler_t::replace) + "\n";
+  return r;
+}
+
+HttpResponse insufficient_storage(const std::string& detail, const std::string& path) {
+  HttpResponse r = Router::problem(proto::make_problem(507, "insufficient_storage", "Insufficient Storage", detail, path));
+  r.headers.emplace_back("Retry-After", "30");
   return r;
 }
 
@@ -94,12 +100,50 @@ std::string HttpResponse::header(std::string_view name) const {
   return "";
 }
 
-std::string percent_decode(std::string_view text) {
+bool valid_utf8(std::string_view text) {
+  const auto* p = reinterpret_cast<const unsigned char*>(text.data());
+  const size_t n = text.size();
+  for (size_t i = 0; i < n;) {
+    const unsigned char c = p[i];
+    if (c < 0x80) {
+      ++i;
+      continue;
+    }
+    size_t len = 0;
+    uint32_t cp = 0;
+    if ((c & 0xe0) == 0xc0) len = 2, cp = c & 0x1f;
+    else if ((c & 0xf0) == 0xe0) len = 3, cp = c & 0x0f;
+    else if ((c & 0xf8) == 0xf0) len = 4, cp = c & 0x07;
+    else return false;
+    if (i + len > n) return false;
+    for (size_t k = 1; k < len; ++k) {
+      if ((p[i + k] & 0xc0) != 0x80) return false;
+      cp = (cp << 6) | (p[i + k] & 0x3f);
+    }
+    if ((len == 2 && cp < 0x80) || (len == 3 && cp < 0x800) || (len == 4 && (cp < 0x10000 || cp > 0x10ffff)) ||
+        (cp >= 0xd800 && cp <= 0xdfff)) {
+      return false;
+    }
+    i += len;
+  }
+  return true;
+}
+
+bool needs_blocking_pool(const HttpRequest& request) {
+  if (request.method == "POST" || request.method == "DELETE") return true;
+  const std::string path = split_target(request.target).first;
+  auto ends_with = [&](std::string_view tail) {
+    return path.size() >= tail.size() && path.compare(path.size() - tail.size(), tail.size(), tail) == 0;
+  };
+  return ends_with("/result") || ends_with("/diagnostics");
+}
+
+std::string percent_decode(std::string_view text, bool plus_is_space) {
   std::string out;
   out.reserve(text.size());
   for (size_t i = 0; i < text.size(); ++i) {
     char c = text[i];
-    if (c == '+') {
+    if (c == '+' && plus_is_space) {
       out += ' ';
     } else if (c == '%' && i + 2 < text.size() &&
                std::isxdigit(static_cast<unsigned char>(text[i + 1])) &&
@@ -116,7 +160,7 @@ std::string percent_decode(std::string_view text) {
 std::pair<std::string, std::map<std::string, std::string>> split_target(std::string_view target) {
   std::map<std::string, std::string> query;
   size_t q = target.find('?');
-  std::string path = percent_decode(target.substr(0, q));
+  std::string path = percent_decode(target.substr(0, q), /*plus_is_space=*/false);
   if (q != std::string_view::npos) {
     std::string_view rest = target.substr(q + 1);
     while (!rest.empty()) {
@@ -157,12 +201,24 @@ HttpResponse Router::problem(const proto::Problem& p) {
   HttpResponse r;
   r.status = p.status;
   r.headers.emplace_back("Content-Type", std::string(proto::kProblemMediaType));
-  r.body = proto::to_json(p).dump(2) + "\n";
+  r.body = proto::to_json(p).dump(2, ' ', false, json::error_handler_t::replace) + "\n";
   return r;
 }
 
 std::optional<HttpResponse> Router::admit(const HttpRequest& request) const {
   auto [path, query] = split_target(request.target);
+  // Text that ends up in JSON (paths, option values, the key) must be UTF-8: refused before any body.
+  std::string not_utf8;
+  if (!valid_utf8(path)) not_utf8 = "the path";
+  for (const auto& [key, value] : query) {
+    if (not_utf8.empty() && (!valid_utf8(key) || !valid_utf8(value))) not_utf8 = "a query parameter";
+  }
+  if (not_utf8.empty() && !valid_utf8(request.header("idempotency-key"))) not_utf8 = "the Idempotency-Key header";
+  if (!not_utf8.empty()) {
+    HttpResponse r = problem(proto::make_problem(400, "invalid_argument", "", not_utf8 + " is not valid UTF-8", ""));
+    r.route = "unmatched";
+    return r;
+  }
   if (request.method != "POST" || path != "/v1/jobs") return std::nullopt;
   if (jobs_.draining()) {
     HttpResponse r = problem(proto::make_problem(503, "draining", "", "the server is shutting down; retry on another instance", path));
@@ -179,11 +235,28 @@ std::optional<HttpResponse> Router::admit(const HttpRequest& request) const {
     r.route = "/v1/jobs";
     return r;
   }
+  const std::string length = request.header("content-length");
+  if (store_.max_bytes() > 0 && !length.empty()) {
+    auto n = number(length);
+    if (n && store_.bytes_used() + static_cast<int64_t>(*n) > store_.max_bytes()) {
+      metrics_.count_event("store_full");
+      HttpResponse r = insufficient_storage("the job store is full (" + std::to_string(store_.bytes_used()) + " of " +
+                                                std::to_string(store_.max_bytes()) +
+                                                " bytes, --max-store-bytes); retry when jobs have expired",
+                                            path);
+      r.route = "/v1/jobs";
+      return r;
+    }
+  }
   return std::nullopt;
 }
 
 HttpResponse Router::handle(const HttpRequest& request) const {
+  if (request.method != "POST") {
+    if (auto refused = admit(request)) return *refused;  // UTF-8 (admit is the session's too)
+  }
   auto [path, query] = split_target(request.target);
+  if (!valid_utf8(path)) return *admit(request);
   std::string id;
   const std::string route = match_route(path, &id);
   HttpResponse r;
@@ -197,7 +270,8 @@ HttpResponse Router::handle(const HttpRequest& request) const {
   for (const RouteInfo& info : routes()) {
     if (info.path != route) continue;
     allow += (allow.empty() ? "" : ", ") + info.method;
-    if (info.method == request.method) method_ok = true;
+    if (info.method == "GET") allow += ", HEAD";
+    if (info.method == request.method || (request.method == "HEAD" && info.method == "GET")) method_ok = true;
   }
   if (!method_ok) {
     r = problem(proto::make_problem(405, "method_not_allowed", "", request.method + " is not allowed on " + route, path));
@@ -209,6 +283,10 @@ HttpResponse Router::handle(const HttpRequest& request) const {
     r = problem(proto::make_problem(404, "not_found", "", "no job " + id, path));
   } else if (route == "/v1/jobs") {
     r = request.method == "POST" ? submit(request, query) : list(query, path);
+    if (request.method == "POST") {
+      r.route = route;
+      return r;
+    }
   } else if (route == "/v1/jobs/{id}") {
     r = request.method == "DELETE" ? remove(id, path) : get_job(id, query, path);
   } else if (route == "/v1/jobs/{id}/events") {
@@ -240,45 +318,58 @@ HttpResponse Router::handle(const HttpRequest& request) const {
 
 HttpResponse Router::submit(const HttpRequest& request, const std::map<std::string, std::string>& query) const {
   const std::string path = "/v1/jobs";
-  auto discard = [&](const std::string& file) {
+  // The spooled geometry is released (file removed, bytes uncounted) on every path but a new job.
+  std::string input;
+  auto discard = [&] {
     std::error_code ec;
-    if (!file.empty()) std::filesystem::remove(file, ec);
+    if (input.empty()) return;
+    const auto size = std::filesystem::file_size(input, ec);
+    if (std::filesystem::remove(input, ec) && size > 0) store_.release(static_cast<int64_t>(size));
   };
+  if (request.upload) input = request.upload->path;
   if (auto early = admit(request)) {
-    discard(request.body_file);
+    discard();
+    std::error_code ec;
+    if (!request.body_file.empty()) std::filesystem::remove(request.body_file, ec);
     return *early;
   }
+  UploadFailure failure = request.upload_failure;
+  StatusOr<UploadInfo> upload = request.upload_error.is_ok() ? take_upload(request, &failure) : StatusOr<UploadInfo>(request.upload_error);
+  if (!upload.is_ok()) {
+    if (failure == UploadFailure::kNoSpace || failure == UploadFailure::kStoreFull) {
+      metrics_.count_event("store_full");
+      return insufficient_storage(upload.status().message(), path);
+    }
+    if (failure == UploadFailure::kIo) return problem(proto::make_problem(500, "io_error", "", upload.status().message(), path));
+    return problem(proto::problem_from_status(upload.status(), path));
+  }
+  input = upload->path;
   StatusOr<proto::JobOptions> options = proto::parse_job_options(query);
   if (!options.is_ok()) {
-    discard(request.body_file);
+    discard();
     return problem(proto::problem_from_status(options.status(), path));
   }
-  std::string input = request.body_file;
-  if (input.empty()) {
-    return problem(proto::make_problem(400, "invalid_argument", "", "empty body: send a PLY or Draco file", path));
-  }
-  if (auto boundary = multipart_boundary(request.header("content-type"))) {
-    input = store_.new_spool_path();
-    StatusOr<MultipartUpload> parts = extract_multipart(request.body_file, *boundary, input);
-    discard(request.body_file);
-    if (!parts.is_ok()) {
-      discard(input);
-      return problem(proto::problem_from_status(parts.status(), path));
-    }
-    if (!parts->params_json.empty()) {
-      options = proto::parse_job_options_json(parts->params_json, *options);
-      if (!options.is_ok()) {
-        discard(input);
-        return problem(proto::problem_from_status(options.status(), path));
-      }
+  if (!upload->params_json.empty()) {
+    options = proto::parse_job_options_json(upload->params_json, *options);
+    if (!options.is_ok()) {
+      discard();
+      return problem(proto::problem_from_status(options.status(), path));
     }
   }
   const std::string key = request.header("idempotency-key");
   if (key.size() > 200) {
-    discard(input);
+    discard();
     return problem(proto::make_problem(400, "invalid_argument", "", "Idempotency-Key longer than 200 characters", path));
   }
-  JobManager::SubmitResult s = jobs_.submit({input, *options, key, request.request_id});
+  JobManager::Submission submission;
+  submission.spool_path = input;
+  submission.bytes = upload->bytes;
+  submission.sha256 = upload->sha256;
+  submission.head = std::move(upload->head);
+  submission.options = *options;
+  submission.idempotency_key = key;
+  submission.request_id = request.request_id;
+  JobManager::SubmitResult s = jobs_.submit(std::move(submission));
   using O = JobManager::SubmitOutcome;
   switch (s.outcome) {
     case O::kCreated: {
@@ -303,9 +394,34 @@ HttpResponse Router::submit(const HttpRequest& request, const std::map<std::stri
     case O::kKeyConflict:
       return problem(proto::make_problem(422, "idempotency_key_reused", "", s.status.message(), path));
     case O::kRejected:
+      if (is_no_space(s.status)) {
+        metrics_.count_event("store_full");
+        return insufficient_storage(s.status.message(), path);
+      }
       return problem(proto::problem_from_status(s.status, path));
   }
   return problem(proto::make_problem(500, "internal", "", "unhandled submit outcome", path));
+}
+
+StatusOr<UploadInfo> Router::take_upload(const HttpRequest& request, UploadFailure* failure) const {
+  if (request.upload) return *request.upload;
+  if (request.body_file.empty()) {
+    *failure = UploadFailure::kClient;
+    return Status(StatusCode::kInvalidArgument, "upload", "empty body: send a PLY or Draco file");
+  }
+  // A raw body on disk (the router's tests): through the same sink as the session's uploads.
+  UploadSink sink(store_.new_spool_path(), multipart_boundary(request.header("content-type")), &store_);
+  Status s = sink.open();
+  std::FILE* in = std::fopen(request.body_file.c_str(), "rb");
+  std::vector<char> buf(1 << 20);
+  size_t n = 0;
+  while (s.is_ok() && in && (n = std::fread(buf.data(), 1, buf.size(), in)) > 0) s = sink.write(std::string_view(buf.data(), n));
+  if (in) std::fclose(in);
+  std::error_code ec;
+  std::filesystem::remove(request.body_file, ec);
+  StatusOr<UploadInfo> info = s.is_ok() ? sink.finish() : StatusOr<UploadInfo>(s);
+  *failure = sink.failure();
+  return info;
 }
 
 HttpResponse Router::list(const std::map<std::string, std::string>& query, const std::string& path) const {
@@ -328,7 +444,7 @@ HttpResponse Router::list(const std::map<std::string, std::string>& query, const
       return problem(proto::make_problem(400, "invalid_argument", "", key + ": unknown parameter (state, limit, after)", path));
     }
   }
-  JobManager::Page page = jobs_.list(state, limit, after);
+  JobManager::Page page = jobs_.list(state, limit, after);  // (after: any text; a non-id matches nothing)
   json jobs = json::array();
   for (const JobRecord& r : page.jobs) jobs.push_back(proto::to_json(r));
   return json_response(200, {{"jobs", jobs}, {"next_cursor", page.next_cursor.empty() ? json(nullptr) : json(page.next_cursor)}});
@@ -384,6 +500,22 @@ std::string Router::format_event(const JobRecord& record, bool ndjson, bool end)
   }
   return "id: " + std::to_string(record.progress.seq) + "\nevent: " + (end ? "end" : "progress") + "\ndata: " + data.dump() +
          "\n\n";
+}
+
+std::string Router::format_stop_event(const JobRecord& record, bool ndjson) {
+  json data{{"id", record.id},
+            {"state", proto::job_state_name(record.state)},
+            {"stage", record.progress.stage},
+            {"fraction", record.progress.fraction},
+            {"seq", record.progress.seq},
+            {"reason", "server_stopping"},
+            {"message", "the server is shutting down; the job is kept and runs after the next start "
+                        "(watch it again then, or on another instance)"}};
+  if (ndjson) {
+    data["type"] = "end";
+    return data.dump() + "\n";
+  }
+  return "id: " + std::to_string(record.progress.seq) + "\nevent: end\ndata: " + data.dump() + "\n\n";
 }
 
 std::string Router::format_heartbeat(bool ndjson) {
@@ -447,12 +579,19 @@ HttpResponse Router::result(const HttpRequest& request, const std::string& id,
   if (auto unavailable = result_unavailable(job, id, path)) return *unavailable;
   proto::MeshFormat format = job->options.format;
   auto fq = query.find("format");
+  const std::string accept = request.header("accept");
   if (fq != query.end()) {
     auto f = proto::parse_mesh_format(fq->second);
     if (!f) return problem(proto::make_problem(400, "invalid_argument", "", "format: ply, obj or draco", path));
     format = *f;
-  } else if (auto accepted = proto::mesh_format_from_accept(request.header("accept"))) {
+  } else if (auto accepted = proto::mesh_format_from_accept(accept)) {
     format = *accepted;
+  } else if (!accept.empty() && accept.find("*/*") == std::string::npos && accept.find("application/*") == std::string::npos &&
+             accept.find("model/*") == std::string::npos) {
+    return problem(proto::make_problem(406, "not_acceptable", "",
+                                       "Accept: " + accept + " — results are application/x-ply, model/obj or "
+                                       "application/vnd.google.draco (or ask with ?format=)",
+                                       path));
   }
   std::string kind = "quads";
   auto mq = query.find("mesh");
@@ -464,11 +603,13 @@ HttpResponse Router::result(const HttpRequest& request, const std::string& id,
   }
   HttpResponse r;
   r.kind = HttpResponse::Kind::kFile;
-  r.file_path = store_.result_path(id, kind, format);
-  std::error_code ec;
-  if (!std::filesystem::exists(r.file_path, ec)) {
-    return problem(proto::make_problem(500, "internal", "", "result file missing for job " + id, path));
+  StatusOr<std::string> file = jobs_.result_file(id, kind, format);
+  if (!file.is_ok()) {
+    if (is_no_space(file.status())) return insufficient_storage(file.status().message(), path);
+    const std::string code = file.status().code() == StatusCode::kNotFound ? "store_missing_file" : "internal";
+    return problem(proto::make_problem(500, code, "", file.status().message(), path));
   }
+  r.file_path = *file;
   r.headers.emplace_back("Content-Type", std::string(proto::mesh_format_media_type(format)));
   r.headers.emplace_back("Content-Disposition", "attachment; filename=\"" + id + "-" + kind + "." +
                                                     std::string(proto::mesh_format_extension(format)) + "\"");
@@ -481,14 +622,23 @@ HttpResponse Router::diagnostics(const std::string& id, const std::string& path)
   HttpResponse r;
   r.kind = HttpResponse::Kind::kFile;
   r.file_path = store_.diagnostics_path(id);
+  std::error_code ec;
+  if (!std::filesystem::exists(r.file_path, ec)) {
+    return problem(proto::make_problem(500, "store_missing_file", "",
+                                       "the stored diagnostics of job " + id + " are missing", path));
+  }
   r.headers.emplace_back("Content-Type", std::string(kJson));
   return r;
 }
 
 HttpResponse Router::remove(const std::string& id, const std::string& path) const {
   JobRecord record;
+  Status error;
   using O = JobManager::CancelOutcome;
-  switch (jobs_.cancel_or_delete(id, &record)) {
+  switch (jobs_.cancel_or_delete(id, &record, &error)) {
+    case O::kStoreError:
+      if (is_no_space(error)) return insufficient_storage("the cancellation could not be recorded: " + error.message(), path);
+      return problem(proto::make_problem(500, "io_error", "", "the cancellation could not be recorded: " + error.message(), path));
     case O::kNotFound: return problem(proto::make_problem(404, "not_found", "", "no job " + id, path));
     case O::kCancelled: return json_response(200, proto::to_json(record));
     case O::kCancelRequested: {

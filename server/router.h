@@ -15,6 +15,7 @@
 #include "job_manager.h"
 #include "metrics.h"
 #include "quadcloud/proto/wire.h"
+#include "upload.h"
 
 namespace quadcloud::server {
 
@@ -22,8 +23,11 @@ struct HttpRequest {
   std::string method;                          // "GET", "POST", ...
   std::string target;                          // path and query, as sent: "/v1/jobs?target_faces=500"
   std::map<std::string, std::string> headers;  // names lowercased
-  std::string body_file;                       // the spooled body of POST /v1/jobs; "" otherwise
+  std::string body_file;                       // a raw body of POST /v1/jobs on disk, not yet parsed; or ""
   std::string request_id;
+  std::optional<UploadInfo> upload;            // the body of POST /v1/jobs as the session spooled it
+  UploadFailure upload_failure = UploadFailure::kNone;  // why spooling failed (then upload_error)
+  Status upload_error;
 
   // Header value or "" (name in lowercase).
   std::string header(std::string_view name) const;
@@ -56,8 +60,15 @@ struct RouteInfo {
 };
 
 // Split "/a/b?x=1&y=%20" into the path and percent-decoded query parameters (last one wins).
+// `+` is a space only in the query (form encoding); in the path it is a `+`.
 std::pair<std::string, std::map<std::string, std::string>> split_target(std::string_view target);
-std::string percent_decode(std::string_view text);
+std::string percent_decode(std::string_view text, bool plus_is_space = true);
+// Well-formed UTF-8 (no overlong forms, no surrogates).
+bool valid_utf8(std::string_view text);
+
+// Requests whose answer needs the disk (uploads, deletes, results: conversion, stat) are handled on
+// the blocking pool; the rest (job status, health, metrics) inline on the I/O thread.
+bool needs_blocking_pool(const HttpRequest& request);
 
 class Router {
  public:
@@ -65,8 +76,9 @@ class Router {
 
   HttpResponse handle(const HttpRequest& request) const;
 
-  // Checked once the header of a request is in, before its body is read: a response (503 queue
-  // full or draining) when a POST /v1/jobs cannot be accepted anyway; nullopt otherwise.
+  // Checked once the header of a request is in, before its body is read: a response (400 for a
+  // target or Idempotency-Key that is not UTF-8, 503 queue full or draining, 507 store full) when
+  // the request cannot be served anyway; nullopt otherwise.
   std::optional<HttpResponse> admit(const HttpRequest& header_only) const;
 
   // GET /v1/jobs/{id} as it stands now (the end of a long-poll).
@@ -78,6 +90,8 @@ class Router {
   // One message of a progress stream. `end`: the last message, saying how the job ended.
   static std::string format_event(const proto::JobRecord& record, bool ndjson, bool end);
   static std::string format_heartbeat(bool ndjson);
+  // The last message of a stream cut by the server's shutdown: the job's state as left on disk.
+  static std::string format_stop_event(const proto::JobRecord& record, bool ndjson);
 
   // A problem+json response.
   static HttpResponse problem(const proto::Problem& problem);
@@ -92,6 +106,8 @@ class Router {
   HttpResponse result(const HttpRequest& request, const std::string& id,
                       const std::map<std::string, std::string>& query, const std::string& path) const;
   HttpResponse diagnostics(const std::string& id, const std::string& path) const;
+  // The spooled upload: the session's, or (tests, raw body_file) parsed from body_file now.
+  StatusOr<UploadInfo> take_upload(const HttpRequest& request, UploadFailure* failure) const;
   HttpResponse remove(const std::string& id, const std::string& path) const;
   // 409 / 410 / 404 for result and diagnostics of a job that has none (yet, any more); nullopt if ready.
   std::optional<HttpResponse> result_unavailable(const std::optional<proto::JobRecord>& job, const std::string& id,

@@ -3,6 +3,7 @@
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
+#include <chrono>
 #include <thread>
 
 #include "config.h"
@@ -29,14 +30,16 @@ int run_server(int argc, char** argv, EngineFn engine) {
   Logger logger(parse_level(config.log_level));
   std::signal(SIGPIPE, SIG_IGN);
 
-  JobStore store(config.data_dir);
+  LocalJobStore store(config.data_dir, config.max_store_bytes);
   if (Status s = store.init(); !s.is_ok()) {
     logger.error("cannot open the data directory", {{"error", s.to_string()}});
+    std::fprintf(stderr, "quadcloud-server: %s\n", s.message().c_str());
     return 1;
   }
   Metrics metrics;
   JobManagerOptions job_options;
   job_options.workers = config.workers;
+  job_options.threads_per_job = config.threads_per_job;
   job_options.queue_length = config.queue_length;
   job_options.job_deadline_s = config.job_deadline_s;
   job_options.retention_s = config.retention_s;
@@ -68,7 +71,9 @@ int run_server(int argc, char** argv, EngineFn engine) {
                             {"data_dir", config.data_dir},
                             {"workers", config.workers},
                             {"queue_length", config.queue_length},
-                            {"max_upload_bytes", config.max_upload_bytes}});
+                            {"max_upload_bytes", config.max_upload_bytes},
+                            {"max_store_bytes", config.max_store_bytes},
+                            {"threads_per_job", config.threads_per_job}});
 
   // SIGTERM/SIGINT: drain on a separate thread while the I/O threads keep answering (readyz 503).
   std::thread drainer;
@@ -82,6 +87,12 @@ int run_server(int argc, char** argv, EngineFn engine) {
     auto drain = [&] {
       clean_drain = jobs.drain(config.grace_s);
       http.stop_accepting();
+      // Open progress streams and long-polls were woken by the drain's end: give them a moment to
+      // write their last message before the I/O threads stop.
+      const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(3);
+      while (http.open_streams() > 0 && std::chrono::steady_clock::now() < end) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      }
       io.stop();
     };
     drainer = std::thread(drain);
@@ -93,7 +104,7 @@ int run_server(int argc, char** argv, EngineFn engine) {
   io.run();
   for (std::thread& t : io_threads) t.join();
   if (drainer.joinable()) drainer.join();
-  logger.info("stopped", {{"clean", clean_drain}, {"queued_on_disk", jobs.queue_depth()}});
+  logger.info("stopped", {{"clean", clean_drain}, {"queued_on_disk", jobs.queued_on_disk()}});
   if (!clean_drain) {
     // A run did not stop in time; its record says "running" and the next start requeues it.
     std::fflush(nullptr);

@@ -28,6 +28,8 @@ target_include_directories(param_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 
 # The service (issue 5): router, job manager and store without sockets ...
 quadcloud_add_test(server_test SOURCES server/router_test.cpp LIBS quadcloud_server_lib)
+# Same input and options, same bytes at 1 and 2 threads (the service's --threads-per-job policy).
+quadcloud_add_test(determinism_test SOURCES engine/determinism_test.cpp LIBS quadcloud_engine quadcloud_io)
 target_include_directories(server_test PRIVATE server)
 # ... and integration tests against real server processes: quadcloud-test-server is the server
 # program with the box test engine; RealEngine.* runs the shipped quadcloud-server.

@@ -132,8 +132,7 @@ QuadrangulateOptions JobOptions::to_engine() const {
   o.target_faces = target_faces;
   o.pure_quad = pure_quad;
   o.alignment = alignment;
-  o.seed = seed;
-  o.threads = 1;  // the server runs one job per worker; parallelism comes from the pool
+  // No thread policy here: the server decides how many threads a job gets (--threads-per-job).
   return o;
 }
 
@@ -157,16 +156,12 @@ Status apply_job_option(JobOptions& options, std::string_view key, std::string_v
     auto v = to_double(value);
     if (!v || *v < 0 || *v > 10) return invalid(k, "must be a number in [0, 10], got '" + std::string(value) + "'");
     options.alignment = *v;
-  } else if (key == "seed") {
-    auto v = to_int(value);
-    if (!v || *v < 0) return invalid(k, "must be an integer >= 0, got '" + std::string(value) + "'");
-    options.seed = static_cast<uint64_t>(*v);
   } else if (key == "format") {
     auto v = parse_mesh_format(value);
     if (!v) return invalid(k, "must be ply, obj or draco, got '" + std::string(value) + "'");
     options.format = *v;
   } else {
-    return invalid(k, "unknown option (known: target_edge_length, target_faces, pure_quad, alignment, seed, format)");
+    return invalid(k, "unknown option (known: target_edge_length, target_faces, pure_quad, alignment, format)");
   }
   return Status::ok();
 }
@@ -203,7 +198,6 @@ json to_json(const JobOptions& o) {
               {"target_faces", o.target_faces},
               {"pure_quad", o.pure_quad},
               {"alignment", o.alignment},
-              {"seed", o.seed},
               {"format", mesh_format_name(o.format)}};
 }
 
@@ -268,7 +262,9 @@ StatusOr<JobRecord> job_record_from_json(const json& j) {
     if (!state) return bad("unknown state");
     r.state = *state;
     if (j.contains("options")) {
-      auto opts = parse_job_options_json(j.at("options").dump(), JobOptions{});
+      json options = j.at("options");
+      if (options.is_object()) options.erase("seed");  // records written before `seed` was removed
+      auto opts = parse_job_options_json(options.dump(), JobOptions{});
       if (!opts.is_ok()) return opts.status();
       r.options = *opts;
     }

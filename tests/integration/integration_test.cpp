@@ -139,7 +139,7 @@ TEST_F(Service, CurlHappyPathPlyAndDracoEveryFormat) {
         const std::string out = dir_ + "/" + id + "-" + mesh + "." + fmt;
         const std::string headers = curl("-D - -o " + out + " '" + server_.url() + "/v1/jobs/" + id +
                                          "/result?format=" + fmt + "&mesh=" + mesh + "'");
-        EXPECT_NE(headers.find("Transfer-Encoding: chunked"), std::string::npos) << headers;
+        EXPECT_NE(headers.find("Content-Length: " + std::to_string(fs::file_size(out))), std::string::npos) << headers;
         StatusOr<Mesh> m = read_mesh_file(out);
         ASSERT_TRUE(m.is_ok()) << out << ": " << m.status().to_string();
         EXPECT_EQ(m->face_count(), std::string(mesh) == "quads" ? 6u : 12u) << out;
@@ -216,7 +216,7 @@ TEST_F(Service, ConcurrentJobsAllSucceed) {
   std::vector<std::string> ids(8);
   std::vector<std::thread> threads;
   for (int i = 0; i < 8; ++i) {
-    threads.emplace_back([&, i] { ids[i] = submit(dir_ + (i % 2 ? "/sphere.ply" : "/torus.ply"), "?seed=" + std::to_string(i)); });
+    threads.emplace_back([&, i] { ids[i] = submit(dir_ + (i % 2 ? "/sphere.ply" : "/torus.ply"), "?target_faces=10" + std::to_string(i)); });
   }
   for (auto& t : threads) t.join();
   EXPECT_EQ(std::set<std::string>(ids.begin(), ids.end()).size(), 8u);
@@ -228,7 +228,7 @@ TEST_F(Service, FullQueueAnswers503WithRetryAfter) {
   int accepted = 0, refused = 0;
   for (int i = 0; i < 6; ++i) {
     const std::string headers =
-        curl("-o /dev/null -D - --data-binary @" + dir_ + "/sphere.ply '" + server_.url() + "/v1/jobs?seed=" + std::to_string(i) + "'");
+        curl("-o /dev/null -D - --data-binary @" + dir_ + "/sphere.ply '" + server_.url() + "/v1/jobs?target_faces=10" + std::to_string(i) + "'");
     if (headers.find("HTTP/1.1 202") != std::string::npos) ++accepted;
     if (headers.find("HTTP/1.1 503") != std::string::npos) {
       ++refused;
@@ -258,7 +258,7 @@ TEST_F(Service, Kill9AndRestartLosesNothing) {
   const std::vector<std::string> slow = {"QUADCLOUD_TEST_ENGINE_STEP_MS=200"};
   start(args, slow);
   std::vector<std::string> ids;
-  for (int i = 0; i < 4; ++i) ids.push_back(submit(dir_ + "/sphere.ply", "?seed=" + std::to_string(i)));
+  for (int i = 0; i < 4; ++i) ids.push_back(submit(dir_ + "/sphere.ply", "?target_faces=10" + std::to_string(i)));
   ASSERT_EQ(wait_end(ids[0])["state"], "succeeded");
   for (int i = 0; i < 100 && json::parse(http("GET", "/v1/jobs/" + ids[1]).body)["state"] != "running"; ++i) {
     std::this_thread::sleep_for(10ms);
@@ -275,8 +275,8 @@ TEST_F(Service, Kill9AndRestartLosesNothing) {
 
 TEST_F(Service, SigtermDrainsAndExitsZero) {
   start({"--workers", "1", "--grace", "5"}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=150"});
-  const std::string running = submit(dir_ + "/sphere.ply", "?seed=1");
-  const std::string queued = submit(dir_ + "/sphere.ply", "?seed=2");
+  const std::string running = submit(dir_ + "/sphere.ply", "?target_faces=101");
+  const std::string queued = submit(dir_ + "/sphere.ply", "?target_faces=102");
   for (int i = 0; i < 100 && json::parse(http("GET", "/v1/jobs/" + running).body)["state"] != "running"; ++i) {
     std::this_thread::sleep_for(10ms);
   }
@@ -468,7 +468,7 @@ TEST_F(Service, ProgressStreamsEndWithTheOutcome) {
   EXPECT_NE(sse.find("event: end\n"), std::string::npos) << sse;
   EXPECT_NE(sse.find("\"state\":\"succeeded\""), std::string::npos);
   // A heartbeat while nothing changes: the job waits in the queue behind another.
-  submit(dir_ + "/sphere.ply", "?seed=1");
+  submit(dir_ + "/sphere.ply", "?target_faces=101");
   const std::string slow_id = submit(dir_ + "/torus.ply");
   RawConnection c(server_.port());
   c.send_all("GET /v1/jobs/" + slow_id + "/events HTTP/1.1\r\nHost: x\r\nAccept: text/event-stream\r\n\r\n");
@@ -683,7 +683,7 @@ TEST_F(Service, LoadMixedPollsAndSmallJobs) {
         const bool job = i % 10 == 0;
         if (job) {
           call.method = "POST";
-          call.target = "/v1/jobs?seed=" + std::to_string(i);
+          call.target = "/v1/jobs?target_faces=10" + std::to_string(i);
           call.body = body;
         } else {
           call.target = i % 3 == 0 ? "/v1/jobs?limit=5" : "/v1/jobs/" + seed_job;
@@ -734,6 +734,264 @@ TEST_F(Service, LoadMixedPollsAndSmallJobs) {
 
 // REAL ENGINE: the shipped quadcloud-server with quadrangulate() on a small generated sphere.
 // Passes once the engine (engine/src/quadrangulate.cpp) has landed.
+// Adversarial 3: after one complete request, the next request's header is timed from its first
+// byte by --header-timeout (and each stall by --idle-timeout), not by --keepalive-timeout.
+TEST_F(Service, KeepAliveHeaderIsTimedFromItsFirstByte) {
+  start({"--header-timeout", "1", "--idle-timeout", "30", "--keepalive-timeout", "30"});
+  RawConnection c(server_.port());
+  ASSERT_TRUE(c.ok());
+  ASSERT_TRUE(c.send_all("GET /livez HTTP/1.1\r\nHost: x\r\n\r\n"));
+  const std::string first = c.read_for(3, "\"ok\"");
+  ASSERT_EQ(first.rfind("HTTP/1.1 200", 0), 0u) << first;
+  const auto t0 = std::chrono::steady_clock::now();
+  ASSERT_TRUE(c.send_all("GET /livez HTTP/1.1\r\nHo"));
+  // Trickle bytes well within the idle timeout: only the header deadline can end this.
+  for (int i = 0; i < 40 && !c.closed(); ++i) {
+    c.send_all("o");
+    c.read_for(0.1);
+  }
+  c.read_for(5);
+  const double waited = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_TRUE(c.closed()) << "connection still open after " << waited << " s";
+  EXPECT_LT(waited, 8.0);
+}
+
+// Adversarial 4: a second server on the same --data-dir refuses to start, with a clear message.
+TEST_F(Service, SecondServerOnTheSameDataDirRefuses) {
+  start();
+  ServerProcess second;
+  std::string error;
+  EXPECT_FALSE(second.start(kTestServer, {"--listen", "127.0.0.1:0", "--data-dir", data_dir_}, dir_ + "/second.log", {}, &error));
+  second.wait_exit(10);
+  EXPECT_NE(slurp(dir_ + "/second.log").find("in use by another quadcloud-server"), std::string::npos)
+      << slurp(dir_ + "/second.log");
+  EXPECT_EQ(wait_end(submit(dir_ + "/sphere.ply"))["state"], "succeeded");  // the first one is unharmed
+}
+
+// Adversarial 8: RFC 9112 wants exactly one Host in HTTP/1.1; HEAD is answered wherever GET is.
+TEST_F(Service, HostIsRequiredOnceAndHeadIsServed) {
+  start();
+  for (const std::string request : {"GET /livez HTTP/1.1\r\n\r\n", "GET /livez HTTP/1.1\r\nHost: a\r\nHost: b\r\n\r\n"}) {
+    RawConnection c(server_.port());
+    c.send_all(request);
+    const std::string answer = c.read_for(3, "\r\n\r\n");
+    EXPECT_EQ(answer.rfind("HTTP/1.1 400", 0), 0u) << answer;
+  }
+  RawConnection old(server_.port());
+  old.send_all("GET /livez HTTP/1.0\r\n\r\n");
+  EXPECT_EQ(old.read_for(3, "\r\n\r\n").rfind("HTTP/1.1 200", 0), 0u);
+  RawConnection head(server_.port());
+  head.send_all("HEAD /livez HTTP/1.1\r\nHost: x\r\n\r\nGET /livez HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+  const std::string both = head.read_for(3);
+  EXPECT_EQ(both.rfind("HTTP/1.1 200", 0), 0u) << both;
+  // The HEAD answer has the GET's Content-Length and no body: the next answer follows at once.
+  const size_t second = both.find("HTTP/1.1 200", 10);
+  ASSERT_NE(second, std::string::npos) << both;
+  EXPECT_EQ(both.substr(second - 4, 4), "\r\n\r\n");
+  EXPECT_NE(both.substr(0, second).find("Content-Length: "), std::string::npos);
+}
+
+// Results: Content-Length (no chunking), a Range resumes a download, HEAD on results.
+TEST_F(Service, ResultsHaveContentLengthAndHonourRange) {
+  start();
+  const std::string id = submit(dir_ + "/sphere.ply", "?format=obj");
+  ASSERT_EQ(wait_end(id)["state"], "succeeded");
+  const std::string url = "'" + server_.url() + "/v1/jobs/" + id + "/result'";
+  const std::string whole = curl(url);
+  ASSERT_GT(whole.size(), 100u);
+  const std::string headers = curl("-D - -o /dev/null " + url);
+  EXPECT_NE(headers.find("Content-Length: " + std::to_string(whole.size())), std::string::npos) << headers;
+  EXPECT_EQ(headers.find("chunked"), std::string::npos) << headers;
+  EXPECT_NE(headers.find("Accept-Ranges: bytes"), std::string::npos);
+  const std::string tail = curl("-H 'Range: bytes=100-' " + url);
+  EXPECT_EQ(tail, whole.substr(100));
+  const std::string part = curl("-D - -H 'Range: bytes=10-19' " + url);
+  EXPECT_NE(part.find("206 Partial Content"), std::string::npos) << part;
+  EXPECT_NE(part.find("Content-Range: bytes 10-19/" + std::to_string(whole.size())), std::string::npos) << part;
+  EXPECT_EQ(part.substr(part.size() - 10), whole.substr(10, 10));
+  EXPECT_NE(curl("-o /dev/null -w '%{http_code}' -H 'Range: bytes=999999-' " + url).find("416"), std::string::npos);
+  const std::string head = curl("-I " + url);
+  EXPECT_NE(head.find("HTTP/1.1 200"), std::string::npos) << head;
+  EXPECT_NE(head.find("Content-Length: " + std::to_string(whole.size())), std::string::npos) << head;
+}
+
+// The connection limit is counted at accept: a burst of connections cannot overshoot it.
+TEST_F(Service, ConnectionLimitHoldsUnderABurst) {
+  start({"--max-connections", "4", "--io-threads", "1"});
+  std::vector<std::unique_ptr<RawConnection>> burst;
+  for (int i = 0; i < 40; ++i) burst.push_back(std::make_unique<RawConnection>(server_.port()));
+  int served = 0, refused = 0;
+  for (auto& c : burst) c->send_all("GET /livez HTTP/1.1\r\nHost: x\r\n\r\n");
+  for (auto& c : burst) {
+    const std::string answer = c->read_for(3, "\r\n\r\n");
+    if (answer.rfind("HTTP/1.1 200", 0) == 0) ++served;
+    if (answer.rfind("HTTP/1.1 503", 0) == 0) ++refused;
+  }
+  EXPECT_LE(served, 4);
+  EXPECT_EQ(served + refused, 40);
+}
+
+// Adversarial 9: on a drain past its grace, open event streams get their end message, the log of a
+// requeued job has a sane duration and "stopped" counts every job left queued on disk.
+TEST_F(Service, DrainEndsStreamsAndCountsWhatIsLeft) {
+  start({"--workers", "1", "--grace", "0"}, {"QUADCLOUD_TEST_ENGINE_STEPS=100", "QUADCLOUD_TEST_ENGINE_STEP_MS=100"});
+  const std::string running = submit(dir_ + "/sphere.ply", "?target_faces=101");
+  submit(dir_ + "/sphere.ply", "?target_faces=102");
+  submit(dir_ + "/sphere.ply", "?target_faces=103");
+  for (int i = 0; i < 500 && json::parse(http("GET", "/v1/jobs/" + running).body)["state"] != "running"; ++i) {
+    std::this_thread::sleep_for(10ms);
+  }
+  RawConnection stream(server_.port());
+  stream.send_all("GET /v1/jobs/" + running + "/events HTTP/1.1\r\nHost: x\r\n\r\n");
+  ASSERT_NE(stream.read_for(5, "\"type\":\"progress\"").find("progress"), std::string::npos);
+  ::kill(server_.pid(), SIGTERM);
+  const std::string rest = stream.read_for(15, "0\r\n\r\n");
+  EXPECT_NE(rest.find("\"type\":\"end\""), std::string::npos) << rest;
+  EXPECT_NE(rest.find("server_stopping"), std::string::npos) << rest;
+  EXPECT_EQ(server_.wait_exit(20), 0);
+  const std::string log = slurp(log_);
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(log, m, std::regex("\"queued_on_disk\":(\\d+)"))) << log;
+  EXPECT_EQ(m[1], "3");
+  ASSERT_TRUE(std::regex_search(log, m, std::regex("\"msg\":\"job ended\"[^\\n]*\"seconds\":([0-9.e+]+)|\"seconds\":([0-9.e+]+)[^\\n]*job ended")))
+      << log;
+  const double seconds = std::stod(m[1].matched ? m[1].str() : m[2].str());
+  EXPECT_LT(seconds, 60.0);
+  EXPECT_GE(seconds, 0.0);
+}
+
+// The waiters are woken by the change, not by a poll: a long-poll answers within moments of the
+// end, and an event stream carries every progress step of the job.
+TEST_F(Service, EventStreamsCarryEveryStep) {
+  start({}, {"QUADCLOUD_TEST_ENGINE_STEPS=20", "QUADCLOUD_TEST_ENGINE_STEP_MS=30"});
+  const std::string id = submit(dir_ + "/sphere.ply");
+  const std::string events = curl("-N '" + server_.url() + "/v1/jobs/" + id + "/events'");
+  std::set<double> fractions;
+  std::istringstream lines(events);
+  for (std::string line; std::getline(lines, line);) {
+    json e = json::parse(line, nullptr, false);
+    if (e.is_object() && e.value("type", "") == "progress" && e.value("stage", "") == "box") fractions.insert(e.value("fraction", -1.0));
+  }
+  EXPECT_GE(fractions.size(), 15u) << events;  // 20 steps of 30 ms: a 100 ms poll would see about 6
+  EXPECT_NE(events.find("\"type\":\"end\""), std::string::npos);
+}
+
+// Priority (a): two large uploads (one multipart) in flight with one I/O thread do not stall
+// /livez or GET /v1/jobs/{id}: p99 over many samples under a generous bound (the goal is 50 ms; the
+// bench script bench/upload_latency.py measures it with 400 MB uploads).
+TEST_F(Service, LargeUploadsDoNotStallOtherRequests) {
+  start({"--io-threads", "1", "--max-upload-bytes", "1000000000"});
+  const std::string job = submit(dir_ + "/sphere.ply");
+  wait_end(job);
+  constexpr size_t kMiB = 1 << 20;
+  constexpr size_t kUploadMiB = 160;
+  const std::string header = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
+  std::string block(kMiB, '\n');
+  std::atomic<bool> done{false};
+  auto upload = [&](bool multipart, std::string* answer) {
+    RawConnection c(server_.port());
+    const std::string pre = multipart ? "--BOUND\r\nContent-Disposition: form-data; name=\"file\"\r\n\r\n" + header : header;
+    const std::string post = multipart ? "\r\n--BOUND--\r\n" : "";
+    const size_t length = pre.size() + kUploadMiB * kMiB + post.size();
+    c.send_all("POST /v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Length: " + std::to_string(length) +
+               (multipart ? "\r\nContent-Type: multipart/form-data; boundary=BOUND" : "") + "\r\n\r\n" + pre);
+    for (size_t i = 0; i < kUploadMiB; ++i) c.send_all(block);
+    c.send_all(post);
+    *answer = c.read_for(60, "}");
+  };
+  std::string a1, a2;
+  std::vector<double> ms;
+  std::thread u1(upload, false, &a1), u2(upload, true, &a2);
+  std::thread prober([&] {
+    cli::HttpClient client(*cli::parse_server_url(server_.url()));
+    for (int i = 0; !done; ++i) {
+      cli::HttpCall call;
+      call.method = "GET";
+      call.target = i % 2 ? "/livez" : "/v1/jobs/" + job;
+      const auto t0 = std::chrono::steady_clock::now();
+      auto r = client.send(call);
+      ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+      if (!r.is_ok() || r->status != 200) ms.back() = 1e9;
+      std::this_thread::sleep_for(5ms);
+    }
+  });
+  u1.join();
+  u2.join();
+  done = true;
+  prober.join();
+  EXPECT_EQ(a1.rfind("HTTP/1.1 202", 0), 0u) << a1.substr(0, 300);
+  EXPECT_EQ(a2.rfind("HTTP/1.1 202", 0), 0u) << a2.substr(0, 300);
+  ASSERT_GE(ms.size(), 50u);
+  std::sort(ms.begin(), ms.end());
+  const double p99 = ms[ms.size() * 99 / 100], worst = ms.back();
+  std::fprintf(stderr, "probes %zu, p50 %.1f ms, p99 %.1f ms, max %.1f ms\n", ms.size(), ms[ms.size() / 2], p99, worst);
+  EXPECT_LT(p99, 250.0);
+}
+
+// Adversarial 2 and the bounded store: on a full disk (a small tmpfs as --data-dir) an upload is
+// 507 problem+json, counted, and leaves nothing; a job whose record cannot be written keeps its last
+// durable state (what the API says is what a restart finds); freeing space recovers.
+TEST_F(Service, FullDiskIs507AndRecovers) {
+  if (geteuid() != 0) GTEST_SKIP() << "needs root to mount a small tmpfs as --data-dir";
+  const std::string mnt = dir_ + "/small";
+  fs::create_directories(mnt);
+  if (run_command("mount -t tmpfs -o size=2m tmpfs '" + mnt + "'").exit_code != 0) {
+    GTEST_SKIP() << "cannot mount a tmpfs here (no CAP_SYS_ADMIN?)";
+  }
+  struct Unmount {
+    ServerProcess& server;
+    std::string path;
+    ~Unmount() {
+      server.kill_now();
+      run_command("umount '" + path + "'");
+    }
+  } unmount{server_, mnt};
+  data_dir_ = mnt + "/data";
+  auto fill = [&] {
+    std::ofstream filler(mnt + "/filler", std::ios::binary);
+    std::string block(4096, 'f');
+    for (int i = 0; i < 4096 && filler.write(block.data(), block.size()); ++i) {
+    }
+  };
+  auto job_on_disk = [&](const std::string& id) {
+    return json::parse(slurp(data_dir_ + "/jobs/" + id + "/job.json"), nullptr, false).value("state", "?");
+  };
+  start({"--workers", "1"}, {"QUADCLOUD_TEST_ENGINE_STEPS=30", "QUADCLOUD_TEST_ENGINE_STEP_MS=50"});
+  fill();
+  const std::string refused = curl("-D - --data-binary @" + dir_ + "/sphere.ply '" + server_.url() + "/v1/jobs'");
+  EXPECT_NE(refused.find("HTTP/1.1 507"), std::string::npos) << refused;
+  EXPECT_NE(refused.find("application/problem+json"), std::string::npos);
+  EXPECT_NE(curl("'" + server_.url() + "/metrics'").find("events_total{event=\"store_full\"} 1"), std::string::npos);
+  EXPECT_TRUE(fs::is_empty(data_dir_ + "/tmp"));
+  EXPECT_TRUE(fs::is_empty(data_dir_ + "/jobs"));
+  fs::remove(mnt + "/filler");
+
+  // A job that ends while the disk is full: its end cannot be recorded, so it is not reported.
+  const std::string id = submit(dir_ + "/sphere.ply");
+  for (int i = 0; i < 500 && json::parse(http("GET", "/v1/jobs/" + id).body)["state"] != "running"; ++i) {
+    std::this_thread::sleep_for(10ms);
+  }
+  fill();
+  // The 1.5 s run ends; its results and record do not fit (the log says so), or it got through.
+  for (int i = 0; i < 1000; ++i) {
+    const std::string log = slurp(log_);
+    if (log.find("job record not saved") != std::string::npos || log.find("\"job ended\"") != std::string::npos) break;
+    std::this_thread::sleep_for(10ms);
+  }
+  const std::string reported = json::parse(http("GET", "/v1/jobs/" + id).body).value("state", "");
+  EXPECT_EQ(reported, job_on_disk(id));
+  server_.kill_now();
+  fs::remove(mnt + "/filler");
+  start({"--workers", "1"}, {"QUADCLOUD_TEST_ENGINE_STEPS=2"});
+  json after = wait_end(id);
+  if (reported == "running") {
+    EXPECT_EQ(after["state"], "succeeded") << after.dump();  // requeued, as the disk said, and run again
+  } else {
+    EXPECT_EQ(after["state"], reported) << after.dump();
+  }
+  EXPECT_EQ(wait_end(submit(dir_ + "/sphere.ply"))["state"], "succeeded");  // and new uploads are taken again
+}
+
 class RealEngine : public Service {};
 
 TEST_F(RealEngine, SmallSphere) {

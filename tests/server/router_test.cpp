@@ -42,7 +42,7 @@ class RouterTest : public ::testing::Test {
   void start(JobManagerOptions options = {}, std::chrono::milliseconds step_delay = 5ms) {
     router_.reset();
     jobs_.reset();
-    store_ = std::make_unique<JobStore>(dir_);
+    store_ = std::make_unique<LocalJobStore>(dir_);
     ASSERT_TRUE(store_->init().is_ok());
     config_.queue_length = options.queue_length;
     auto engine = [step_delay](const PointCloud& c, const QuadrangulateOptions& o, Progress* p) {
@@ -93,7 +93,7 @@ class RouterTest : public ::testing::Test {
   Logger logger_{LogLevel::kError};
   Metrics metrics_;
   ServerConfig config_;
-  std::unique_ptr<JobStore> store_;
+  std::unique_ptr<LocalJobStore> store_;
   std::unique_ptr<JobManager> jobs_;
   std::unique_ptr<Router> router_;
 };
@@ -115,7 +115,7 @@ TEST_F(RouterTest, WrongMethodIs405WithAllow) {
   start();
   HttpResponse r = call("PUT", "/v1/jobs");
   EXPECT_EQ(r.status, 405);
-  EXPECT_EQ(r.header("allow"), "POST, GET");
+  EXPECT_EQ(r.header("allow"), "POST, GET, HEAD");
   EXPECT_EQ(call("POST", "/livez").status, 405);
 }
 
@@ -130,12 +130,15 @@ TEST_F(RouterTest, SubmitRunsToSuccessAndServesEveryFormat) {
   EXPECT_EQ(job["state"], "queued");
   EXPECT_EQ(job["options"]["target_faces"], 200);
   EXPECT_EQ(job["input"]["format"], "ply");
-  // Durable before the 202: the record and input are on disk.
-  EXPECT_TRUE(fs::exists(store_->input_path(id)));
+  // Durable before the 202: the record is on disk (the input too, until the job ends).
   EXPECT_TRUE(fs::exists(store_->job_dir(id) + "/job.json"));
 
   json done = wait_for_end(id);
   ASSERT_EQ(done["state"], "succeeded") << done.dump();
+  // One canonical result (PLY) and the diagnostics; the input is gone with the job's end.
+  std::set<std::string> files;
+  for (const auto& e : fs::directory_iterator(store_->job_dir(id))) files.insert(e.path().filename().string());
+  EXPECT_EQ(files, (std::set<std::string>{"job.json", "quads.ply", "triangles.ply", "diagnostics.json"}));
   EXPECT_EQ(done["progress"]["fraction"], 1.0);
 
   HttpResponse result = call("GET", "/v1/jobs/" + id + "/result");
@@ -157,6 +160,11 @@ TEST_F(RouterTest, SubmitRunsToSuccessAndServesEveryFormat) {
   StatusOr<Mesh> tris = read_mesh_file(store_->result_path(id, "triangles", proto::MeshFormat::kObj));
   ASSERT_TRUE(tris.is_ok()) << tris.status().to_string();
   EXPECT_EQ(tris->face_count(), 12u);
+  // Converted on request, then served from the cache (the same file, not converted again).
+  const auto converted_at = fs::last_write_time(store_->result_path(id, "triangles", proto::MeshFormat::kObj));
+  EXPECT_EQ(call("GET", "/v1/jobs/" + id + "/result?format=obj&mesh=triangles").file_path,
+            store_->result_path(id, "triangles", proto::MeshFormat::kObj));
+  EXPECT_EQ(fs::last_write_time(store_->result_path(id, "triangles", proto::MeshFormat::kObj)), converted_at);
 
   HttpResponse diag = call("GET", "/v1/jobs/" + id + "/diagnostics");
   ASSERT_EQ(diag.kind, HttpResponse::Kind::kFile);
@@ -238,7 +246,7 @@ TEST_F(RouterTest, IdempotencyKeySameBodySameJobOtherBody422) {
   EXPECT_EQ(json::parse(again.body)["id"], json::parse(first.body)["id"]);
   HttpResponse other = call("POST", "/v1/jobs", key, sphere_ply(300, 2));
   EXPECT_EQ(other.status, 422);
-  HttpResponse other_options = call("POST", "/v1/jobs?seed=5", key, sphere_ply(300, 1));
+  HttpResponse other_options = call("POST", "/v1/jobs?target_faces=105", key, sphere_ply(300, 1));
   EXPECT_EQ(other_options.status, 422);
   EXPECT_EQ(json::parse(call("GET", "/v1/jobs").body)["jobs"].size(), 1u);
 }
@@ -250,7 +258,7 @@ TEST_F(RouterTest, FullQueueIs503WithRetryAfter) {
   start(options, 200ms);
   int accepted = 0, refused = 0;
   for (int i = 0; i < 6; ++i) {
-    HttpResponse r = call("POST", "/v1/jobs?seed=" + std::to_string(i), {}, sphere_ply());
+    HttpResponse r = call("POST", "/v1/jobs?target_faces=10" + std::to_string(i), {}, sphere_ply());
     if (r.status == 202) ++accepted;
     if (r.status == 503) {
       ++refused;
@@ -262,7 +270,9 @@ TEST_F(RouterTest, FullQueueIs503WithRetryAfter) {
   EXPECT_GE(accepted, 2);
   EXPECT_LE(accepted, 3);
   EXPECT_EQ(accepted + refused, 6);
-  HttpRequest header_only{"POST", "/v1/jobs", {}, "", "t"};
+  HttpRequest header_only;
+  header_only.method = "POST";
+  header_only.target = "/v1/jobs";
   EXPECT_TRUE(router_->admit(header_only).has_value());
 }
 
@@ -270,8 +280,8 @@ TEST_F(RouterTest, CancelQueuedAndRunningJobs) {
   JobManagerOptions options;
   options.workers = 1;
   start(options, 300ms);
-  const std::string running = submit(sphere_ply(), "?seed=1");
-  const std::string queued = submit(sphere_ply(), "?seed=2");
+  const std::string running = submit(sphere_ply(), "?target_faces=101");
+  const std::string queued = submit(sphere_ply(), "?target_faces=102");
   for (int i = 0; i < 200 && json::parse(call("GET", "/v1/jobs/" + running).body)["state"] != "running"; ++i) {
     std::this_thread::sleep_for(5ms);
   }
@@ -320,11 +330,11 @@ TEST_F(RouterTest, ResultBeforeDoneIs409ThenExpiredIs410) {
 
 TEST_F(RouterTest, RestartRerunsInterruptedJobsAndKeepsFinishedOnes) {
   start();
-  const std::string finished = submit(sphere_ply(), "?seed=1");
+  const std::string finished = submit(sphere_ply(), "?target_faces=101");
   ASSERT_EQ(wait_for_end(finished)["state"], "succeeded");
-  const std::string interrupted = submit(sphere_ply(), "?seed=2");
+  const std::string interrupted = submit(sphere_ply(), "?target_faces=102");
   ASSERT_EQ(wait_for_end(interrupted)["state"], "succeeded");
-  const std::string poisoned = submit(sphere_ply(), "?seed=3");
+  const std::string poisoned = submit(sphere_ply(), "?target_faces=103");
   ASSERT_EQ(wait_for_end(poisoned)["state"], "succeeded");
   jobs_->stop();
   // What a kill -9 mid-run leaves on disk: the record says "running".
@@ -337,6 +347,7 @@ TEST_F(RouterTest, RestartRerunsInterruptedJobsAndKeepsFinishedOnes) {
     r->finished_ms = 0;
     ASSERT_TRUE(store_->save(*r).is_ok());
     store_->remove_results(id);
+    testing::write_text_file(store_->input_path(id), sphere_ply());  // the input is kept until a job ends
   };
   rewrite(interrupted, 1);
   rewrite(poisoned, 3);
@@ -344,7 +355,7 @@ TEST_F(RouterTest, RestartRerunsInterruptedJobsAndKeepsFinishedOnes) {
   json rerun = wait_for_end(interrupted);
   EXPECT_EQ(rerun["state"], "succeeded");
   EXPECT_EQ(rerun["attempts"], 2);
-  EXPECT_TRUE(fs::exists(store_->result_path(interrupted, "quads", proto::MeshFormat::kDraco)));
+  EXPECT_TRUE(fs::exists(store_->result_path(interrupted, "quads", proto::MeshFormat::kPly)));
   json gave_up = wait_for_end(poisoned);
   EXPECT_EQ(gave_up["state"], "failed");
   EXPECT_EQ(gave_up["error"]["code"], "interrupted");
@@ -367,7 +378,7 @@ TEST_F(RouterTest, StartRemovesHalfWrittenLeftovers) {
 TEST_F(RouterTest, ListFiltersAndPaginates) {
   start();
   std::set<std::string> ids;
-  for (int i = 0; i < 5; ++i) ids.insert(submit(sphere_ply(), "?seed=" + std::to_string(i)));
+  for (int i = 0; i < 5; ++i) ids.insert(submit(sphere_ply(), "?target_faces=10" + std::to_string(i)));
   for (const std::string& id : ids) wait_for_end(id);
   std::set<std::string> seen;
   std::string cursor;
@@ -489,6 +500,207 @@ TEST(Target, SplitsAndDecodes) {
   EXPECT_EQ(query["x"], "a b");
   EXPECT_EQ(query["flag"], "");
   EXPECT_EQ(percent_decode("%zz%4"), "%zz%4");
+}
+
+// Only a query may decode `+` as a space (form encoding); in a path it is a plus.
+TEST(Target, PlusInThePathIsAPlus) {
+  auto [path, query] = split_target("/files/a+b%2Bc?q=a+b");
+  EXPECT_EQ(path, "/files/a+b+c");
+  EXPECT_EQ(query["q"], "a b");
+}
+
+TEST(Target, Utf8Validation) {
+  EXPECT_TRUE(valid_utf8("caf\xc3\xa9 \xe2\x82\xac \xf0\x9f\x99\x82"));
+  EXPECT_FALSE(valid_utf8("caf\xe9"));
+  EXPECT_FALSE(valid_utf8("\xc0\xaf"));          // overlong '/'
+  EXPECT_FALSE(valid_utf8("\xed\xa0\x80"));      // a surrogate
+  EXPECT_FALSE(valid_utf8("\xff"));
+}
+
+// Invalid UTF-8 in a path, a query value or the Idempotency-Key: 400 problem+json, nothing left.
+TEST_F(RouterTest, InvalidUtf8Is400AndLeavesNothingBehind) {
+  start();
+  for (const std::string target : {"/v1/jobs/%ff", "/v1/jobs?state=%ff", "/livez%c0%af"}) {
+    HttpResponse r = call("GET", target);
+    EXPECT_EQ(r.status, 400) << target;
+    EXPECT_EQ(r.header("content-type"), "application/problem+json");
+    EXPECT_TRUE(json::parse(r.body, nullptr, false).is_object()) << r.body;
+  }
+  HttpResponse key = call("POST", "/v1/jobs", {{"idempotency-key", "caf\xe9"}}, sphere_ply());
+  EXPECT_EQ(key.status, 400);
+  EXPECT_NE(key.body.find("Idempotency-Key"), std::string::npos);
+  HttpResponse option = call("POST", "/v1/jobs?format=%ff", {}, sphere_ply());
+  EXPECT_EQ(option.status, 400);
+  EXPECT_TRUE(json::parse(option.body, nullptr, false).is_object());
+  EXPECT_TRUE(fs::is_empty(dir_ + "/tmp"));
+  EXPECT_TRUE(fs::is_empty(dir_ + "/jobs"));
+  EXPECT_TRUE(json::parse(call("GET", "/v1/jobs").body)["jobs"].empty());
+}
+
+TEST_F(RouterTest, TwoFilePartsAre400) {
+  start();
+  const std::string part = "--B\r\nContent-Disposition: form-data; name=\"file\"\r\n\r\n" + sphere_ply() + "\r\n";
+  HttpResponse r = call("POST", "/v1/jobs", {{"content-type", "multipart/form-data; boundary=B"}}, part + part + "--B--\r\n");
+  EXPECT_EQ(r.status, 400) << r.body;
+  EXPECT_NE(r.body.find("two parts named"), std::string::npos) << r.body;
+  EXPECT_TRUE(fs::is_empty(dir_ + "/tmp"));
+  EXPECT_TRUE(fs::is_empty(dir_ + "/jobs"));
+}
+
+// The multipart parser is incremental: any split of the body gives the same file and params.
+TEST(Multipart, IncrementalParseIsIndependentOfTheSplit) {
+  const std::string file = "ply\n--B not a delimiter\r\n-\r\n--\r\n-B\r--B";
+  const std::string body = "preamble\r\n--B\r\nContent-Disposition: form-data; name=\"params\"\r\n\r\n{\"a\":1}\r\n"
+                           "--B\r\nContent-Disposition: form-data; name=\"file\"; filename=\"x\"\r\n\r\n" + file +
+                           "\r\n--B--\r\nepilogue";
+  for (size_t piece : {size_t{1}, size_t{2}, size_t{3}, size_t{7}, body.size()}) {
+    std::string got_file, got_params, current;
+    MultipartParser::Handler h;
+    h.part_begin = [&](std::string_view name) { current = std::string(name); return Status::ok(); };
+    h.part_data = [&](std::string_view b) { (current == "file" ? got_file : got_params).append(b); return Status::ok(); };
+    h.part_end = [] { return Status::ok(); };
+    MultipartParser parser("B", h);
+    for (size_t at = 0; at < body.size(); at += piece) ASSERT_TRUE(parser.feed(body.substr(at, piece)).is_ok()) << piece;
+    ASSERT_TRUE(parser.finish().is_ok()) << piece;
+    EXPECT_EQ(got_file, file) << piece;
+    EXPECT_EQ(got_params, "{\"a\":1}") << piece;
+  }
+  MultipartParser truncated("B", {});
+  ASSERT_TRUE(truncated.feed("--B\r\nContent-Disposition: form-data; name=\"file\"\r\n\r\nabc").is_ok());
+  EXPECT_FALSE(truncated.finish().is_ok());
+}
+
+// --max-points: a PLY header that declares more is refused at upload (413), not failed later.
+TEST_F(RouterTest, MaxPointsIsCheckedFromTheHeaderAtUpload) {
+  JobManagerOptions options;
+  options.max_points = 100;
+  start(options);
+  HttpResponse r = call("POST", "/v1/jobs", {}, sphere_ply(300));
+  EXPECT_EQ(r.status, 413) << r.body;
+  EXPECT_NE(r.body.find("--max-points"), std::string::npos);
+  EXPECT_TRUE(fs::is_empty(dir_ + "/jobs"));
+  EXPECT_EQ(wait_for_end(submit(sphere_ply(50)))["state"], "succeeded");
+}
+
+TEST_F(RouterTest, HeadWhereverGetAndUnservableAcceptIs406) {
+  start();
+  for (const char* target : {"/livez", "/readyz", "/metrics", "/openapi.json", "/v1/jobs"}) {
+    EXPECT_EQ(call("HEAD", target).status, 200) << target;
+  }
+  const std::string id = submit(sphere_ply());
+  ASSERT_EQ(wait_for_end(id)["state"], "succeeded");
+  EXPECT_EQ(call("HEAD", "/v1/jobs/" + id + "/result").kind, HttpResponse::Kind::kFile);
+  EXPECT_EQ(call("HEAD", "/v1/jobs/" + id).status, 200);
+  HttpResponse bad = call("GET", "/v1/jobs/" + id + "/result", {{"accept", "image/png"}});
+  EXPECT_EQ(bad.status, 406) << bad.body;
+  EXPECT_EQ(bad.header("content-type"), "application/problem+json");
+  EXPECT_EQ(call("GET", "/v1/jobs/" + id + "/result", {{"accept", "*/*"}}).kind, HttpResponse::Kind::kFile);
+  EXPECT_EQ(call("GET", "/v1/jobs/" + id + "/result", {{"accept", "model/obj"}}).header("content-type"), "model/obj");
+}
+
+// A corrupt or missing job.json: the job stays visible as failed/store_corrupt (not a 404), its
+// files are freed after retention; a missing diagnostics file is a 500 that says so.
+TEST_F(RouterTest, UnreadableRecordsAreQuarantinedVisibly) {
+  JobManagerOptions options;
+  options.retention_s = 3600;
+  start(options);
+  const std::string corrupt = submit(sphere_ply(), "?target_faces=101");
+  const std::string missing = submit(sphere_ply(), "?target_faces=102");
+  const std::string no_diag = submit(sphere_ply(), "?target_faces=103");
+  for (const auto& id : {corrupt, missing, no_diag}) ASSERT_EQ(wait_for_end(id)["state"], "succeeded");
+  jobs_->stop();
+  testing::write_text_file(store_->job_dir(corrupt) + "/job.json", "{\"id\": tru");
+  fs::remove(store_->job_dir(missing) + "/job.json");
+  fs::remove(store_->diagnostics_path(no_diag));
+  start(options);
+  for (const auto& id : {corrupt, missing}) {
+    HttpResponse r = call("GET", "/v1/jobs/" + id);
+    ASSERT_EQ(r.status, 200) << id;
+    json job = json::parse(r.body);
+    EXPECT_EQ(job["state"], "failed");
+    EXPECT_EQ(job["error"]["code"], "store_corrupt");
+    EXPECT_EQ(call("GET", "/v1/jobs/" + id + "/result").status, 409);
+  }
+  HttpResponse diag = call("GET", "/v1/jobs/" + no_diag + "/diagnostics");
+  EXPECT_EQ(diag.status, 500);
+  EXPECT_NE(diag.body.find("store_missing_file"), std::string::npos) << diag.body;
+  fs::remove(store_->result_path(no_diag, "quads", proto::MeshFormat::kPly));
+  EXPECT_EQ(call("GET", "/v1/jobs/" + no_diag + "/result").status, 500);
+  // Past retention their files go.
+  jobs_->stop();
+  JobManagerOptions short_retention;
+  short_retention.retention_s = 0.2;
+  start(short_retention);
+  for (int i = 0; i < 500 && (fs::exists(store_->job_dir(corrupt)) || fs::exists(store_->job_dir(missing))); ++i) {
+    std::this_thread::sleep_for(10ms);
+  }
+  EXPECT_FALSE(fs::exists(store_->job_dir(corrupt)));
+  EXPECT_FALSE(fs::exists(store_->job_dir(missing)));
+}
+
+// Bounded disk: inputs go when a job ends, results after retention, records one retention later.
+TEST_F(RouterTest, FiftyJobsWithShortRetentionLeaveTheStoreAtItsInitialSize) {
+  JobManagerOptions options;
+  options.retention_s = 0.2;
+  options.queue_length = 100;
+  start(options, 1ms);
+  const int64_t initial = store_->bytes_used();
+  std::vector<std::string> ids;
+  for (int i = 0; i < 50; ++i) ids.push_back(submit(sphere_ply(200, static_cast<uint64_t>(i + 1))));
+  for (const std::string& id : ids) ASSERT_NE(id, "");
+  EXPECT_GT(store_->bytes_used(), initial);
+  auto disk_bytes = [&] {
+    int64_t n = 0;
+    for (const auto& e : fs::recursive_directory_iterator(dir_ + "/jobs")) n += e.is_regular_file() ? static_cast<int64_t>(e.file_size()) : 0;
+    return n;
+  };
+  const auto end = std::chrono::steady_clock::now() + 30s;
+  while (std::chrono::steady_clock::now() < end && !(fs::is_empty(dir_ + "/jobs") && store_->bytes_used() == initial)) {
+    std::this_thread::sleep_for(20ms);
+  }
+  EXPECT_TRUE(fs::is_empty(dir_ + "/jobs"));
+  EXPECT_EQ(disk_bytes(), 0);
+  EXPECT_EQ(store_->bytes_used(), initial);
+  EXPECT_EQ(call("GET", "/v1/jobs/" + ids[0]).status, 404);
+}
+
+// --max-store-bytes: an upload past it is 507 problem+json (before its body is read when the
+// length is declared), and nothing is written.
+TEST_F(RouterTest, StoreLimitIs507) {
+  router_.reset();
+  jobs_.reset();
+  store_ = std::make_unique<LocalJobStore>(dir_, 20000);
+  ASSERT_TRUE(store_->init().is_ok());
+  auto engine = [](const PointCloud& c, const QuadrangulateOptions& o, Progress* p) { return testing::box_engine(c, o, p, {2, 1ms}); };
+  jobs_ = std::make_unique<JobManager>(*store_, JobManagerOptions{}, engine, logger_, metrics_);
+  ASSERT_TRUE(jobs_->start().is_ok());
+  router_ = std::make_unique<Router>(*jobs_, *store_, metrics_, config_);
+  HttpResponse admitted = call("POST", "/v1/jobs", {{"content-length", "30000"}});
+  EXPECT_EQ(admitted.status, 507) << admitted.body;  // refused on the declared length, before any body
+  HttpResponse big = call("POST", "/v1/jobs", {}, sphere_ply(3000));
+  EXPECT_EQ(big.status, 507) << big.body;
+  EXPECT_EQ(big.header("content-type"), "application/problem+json");
+  EXPECT_NE(big.body.find("insufficient_storage"), std::string::npos);
+  EXPECT_TRUE(fs::is_empty(dir_ + "/tmp"));
+  EXPECT_TRUE(fs::is_empty(dir_ + "/jobs"));
+  EXPECT_EQ(wait_for_end(submit(sphere_ply(100)))["state"], "succeeded");
+  EXPECT_NE(call("GET", "/metrics").body.find("events_total{event=\"store_full\"} 2"), std::string::npos);
+}
+
+// One server per data directory.
+TEST(Store, ASecondStoreOnTheSameDirectoryIsRefused) {
+  const std::string dir = make_temp_dir();
+  {
+    LocalJobStore first(dir);
+    ASSERT_TRUE(first.init().is_ok());
+    LocalJobStore second(dir);
+    Status s = second.init();
+    EXPECT_FALSE(s.is_ok());
+    EXPECT_NE(s.message().find("in use by another quadcloud-server"), std::string::npos) << s.message();
+  }
+  LocalJobStore after(dir);
+  EXPECT_TRUE(after.init().is_ok());  // the lock goes with its process (here: its store)
+  fs::remove_all(dir);
 }
 
 }  // namespace

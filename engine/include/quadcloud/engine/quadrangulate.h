@@ -19,7 +19,6 @@ struct QuadrangulateOptions {
   int target_faces = 5000;        // wanted number of quads, used when target_edge_length == 0
   bool pure_quad = false;         // true: every face a quad; false: quad-dominant
   double alignment = 1.0;         // weight of principal-direction alignment vs smoothness; 0 = smooth only
-  uint64_t seed = 0;              // same input + options + seed => byte-identical output
   int threads = 0;                // worker threads for parallel stages; 0 = all cores
 };
 

@@ -44,7 +44,6 @@ struct JobOptions {
   int target_faces = 5000;              // wanted quads, 10 .. 2,000,000; used when edge length is 0
   bool pure_quad = false;               // every face a quad
   double alignment = 1.0;               // 0 .. 10, principal-direction alignment weight
-  uint64_t seed = 0;                    // determinism
   MeshFormat format = MeshFormat::kPly; // default format of GET .../result
 
   QuadrangulateOptions to_engine() const;

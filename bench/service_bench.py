@@ -171,10 +171,13 @@ def main():
     ap.add_argument("--points", type=int, default=100000)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--tmp", default=None, help="where the data directories go (default: the system's)")
+    ap.add_argument("--bin", default=None, help="server binary for every mode (e.g. an older build, for before/after)")
     ap.add_argument("--server-args", nargs=argparse.REMAINDER, default=[])
     args = ap.parse_args()
     args.server = os.path.join(args.build, "server", "quadcloud-server")
     args.test_server = os.path.join(args.build, "tests", "quadcloud-test-server")
+    if args.bin:
+        args.server = args.test_server = args.bin
     for w in args.what:
         {"upload-latency": upload_latency, "accept": accept, "job": job}[w](args)
 

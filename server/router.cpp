@@ -306,6 +306,7 @@ HttpResponse Router::handle(const HttpRequest& request) const {
   } else if (route == "/metrics") {
     r.status = 200;
     r.headers.emplace_back("Content-Type", "text/plain; version=0.0.4; charset=utf-8");
+    metrics_.set_store_bytes(store_.bytes_used(), store_.max_bytes());
     r.body = metrics_.render(jobs_.queue_depth(), jobs_.running());
   } else if (route == "/openapi.json") {
     r.status = 200;

@@ -426,7 +426,8 @@ TEST_F(RouterTest, HealthMetricsAndOpenApi) {
   metrics_.count_request("/v1/jobs", 202);
   const std::string text = call("GET", "/metrics").body;
   for (const char* name : {"http_requests_total{route=\"/v1/jobs\",code=\"202\"} 1", "jobs_total{state=\"succeeded\"}",
-                           "job_duration_seconds_bucket{le=\"+Inf\"}", "queue_depth ", "jobs_running "}) {
+                           "job_duration_seconds_bucket{le=\"+Inf\"}", "queue_depth ", "jobs_running ",
+                           "events_total{event=\"store_full\"} 0", "store_bytes ", "store_limit_bytes 0"}) {
     EXPECT_NE(text.find(name), std::string::npos) << name;
   }
   HttpResponse spec = call("GET", "/openapi.json");

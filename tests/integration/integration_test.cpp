@@ -1012,5 +1012,21 @@ TEST_F(RealEngine, SmallSphere) {
   EXPECT_EQ(d->face_count(), m->face_count());  // quads survive Draco through added_edges
 }
 
+// The thread policy is the server's (--threads-per-job), and it does not change the bytes.
+TEST_F(RealEngine, SameBytesAtOneAndTwoThreadsPerJob) {
+  std::ofstream(dir_ + "/real.ply") << ply_text(sample_torus(3000, 1.0, 0.35, 5));
+  std::vector<std::string> results;
+  for (const char* threads : {"1", "2"}) {
+    start({"--workers", "1", "--threads-per-job", threads}, {}, kRealServer);
+    const std::string id = submit(dir_ + "/real.ply", "?target_faces=300");
+    ASSERT_EQ(wait_end(id, 60)["state"], "succeeded");
+    results.push_back(curl("'" + server_.url() + "/v1/jobs/" + id + "/result?format=ply'"));
+    EXPECT_NE(slurp(log_).find("\"threads\":" + std::string(threads)), std::string::npos);
+    EXPECT_EQ(server_.stop(SIGTERM), 0);
+  }
+  ASSERT_GT(results[0].size(), 1000u);
+  EXPECT_TRUE(results[0] == results[1]) << "different meshes at 1 and 2 threads per job";
+}
+
 }  // namespace
 }  // namespace quadcloud::testing

@@ -817,9 +817,9 @@ TEST_F(Service, ResultsHaveContentLengthAndHonourRange) {
 
 // The connection limit is counted at accept: a burst of connections cannot overshoot it.
 TEST_F(Service, ConnectionLimitHoldsUnderABurst) {
-  start({"--max-connections", "4", "--io-threads", "1"});
+  start({"--max-connections", "4", "--io-threads", "4"});
   std::vector<std::unique_ptr<RawConnection>> burst;
-  for (int i = 0; i < 40; ++i) burst.push_back(std::make_unique<RawConnection>(server_.port()));
+  for (int i = 0; i < 200; ++i) burst.push_back(std::make_unique<RawConnection>(server_.port()));
   int served = 0, refused = 0;
   for (auto& c : burst) c->send_all("GET /livez HTTP/1.1\r\nHost: x\r\n\r\n");
   for (auto& c : burst) {
@@ -828,7 +828,7 @@ TEST_F(Service, ConnectionLimitHoldsUnderABurst) {
     if (answer.rfind("HTTP/1.1 503", 0) == 0) ++refused;
   }
   EXPECT_LE(served, 4);
-  EXPECT_EQ(served + refused, 40);
+  EXPECT_EQ(served + refused, 200);
 }
 
 // Adversarial 9: on a drain past its grace, open event streams get their end message, the log of a
@@ -926,6 +926,8 @@ TEST_F(Service, LargeUploadsDoNotStallOtherRequests) {
   const double p99 = ms[ms.size() * 99 / 100], worst = ms.back();
   std::fprintf(stderr, "probes %zu, p50 %.1f ms, p99 %.1f ms, max %.1f ms\n", ms.size(), ms[ms.size() / 2], p99, worst);
   EXPECT_LT(p99, 250.0);
+  // The old stall was one long block per upload (copy, rehash, fsync on the I/O thread): one probe.
+  EXPECT_LT(worst, 1500.0);
 }
 
 // Adversarial 2 and the bounded store: on a full disk (a small tmpfs as --data-dir) an upload is

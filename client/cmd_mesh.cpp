@@ -87,7 +87,6 @@ int run_mesh(int argc, char** argv) {
   app.add_flag("--pure-quad", options.pure_quad, "every face a quad");
   app.add_option("--alignment", options.alignment, "weight of principal-direction alignment, 0 = smooth only")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
-  app.add_option("--seed", options.seed, "seed; same input + options + seed = same output")->capture_default_str();
   app.add_option("--threads", options.threads, "worker threads, 0 = all cores")->capture_default_str()
       ->check(CLI::NonNegativeNumber);
   app.add_flag("-q,--quiet", quiet, "no progress display");
@@ -122,7 +121,6 @@ int run_mesh(int argc, char** argv) {
     stream_options.min_cell = options.target_edge_length / 8;
     if (max_kept == 0) stream_options.max_points = 8'000'000;
   }
-  stream_options.seed = options.seed + 1;
   bool streamed = inputs.size() == 1 && stream_mode == "always";
   if (inputs.size() == 1 && stream_mode == "auto") {
     StatusOr<int64_t> estimate = estimate_point_count(inputs.front());

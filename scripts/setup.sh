@@ -36,6 +36,8 @@ packages+=(libpugixml-dev)
 # pcl-tools: PCL's writers of PCD (ascii, binary, binary_compressed), an independent writer for the PCD tests.
 # Test-only, and heavy (VTK, Qt): left out of the server image with the browser.
 [ -n "${QUADCLOUD_NO_BROWSER:-}" ] || packages+=(pcl-tools)
+# libssl-dev: OpenSSL's EVP SHA-256 hashes uploads while the server spools them (3x the old hand-written one).
+packages+=(libssl-dev)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -14,7 +14,7 @@
 #include <sstream>
 
 #include "quadcloud/engine/io.h"
-#include "sha256.h"
+#include "digest.h"
 
 namespace quadcloud::server {
 namespace {
@@ -98,7 +98,7 @@ std::string inline_script_hashes(const std::string& html) {
     size_t end = html.find("</script>", close_tag);
     if (end == std::string::npos) break;
     if (tag.find(" src=") == std::string::npos) {
-      Sha256 h;
+      Sha256Stream h;
       h.update(std::string_view(html).substr(close_tag + 1, end - close_tag - 1));
       sources += " 'sha256-" + hex_to_base64(h.hex_digest()) + "'";
     }
@@ -239,13 +239,52 @@ HttpResponse limits_response(const ServerConfig& config) {
                             {"queue_length", config.queue_length},
                             {"job_deadline_s", config.job_deadline_s},
                             {"retention_s", config.retention_s},
-                            {"input_formats", {"ply", "draco"}},
+                            {"input_formats", {"ply", "draco", "las", "pcd", "ptx", "e57"}},
                             {"result_formats", {"ply", "obj", "draco"}}};
   r.body = body.dump(2) + "\n";
   return r;
 }
 
-HttpResponse input_preview(const JobManager& jobs, const JobStore& store, const ServerConfig& config,
+StatusOr<std::vector<uint8_t>> encode_input_preview(const std::string& input_path, int64_t max_points,
+                                                    int64_t reader_max_points) {
+  ReadLimits limits;
+  limits.max_points = reader_max_points;
+  QC_ASSIGN_OR_RETURN(LoadedCloud loaded, read_point_cloud_file(input_path, limits));
+  const std::vector<Vec3>& all = loaded.cloud.positions;
+  const size_t n = all.size();
+  if (n == 0) return Status(StatusCode::kParseError, "preview", "the input has no points");
+  const size_t keep = std::min<size_t>(n, static_cast<size_t>(max_points));
+  PointCloud sample;
+  sample.positions.reserve(keep);
+  // An even, deterministic subsample: point floor(i * n / keep) for i < keep.
+  for (size_t i = 0; i < keep; ++i) {
+    sample.positions.push_back(all[static_cast<size_t>((static_cast<unsigned __int128>(i) * n) / keep)]);
+  }
+  WriteOptions options;
+  options.draco_position_bits = 14;
+  return encode_point_cloud(sample, FileFormat::kDraco, options);
+}
+
+std::string input_preview_path(const JobStore& store, const std::string& id) {
+  return store.cache_path(id, "input-preview.drc");
+}
+
+Status make_input_preview(JobStore& store, const std::string& id, int64_t reader_max_points) {
+  QC_ASSIGN_OR_RETURN(std::vector<uint8_t> bytes,
+                      encode_input_preview(store.input_path(id), kDefaultPreviewPoints, reader_max_points));
+  const std::string preview = input_preview_path(store, id);
+  std::error_code ec;
+  fs::create_directories(fs::path(preview).parent_path(), ec);
+  if (!store.try_charge(static_cast<int64_t>(bytes.size()))) {
+    return Status(StatusCode::kIoError, "preview", "the store is full (--max-store-bytes)");
+  }
+  Status s = write_file_durably(preview, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
+  store.release(static_cast<int64_t>(bytes.size()));
+  if (s.is_ok()) store.account_file(preview);
+  return s;
+}
+
+HttpResponse input_preview(const JobManager& jobs, JobStore& store, const ServerConfig& config,
                            const std::string& id, const std::map<std::string, std::string>& query,
                            const std::string& path) {
   int64_t max_points = kDefaultPreviewPoints;
@@ -261,42 +300,33 @@ HttpResponse input_preview(const JobManager& jobs, const JobStore& store, const 
     max_points = static_cast<int64_t>(*v);
   }
   if (!jobs.get(id)) return problem_at(404, "not_found", "no job " + id, path);
-  const std::string preview = store.job_dir(id) + "/input-preview-" + std::to_string(max_points) + ".drc";
+  const std::string preview = input_preview_path(store, id);
   std::error_code ec;
+  const bool have_input = fs::exists(store.input_path(id), ec);
+  if (max_points != kDefaultPreviewPoints && have_input) {
+    // Another size: made for this request only (one cached file per job keeps the store bounded).
+    StatusOr<std::vector<uint8_t>> bytes = encode_input_preview(store.input_path(id), max_points, config.max_points);
+    if (!bytes.is_ok()) {
+      return problem_at(422, "unreadable_input", "the input of job " + id + " cannot be read: " + bytes.status().message(), path);
+    }
+    HttpResponse r;
+    r.status = 200;
+    r.body.assign(reinterpret_cast<const char*>(bytes->data()), bytes->size());
+    r.headers.emplace_back("Content-Type", "application/vnd.google.draco");
+    r.headers.emplace_back("Content-Disposition", "attachment; filename=\"" + id + "-input.drc\"");
+    return r;
+  }
   if (!fs::exists(preview, ec)) {
-    ReadLimits limits;
-    limits.max_points = config.max_points;
-    StatusOr<LoadedCloud> loaded = read_point_cloud_file(store.input_path(id), limits);
-    if (!loaded.is_ok()) {
-      if (loaded.status().code() == StatusCode::kNotFound) return problem_at(404, "not_found", "job " + id + " has no input any more", path);
-      return problem_at(422, "unreadable_input", "the input of job " + id + " cannot be read: " + loaded.status().message(), path);
+    // The input is deleted when the job ends; the job manager makes this preview first.
+    if (!have_input) return problem_at(404, "not_found", "job " + id + " has no input any more", path);
+    Status s = make_input_preview(store, id, config.max_points);
+    if (s.code() == StatusCode::kIoError) {
+      HttpResponse full = problem_at(507, "insufficient_storage", "cannot keep the preview: " + s.message(), path);
+      full.headers.emplace_back("Retry-After", "30");
+      return full;
     }
-    const std::vector<Vec3>& all = loaded->cloud.positions;
-    PointCloud sample;
-    const size_t n = all.size();
-    const size_t keep = std::min<size_t>(n, static_cast<size_t>(max_points));
-    sample.positions.reserve(keep);
-    // An even, deterministic subsample: point floor(i * n / keep) for i < keep.
-    for (size_t i = 0; i < keep; ++i) sample.positions.push_back(all[static_cast<size_t>((static_cast<unsigned __int128>(i) * n) / keep)]);
-    if (sample.positions.empty()) return problem_at(422, "unreadable_input", "the input of job " + id + " has no points", path);
-    WriteOptions options;
-    options.draco_position_bits = 14;
-    StatusOr<std::vector<uint8_t>> bytes = encode_point_cloud(sample, FileFormat::kDraco, options);
-    if (!bytes.is_ok()) return problem_at(500, "internal", "cannot encode the preview: " + bytes.status().message(), path);
-    std::random_device rd;
-    const std::string tmp = preview + ".tmp-" + std::to_string(rd()) + std::to_string(rd());
-    {
-      std::ofstream out(tmp, std::ios::binary);
-      out.write(reinterpret_cast<const char*>(bytes->data()), static_cast<std::streamsize>(bytes->size()));
-      if (!out) {
-        fs::remove(tmp, ec);
-        return problem_at(500, "io_error", "cannot write the preview of job " + id, path);
-      }
-    }
-    fs::rename(tmp, preview, ec);  // a concurrent request may have written the same bytes: either wins
-    if (ec) {
-      fs::remove(tmp, ec);
-      return problem_at(500, "io_error", "cannot write the preview of job " + id, path);
+    if (!s.is_ok()) {
+      return problem_at(422, "unreadable_input", "the input of job " + id + " cannot be read: " + s.message(), path);
     }
   }
   HttpResponse r;

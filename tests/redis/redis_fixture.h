@@ -40,7 +40,6 @@ inline proto::JobRecord new_record(const std::string& id, const std::string& ide
   r.created_ms = now_ms();
   r.options.target_faces = 1234;
   r.options.pure_quad = true;
-  r.options.seed = 42;
   r.input_format = "ply";
   r.input_bytes = 4096;
   r.input_sha256 = std::string(64, 'a');

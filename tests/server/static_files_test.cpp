@@ -58,7 +58,7 @@ class StaticFilesTest : public ::testing::Test {
   }
 
   void start(const std::string& web_dir) {
-    store_ = std::make_unique<JobStore>(dir_ + "/data");
+    store_ = std::make_unique<LocalJobStore>(dir_ + "/data");
     ASSERT_TRUE(store_->init().is_ok());
     config_.web_dir = web_dir;
     config_.max_upload_bytes = 123456;
@@ -83,7 +83,7 @@ class StaticFilesTest : public ::testing::Test {
   ServerConfig config_;
   Logger logger_{LogLevel::kError};
   Metrics metrics_;
-  std::unique_ptr<JobStore> store_;
+  std::unique_ptr<LocalJobStore> store_;
   std::unique_ptr<JobManager> jobs_;
   std::unique_ptr<Router> router_;
 };

@@ -599,17 +599,8 @@ void JobManager::worker_loop() {
     --running_;
     cv_.notify_all();
     lock.unlock();
+    if (durable && proto::is_terminal(done.state)) store_.remove_input(id);  // re-running is not a feature
     notify(id);
-    if (durable && proto::is_terminal(done.state)) {
-      // The page draws the input over the result: keep its preview (a cache entry, deleted with the
-      // results), then the input goes (re-running is not a feature).
-      if (done.state == proto::JobState::kSucceeded) {
-        if (Status p = make_input_preview(store_, id, options_.max_points); !p.is_ok()) {
-          logger_.warn("input preview not kept", {{"job_id", id}, {"error", p.to_string()}});
-        }
-      }
-      store_.remove_input(id);
-    }
     lock.lock();
   }
 }
@@ -668,9 +659,13 @@ JobRecord JobManager::run_job(JobRecord r, RunProgress& progress, int threads) {
                                   {"has_normals", loaded->cloud.has_normals()},
                                   {"has_colors", loaded->cloud.has_colors()},
                                   {"faces_in_file", loaded->faces_in_file}};
+  // The page draws the input over the result, and the input is deleted when the job ends: its
+  // preview is kept with the results (a cache entry, deleted with them).
+  StatusOr<std::vector<uint8_t>> preview = encode_input_preview(loaded->cloud, kDefaultPreviewPoints);
   loaded = Status(StatusCode::kCancelled, "load", "released");  // free the cloud before writing
   progress.report("write", 0);
   Status written = write_results(r, *result, input_info);
+  if (written.is_ok() && preview.is_ok()) written = write_input_preview(store_, r.id, *preview);
   if (!written.is_ok()) {
     store_.remove_results(r.id);  // no half-written results, and room for the record that says so
     return fail(written);

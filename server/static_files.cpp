@@ -21,7 +21,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-constexpr int64_t kDefaultPreviewPoints = 200'000;
 constexpr int64_t kMaxPreviewPoints = 5'000'000;
 constexpr uintmax_t kMaxHtmlBytes = 1 << 20;
 
@@ -245,12 +244,8 @@ HttpResponse limits_response(const ServerConfig& config) {
   return r;
 }
 
-StatusOr<std::vector<uint8_t>> encode_input_preview(const std::string& input_path, int64_t max_points,
-                                                    int64_t reader_max_points) {
-  ReadLimits limits;
-  limits.max_points = reader_max_points;
-  QC_ASSIGN_OR_RETURN(LoadedCloud loaded, read_point_cloud_file(input_path, limits));
-  const std::vector<Vec3>& all = loaded.cloud.positions;
+StatusOr<std::vector<uint8_t>> encode_input_preview(const PointCloud& cloud, int64_t max_points) {
+  const std::vector<Vec3>& all = cloud.positions;
   const size_t n = all.size();
   if (n == 0) return Status(StatusCode::kParseError, "preview", "the input has no points");
   const size_t keep = std::min<size_t>(n, static_cast<size_t>(max_points));
@@ -265,23 +260,33 @@ StatusOr<std::vector<uint8_t>> encode_input_preview(const std::string& input_pat
   return encode_point_cloud(sample, FileFormat::kDraco, options);
 }
 
+namespace {
+
+StatusOr<std::vector<uint8_t>> encode_input_file_preview(const std::string& input_path, int64_t max_points,
+                                                         int64_t reader_max_points) {
+  ReadLimits limits;
+  limits.max_points = reader_max_points;
+  QC_ASSIGN_OR_RETURN(LoadedCloud loaded, read_point_cloud_file(input_path, limits));
+  return encode_input_preview(loaded.cloud, max_points);
+}
+
 std::string input_preview_path(const JobStore& store, const std::string& id) {
   return store.cache_path(id, "input-preview.drc");
 }
 
-Status make_input_preview(JobStore& store, const std::string& id, int64_t reader_max_points) {
-  QC_ASSIGN_OR_RETURN(std::vector<uint8_t> bytes,
-                      encode_input_preview(store.input_path(id), kDefaultPreviewPoints, reader_max_points));
+}  // namespace
+
+Status write_input_preview(JobStore& store, const std::string& id, const std::vector<uint8_t>& bytes) {
   const std::string preview = input_preview_path(store, id);
   std::error_code ec;
   fs::create_directories(fs::path(preview).parent_path(), ec);
   if (!store.try_charge(static_cast<int64_t>(bytes.size()))) {
-    return Status(StatusCode::kIoError, "preview", "the store is full (--max-store-bytes)");
+    return Status(StatusCode::kIoError, "preview", "the job store is full (--max-store-bytes)");
   }
-  Status s = write_file_durably(preview, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
   store.release(static_cast<int64_t>(bytes.size()));
-  if (s.is_ok()) store.account_file(preview);
-  return s;
+  QC_RETURN_IF_ERROR(write_file_durably(preview, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size())));
+  store.account_file(preview);
+  return Status::ok();
 }
 
 HttpResponse input_preview(const JobManager& jobs, JobStore& store, const ServerConfig& config,
@@ -305,7 +310,7 @@ HttpResponse input_preview(const JobManager& jobs, JobStore& store, const Server
   const bool have_input = fs::exists(store.input_path(id), ec);
   if (max_points != kDefaultPreviewPoints && have_input) {
     // Another size: made for this request only (one cached file per job keeps the store bounded).
-    StatusOr<std::vector<uint8_t>> bytes = encode_input_preview(store.input_path(id), max_points, config.max_points);
+    StatusOr<std::vector<uint8_t>> bytes = encode_input_file_preview(store.input_path(id), max_points, config.max_points);
     if (!bytes.is_ok()) {
       return problem_at(422, "unreadable_input", "the input of job " + id + " cannot be read: " + bytes.status().message(), path);
     }
@@ -319,7 +324,8 @@ HttpResponse input_preview(const JobManager& jobs, JobStore& store, const Server
   if (!fs::exists(preview, ec)) {
     // The input is deleted when the job ends; the job manager makes this preview first.
     if (!have_input) return problem_at(404, "not_found", "job " + id + " has no input any more", path);
-    Status s = make_input_preview(store, id, config.max_points);
+    StatusOr<std::vector<uint8_t>> bytes = encode_input_file_preview(store.input_path(id), kDefaultPreviewPoints, config.max_points);
+    Status s = bytes.is_ok() ? write_input_preview(store, id, *bytes) : bytes.status();
     if (s.code() == StatusCode::kIoError) {
       HttpResponse full = problem_at(507, "insufficient_storage", "cannot keep the preview: " + s.message(), path);
       full.headers.emplace_back("Retry-After", "30");

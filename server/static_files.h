@@ -51,13 +51,18 @@ class StaticFiles {
 // GET /v1/limits: what a client should check before an upload (the page's size check).
 HttpResponse limits_response(const ServerConfig& config);
 
-// The default-size preview of a job's input as a cache entry of the store (accounted in its bytes).
-Status make_input_preview(JobStore& store, const std::string& id, int64_t reader_max_points);
+// The input preview the page draws by default: an even subsample of at most this many points.
+inline constexpr int64_t kDefaultPreviewPoints = 200'000;
+// An even, deterministic subsample of at most `max_points` of `cloud`, positions only, as Draco.
+StatusOr<std::vector<uint8_t>> encode_input_preview(const PointCloud& cloud, int64_t max_points);
+// Keep `bytes` as the job's default-size preview (a cache entry of the store, in its byte count).
+Status write_input_preview(JobStore& store, const std::string& id, const std::vector<uint8_t>& bytes);
 
 // GET /v1/jobs/{id}/input?max_points=N: the job's input cloud, or an even subsample of at most N
 // points (default 200000, at most 5000000), positions only, as a Draco point cloud. The default size
-// is kept as a cache entry of the job (made by make_input_preview before the input is deleted at the
-// job's end, or on the first request); other sizes are made per request while the input exists.
+// is kept as a cache entry of the job (written with the results, since the input is deleted when the
+// job ends; or on the first request before that); other sizes are made per request, not kept, while
+// the input exists.
 HttpResponse input_preview(const JobManager& jobs, JobStore& store, const ServerConfig& config,
                            const std::string& id, const std::map<std::string, std::string>& query,
                            const std::string& path);

@@ -135,10 +135,14 @@ TEST_F(RouterTest, SubmitRunsToSuccessAndServesEveryFormat) {
 
   json done = wait_for_end(id);
   ASSERT_EQ(done["state"], "succeeded") << done.dump();
-  // One canonical result (PLY) and the diagnostics; the input is gone with the job's end.
+  // One canonical result (PLY), the diagnostics and the input's preview for the page (a cache
+  // entry); the input is gone with the job's end.
   std::set<std::string> files;
   for (const auto& e : fs::directory_iterator(store_->job_dir(id))) files.insert(e.path().filename().string());
-  EXPECT_EQ(files, (std::set<std::string>{"job.json", "quads.ply", "triangles.ply", "diagnostics.json"}));
+  EXPECT_EQ(files, (std::set<std::string>{"job.json", "quads.ply", "triangles.ply", "diagnostics.json", "cache"}));
+  std::set<std::string> cached;
+  for (const auto& e : fs::directory_iterator(store_->job_dir(id) + "/cache")) cached.insert(e.path().filename().string());
+  EXPECT_EQ(cached, (std::set<std::string>{"input-preview.drc"}));
   EXPECT_EQ(done["progress"]["fraction"], 1.0);
 
   HttpResponse result = call("GET", "/v1/jobs/" + id + "/result");

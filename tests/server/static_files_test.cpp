@@ -57,13 +57,13 @@ class StaticFilesTest : public ::testing::Test {
     fs::remove_all(dir_, ec);
   }
 
-  void start(const std::string& web_dir) {
+  void start(const std::string& web_dir, std::chrono::milliseconds engine_step = 1ms) {
     store_ = std::make_unique<LocalJobStore>(dir_ + "/data");
     ASSERT_TRUE(store_->init().is_ok());
     config_.web_dir = web_dir;
     config_.max_upload_bytes = 123456;
-    auto engine = [](const PointCloud& c, const QuadrangulateOptions& o, Progress* p) {
-      return testing::box_engine(c, o, p, {2, 1ms});
+    auto engine = [engine_step](const PointCloud& c, const QuadrangulateOptions& o, Progress* p) {
+      return testing::box_engine(c, o, p, {2, engine_step});
     };
     jobs_ = std::make_unique<JobManager>(*store_, JobManagerOptions{}, engine, logger_, metrics_);
     ASSERT_TRUE(jobs_->start().is_ok());
@@ -162,7 +162,7 @@ TEST_F(StaticFilesTest, LimitsForTheUploadCheck) {
 }
 
 TEST_F(StaticFilesTest, InputPreviewIsAnEvenSubsampleAsDraco) {
-  start(web_);
+  start(web_, 2s);  // the job runs (its input is there) while the previews are asked
   const PointCloud cloud = testing::sample_sphere(2000, 1.0, 3);
   HttpRequest submit;
   submit.method = "POST";
@@ -173,21 +173,32 @@ TEST_F(StaticFilesTest, InputPreviewIsAnEvenSubsampleAsDraco) {
   ASSERT_EQ(created.status, 202) << created.body;
   const std::string id = json::parse(created.body)["id"];
 
+  // Another size than the default, while the job's input is there: made for the request, not kept.
   HttpResponse r = get("/v1/jobs/" + id + "/input?max_points=500");
   ASSERT_EQ(r.status, 200) << r.body;
-  EXPECT_EQ(r.kind, HttpResponse::Kind::kFile);
   EXPECT_EQ(r.header("Content-Type"), "application/vnd.google.draco");
-  StatusOr<LoadedCloud> preview = read_point_cloud_file(r.file_path);
+  StatusOr<LoadedCloud> preview = read_point_cloud(
+      std::span<const uint8_t>(reinterpret_cast<const uint8_t*>(r.body.data()), r.body.size()));
   ASSERT_TRUE(preview.is_ok()) << preview.status().to_string();
   EXPECT_EQ(preview->format, FileFormat::kDraco);
   EXPECT_EQ(preview->cloud.size(), 500u);
   for (const Vec3& p : preview->cloud.positions) EXPECT_NEAR(p.norm(), 1.0, 1e-3);  // 14-bit positions on the sphere
-  // Asked again: the same file, made once.
-  EXPECT_EQ(get("/v1/jobs/" + id + "/input?max_points=500").file_path, r.file_path);
-  // More than there are: all of them.
+  // Asked again: the same bytes.
+  EXPECT_EQ(get("/v1/jobs/" + id + "/input?max_points=500").body, r.body);
+  // The default size (more than there are: all of them) is a file kept with the job.
   HttpResponse all = get("/v1/jobs/" + id + "/input");
   ASSERT_EQ(all.status, 200);
+  ASSERT_EQ(all.kind, HttpResponse::Kind::kFile);
   EXPECT_EQ(read_point_cloud_file(all.file_path)->cloud.size(), cloud.size());
+  // After the job's end its input is deleted; the default preview stays.
+  const auto end = std::chrono::steady_clock::now() + 60s;
+  while (std::chrono::steady_clock::now() < end && !proto::is_terminal(jobs_->get(id)->state)) {
+    std::this_thread::sleep_for(10ms);
+  }
+  ASSERT_TRUE(proto::is_terminal(jobs_->get(id)->state));
+  HttpResponse kept = get("/v1/jobs/" + id + "/input");
+  ASSERT_EQ(kept.status, 200) << kept.body;
+  EXPECT_EQ(read_point_cloud_file(kept.file_path)->cloud.size(), cloud.size());
 
   EXPECT_EQ(get("/v1/jobs/" + id + "/input?max_points=0").status, 400);
   EXPECT_EQ(get("/v1/jobs/" + id + "/input?max_points=1.5").status, 400);

@@ -2,6 +2,7 @@
 //   build/bench/micro_bench [--benchmark_repetitions=5 --benchmark_report_aggregates_only=true]
 #include <benchmark/benchmark.h>
 
+#include "quadcloud/engine/library_threads.h"
 #include "quadcloud/engine/metrics.h"
 #include "quadcloud/engine/quadrangulate.h"
 #include "stages/field_pipeline.h"
@@ -233,4 +234,12 @@ BENCHMARK(BM_MeshFieldSolve)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->Use
 }  // namespace
 }  // namespace quadcloud
 
-BENCHMARK_MAIN();
+// BENCHMARK_MAIN, after the quadcloud programs' process policy.
+int main(int argc, char** argv) {
+  quadcloud::limit_library_threads();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

@@ -7,6 +7,7 @@ add_executable(quadcloud
   cmd_convert.cpp
   cmd_mesh.cpp
   cmd_field.cpp
+  field_debug.cpp
 )
 target_link_libraries(quadcloud PRIVATE quadcloud_core quadcloud_io quadcloud_engine quadcloud_proto
   nlohmann_json::nlohmann_json)

@@ -9,7 +9,7 @@
 
 #include "commands.h"
 #include "quadcloud/engine/io.h"
-#include "stages/field_debug.h"
+#include "field_debug.h"
 #include "stages/field_pipeline.h"
 
 namespace quadcloud::cli {

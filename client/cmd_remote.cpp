@@ -92,8 +92,11 @@ int report_failure(const StatusOr<HttpResult>& r, const std::string& what) {
   return kExitBadInput;
 }
 
-bool valid_id(const std::string& id) {
-  return !id.empty() && id.size() <= 64 && id.find_first_of("/?#% ") == std::string::npos;
+// Every command that takes a job id checks it here, before any request.
+std::optional<int> bad_id(const std::string& id) {
+  if (proto::is_job_id(id)) return std::nullopt;
+  std::fprintf(stderr, "quadcloud: bad job id '%s' (a job id is 'j' and 24 lowercase hex digits)\n", id.c_str());
+  return kExitUsage;
 }
 
 std::string state_line(const json& job) {
@@ -189,7 +192,7 @@ int run_status(int argc, char** argv) {
   std::string id;
   app.add_option("id", id, "job id")->required();
   if (auto code = parse(app, argc, argv)) return *code;
-  if (!valid_id(id)) return std::fprintf(stderr, "quadcloud: bad job id '%s'\n", id.c_str()), kExitUsage;
+  if (auto code = bad_id(id)) return *code;
   int exit_code = 0;
   auto client = make_client(common, &exit_code);
   if (!client) return exit_code;
@@ -211,7 +214,7 @@ int run_wait(int argc, char** argv) {
   app.add_option("id", id, "job id")->required();
   app.add_option("--timeout", timeout_s, "give up after this many seconds (exit 4); 0 = never");
   if (auto code = parse(app, argc, argv)) return *code;
-  if (!valid_id(id)) return std::fprintf(stderr, "quadcloud: bad job id '%s'\n", id.c_str()), kExitUsage;
+  if (auto code = bad_id(id)) return *code;
   int exit_code = 0;
   auto client = make_client(common, &exit_code);
   if (!client) return exit_code;
@@ -275,7 +278,7 @@ int run_get(int argc, char** argv) {
   app.add_option("--diagnostics", diagnostics, "diagnostics file (default: <output stem>.diagnostics.json)");
   app.add_flag("--no-diagnostics", no_diagnostics, "do not download the diagnostics");
   if (auto code = parse(app, argc, argv)) return *code;
-  if (!valid_id(id)) return std::fprintf(stderr, "quadcloud: bad job id '%s'\n", id.c_str()), kExitUsage;
+  if (auto code = bad_id(id)) return *code;
   auto fmt = proto::parse_mesh_format(format);
   if (!fmt) return std::fprintf(stderr, "quadcloud: --format: ply, obj or draco\n"), kExitUsage;
   int exit_code = 0;
@@ -309,7 +312,7 @@ int run_cancel(int argc, char** argv) {
   std::string id;
   app.add_option("id", id, "job id")->required();
   if (auto code = parse(app, argc, argv)) return *code;
-  if (!valid_id(id)) return std::fprintf(stderr, "quadcloud: bad job id '%s'\n", id.c_str()), kExitUsage;
+  if (auto code = bad_id(id)) return *code;
   int exit_code = 0;
   auto client = make_client(common, &exit_code);
   if (!client) return exit_code;

@@ -2,10 +2,12 @@
 #include <malloc.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <string_view>
 
 #include "commands.h"
+#include "quadcloud/engine/library_threads.h"
 
 namespace {
 
@@ -35,7 +37,7 @@ constexpr Command kCommands[] = {
 };
 
 void print_usage(std::FILE* out) {
-  std::fprintf(out, "usage: quadcloud <command> [options]\n\ncommands:\n");
+  std::fprintf(out, "usage: quadcloud [--server URL] <command> [options]\n\ncommands:\n");
   for (const Command& c : kCommands) {
     std::fprintf(out, "  %-10.*s %.*s\n", static_cast<int>(c.name.size()), c.name.data(),
                  static_cast<int>(c.summary.size()), c.summary.data());
@@ -53,14 +55,34 @@ int main(int argc, char** argv) {
   // days and should hand memory back between jobs.
   mallopt(M_MMAP_THRESHOLD, 64 << 20);
   mallopt(M_TRIM_THRESHOLD, 128 << 20);
-  if (argc < 2 || std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0) {
-    print_usage(argc < 2 ? stderr : stdout);
-    return argc < 2 ? quadcloud::cli::kExitUsage : quadcloud::cli::kExitOk;
+  quadcloud::limit_library_threads();
+  // Options before the command, as with git and kubectl: `--server URL` (or `--server=URL`) is the
+  // server of the remote commands, as if given after the command (where it also goes, and wins).
+  int first = 1;
+  while (first < argc) {
+    const std::string_view arg = argv[first];
+    if (arg == "--server") {
+      if (first + 1 >= argc) {
+        std::fprintf(stderr, "quadcloud: --server needs a URL\n");
+        return quadcloud::cli::kExitUsage;
+      }
+      setenv("QUADCLOUD_SERVER", argv[first + 1], 1);
+      first += 2;
+    } else if (arg.starts_with("--server=")) {
+      setenv("QUADCLOUD_SERVER", argv[first] + std::strlen("--server="), 1);
+      first += 1;
+    } else {
+      break;
+    }
+  }
+  if (first >= argc || std::strcmp(argv[first], "--help") == 0 || std::strcmp(argv[first], "-h") == 0) {
+    print_usage(first >= argc ? stderr : stdout);
+    return first >= argc ? quadcloud::cli::kExitUsage : quadcloud::cli::kExitOk;
   }
   for (const Command& c : kCommands) {
-    if (c.name == argv[1]) return c.run(argc - 1, argv + 1);
+    if (c.name == argv[first]) return c.run(argc - first, argv + first);
   }
-  std::fprintf(stderr, "quadcloud: unknown command '%s'\n", argv[1]);
+  std::fprintf(stderr, "quadcloud: unknown command '%s'\n", argv[first]);
   print_usage(stderr);
   return quadcloud::cli::kExitUsage;
 }

@@ -4,22 +4,45 @@
 # Core types and status.
 add_library(quadcloud_core
   src/status.cpp
+  src/parallel.cpp
 )
 target_include_directories(quadcloud_core PUBLIC include PRIVATE src)
-target_link_libraries(quadcloud_core PUBLIC Eigen3::Eigen nanoflann::nanoflann)
+target_link_libraries(quadcloud_core PUBLIC Eigen3::Eigen nanoflann::nanoflann Threads::Threads)
 
 # Geometry I/O: the only code that parses bytes or includes Draco.
+# The Draco codec: draco.cpp and the allocation cap of its decoder (io/allocation_budget.h) are
+# linked with the static libdraco into one relocatable object, draco_confined.o, in which calls to
+# operator new/delete go to the cap's wrappers (`ld -r --wrap`): the cap applies to libdraco's code
+# only, and no program that links quadcloud_io has its global operator new replaced.
+add_library(quadcloud_draco_parts OBJECT src/io/draco.cpp src/io/allocation_budget.cpp)
+target_include_directories(quadcloud_draco_parts PRIVATE include src)
+target_link_libraries(quadcloud_draco_parts PRIVATE quadcloud_core draco::draco_static)
+get_target_property(QUADCLOUD_DRACO_ARCHIVE draco::draco_static IMPORTED_LOCATION_NONE)
+if(NOT QUADCLOUD_DRACO_ARCHIVE)
+  get_target_property(QUADCLOUD_DRACO_ARCHIVE draco::draco_static LOCATION)
+endif()
+set(QUADCLOUD_WRAPPED_ALLOCATION _Znwm _Znam _ZnwmRKSt9nothrow_t _ZnamRKSt9nothrow_t _ZdlPv _ZdaPv _ZdlPvm
+  _ZdaPvm _ZdlPvRKSt9nothrow_t _ZdaPvRKSt9nothrow_t)
+list(TRANSFORM QUADCLOUD_WRAPPED_ALLOCATION PREPEND "--wrap=" OUTPUT_VARIABLE QUADCLOUD_WRAP_FLAGS)
+set(QUADCLOUD_DRACO_OBJECT ${CMAKE_CURRENT_BINARY_DIR}/draco_confined.o)
+add_custom_command(OUTPUT ${QUADCLOUD_DRACO_OBJECT}
+  COMMAND ${CMAKE_LINKER} -r -o ${QUADCLOUD_DRACO_OBJECT} $<TARGET_OBJECTS:quadcloud_draco_parts>
+    ${QUADCLOUD_DRACO_ARCHIVE} ${QUADCLOUD_WRAP_FLAGS}
+  DEPENDS quadcloud_draco_parts $<TARGET_OBJECTS:quadcloud_draco_parts> ${QUADCLOUD_DRACO_ARCHIVE}
+  COMMAND_EXPAND_LISTS VERBATIM
+  COMMENT "Linking libdraco with the decoder's allocation cap (draco_confined.o)")
+set_source_files_properties(${QUADCLOUD_DRACO_OBJECT} PROPERTIES EXTERNAL_OBJECT TRUE GENERATED TRUE)
+
 add_library(quadcloud_io
   src/io/io.cpp
   src/io/ply.cpp
-  src/io/draco.cpp
   src/io/draco_preflight.cpp
-  src/io/allocation_budget.cpp
   src/io/obj.cpp
   src/io/xyz.cpp
+  ${QUADCLOUD_DRACO_OBJECT}
 )
 target_include_directories(quadcloud_io PUBLIC include PRIVATE src)
-target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE draco::draco)
+target_link_libraries(quadcloud_io PUBLIC quadcloud_core)
 
 # The pipeline stages and quadrangulate().
 add_library(quadcloud_engine
@@ -28,6 +51,9 @@ add_library(quadcloud_engine
   src/stages/clean_mesh.cpp
   src/stages/mesh_field.cpp
   src/stages/cut.cpp
+  src/spd_solver.cpp
+  src/library_threads.cpp
+  src/knn_index.cpp
   src/stages/rounding.cpp
   src/stages/parameterize.cpp
   src/stages/extract_quads.cpp
@@ -37,13 +63,12 @@ add_library(quadcloud_engine
   src/stages/cross_field.cpp
   src/stages/singularities.cpp
   src/stages/field_pipeline.cpp
-  src/stages/field_debug.cpp
   src/stages/subsample.cpp
   src/stages/surrogate_mesh.cpp
   src/stages/surface_projection.cpp
 )
 target_include_directories(quadcloud_engine PUBLIC include PRIVATE src)
-target_link_libraries(quadcloud_engine PUBLIC quadcloud_core PRIVATE quadcloud_io Threads::Threads)
+target_link_libraries(quadcloud_engine PUBLIC quadcloud_core PRIVATE quadcloud_io Threads::Threads ${CMAKE_DL_LIBS})
 
 # CHOLMOD (Debian SuiteSparse) for the large sparse solves of the parameterization stages.
 find_library(CHOLMOD_LIBRARY cholmod REQUIRED)

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Build the libFuzzer targets (PLY reader, Draco decoder) with clang in build-fuzz and run each for
-# SECONDS (default 60). Fails on any crash, sanitizer report, leak, timeout or out-of-memory; prints
+# Build the libFuzzer targets (PLY reader, Draco decoder, multipart parser, request-target decoder)
+# with clang in build-fuzz and run each for SECONDS (default 60). Fails on any crash, sanitizer report, leak, timeout or out-of-memory; prints
 # each target's executions. Crash inputs land in build-fuzz/artifacts/.
 #   scripts/fuzz.sh [SECONDS]
 set -euo pipefail
@@ -12,11 +12,11 @@ jobs=$(nproc)
 CC=clang CXX=clang++ cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DQUADCLOUD_FUZZ=ON -DQUADCLOUD_SANITIZE=address -DQUADCLOUD_BUILD_BENCH=OFF \
   -DCMAKE_CXX_FLAGS="-fsanitize=fuzzer-no-link" >/dev/null
-cmake --build "$build" -j "$jobs" --target fuzz_ply fuzz_draco >/dev/null
+cmake --build "$build" -j "$jobs" --target fuzz_ply fuzz_draco fuzz_multipart fuzz_url >/dev/null
 
 mkdir -p "$build/artifacts"
 status=0
-for target in ply draco; do
+for target in ply draco multipart url; do
   # New inputs go to a scratch corpus; the checked-in seeds stay as they are.
   scratch="$build/corpus/$target"
   mkdir -p "$scratch"

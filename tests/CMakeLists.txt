@@ -5,29 +5,48 @@ add_library(quadcloud_test_support support/shapes.cpp)
 target_include_directories(quadcloud_test_support PUBLIC .)
 target_link_libraries(quadcloud_test_support PUBLIC quadcloud_core)
 
-# quadcloud_add_test(NAME SOURCES a.cpp b.cpp LIBS lib1 lib2)
+# main() of the programs that link the engine: gtest's, after the process policy of the quadcloud
+# programs (limit_library_threads()).
+add_library(quadcloud_test_main_engine OBJECT support/test_main.cpp)
+target_link_libraries(quadcloud_test_main_engine PRIVATE quadcloud_engine GTest::gtest)
+
+# quadcloud_add_test(NAME SOURCES a.cpp b.cpp LIBS lib1 lib2 [LOCK server])
+# LOCK server: the tests start servers or job managers and wait on them (timeouts, polls), so they
+# never run beside each other under `ctest -j` (CTest RESOURCE_LOCK); every such test takes it.
 function(quadcloud_add_test name)
-  cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(T "" "LOCK" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
-  target_link_libraries(${name} PRIVATE ${T_LIBS} quadcloud_test_support GTest::gtest_main)
+  if("quadcloud_engine" IN_LIST T_LIBS)
+    target_link_libraries(${name} PRIVATE ${T_LIBS} quadcloud_test_support quadcloud_test_main_engine GTest::gtest)
+  else()
+    target_link_libraries(${name} PRIVATE ${T_LIBS} quadcloud_test_support GTest::gtest_main)
+  endif()
   target_compile_definitions(${name} PRIVATE
     QUADCLOUD_SHARED_DATA="${PROJECT_SOURCE_DIR}/../shared/data")
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${name})
+  if(T_LOCK)
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${name} RESOURCE_LOCK ${T_LOCK})
+  else()
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${name})
+  endif()
 endfunction()
 
 quadcloud_add_test(core_test SOURCES engine/status_test.cpp engine/metrics_test.cpp LIBS quadcloud_engine)
+# The process's thread pool (engine/src/parallel.h), on quadcloud_core alone (also run under TSan).
+quadcloud_add_test(parallel_test SOURCES engine/parallel_test.cpp LIBS quadcloud_core)
+target_include_directories(parallel_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 quadcloud_add_test(surrogate_test SOURCES engine/subsample_test.cpp engine/surrogate_mesh_test.cpp
   engine/surface_projection_test.cpp LIBS quadcloud_engine)
 target_include_directories(surrogate_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 quadcloud_add_test(field_test SOURCES engine/knn_graph_test.cpp engine/normals_test.cpp engine/curvature_test.cpp
-  engine/cross_field_test.cpp engine/singularities_test.cpp engine/field_pipeline_test.cpp LIBS quadcloud_engine)
-target_include_directories(field_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
-quadcloud_add_test(param_test SOURCES engine/rounding_test.cpp engine/mesh_field_test.cpp engine/cut_test.cpp engine/parameterize_test.cpp
+  engine/cross_field_test.cpp engine/singularities_test.cpp engine/field_pipeline_test.cpp
+  ${PROJECT_SOURCE_DIR}/client/field_debug.cpp LIBS quadcloud_engine quadcloud_io)
+target_include_directories(field_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src ${PROJECT_SOURCE_DIR}/client)
+quadcloud_add_test(param_test SOURCES engine/spd_solver_test.cpp engine/rounding_test.cpp engine/mesh_field_test.cpp engine/cut_test.cpp engine/parameterize_test.cpp
   engine/extract_quads_test.cpp LIBS quadcloud_engine)
 target_include_directories(param_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 
 # The service (issue 5): router, job manager and store without sockets ...
-quadcloud_add_test(server_test SOURCES server/router_test.cpp LIBS quadcloud_server_lib)
+quadcloud_add_test(server_test SOURCES server/router_test.cpp LIBS quadcloud_server_lib LOCK server)
 target_include_directories(server_test PRIVATE server)
 # ... and integration tests against real server processes: quadcloud-test-server is the server
 # program with the box test engine; RealEngine.* runs the shipped quadcloud-server.
@@ -35,18 +54,25 @@ add_executable(quadcloud-test-server integration/test_server_main.cpp)
 target_link_libraries(quadcloud-test-server PRIVATE quadcloud_server_lib)
 target_include_directories(quadcloud-test-server PRIVATE server)
 quadcloud_add_test(integration_test SOURCES integration/integration_test.cpp ${PROJECT_SOURCE_DIR}/client/http_client.cpp
-  LIBS quadcloud_proto quadcloud_io Boost::headers Threads::Threads)
+  LIBS quadcloud_proto quadcloud_io Boost::headers Threads::Threads LOCK server)
 target_include_directories(integration_test PRIVATE ${PROJECT_SOURCE_DIR}/client)
 target_compile_definitions(integration_test PRIVATE
   QUADCLOUD_TEST_SERVER_BIN="$<TARGET_FILE:quadcloud-test-server>"
   QUADCLOUD_SERVER_BIN="$<TARGET_FILE:quadcloud-server>"
   QUADCLOUD_CLIENT_BIN="$<TARGET_FILE:quadcloud>"
   QUADCLOUD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_dependencies(integration_test quadcloud-test-server quadcloud-server quadcloud)
+# QUADCLOUD_INTEGRATION_ENGINE_PROGRAMS=OFF (scripts/tsan.sh): building integration_test does not
+# build the two programs that link the engine; the tests then take them from the environment.
+option(QUADCLOUD_INTEGRATION_ENGINE_PROGRAMS "integration_test builds quadcloud-server and quadcloud" ON)
+add_dependencies(integration_test quadcloud-test-server)
+if(QUADCLOUD_INTEGRATION_ENGINE_PROGRAMS)
+  add_dependencies(integration_test quadcloud-server quadcloud)
+endif()
 
 # Geometry I/O: round trips, malformed input, interop with Debian's draco tools, `quadcloud info/convert`.
 quadcloud_add_test(io_test SOURCES io/roundtrip_test.cpp io/malformed_test.cpp io/interop_test.cpp
   LIBS quadcloud_io)
+target_include_directories(io_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)  # io/allocation_budget.h
 # The CLI tests run the quadcloud binary when it is built (they skip otherwise, as in scripts/sanitize.sh).
 if(TARGET quadcloud)
   target_compile_definitions(io_test PRIVATE QUADCLOUD_CLI="$<TARGET_FILE:quadcloud>")
@@ -58,3 +84,5 @@ if(QUADCLOUD_FUZZ)
 endif()
 quadcloud_add_test(pipeline_test SOURCES engine/quadrangulate_test.cpp engine/clean_mesh_test.cpp LIBS quadcloud_engine)
 target_include_directories(pipeline_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+# quadrangulate() under failing allocations (this program replaces operator new).
+quadcloud_add_test(alloc_failure_test SOURCES engine/alloc_failure_test.cpp LIBS quadcloud_engine)

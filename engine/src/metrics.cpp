@@ -1,7 +1,7 @@
 #include "quadcloud/engine/metrics.h"
 
 #include "parallel.h"
-#include "stages/knn_graph.h"
+#include "knn_index.h"
 
 #include <algorithm>
 #include <cmath>

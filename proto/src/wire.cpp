@@ -80,6 +80,14 @@ bool is_terminal(JobState state) {
   return state == JobState::kSucceeded || state == JobState::kFailed || state == JobState::kCancelled;
 }
 
+bool is_job_id(std::string_view id) {
+  if (id.size() != 25 || id[0] != 'j') return false;
+  for (char c : id.substr(1)) {
+    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return false;
+  }
+  return true;
+}
+
 std::string_view mesh_format_name(MeshFormat format) {
   switch (format) {
     case MeshFormat::kPly: return "ply";

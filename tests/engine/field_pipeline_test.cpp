@@ -9,7 +9,7 @@
 #include <fstream>
 #include <string>
 
-#include "stages/field_debug.h"
+#include "field_debug.h"
 #include "support/shapes.h"
 
 namespace quadcloud {

@@ -1,4 +1,5 @@
-# libFuzzer targets (clang only), built with -DQUADCLOUD_FUZZ=ON; scripts/fuzz.sh builds and runs them.
+# libFuzzer targets (clang only): the PLY reader, the Draco decoder, the multipart parser and the
+# request-target decoder, built with -DQUADCLOUD_FUZZ=ON; scripts/fuzz.sh builds and runs them.
 # Configure the whole build with -DQUADCLOUD_SANITIZE=address and CMAKE_CXX_FLAGS=-fsanitize=fuzzer-no-link
 # so that quadcloud_io is instrumented too; each target links the fuzzer's main.
 if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
@@ -7,6 +8,13 @@ endif()
 foreach(target fuzz_ply fuzz_draco)
   add_executable(${target} ${target}.cpp)
   target_link_libraries(${target} PRIVATE quadcloud_io)
+  target_compile_options(${target} PRIVATE -fsanitize=fuzzer,address)
+  target_link_options(${target} PRIVATE -fsanitize=fuzzer,address)
+endforeach()
+# The server's parsers of request bytes: multipart uploads and request targets (path, query).
+foreach(target fuzz_multipart fuzz_url)
+  add_executable(${target} ${target}.cpp)
+  target_link_libraries(${target} PRIVATE quadcloud_server_lib)
   target_compile_options(${target} PRIVATE -fsanitize=fuzzer,address)
   target_link_options(${target} PRIVATE -fsanitize=fuzzer,address)
 endforeach()

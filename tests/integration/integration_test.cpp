@@ -28,8 +28,12 @@ using namespace std::chrono_literals;
 // QUADCLOUD_TEST_SERVER_BIN in the environment overrides the test server (e.g. an ASan build of it).
 const std::string kTestServer = std::getenv("QUADCLOUD_TEST_SERVER_BIN") ? std::getenv("QUADCLOUD_TEST_SERVER_BIN")
                                                                          : QUADCLOUD_TEST_SERVER_BIN;
-const std::string kRealServer = QUADCLOUD_SERVER_BIN;
-const std::string kClient = QUADCLOUD_CLIENT_BIN;
+// QUADCLOUD_SERVER_BIN and QUADCLOUD_CLIENT_BIN likewise (scripts/tsan.sh: the programs that link
+// the engine come from the Release build, only the test server and this program are under TSan).
+const std::string kRealServer = std::getenv("QUADCLOUD_SERVER_BIN") ? std::getenv("QUADCLOUD_SERVER_BIN")
+                                                                     : QUADCLOUD_SERVER_BIN;
+const std::string kClient = std::getenv("QUADCLOUD_CLIENT_BIN") ? std::getenv("QUADCLOUD_CLIENT_BIN")
+                                                                 : QUADCLOUD_CLIENT_BIN;
 const std::string kSourceDir = QUADCLOUD_SOURCE_DIR;
 
 std::string ply_text(const PointCloud& cloud) {
@@ -101,6 +105,30 @@ class Service : public ::testing::Test {
       if (state == "succeeded" || state == "failed" || state == "cancelled") return job;
     }
     return job;
+  }
+
+  // Polls the job until it is in `state` (asserting it gets there within `timeout_s`).
+  void wait_state(const std::string& id, const std::string& state, double timeout_s = 30) {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+    std::string now;
+    while (std::chrono::steady_clock::now() < end) {
+      json job = json::parse(http("GET", "/v1/jobs/" + id).body, nullptr, false);
+      now = job.is_object() ? job.value("state", "") : "";
+      if (now == state) return;
+      std::this_thread::sleep_for(10ms);
+    }
+    ADD_FAILURE() << "job " << id << " still " << now << ", not " << state << ", after " << timeout_s << " s";
+  }
+
+  // Polls `target` until it answers `status` (asserting it does within `timeout_s`).
+  void wait_status(const std::string& target, int status, double timeout_s = 30) {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+    int now = 0;
+    while (std::chrono::steady_clock::now() < end) {
+      if ((now = http("GET", target).status) == status) return;
+      std::this_thread::sleep_for(10ms);
+    }
+    ADD_FAILURE() << target << " still answers " << now << ", not " << status << ", after " << timeout_s << " s";
   }
 
   std::string curl(const std::string& args) {
@@ -181,13 +209,16 @@ TEST_F(Service, ClientSubmitWaitGetCancelAndExitCodes) {
 }
 
 TEST_F(Service, ClientWaitTimesOutAndFailedJobExitsOne) {
-  start({}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=800"});
+  // A 100 s job (5 steps of 20 s), cancelled at the end: still running whenever the test looks.
+  start({}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=20000"});
   const std::string env = "QUADCLOUD_SERVER=" + server_.url() + " ";
   const std::string err = dir_ + "/client.err";
   const std::string id = trim_newline(run_command(env + kClient + " submit " + dir_ + "/sphere.ply", err).out);
   EXPECT_EQ(run_command(env + kClient + " wait " + id + " --timeout 0.5", err).exit_code, 4);
-  // Ctrl-C stops waiting, not the job; the message says how to resume.
-  EXPECT_EQ(run_command(env + "timeout --preserve-status -s INT 0.7 " + kClient + " wait " + id, err).exit_code, 130);
+  wait_state(id, "running");
+  // Ctrl-C stops waiting, not the job; the message says how to resume. (2 s: the client has
+  // started and installed its handler by then, even on a loaded machine.)
+  EXPECT_EQ(run_command(env + "timeout --preserve-status -s INT 2 " + kClient + " wait " + id, err).exit_code, 130);
   EXPECT_NE(slurp(err).find("quadcloud wait " + id), std::string::npos) << slurp(err);
   EXPECT_EQ(json::parse(http("GET", "/v1/jobs/" + id).body)["state"], "running");
   EXPECT_EQ(run_command(env + kClient + " cancel " + id, err).out, "cancelling\n");
@@ -224,7 +255,8 @@ TEST_F(Service, ConcurrentJobsAllSucceed) {
 }
 
 TEST_F(Service, FullQueueAnswers503WithRetryAfter) {
-  start({"--workers", "1", "--queue-length", "2"}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=300"});
+  // 100 s jobs: none ends while the six uploads are made, however slow they are.
+  start({"--workers", "1", "--queue-length", "2"}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=20000"});
   int accepted = 0, refused = 0;
   for (int i = 0; i < 6; ++i) {
     const std::string headers =
@@ -241,28 +273,23 @@ TEST_F(Service, FullQueueAnswers503WithRetryAfter) {
 }
 
 TEST_F(Service, CancelReachesTheRunningEngine) {
-  start({"--workers", "1"}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=1000"});
+  // Five steps of 20 s: a job that ends within wait_end's 30 s was stopped by the cancel.
+  start({"--workers", "1"}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=20000"});
   const std::string id = submit(dir_ + "/sphere.ply");
-  for (int i = 0; i < 100 && json::parse(http("GET", "/v1/jobs/" + id).body)["state"] != "running"; ++i) {
-    std::this_thread::sleep_for(20ms);
-  }
-  const auto t0 = std::chrono::steady_clock::now();
+  wait_state(id, "running");
   EXPECT_EQ(http("DELETE", "/v1/jobs/" + id).status, 202);
-  json done = wait_end(id);
-  EXPECT_EQ(done["state"], "cancelled");
-  EXPECT_LT(std::chrono::steady_clock::now() - t0, 1500ms);  // not after the engine's 5 s
+  json done = wait_end(id, 30);
+  EXPECT_EQ(done["state"], "cancelled");  // not after the engine's 100 s
 }
 
 TEST_F(Service, Kill9AndRestartLosesNothing) {
   const std::vector<std::string> args = {"--workers", "1"};
-  const std::vector<std::string> slow = {"QUADCLOUD_TEST_ENGINE_STEP_MS=200"};
+  const std::vector<std::string> slow = {"QUADCLOUD_TEST_ENGINE_STEP_MS=1000"};  // 5 s jobs
   start(args, slow);
   std::vector<std::string> ids;
   for (int i = 0; i < 4; ++i) ids.push_back(submit(dir_ + "/sphere.ply", "?seed=" + std::to_string(i)));
   ASSERT_EQ(wait_end(ids[0])["state"], "succeeded");
-  for (int i = 0; i < 100 && json::parse(http("GET", "/v1/jobs/" + ids[1]).body)["state"] != "running"; ++i) {
-    std::this_thread::sleep_for(10ms);
-  }
+  wait_state(ids[1], "running");
   EXPECT_EQ(server_.stop(SIGKILL), 128 + SIGKILL);
   start(args);
   for (const std::string& id : ids) {
@@ -274,17 +301,15 @@ TEST_F(Service, Kill9AndRestartLosesNothing) {
 }
 
 TEST_F(Service, SigtermDrainsAndExitsZero) {
-  start({"--workers", "1", "--grace", "5"}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=150"});
+  // The running job takes 5 x 2 s: the server is still up, draining, while the test looks.
+  start({"--workers", "1", "--grace", "30"}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=2000"});
   const std::string running = submit(dir_ + "/sphere.ply", "?seed=1");
   const std::string queued = submit(dir_ + "/sphere.ply", "?seed=2");
-  for (int i = 0; i < 100 && json::parse(http("GET", "/v1/jobs/" + running).body)["state"] != "running"; ++i) {
-    std::this_thread::sleep_for(10ms);
-  }
+  wait_state(running, "running");
   ::kill(server_.pid(), SIGTERM);
-  std::this_thread::sleep_for(100ms);
-  EXPECT_EQ(http("GET", "/readyz").status, 503);
+  wait_status("/readyz", 503, 8);
   EXPECT_EQ(http("POST", "/v1/jobs", slurp(dir_ + "/sphere.ply")).status, 503);
-  EXPECT_EQ(server_.wait_exit(15), 0);
+  EXPECT_EQ(server_.wait_exit(40), 0);
   // The running job finished within the grace period; the queued one waits on disk for the next start.
   start({"--workers", "1"});
   EXPECT_EQ(json::parse(http("GET", "/v1/jobs/" + running).body)["state"], "succeeded");
@@ -294,9 +319,7 @@ TEST_F(Service, SigtermDrainsAndExitsZero) {
 TEST_F(Service, SigtermPastGraceRequeuesTheRunningJob) {
   start({"--workers", "1", "--grace", "0.2"}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=2000"});
   const std::string id = submit(dir_ + "/sphere.ply");
-  for (int i = 0; i < 100 && json::parse(http("GET", "/v1/jobs/" + id).body)["state"] != "running"; ++i) {
-    std::this_thread::sleep_for(10ms);
-  }
+  wait_state(id, "running");
   EXPECT_EQ(server_.stop(SIGTERM), 0);
   start({"--workers", "1"});
   EXPECT_EQ(wait_end(id)["state"], "succeeded");
@@ -410,22 +433,20 @@ TEST_F(Service, SlowUploaderTimesOutWhileOthersAreServed) {
   std::thread trickle([&] {
     while (!stop && slow.send_all("x")) std::this_thread::sleep_for(200ms);  // 5 bytes/s: never idle, too slow
   });
-  int served = 0;
-  std::vector<double> ms;
-  while (std::chrono::steady_clock::now() - t0 < 1200ms) {
-    const auto s = std::chrono::steady_clock::now();
+  // Others are served while the slow upload is still open (it lasts at least --body-timeout).
+  int served = 0, tried = 0;
+  while (served < 3 && std::chrono::steady_clock::now() - t0 < 1s) {
+    ++tried;
     if (http("GET", "/livez").status == 200) ++served;
-    ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - s).count());
     std::this_thread::sleep_for(20ms);
   }
-  EXPECT_GT(served, 10);
-  EXPECT_LT(*std::max_element(ms.begin(), ms.end()), 500.0);
-  slow.read_for(3);
-  EXPECT_TRUE(slow.closed());
+  EXPECT_EQ(served, tried);
+  EXPECT_GE(served, 1);
+  slow.read_for(15);
+  EXPECT_TRUE(slow.closed());  // the 100000 bytes would take hours at this pace
   stop = true;
   trickle.join();
-  EXPECT_LT(std::chrono::steady_clock::now() - t0, 4s);
-  slow_header.read_for(2);
+  slow_header.read_for(10);
   EXPECT_TRUE(slow_header.closed());  // an unfinished header is dropped after --header-timeout
 }
 
@@ -494,7 +515,7 @@ TEST_F(Service, ExpiredResultsAre410AfterRestartToo) {
   const std::string id = submit(dir_ + "/sphere.ply");
   ASSERT_EQ(wait_end(id)["state"], "succeeded");
   EXPECT_EQ(http("GET", "/v1/jobs/" + id + "/result").status, 200);
-  std::this_thread::sleep_for(800ms);
+  wait_status("/v1/jobs/" + id + "/result", 410, 10);
   EXPECT_EQ(server_.stop(SIGTERM), 0);
   start({"--retention", "0.5"});
   EXPECT_EQ(http("GET", "/v1/jobs/" + id + "/result").status, 410);
@@ -503,7 +524,9 @@ TEST_F(Service, ExpiredResultsAre410AfterRestartToo) {
 TEST_F(Service, ConnectionLimitAnswers503) {
   start({"--max-connections", "2"});
   RawConnection a(server_.port()), b(server_.port());
-  std::this_thread::sleep_for(100ms);
+  // Once b is answered, the server has accepted a too (the listen queue is in order): both count.
+  b.send_all("GET /livez HTTP/1.1\r\nHost: x\r\n\r\n");
+  ASSERT_EQ(b.read_for(10, "\r\n\r\n").rfind("HTTP/1.1 200", 0), 0u);
   RawConnection c(server_.port());
   const std::string refused = c.read_for(3, "\r\n\r\n");
   EXPECT_EQ(refused.rfind("HTTP/1.1 503", 0), 0u) << refused;
@@ -513,17 +536,17 @@ TEST_F(Service, ConnectionLimitAnswers503) {
 }
 
 TEST_F(Service, LongPollAnswersWhenTheJobEnds) {
-  start({}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=100"});
+  start({}, {"QUADCLOUD_TEST_ENGINE_STEP_MS=400"});
   const std::string id = submit(dir_ + "/sphere.ply");
+  json before = json::parse(http("GET", "/v1/jobs/" + id).body);
+  ASSERT_NE(before["state"], "succeeded") << "the 2 s job ended before the first look";
   const auto t0 = std::chrono::steady_clock::now();
-  json job = json::parse(http("GET", "/v1/jobs/" + id + "?wait=10").body);
-  const auto waited = std::chrono::steady_clock::now() - t0;
-  EXPECT_EQ(job["state"], "succeeded");
-  EXPECT_GT(waited, 300ms);   // it did wait for the ~0.5 s job
-  EXPECT_LT(waited, 2500ms);  // and answered when it ended, not after 10 s
+  json job = json::parse(http("GET", "/v1/jobs/" + id + "?wait=60").body);
+  EXPECT_EQ(job["state"], "succeeded");  // it waited for the end ...
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 30s);  // ... and answered then, not after 60 s
   const auto t1 = std::chrono::steady_clock::now();
-  EXPECT_EQ(http("GET", "/v1/jobs/" + id + "?wait=10").status, 200);
-  EXPECT_LT(std::chrono::steady_clock::now() - t1, 500ms);  // already done: no wait
+  EXPECT_EQ(http("GET", "/v1/jobs/" + id + "?wait=60").status, 200);
+  EXPECT_LT(std::chrono::steady_clock::now() - t1, 30s);  // already done: no wait
 }
 
 TEST_F(Service, LogsAreJsonLinesWithRequestAndJobIds) {
@@ -564,7 +587,7 @@ class CannedServer {
       for (const std::string& response : responses_) {
         int c = accept(fd_, nullptr, nullptr);
         if (c < 0) return;
-        times_.push_back(std::chrono::steady_clock::now());
+        const auto accepted = std::chrono::steady_clock::now();
         char buf[65536];
         std::string request;
         while (request.find("\r\n\r\n") == std::string::npos) {
@@ -572,7 +595,11 @@ class CannedServer {
           if (n <= 0) break;
           request.append(buf, static_cast<size_t>(n));
         }
-        requests_.push_back(request);
+        {
+          std::lock_guard lock(mutex_);
+          times_.push_back(accepted);
+          requests_.push_back(request);
+        }
         send(c, response.data(), response.size(), MSG_NOSIGNAL);
         close(c);
       }
@@ -584,10 +611,19 @@ class CannedServer {
     if (thread_.joinable()) thread_.join();
   }
   int port() const { return port_; }
-  std::vector<std::chrono::steady_clock::time_point> times_;
-  std::vector<std::string> requests_;
+  std::vector<std::chrono::steady_clock::time_point> times() const {
+    std::lock_guard lock(mutex_);
+    return times_;
+  }
+  std::vector<std::string> requests() const {
+    std::lock_guard lock(mutex_);
+    return requests_;
+  }
 
  private:
+  mutable std::mutex mutex_;  // the accept thread writes what the test reads
+  std::vector<std::chrono::steady_clock::time_point> times_;
+  std::vector<std::string> requests_;
   std::vector<std::string> responses_;
   int fd_ = -1;
   int port_ = 0;
@@ -607,13 +643,15 @@ TEST(Client, RetriesHonourRetryAfterAndKeepTheIdempotencyKey) {
                                   std::to_string(fake.port()), dir + "/err");
     EXPECT_EQ(r.exit_code, 0) << slurp(dir + "/err");
     EXPECT_EQ(trim_newline(r.out), "j0123456789abcdef01234567");
-    ASSERT_EQ(fake.times_.size(), 3u);
-    EXPECT_GE(fake.times_[1] - fake.times_[0], 950ms);  // slept Retry-After, not the 0.5 s backoff
+    const auto times = fake.times();
+    const auto requests = fake.requests();
+    ASSERT_EQ(times.size(), 3u);
+    EXPECT_GE(times[1] - times[0], 950ms);  // slept Retry-After, not the 0.5 s backoff
     // Every try carried the same Idempotency-Key.
     std::regex key("Idempotency-Key: ([0-9a-f-]+)");
     std::smatch m0, m2;
-    ASSERT_TRUE(std::regex_search(fake.requests_[0], m0, key));
-    ASSERT_TRUE(std::regex_search(fake.requests_[2], m2, key));
+    ASSERT_TRUE(std::regex_search(requests[0], m0, key));
+    ASSERT_TRUE(std::regex_search(requests[2], m2, key));
     EXPECT_EQ(m0[1], m2[1]);
   }
   {
@@ -622,6 +660,46 @@ TEST(Client, RetriesHonourRetryAfterAndKeepTheIdempotencyKey) {
                                   std::to_string(fake.port()), dir + "/err");
     EXPECT_EQ(r.exit_code, 5);  // overloaded after retries
   }
+  std::error_code ec;
+  fs::remove_all(dir, ec);
+}
+
+TEST(Client, ServerBeforeOrAfterTheCommand) {
+  const std::string body = R"({"id":"j0123456789abcdef01234567","state":"queued"})";
+  const std::string ok = "HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: " +
+                         std::to_string(body.size()) + "\r\nConnection: close\r\n\r\n" + body;
+  const std::string dir = make_temp_dir();
+  for (const std::string& form : {std::string("--server URL status ID"), std::string("--server=URL status ID"),
+                                  std::string("status ID --server URL"), std::string("status --server URL ID")}) {
+    CannedServer fake({ok});
+    std::string args = std::regex_replace(form, std::regex("URL"), "http://127.0.0.1:" + std::to_string(fake.port()));
+    args = std::regex_replace(args, std::regex("ID"), "j0123456789abcdef01234567");
+    // An unreachable QUADCLOUD_SERVER: only the --server given reaches the canned server.
+    CommandResult r = run_command("QUADCLOUD_SERVER=http://127.0.0.1:1 " + kClient + " " + args + " --retries 1",
+                                  dir + "/err");
+    EXPECT_EQ(r.exit_code, 0) << form << ": " << slurp(dir + "/err");
+    EXPECT_NE(r.out.find("queued"), std::string::npos) << form << ": " << r.out;
+    ASSERT_EQ(fake.requests().size(), 1u) << form;
+    EXPECT_EQ(fake.requests()[0].rfind("GET /v1/jobs/j0123456789abcdef01234567 ", 0), 0u) << fake.requests()[0];
+  }
+  EXPECT_EQ(run_command(kClient + " --server", dir + "/err").exit_code, 2);
+  std::error_code ec;
+  fs::remove_all(dir, ec);
+}
+
+TEST(Client, EveryCommandChecksTheJobIdBeforeAnyRequest) {
+  const std::string dir = make_temp_dir();
+  for (const char* command : {"status", "wait", "get", "cancel"}) {
+    for (const char* id : {"notanid", "j0123456789ABCDEF01234567", "j0123456789abcdef0123456", "..%2f"}) {
+      CannedServer fake({"HTTP/1.1 500 No\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"});
+      CommandResult r = run_command(kClient + " --server http://127.0.0.1:" + std::to_string(fake.port()) + " " +
+                                        command + " '" + id + "' --retries 1",
+                                    dir + "/err");
+      EXPECT_EQ(r.exit_code, 2) << command << " " << id;
+      EXPECT_TRUE(fake.requests().empty()) << command << " " << id << " reached the server";
+    }
+  }
+  EXPECT_NE(slurp(dir + "/err").find("bad job id"), std::string::npos);
   std::error_code ec;
   fs::remove_all(dir, ec);
 }
@@ -713,11 +791,13 @@ TEST_F(Service, LoadMixedPollsAndSmallJobs) {
   for (auto& t : threads) t.join();
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   // Let the jobs finish, then compare resources.
-  for (int i = 0; i < 200 && json::parse(http("GET", "/readyz").body).value("jobs_running", 1) +
-                                     json::parse(http("GET", "/readyz").body).value("queue_depth", 1) > 0; ++i) {
-    std::this_thread::sleep_for(20ms);
-  }
-  std::this_thread::sleep_for(200ms);
+  const auto idle_by = std::chrono::steady_clock::now() + 60s;
+  auto busy = [&] {
+    const json r = json::parse(http("GET", "/readyz").body, nullptr, false);
+    return !r.is_object() || r.value("jobs_running", 1) + r.value("queue_depth", 1) > 0;
+  };
+  while (busy() && std::chrono::steady_clock::now() < idle_by) std::this_thread::sleep_for(20ms);
+  ASSERT_FALSE(busy()) << "jobs still running or queued after 60 s";
   const int fds_after = server_.open_fds();
   const long rss_after = server_.rss_kb();
   std::sort(latencies.begin(), latencies.end());

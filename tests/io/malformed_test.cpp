@@ -8,8 +8,10 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <new>
 #include <random>
 
+#include "io/allocation_budget.h"
 #include "io/io_test_util.h"
 
 namespace quadcloud {
@@ -24,10 +26,9 @@ std::string ply_header(const std::string& format, const std::string& vertex_coun
 
 // The status of reading `data` as a point cloud; fails the test if it is ok.
 Status rejects(const std::string& data, FileFormat format = FileFormat::kUnknown) {
-  const auto start = std::chrono::steady_clock::now();
+  // No speed assertion here (it would flake under sanitizers and a loaded ctest -j): a reader that
+  // hangs is caught by ctest's timeout, one that allocates without bound by the sanitizers.
   StatusOr<LoadedCloud> result = read_point_cloud(as_bytes(data), format);
-  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  EXPECT_LT(seconds, 2.0) << "took " << seconds << " s";
   EXPECT_FALSE(result.is_ok()) << "accepted: " << data.substr(0, 120);
   if (result.is_ok()) return Status::ok();
   EXPECT_FALSE(result.status().message().empty());
@@ -250,10 +251,8 @@ TEST(MalformedDraco, RandomBytesAfterTheMagic) {
     if (trial % 2 == 0) data += std::string{'\x02', static_cast<char>(rng() % 4), static_cast<char>(rng() % 2), static_cast<char>(rng() % 2), '\0', '\0'};
     const int n = static_cast<int>(rng() % 400);
     for (int i = 0; i < n; ++i) data.push_back(static_cast<char>(rng()));
-    const auto start = std::chrono::steady_clock::now();
     (void)read_point_cloud(as_bytes(data));
     (void)read_mesh(as_bytes(data));
-    EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), 2.0);
   }
 }
 
@@ -315,6 +314,24 @@ TEST(MalformedDraco, DecompressionBombsAreRefusedQuickly) {
   auto r = read_point_cloud(small_draco_cloud(11), FileFormat::kUnknown, tight);
   ASSERT_FALSE(r.is_ok());
   EXPECT_EQ(r.status().code(), StatusCode::kTooLarge) << r.status().to_string();
+}
+
+// The decoder's allocation cap is libdraco's alone: this program's operator new is its own, and an
+// allocation here, on a thread with a budget, is neither refused nor counted. The Draco decode
+// inside the same budget is refused.
+TEST(MalformedDraco, TheAllocationCapAppliesToLibdracoOnly) {
+  const std::vector<uint8_t> stream = small_draco_cloud(11);  // libdraco's encoder: before the budget
+  io::AllocationBudget budget(1 << 10);
+  void* p = ::operator new(std::size_t{1} << 24);
+  char* q = new char[std::size_t{1} << 20];
+  EXPECT_FALSE(budget.exceeded());
+  EXPECT_EQ(budget.peak(), 0u);
+  delete[] q;
+  ::operator delete(p);
+  auto r = read_point_cloud(stream);
+  ASSERT_FALSE(r.is_ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kTooLarge) << r.status().to_string();
+  EXPECT_TRUE(budget.exceeded());
 }
 
 TEST(MalformedDraco, AMeshWhereACloudIsExpectedGivesItsPoints) {

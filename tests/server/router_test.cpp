@@ -269,22 +269,24 @@ TEST_F(RouterTest, FullQueueIs503WithRetryAfter) {
 TEST_F(RouterTest, CancelQueuedAndRunningJobs) {
   JobManagerOptions options;
   options.workers = 1;
-  start(options, 300ms);
+  // Four steps of 20 s: a job that ends within wait_for_end's 30 s was stopped by the cancel.
+  start(options, 20s);
   const std::string running = submit(sphere_ply(), "?seed=1");
   const std::string queued = submit(sphere_ply(), "?seed=2");
-  for (int i = 0; i < 200 && json::parse(call("GET", "/v1/jobs/" + running).body)["state"] != "running"; ++i) {
+  const auto running_by = std::chrono::steady_clock::now() + 30s;
+  while (json::parse(call("GET", "/v1/jobs/" + running).body)["state"] != "running" &&
+         std::chrono::steady_clock::now() < running_by) {
     std::this_thread::sleep_for(5ms);
   }
+  ASSERT_EQ(json::parse(call("GET", "/v1/jobs/" + running).body)["state"], "running");
   HttpResponse q = call("DELETE", "/v1/jobs/" + queued);
   EXPECT_EQ(q.status, 200);
   EXPECT_EQ(json::parse(q.body)["state"], "cancelled");
-  const auto t0 = std::chrono::steady_clock::now();
   HttpResponse r = call("DELETE", "/v1/jobs/" + running);
   EXPECT_EQ(r.status, 202);
-  json done = wait_for_end(running);
+  // The engine stopped at its next check (it polls within a step), not after its ~80 s of steps.
+  json done = wait_for_end(running, 30s);
   EXPECT_EQ(done["state"], "cancelled");
-  // The engine stopped at its next check, not after its remaining ~1 s of steps.
-  EXPECT_LT(std::chrono::steady_clock::now() - t0, 600ms);
   EXPECT_EQ(call("GET", "/v1/jobs/" + running + "/result").status, 409);
   // Deleting a finished job removes it.
   EXPECT_EQ(call("DELETE", "/v1/jobs/" + running).status, 204);
@@ -311,7 +313,7 @@ TEST_F(RouterTest, ResultBeforeDoneIs409ThenExpiredIs410) {
   EXPECT_EQ(early.status, 409);
   EXPECT_EQ(early.header("retry-after"), "1");
   ASSERT_EQ(wait_for_end(id)["state"], "succeeded");
-  for (int i = 0; i < 300 && call("GET", "/v1/jobs/" + id + "/result").status != 410; ++i) std::this_thread::sleep_for(10ms);
+  for (int i = 0; i < 3000 && call("GET", "/v1/jobs/" + id + "/result").status != 410; ++i) std::this_thread::sleep_for(10ms);
   EXPECT_EQ(call("GET", "/v1/jobs/" + id + "/result").status, 410);
   EXPECT_EQ(call("GET", "/v1/jobs/" + id + "/diagnostics").status, 410);
   EXPECT_FALSE(fs::exists(store_->result_path(id, "quads", proto::MeshFormat::kPly)));

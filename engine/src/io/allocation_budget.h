@@ -1,11 +1,13 @@
-// A per-thread cap on heap allocation, for running third-party decoders (libdraco) on hostile bytes.
+// A per-thread cap on the heap allocations of libdraco, for decoding hostile bytes.
 //
 // libdraco sizes buffers from counts it reads and never fails an allocation gracefully. While an
-// AllocationBudget is alive on a thread, `operator new` on that thread throws std::bad_alloc once the
-// bytes it holds (allocated minus freed, by malloc_usable_size) would pass the cap; callers catch it
-// and report kTooLarge. Outside a budget `operator new` is plain malloc. The replacement global
-// operator new/delete live in allocation_budget.cpp, linked into every program that links
-// quadcloud_io.
+// AllocationBudget is alive on a thread, libdraco's `operator new` calls on that thread throw
+// std::bad_alloc once the bytes they hold (allocated minus freed, by malloc_usable_size) would pass
+// the cap; callers catch it and report kTooLarge. Only libdraco's code (and draco.cpp) is affected:
+// engine/CMakeLists.txt links them with the static libdraco into one object whose calls to operator
+// new/delete go to the wrappers in allocation_budget.cpp (`ld -r --wrap`). The program's own
+// operator new/delete are never replaced, and allocations elsewhere, on this thread too, are not
+// counted.
 #pragma once
 
 #include <cstddef>
@@ -25,5 +27,11 @@ class AllocationBudget {
  private:
   bool was_active_;
 };
+
+// For the wrappers (allocation_budget.cpp).
+void check_budget(std::size_t size);       // throws std::bad_alloc past the budget
+bool fits_budget(std::size_t size) noexcept;
+void* account(void* p) noexcept;           // counts an allocation in the active budget; returns p
+void* unaccount(void* p) noexcept;         // uncounts it before it is freed; returns p
 
 }  // namespace quadcloud::io

@@ -1,4 +1,4 @@
-// Stage 2: neighbourhoods. A kd-tree over points (nanoflann, hidden here), the k nearest neighbours
+// Stage 2: neighbourhoods. Over a KnnIndex (knn_index.h), the k nearest neighbours
 // of every point for fitting, and the pruned symmetric graph the cross field and the
 // parameterization work on (ENGINE.md stage 2).
 #pragma once
@@ -10,43 +10,9 @@
 #include "quadcloud/engine/point_cloud.h"
 #include "quadcloud/engine/progress.h"
 #include "quadcloud/engine/status.h"
+#include "knn_index.h"
 
 namespace quadcloud {
-
-// Exact nearest-neighbour queries over a fixed set of points (a kd-tree, nanoflann 1.4). Built once;
-// all queries are const and safe to call from many threads at once. Robust to duplicate points
-// (queries return them; nothing hangs), although callers should deduplicate for good neighbourhoods.
-class KnnIndex {
- public:
-  // Builds the tree over a copy of `points`. kInvalidArgument on a non-finite coordinate.
-  static StatusOr<KnnIndex> build(std::vector<Vec3> points);
-
-  KnnIndex(KnnIndex&&) noexcept;
-  KnnIndex& operator=(KnnIndex&&) noexcept;
-  ~KnnIndex();
-
-  std::size_t size() const;
-  const std::vector<Vec3>& points() const;
-
-  // The min(k, size()) nearest points to `query` (the query itself included if it is in the set),
-  // sorted by increasing distance, ties by index. Writes indices and squared distances (units of
-  // the points, squared) to the first entries of the outputs (each with room for k); returns the count.
-  int knn(const Vec3& query, int k, int32_t* out_indices, double* out_sqdist) const;
-  // The min(k, size()) nearest points with squared distance below r^2 (1 + 1e-12) from `query` (so
-  // those at distance r too, but none when r is 0), like knn() otherwise; fewer than k when fewer lie
-  // that close. A bounded search visits far fewer tree cells than knn() when most of the k nearest
-  // lie beyond r.
-  int knn_within(const Vec3& query, int k, double r, int32_t* out_indices, double* out_sqdist) const;
-  // Same into vectors (resized to the count).
-  void knn(const Vec3& query, int k, std::vector<int32_t>& out_indices, std::vector<double>& out_sqdist) const;
-  // All points within distance `r` (inclusive) of `query`, sorted by increasing distance.
-  void radius(const Vec3& query, double r, std::vector<int32_t>& out_indices) const;
-
- private:
-  struct Impl;
-  explicit KnnIndex(std::unique_ptr<Impl> impl);
-  std::unique_ptr<Impl> impl_;
-};
 
 // The k nearest neighbours of every point of the index, the point itself excluded.
 struct Neighborhoods {

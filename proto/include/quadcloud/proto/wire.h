@@ -28,6 +28,10 @@ std::string_view job_state_name(JobState state);  // "queued", "running", ...
 std::optional<JobState> parse_job_state(std::string_view name);
 bool is_terminal(JobState state);  // succeeded, failed, cancelled
 
+// A job id as the server makes them: "j" and 24 lowercase hex digits. Clients check ids with this
+// before sending them, so every command rejects a malformed id the same way.
+bool is_job_id(std::string_view id);
+
 // Result encodings: PLY (binary), OBJ, Draco (quads kept through `added_edges`).
 enum class MeshFormat { kPly, kObj, kDraco };
 

@@ -1,4 +1,5 @@
-// Debug output of stages 2-6 as ascii PLY files that MeshLab opens. Written only when asked.
+// Debug output of stages 2-6 (`quadcloud field --debug-dir`) as PLY files that MeshLab opens: the
+// points and the singularities through the engine's io/, the cross field as line segments.
 #pragma once
 
 #include <string>

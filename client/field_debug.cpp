@@ -1,10 +1,12 @@
-#include "stages/field_debug.h"
+#include "field_debug.h"
 
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <system_error>
+
+#include "quadcloud/engine/io.h"
 
 namespace quadcloud {
 namespace {
@@ -22,26 +24,22 @@ Status finish(std::ofstream& out, const std::filesystem::path& path) {
   return Status::ok();
 }
 
+// Through io/: a PLY point cloud with normals and colours.
 Status write_points(const std::filesystem::path& path, const PointCloud& cloud, const FieldResult& r) {
-  std::ofstream out;
-  QC_RETURN_IF_ERROR(open_file(path, out));
-  const std::size_t n = cloud.size();
-  out << "ply\nformat ascii 1.0\ncomment quadcloud field: points, oriented normals, colour = anisotropy\n"
-      << "element vertex " << n << "\nproperty float x\nproperty float y\nproperty float z\n"
-      << "property float nx\nproperty float ny\nproperty float nz\n"
-      << "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n";
-  for (std::size_t i = 0; i < n; ++i) {
-    const Vec3& p = cloud.positions[i];
-    const Vec3& nn = r.normals[i];
+  PointCloud out;
+  out.positions = cloud.positions;
+  out.normals = r.normals;
+  out.colors.resize(cloud.size());
+  for (std::size_t i = 0; i < cloud.size(); ++i) {
     const double a = r.graph.active(i) ? r.field.alignment_weight[i] : 0.0;
-    const int red = r.graph.active(i) ? static_cast<int>(160 + 95 * a) : 40;
-    const int other = r.graph.active(i) ? static_cast<int>(160 * (1 - a)) : 40;
-    out << p.x() << ' ' << p.y() << ' ' << p.z() << ' ' << nn.x() << ' ' << nn.y() << ' ' << nn.z() << ' ' << red
-        << ' ' << other << ' ' << other << '\n';
+    const auto red = static_cast<uint8_t>(r.graph.active(i) ? 160 + 95 * a : 40);
+    const auto other = static_cast<uint8_t>(r.graph.active(i) ? 160 * (1 - a) : 40);
+    out.colors[i] = {red, other, other};
   }
-  return finish(out, path);
+  return write_point_cloud_file(out, path.string(), FileFormat::kPly);
 }
 
+// Line segments (PLY edge elements, which io/ does not write), hand-written.
 Status write_crosses(const std::filesystem::path& path, const PointCloud& cloud, const FieldResult& r,
                      const FieldDebugOptions& options) {
   std::ofstream out;
@@ -73,19 +71,16 @@ Status write_crosses(const std::filesystem::path& path, const PointCloud& cloud,
   return finish(out, path);
 }
 
+// Through io/: a PLY point cloud coloured by index.
 Status write_singularities(const std::filesystem::path& path, const FieldResult& r) {
-  std::ofstream out;
-  QC_RETURN_IF_ERROR(open_file(path, out));
-  const auto& s = r.singularities.singularities;
-  out << "ply\nformat ascii 1.0\ncomment quadcloud field: singularities, +1/4 red, -1/4 blue, other green\n"
-      << "element vertex " << s.size() << "\nproperty float x\nproperty float y\nproperty float z\n"
-      << "property int index_quarters\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n";
-  for (const Singularity& x : s) {
-    const char* colour = x.index_quarters == 1 ? "255 0 0" : (x.index_quarters == -1 ? "0 0 255" : "0 200 0");
-    out << x.position.x() << ' ' << x.position.y() << ' ' << x.position.z() << ' ' << x.index_quarters << ' '
-        << colour << '\n';
+  PointCloud out;
+  for (const Singularity& x : r.singularities.singularities) {
+    out.positions.push_back(x.position);
+    out.colors.push_back(x.index_quarters == 1    ? std::array<uint8_t, 3>{255, 0, 0}
+                         : x.index_quarters == -1 ? std::array<uint8_t, 3>{0, 0, 255}
+                                                  : std::array<uint8_t, 3>{0, 200, 0});
   }
-  return finish(out, path);
+  return write_point_cloud_file(out, path.string(), FileFormat::kPly);
 }
 
 }  // namespace

@@ -289,7 +289,16 @@ TEST_F(Service, Kill9AndRestartLosesNothing) {
   std::vector<std::string> ids;
   for (int i = 0; i < 4; ++i) ids.push_back(submit(dir_ + "/sphere.ply", "?seed=" + std::to_string(i)));
   ASSERT_EQ(wait_end(ids[0])["state"], "succeeded");
-  wait_state(ids[1], "running");
+  // Running and past its first step: the engine has started, so the record on disk says running
+  // (the API shows "running" a moment before the record is written).
+  const auto stepped_by = std::chrono::steady_clock::now() + 30s;
+  json one;
+  do {
+    one = json::parse(http("GET", "/v1/jobs/" + ids[1]).body, nullptr, false);
+  } while (!(one.is_object() && one.value("state", "") == "running" &&
+             one.value("progress", json::object()).value("fraction", 0.0) > 0) &&
+           std::chrono::steady_clock::now() < stepped_by && (std::this_thread::sleep_for(10ms), true));
+  ASSERT_EQ(one.value("state", ""), "running") << one.dump();
   EXPECT_EQ(server_.stop(SIGKILL), 128 + SIGKILL);
   start(args);
   for (const std::string& id : ids) {

@@ -21,8 +21,9 @@ get_target_property(QUADCLOUD_DRACO_ARCHIVE draco::draco_static IMPORTED_LOCATIO
 if(NOT QUADCLOUD_DRACO_ARCHIVE)
   get_target_property(QUADCLOUD_DRACO_ARCHIVE draco::draco_static LOCATION)
 endif()
-set(QUADCLOUD_WRAPPED_ALLOCATION _Znwm _Znam _ZnwmRKSt9nothrow_t _ZnamRKSt9nothrow_t _ZdlPv _ZdaPv _ZdlPvm
-  _ZdaPvm _ZdlPvRKSt9nothrow_t _ZdaPvRKSt9nothrow_t)
+# The forms libdraco 1.5 calls (nm -u libdraco.a) and unsized delete; a wrapped form that no input
+# calls would leave its __real_ reference unresolved.
+set(QUADCLOUD_WRAPPED_ALLOCATION _Znwm _Znam _ZnwmRKSt9nothrow_t _ZdlPv _ZdaPv _ZdlPvm _ZdaPvm)
 list(TRANSFORM QUADCLOUD_WRAPPED_ALLOCATION PREPEND "--wrap=" OUTPUT_VARIABLE QUADCLOUD_WRAP_FLAGS)
 set(QUADCLOUD_DRACO_OBJECT ${CMAKE_CURRENT_BINARY_DIR}/draco_confined.o)
 add_custom_command(OUTPUT ${QUADCLOUD_DRACO_OBJECT}

@@ -75,18 +75,16 @@ std::size_t AllocationBudget::peak() const { return g_budget.peak; }
 // symbol below: inside that object a call to `operator new` (_Znwm) becomes a call to
 // __wrap__Znwm, and __real__Znwm is the program's ordinary operator new. Nothing outside the
 // object calls these, and the program's global operator new/delete stay whatever it has (the C++
-// runtime's, or a sanitizer's). Aligned forms are not wrapped: they pass by, new and delete alike.
+// runtime's, or a sanitizer's). The forms are those libdraco calls (and unsized delete); the
+// others (aligned, nothrow delete) pass by unwrapped.
 extern "C" {
 void* __real__Znwm(std::size_t size);                           // operator new(size_t)
 void* __real__Znam(std::size_t size);                           // operator new[](size_t)
 void* __real__ZnwmRKSt9nothrow_t(std::size_t size, const std::nothrow_t&) noexcept;
-void* __real__ZnamRKSt9nothrow_t(std::size_t size, const std::nothrow_t&) noexcept;
 void __real__ZdlPv(void* p) noexcept;                           // operator delete(void*)
 void __real__ZdaPv(void* p) noexcept;
 void __real__ZdlPvm(void* p, std::size_t size) noexcept;        // sized delete
 void __real__ZdaPvm(void* p, std::size_t size) noexcept;
-void __real__ZdlPvRKSt9nothrow_t(void* p, const std::nothrow_t&) noexcept;
-void __real__ZdaPvRKSt9nothrow_t(void* p, const std::nothrow_t&) noexcept;
 
 void* __wrap__Znwm(std::size_t size) {
   quadcloud::io::check_budget(size);
@@ -100,18 +98,8 @@ void* __wrap__ZnwmRKSt9nothrow_t(std::size_t size, const std::nothrow_t& tag) no
   if (!quadcloud::io::fits_budget(size)) return nullptr;
   return quadcloud::io::account(__real__ZnwmRKSt9nothrow_t(size, tag));
 }
-void* __wrap__ZnamRKSt9nothrow_t(std::size_t size, const std::nothrow_t& tag) noexcept {
-  if (!quadcloud::io::fits_budget(size)) return nullptr;
-  return quadcloud::io::account(__real__ZnamRKSt9nothrow_t(size, tag));
-}
 void __wrap__ZdlPv(void* p) noexcept { __real__ZdlPv(quadcloud::io::unaccount(p)); }
 void __wrap__ZdaPv(void* p) noexcept { __real__ZdaPv(quadcloud::io::unaccount(p)); }
 void __wrap__ZdlPvm(void* p, std::size_t size) noexcept { __real__ZdlPvm(quadcloud::io::unaccount(p), size); }
 void __wrap__ZdaPvm(void* p, std::size_t size) noexcept { __real__ZdaPvm(quadcloud::io::unaccount(p), size); }
-void __wrap__ZdlPvRKSt9nothrow_t(void* p, const std::nothrow_t& tag) noexcept {
-  __real__ZdlPvRKSt9nothrow_t(quadcloud::io::unaccount(p), tag);
-}
-void __wrap__ZdaPvRKSt9nothrow_t(void* p, const std::nothrow_t& tag) noexcept {
-  __real__ZdaPvRKSt9nothrow_t(quadcloud::io::unaccount(p), tag);
-}
 }

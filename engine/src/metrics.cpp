@@ -1,8 +1,8 @@
 #include "quadcloud/engine/metrics.h"
 
 #include "parallel.h"
+#include "knn_index.h"
 #include "metrics_reference.h"
-#include "stages/knn_graph.h"
 
 #include <algorithm>
 #include <cmath>

@@ -1,4 +1,5 @@
-# libFuzzer targets (clang only), built with -DQUADCLOUD_FUZZ=ON; scripts/fuzz.sh builds and runs them.
+# libFuzzer targets (clang only): the PLY reader, the Draco decoder, the multipart parser and the
+# request-target decoder, built with -DQUADCLOUD_FUZZ=ON; scripts/fuzz.sh builds and runs them.
 # Configure the whole build with -DQUADCLOUD_SANITIZE=address and CMAKE_CXX_FLAGS=-fsanitize=fuzzer-no-link
 # so that quadcloud_io is instrumented too; each target links the fuzzer's main.
 if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
@@ -12,3 +13,10 @@ foreach(target fuzz_ply fuzz_draco fuzz_las fuzz_pcd fuzz_ptx fuzz_e57)
 endforeach()
 # fuzz_e57 writes the page checksums with the reader's crc32c.
 target_include_directories(fuzz_e57 PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+# The server's parsers of request bytes: multipart uploads and request targets (path, query).
+foreach(target fuzz_multipart fuzz_url)
+  add_executable(${target} ${target}.cpp)
+  target_link_libraries(${target} PRIVATE quadcloud_server_lib)
+  target_compile_options(${target} PRIVATE -fsanitize=fuzzer,address)
+  target_link_options(${target} PRIVATE -fsanitize=fuzzer,address)
+endforeach()

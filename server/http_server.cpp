@@ -178,7 +178,9 @@ class Session {
   asio::awaitable<bool> write_response(HttpResponse& response, bool keep_alive, Outcome& outcome);
   asio::awaitable<bool> write_file(HttpResponse& response, bool keep_alive);
   asio::awaitable<bool> write_head_only(HttpResponse& response, bool keep_alive);
-  asio::awaitable<void> wait_for_change(asio::steady_timer& timer, Clock::time_point until);
+  // Waits until `until` or a change. `changed` is set (and the timer cancelled) on the session's strand
+  // by the job manager's watch callback: a change that came while the caller was writing is not lost.
+  asio::awaitable<void> wait_for_change(asio::steady_timer& timer, bool& changed, Clock::time_point until);
   asio::awaitable<bool> write_events(HttpResponse& response, bool keep_alive);
   asio::awaitable<bool> write_chunk(std::string_view data);
   asio::awaitable<bool> write_header_chunked(int status, const HttpResponse& response, bool keep_alive);
@@ -511,10 +513,13 @@ asio::awaitable<bool> Session::read_small_body(HeaderParser& header_parser, bool
   co_return true;
 }
 
-asio::awaitable<void> Session::wait_for_change(asio::steady_timer& timer, Clock::time_point until) {
-  timer.expires_at(until);
-  auto [ec] = co_await timer.async_wait(kTok);
-  (void)ec;  // cancelled = something changed; expired = time is up: the caller looks either way
+asio::awaitable<void> Session::wait_for_change(asio::steady_timer& timer, bool& changed, Clock::time_point until) {
+  if (!changed) {
+    timer.expires_at(until);
+    auto [ec] = co_await timer.async_wait(kTok);
+    (void)ec;  // cancelled = something changed; expired = time is up: the caller looks either way
+  }
+  changed = false;
 }
 
 asio::awaitable<bool> Session::write_response(HttpResponse& response, bool keep_alive, Outcome& outcome) {
@@ -524,14 +529,18 @@ asio::awaitable<bool> Session::write_response(HttpResponse& response, bool keep_
     ++streams_;
     auto timer = std::make_shared<asio::steady_timer>(stream_.get_executor());
     auto executor = stream_.get_executor();
-    const uint64_t token = jobs_.watch(response.job_id, [timer, executor] {
-      asio::post(executor, [timer] { timer->cancel(); });
+    auto changed = std::make_shared<bool>(false);
+    const uint64_t token = jobs_.watch(response.job_id, [timer, changed, executor] {
+      asio::post(executor, [timer, changed] {
+        *changed = true;
+        timer->cancel();
+      });
     });
     const Clock::time_point end = Clock::now() + secs(response.wait_s);
     for (;;) {
       std::optional<proto::JobRecord> job = jobs_.get(response.job_id);
       if (!job || proto::is_terminal(job->state) || Clock::now() >= end || jobs_.closing()) break;
-      co_await wait_for_change(*timer, end);
+      co_await wait_for_change(*timer, *changed, end);
     }
     jobs_.unwatch(token);
     --streams_;
@@ -655,7 +664,13 @@ asio::awaitable<bool> Session::write_events(HttpResponse& response, bool keep_al
   } leave{streams_, jobs_};
   auto timer = std::make_shared<asio::steady_timer>(stream_.get_executor());
   auto executor = stream_.get_executor();
-  leave.token = jobs_.watch(response.job_id, [timer, executor] { asio::post(executor, [timer] { timer->cancel(); }); });
+  auto changed = std::make_shared<bool>(false);
+  leave.token = jobs_.watch(response.job_id, [timer, changed, executor] {
+    asio::post(executor, [timer, changed] {
+      *changed = true;
+      timer->cancel();
+    });
+  });
   uint64_t last_seq = response.last_event_id;
   bool sent_any = false;
   std::string last_state;
@@ -689,7 +704,7 @@ asio::awaitable<bool> Session::write_events(HttpResponse& response, bool keep_al
       if (!co_await write_chunk(Router::format_heartbeat(ndjson))) co_return false;
       last_write = Clock::now();
     }
-    co_await wait_for_change(*timer, last_write + secs(config_.heartbeat_s));
+    co_await wait_for_change(*timer, *changed, last_write + secs(config_.heartbeat_s));
   }
   stream_.expires_after(secs(config_.idle_timeout_s));
   auto [ec, n] = co_await asio::async_write(stream_, http::make_chunk_last(), kTok);

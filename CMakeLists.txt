@@ -23,6 +23,11 @@ add_compile_options(-Wall -Wextra)
 if(QUADCLOUD_SANITIZE)
   add_compile_options(-fsanitize=${QUADCLOUD_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
   add_link_options(-fsanitize=${QUADCLOUD_SANITIZE})
+  if(CMAKE_CXX_COMPILER_ID MATCHES "Clang" AND QUADCLOUD_SANITIZE MATCHES "undefined")
+    # clang 14's -fsanitize=function fails to assemble Beast's inline functions ("Cannot represent a
+    # difference across sections"); the other UBSan checks stay on.
+    add_compile_options(-fno-sanitize=function)
+  endif()
 endif()
 
 find_package(Threads REQUIRED)

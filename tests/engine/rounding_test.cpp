@@ -2,6 +2,8 @@
 // spd_solver_test.cpp).
 #include "stages/rounding.h"
 
+#include "support/sparse_systems.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -11,30 +13,7 @@
 namespace quadcloud::param {
 namespace {
 
-// The Laplacian of a side x side grid plus a small diagonal shift: sparse, SPD, with fill.
-Eigen::SparseMatrix<double> grid_laplacian(int side, double shift) {
-  const int n = side * side;
-  std::vector<Eigen::Triplet<double>> t;
-  for (int y = 0; y < side; ++y) {
-    for (int x = 0; x < side; ++x) {
-      const int i = y * side + x;
-      double degree = shift;
-      auto link = [&](int j) {
-        t.emplace_back(i, j, -1.0);
-        degree += 1;
-      };
-      if (x > 0) link(i - 1);
-      if (x + 1 < side) link(i + 1);
-      if (y > 0) link(i - side);
-      if (y + 1 < side) link(i + side);
-      t.emplace_back(i, i, degree);
-    }
-  }
-  Eigen::SparseMatrix<double> a(n, n);
-  a.setFromTriplets(t.begin(), t.end());
-  a.makeCompressed();
-  return a;
-}
+using test::grid_laplacian;
 
 // minimize sum_i (x_i - t_i)^2 + sum_i (x_{i+1} - x_i - 1)^2 with x_0 integer and x_{i+1} = x_i + 1
 // for integer steps: the answer is the integer chain nearest the targets.

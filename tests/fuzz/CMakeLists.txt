@@ -1,6 +1,6 @@
 # libFuzzer targets (clang only): the PLY reader, the Draco decoder, the multipart parser and the
 # request-target decoder, built with -DQUADCLOUD_FUZZ=ON; scripts/fuzz.sh builds and runs them.
-# Configure the whole build with -DQUADCLOUD_SANITIZE=address and CMAKE_CXX_FLAGS=-fsanitize=fuzzer-no-link
+# Configure the whole build with -DQUADCLOUD_SANITIZE=address[,undefined] and CMAKE_CXX_FLAGS=-fsanitize=fuzzer-no-link
 # so that quadcloud_io is instrumented too; each target links the fuzzer's main.
 if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
   message(FATAL_ERROR "QUADCLOUD_FUZZ needs clang++ (CXX=clang++), found ${CMAKE_CXX_COMPILER_ID}")

@@ -35,9 +35,8 @@ find_package(boost_headers 1.81 REQUIRED CONFIG)
 
 add_subdirectory(engine)
 add_subdirectory(proto)
-add_subdirectory(server)
-# The Redis backend of issue 12 (libhiredis-dev): built when hiredis is found, linked by nothing
-# of the embedded default.
+# The Redis backend of issue 12 (libhiredis-dev): built when hiredis is found; quadcloud-server
+# then offers --redis (without it the embedded default runs, unchanged).
 find_package(PkgConfig)
 if(PKG_CONFIG_FOUND)
   pkg_check_modules(HIREDIS QUIET IMPORTED_TARGET hiredis)
@@ -45,8 +44,9 @@ endif()
 if(HIREDIS_FOUND)
   add_subdirectory(server/redis)
 else()
-  message(STATUS "hiredis not found: the Redis backend (server/redis) is not built")
+  message(STATUS "hiredis not found: the Redis backend (server/redis) is not built; quadcloud-server has no --redis")
 endif()
+add_subdirectory(server)
 add_subdirectory(client)
 add_subdirectory(web)
 if(QUADCLOUD_BUILD_TESTS)

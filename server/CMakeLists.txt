@@ -21,6 +21,12 @@ target_include_directories(quadcloud_server_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DI
 target_link_libraries(quadcloud_server_lib
   PUBLIC quadcloud_proto quadcloud_io quadcloud_core Boost::headers Threads::Threads OpenSSL::Crypto)
 target_compile_definitions(quadcloud_server_lib PUBLIC BOOST_ASIO_NO_DEPRECATED)
+# The Redis backend (--redis, --role; issue 12) when hiredis was found (top-level CMakeLists.txt).
+if(HIREDIS_FOUND)
+  target_sources(quadcloud_server_lib PRIVATE redis_service.cpp)
+  target_link_libraries(quadcloud_server_lib PUBLIC quadcloud_redis)
+  target_compile_definitions(quadcloud_server_lib PRIVATE QUADCLOUD_HAVE_REDIS=1)
+endif()
 
 add_executable(quadcloud-server main.cpp)
 target_link_libraries(quadcloud-server PRIVATE quadcloud_server_lib quadcloud_engine)

@@ -54,6 +54,14 @@ StatusOr<ServerConfig> parse_server_config(int argc, char** argv, int* exit_code
       ->envname("QUADCLOUD_LOG_LEVEL")->check(CLI::IsMember({"debug", "info", "warn", "error"}));
   app.add_option("--web-dir", c.web_dir, "the web page's files (default: ../share/quadcloud/web from the executable)")
       ->envname("QUADCLOUD_WEB_DIR");
+  app.add_option("--role", c.role, "api (HTTP, no engine), worker (engine; /livez /readyz /metrics only) or all; api and worker need --redis")
+      ->envname("QUADCLOUD_ROLE")->check(CLI::IsMember({"api", "worker", "all"}));
+  app.add_option("--redis", c.redis_url, "redis://[user:pass@]host:port/db: records, queue and events in Redis, files in --store-dir (default: embedded)")
+      ->envname("QUADCLOUD_REDIS_URL");
+  app.add_option("--store-dir", c.store_dir, "with --redis: the directory every replica and worker shares (NFS, RWX volume); default --data-dir")
+      ->envname("QUADCLOUD_STORE_DIR");
+  app.add_option("--lease", c.lease_s, "with --redis: seconds a worker's claim lasts without a heartbeat before another worker takes the job over")
+      ->envname("QUADCLOUD_LEASE")->check(CLI::Range(0.3, 3600.0));
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -63,6 +71,11 @@ StatusOr<ServerConfig> parse_server_config(int argc, char** argv, int* exit_code
     app.exit(e);
     *exit_code = 2;  // usage error
     return Status(StatusCode::kInvalidArgument, "config", e.what());
+  }
+  if (c.role != "all" && c.redis_url.empty()) {
+    std::cerr << "--role " << c.role << " needs --redis URL (the embedded default is one process: --role all)\n";
+    *exit_code = 2;
+    return Status(StatusCode::kInvalidArgument, "config", "--role needs --redis");
   }
   std::string host;
   uint16_t port = 0;

@@ -32,6 +32,11 @@ struct ServerConfig {
   double max_wait_s = 60;                    // cap of ?wait=                     (QUADCLOUD_MAX_WAIT)
   int max_attempts = 3;                      // runs interrupted by restarts      (QUADCLOUD_MAX_ATTEMPTS)
   std::string log_level = "info";            // debug, info, warn, error          (QUADCLOUD_LOG_LEVEL)
+  // Scale-out (issue 12): without --redis nothing below changes anything.
+  std::string role = "all";                  // api, worker or all                (QUADCLOUD_ROLE)
+  std::string redis_url;                     // redis://host:port/db; "" = embedded (QUADCLOUD_REDIS_URL)
+  std::string store_dir;                     // shared files with --redis; "" = --data-dir (QUADCLOUD_STORE_DIR)
+  double lease_s = 30;                       // a worker's claim on a job; renewed every lease/3 (QUADCLOUD_LEASE)
   std::string web_dir;                       // the page; "" = <exe dir>/../share/quadcloud/web (QUADCLOUD_WEB_DIR)
 };
 

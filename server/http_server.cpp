@@ -142,7 +142,7 @@ bool sane_request_id(std::string_view id) {
 // One connection: read a request, answer it, repeat while keep-alive.
 class Session {
  public:
-  Session(tcp::socket socket, uint64_t id, const ServerConfig& config, Router& router, JobManager& jobs,
+  Session(tcp::socket socket, uint64_t id, const ServerConfig& config, Router& router, JobService& jobs,
           JobStore& store, Metrics& metrics, const Logger& logger, asio::thread_pool& pool, std::atomic<int>& streams)
       : pool_(pool),
         streams_(streams),
@@ -203,7 +203,7 @@ class Session {
   uint64_t requests_ = 0;
   const ServerConfig& config_;
   Router& router_;
-  JobManager& jobs_;
+  JobService& jobs_;
   JobStore& store_;
   Metrics& metrics_;
   const Logger& logger_;
@@ -655,7 +655,7 @@ asio::awaitable<bool> Session::write_events(HttpResponse& response, bool keep_al
   ++streams_;
   struct Leave {
     std::atomic<int>& n;
-    JobManager& jobs;
+    JobService& jobs;
     uint64_t token = 0;
     ~Leave() {
       if (token) jobs.unwatch(token);
@@ -724,7 +724,7 @@ void log_session_exception(const Logger* logger, std::exception_ptr error) {
 
 }  // namespace
 
-HttpServer::HttpServer(asio::io_context& io, const ServerConfig& config, Router& router, JobManager& jobs,
+HttpServer::HttpServer(asio::io_context& io, const ServerConfig& config, Router& router, JobService& jobs,
                        JobStore& store, Metrics& metrics, const Logger& logger)
     : io_(io),
       config_(config),

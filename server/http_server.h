@@ -25,7 +25,7 @@ namespace quadcloud::server {
 
 class HttpServer {
  public:
-  HttpServer(boost::asio::io_context& io, const ServerConfig& config, Router& router, JobManager& jobs,
+  HttpServer(boost::asio::io_context& io, const ServerConfig& config, Router& router, JobService& jobs,
              JobStore& store, Metrics& metrics, const Logger& logger);
   ~HttpServer();
 
@@ -48,7 +48,7 @@ class HttpServer {
   boost::asio::io_context& io_;
   const ServerConfig& config_;
   Router& router_;
-  JobManager& jobs_;
+  JobService& jobs_;
   JobStore& store_;
   Metrics& metrics_;
   const Logger& logger_;

@@ -85,7 +85,9 @@ JobManager::JobManager(JobStore& store, JobManagerOptions options, EngineFn engi
 
 JobManager::~JobManager() { stop(); }
 
-std::string JobManager::new_job_id() {
+std::string JobManager::new_job_id() { return new_random_job_id(); }
+
+std::string new_random_job_id() {
   static thread_local std::mt19937_64 rng{std::random_device{}()};
   static constexpr char kHex[] = "0123456789abcdef";
   std::string id = "j";
@@ -211,28 +213,8 @@ JobManager::SubmitResult JobManager::submit(Submission sub) {
     return out;
   };
   if (draining()) return reject(SubmitOutcome::kDraining, Status::ok());
-  if (sub.bytes == 0) {
-    return reject(SubmitOutcome::kRejected, Status(StatusCode::kInvalidArgument, "upload", "empty body: send a PLY or Draco file"));
-  }
-  // Recognised by content: PLY, Draco, LAS (LAZ is refused by its reader with a message), PCD, PTX, E57.
-  const std::span<const uint8_t> head(reinterpret_cast<const uint8_t*>(sub.head.data()),
-                                      std::min<size_t>(sub.head.size(), kSniffBytes));
-  const FileFormat format = sniff_format(head);
-  if (format == FileFormat::kUnknown) {
-    return reject(SubmitOutcome::kRejected,
-                  Status(StatusCode::kUnsupported, "upload",
-                         "the body is not PLY (starts with \"ply\"), Draco (\"DRACO\"), LAS (\"LASF\"), E57 "
-                         "(\"ASTM-E57\"), PCD (a \"# .PCD\" or \"VERSION\" line) or PTX (its numeric header lines)"));
-  }
-  if (format == FileFormat::kPly) {
-    const int64_t declared = ply_declared_vertices(sub.head);
-    if (declared > options_.max_points) {
-      return reject(SubmitOutcome::kRejected,
-                    Status(StatusCode::kTooLarge, "upload",
-                           "the PLY header declares " + std::to_string(declared) + " points; the limit is " +
-                               std::to_string(options_.max_points) + " (--max-points)"));
-    }
-  }
+  StatusOr<std::string> checked = check_upload(sub, options_.max_points);
+  if (!checked.is_ok()) return reject(SubmitOutcome::kRejected, checked.status());
   const std::string request_hash = sha256_hex(sub.sha256 + proto::to_json(sub.options).dump());
 
   std::lock_guard admission(submit_mu_);
@@ -262,7 +244,7 @@ JobManager::SubmitResult JobManager::submit(Submission sub) {
   r.state = JobState::kQueued;
   r.options = sub.options;
   r.created_ms = now_unix_ms();
-  r.input_format = std::string(file_format_name(format));
+  r.input_format = *checked;
   r.input_bytes = sub.bytes;
   r.input_sha256 = sub.sha256;
   r.idempotency_key = sub.idempotency_key;
@@ -369,26 +351,7 @@ JobManager::CancelOutcome JobManager::cancel_or_delete(const std::string& id, Jo
 }
 
 StatusOr<std::string> JobManager::result_file(const std::string& id, std::string_view kind, proto::MeshFormat format) {
-  const std::string canonical = store_.result_path(id, kind, proto::MeshFormat::kPly);
-  std::error_code ec;
-  if (!std::filesystem::exists(canonical, ec)) {
-    return Status(StatusCode::kNotFound, "store_missing_file",
-                  "the stored result " + std::string(kind) + ".ply of job " + id + " is missing");
-  }
-  if (format == proto::MeshFormat::kPly) return canonical;
-  const std::string cached = store_.result_path(id, kind, format);
-  if (std::filesystem::exists(cached, ec)) return cached;
-  // Convert on first request; the cache entry is published by rename, so a concurrent request
-  // either sees it whole or converts too.
-  std::filesystem::create_directories(std::filesystem::path(cached).parent_path(), ec);
-  QC_ASSIGN_OR_RETURN(Mesh mesh, read_mesh_file(canonical));
-  QC_ASSIGN_OR_RETURN(const std::vector<uint8_t> bytes, encode_mesh(mesh, to_file_format(format)));
-  if (store_.max_bytes() > 0 && store_.bytes_used() + static_cast<int64_t>(bytes.size()) > store_.max_bytes()) {
-    return Status(StatusCode::kIoError, "store", "the job store is full (--max-store-bytes); ask for format=ply");
-  }
-  QC_RETURN_IF_ERROR(write_file_durably(cached, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size())));
-  store_.account_file(cached);
-  return cached;
+  return result_file_on_store(store_, id, kind, format);
 }
 
 bool JobManager::draining() const {
@@ -518,10 +481,14 @@ void JobManager::sweeper_loop() {
 }
 
 void JobManager::finish(JobRecord& r, JobState state, std::optional<proto::JobError> error) {
+  finish_record(r, options_.retention_s, state, std::move(error));
+}
+
+void finish_record(JobRecord& r, double retention_s, JobState state, std::optional<proto::JobError> error) {
   r.state = state;
   r.error = std::move(error);
   r.finished_ms = now_unix_ms();
-  r.expires_ms = r.finished_ms + static_cast<int64_t>(options_.retention_s * 1000);
+  r.expires_ms = r.finished_ms + static_cast<int64_t>(retention_s * 1000);
   ++r.progress.seq;
 }
 
@@ -606,9 +573,42 @@ void JobManager::worker_loop() {
 }
 
 JobRecord JobManager::run_job(JobRecord r, RunProgress& progress, int threads) {
+  return run_job_on_store(store_, options_, engine_, std::move(r), progress, threads);
+}
+
+Status JobManager::write_results(const JobRecord& r, const QuadrangulateResult& result, const nlohmann::json& input_info) {
+  return write_job_results(store_, r, result, input_info);
+}
+
+Status write_job_results(JobStore& store_, const JobRecord& r, const QuadrangulateResult& result, const nlohmann::json& input_info) {
+  // One canonical encoding (binary PLY, float64: bit-exact); OBJ and Draco are made on request.
+  for (const auto& [kind, mesh] : {std::pair<const char*, const Mesh*>{"quads", &result.quads},
+                                   std::pair<const char*, const Mesh*>{"triangles", &result.triangles}}) {
+    QC_ASSIGN_OR_RETURN(const std::vector<uint8_t> bytes, encode_mesh(*mesh, FileFormat::kPly));
+    if (!store_.try_charge(static_cast<int64_t>(bytes.size()))) {
+      return Status(StatusCode::kIoError, "write", "the job store is full (--max-store-bytes)");
+    }
+    store_.release(static_cast<int64_t>(bytes.size()));
+    const std::string path = store_.result_path(r.id, kind, proto::MeshFormat::kPly);
+    QC_RETURN_IF_ERROR(write_file_durably(path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size())));
+    store_.account_file(path);
+  }
+  nlohmann::json diag = proto::diagnostics_to_json(result.diagnostics);
+  diag["input"] = input_info;
+  diag["job_id"] = r.id;
+  diag["output"] = {{"quads", {{"vertices", result.quads.vertex_count()}, {"faces", result.quads.face_count()}}},
+                    {"triangles", {{"vertices", result.triangles.vertex_count()}, {"faces", result.triangles.face_count()}}}};
+  const std::string path = store_.diagnostics_path(r.id);
+  QC_RETURN_IF_ERROR(write_file_durably(path, diag.dump(2, ' ', false, nlohmann::json::error_handler_t::replace)));
+  store_.account_file(path);
+  return Status::ok();
+}
+
+JobRecord run_job_on_store(JobStore& store_, const JobManagerOptions& options_, const EngineFn& engine_, JobRecord r,
+                           RunProgress& progress, int threads) {
   auto fail = [&](const Status& s) {
     r.progress = progress.snapshot();
-    finish(r, JobState::kFailed,
+    finish_record(r, options_.retention_s, JobState::kFailed,
            proto::JobError{is_no_space(s) ? "insufficient_storage" : std::string(status_code_name(s.code())), s.stage(),
                            s.message()});
     return r;
@@ -622,7 +622,7 @@ JobRecord JobManager::run_job(JobRecord r, RunProgress& progress, int threads) {
       return r;
     }
     if (progress.user_cancelled()) {
-      finish(r, JobState::kCancelled, proto::JobError{"cancelled", s.stage(), "cancelled by DELETE while running"});
+      finish_record(r, options_.retention_s, JobState::kCancelled, proto::JobError{"cancelled", s.stage(), "cancelled by DELETE while running"});
       return r;
     }
     return fail(Status(StatusCode::kDeadlineExceeded, s.stage(),
@@ -664,7 +664,7 @@ JobRecord JobManager::run_job(JobRecord r, RunProgress& progress, int threads) {
   StatusOr<std::vector<uint8_t>> preview = encode_input_preview(loaded->cloud, kDefaultPreviewPoints);
   loaded = Status(StatusCode::kCancelled, "load", "released");  // free the cloud before writing
   progress.report("write", 0);
-  Status written = write_results(r, *result, input_info);
+  Status written = write_job_results(store_, r, *result, input_info);
   if (written.is_ok() && preview.is_ok()) written = write_input_preview(store_, r.id, *preview);
   if (!written.is_ok()) {
     store_.remove_results(r.id);  // no half-written results, and room for the record that says so
@@ -674,32 +674,55 @@ JobRecord JobManager::run_job(JobRecord r, RunProgress& progress, int threads) {
   r.progress = progress.snapshot();
   r.progress.stage = "done";
   r.progress.fraction = 1;
-  finish(r, JobState::kSucceeded, std::nullopt);
+  finish_record(r, options_.retention_s, JobState::kSucceeded, std::nullopt);
   return r;
 }
 
-Status JobManager::write_results(const JobRecord& r, const QuadrangulateResult& result, const nlohmann::json& input_info) {
-  // One canonical encoding (binary PLY, float64: bit-exact); OBJ and Draco are made on request.
-  for (const auto& [kind, mesh] : {std::pair<const char*, const Mesh*>{"quads", &result.quads},
-                                   std::pair<const char*, const Mesh*>{"triangles", &result.triangles}}) {
-    QC_ASSIGN_OR_RETURN(const std::vector<uint8_t> bytes, encode_mesh(*mesh, FileFormat::kPly));
-    if (!store_.try_charge(static_cast<int64_t>(bytes.size()))) {
-      return Status(StatusCode::kIoError, "write", "the job store is full (--max-store-bytes)");
-    }
-    store_.release(static_cast<int64_t>(bytes.size()));
-    const std::string path = store_.result_path(r.id, kind, proto::MeshFormat::kPly);
-    QC_RETURN_IF_ERROR(write_file_durably(path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size())));
-    store_.account_file(path);
+StatusOr<std::string> check_upload(const JobService::Submission& sub, int64_t max_points) {
+  if (sub.bytes == 0) {
+    return Status(StatusCode::kInvalidArgument, "upload", "empty body: send a PLY or Draco file");
   }
-  nlohmann::json diag = proto::diagnostics_to_json(result.diagnostics);
-  diag["input"] = input_info;
-  diag["job_id"] = r.id;
-  diag["output"] = {{"quads", {{"vertices", result.quads.vertex_count()}, {"faces", result.quads.face_count()}}},
-                    {"triangles", {{"vertices", result.triangles.vertex_count()}, {"faces", result.triangles.face_count()}}}};
-  const std::string path = store_.diagnostics_path(r.id);
-  QC_RETURN_IF_ERROR(write_file_durably(path, diag.dump(2, ' ', false, nlohmann::json::error_handler_t::replace)));
-  store_.account_file(path);
-  return Status::ok();
+  // Recognised by content: PLY, Draco, LAS (LAZ is refused by its reader with a message), PCD, PTX, E57.
+  const std::span<const uint8_t> head(reinterpret_cast<const uint8_t*>(sub.head.data()),
+                                      std::min<size_t>(sub.head.size(), kSniffBytes));
+  const FileFormat format = sniff_format(head);
+  if (format == FileFormat::kUnknown) {
+    return Status(StatusCode::kUnsupported, "upload",
+                         "the body is not PLY (starts with \"ply\"), Draco (\"DRACO\"), LAS (\"LASF\"), E57 "
+                         "(\"ASTM-E57\"), PCD (a \"# .PCD\" or \"VERSION\" line) or PTX (its numeric header lines)");
+  }
+  if (format == FileFormat::kPly) {
+    const int64_t declared = ply_declared_vertices(sub.head);
+    if (declared > max_points) {
+      return Status(StatusCode::kTooLarge, "upload",
+                           "the PLY header declares " + std::to_string(declared) + " points; the limit is " +
+                               std::to_string(max_points) + " (--max-points)");
+    }
+  }
+  return std::string(file_format_name(format));
+}
+
+StatusOr<std::string> result_file_on_store(JobStore& store_, const std::string& id, std::string_view kind, proto::MeshFormat format) {
+  const std::string canonical = store_.result_path(id, kind, proto::MeshFormat::kPly);
+  std::error_code ec;
+  if (!std::filesystem::exists(canonical, ec)) {
+    return Status(StatusCode::kNotFound, "store_missing_file",
+                  "the stored result " + std::string(kind) + ".ply of job " + id + " is missing");
+  }
+  if (format == proto::MeshFormat::kPly) return canonical;
+  const std::string cached = store_.result_path(id, kind, format);
+  if (std::filesystem::exists(cached, ec)) return cached;
+  // Convert on first request; the cache entry is published by rename, so a concurrent request
+  // either sees it whole or converts too.
+  std::filesystem::create_directories(std::filesystem::path(cached).parent_path(), ec);
+  QC_ASSIGN_OR_RETURN(Mesh mesh, read_mesh_file(canonical));
+  QC_ASSIGN_OR_RETURN(const std::vector<uint8_t> bytes, encode_mesh(mesh, to_file_format(format)));
+  if (store_.max_bytes() > 0 && store_.bytes_used() + static_cast<int64_t>(bytes.size()) > store_.max_bytes()) {
+    return Status(StatusCode::kIoError, "store", "the job store is full (--max-store-bytes); ask for format=ply");
+  }
+  QC_RETURN_IF_ERROR(write_file_durably(cached, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size())));
+  store_.account_file(cached);
+  return cached;
 }
 
 }  // namespace quadcloud::server

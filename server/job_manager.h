@@ -16,6 +16,7 @@
 #include <thread>
 #include <vector>
 
+#include "job_service.h"
 #include "job_store.h"
 #include "log.h"
 #include "metrics.h"
@@ -37,10 +38,6 @@ struct JobManagerOptions {
   int max_attempts = 3;         // a job found "running" after this many starts fails as interrupted
   int64_t max_points = 50'000'000;  // checked from the header at upload, and by the reader (kTooLarge)
 };
-
-// Called on every change of a watched job (state, progress), from any thread, with no lock held;
-// it must be cheap (post to an executor).
-using WatchFn = std::function<void()>;
 
 // Progress of one run: what the engine reports, and whether it must stop (user cancel, drain
 // requeue, deadline). Thread-safe; the engine polls it from any thread.
@@ -69,81 +66,61 @@ class RunProgress final : public Progress {
   uint64_t seq_;
 };
 
-class JobManager {
+class JobManager final : public JobService {
  public:
   JobManager(JobStore& store, JobManagerOptions options, EngineFn engine, const Logger& logger, Metrics& metrics);
-  ~JobManager();
+  ~JobManager() override;
   JobManager(const JobManager&) = delete;
   JobManager& operator=(const JobManager&) = delete;
 
   // Recover the store (queued and interrupted jobs run again, or fail after max_attempts), expire
   // old results, start the workers and the retention sweeper.
-  Status start();
+  Status start() override;
 
-  struct Submission {
-    std::string spool_path;       // the uploaded geometry, spooled (and fsynced) by the store's spool
-    int64_t bytes = 0;            // its size
-    std::string sha256;           // its digest, computed while spooling
-    std::string head;             // its first bytes (format, declared point count)
-    proto::JobOptions options;
-    std::string idempotency_key;  // "" = none
-    std::string request_id;       // for the logs
-  };
-  enum class SubmitOutcome { kCreated, kExisting, kQueueFull, kKeyConflict, kDraining, kRejected };
-  struct SubmitResult {
-    SubmitOutcome outcome = SubmitOutcome::kRejected;
-    proto::JobRecord record;  // kCreated, kExisting
-    Status status;            // kRejected: why (sniffing, empty body, store failure)
-  };
   // Durable before it returns kCreated: the input and the record are fsynced in the job directory.
   // The spool file is consumed (moved or deleted) in every case.
-  SubmitResult submit(Submission submission);
+  SubmitResult submit(Submission submission) override;
 
   // The job with its live progress merged in; nullopt if unknown.
-  std::optional<proto::JobRecord> get(const std::string& id) const;
+  std::optional<proto::JobRecord> get(const std::string& id) const override;
 
-  struct Page {
-    std::vector<proto::JobRecord> jobs;  // newest first
-    std::string next_cursor;             // "" on the last page
-  };
-  Page list(std::optional<proto::JobState> state, size_t limit, const std::string& after) const;
+  Page list(std::optional<proto::JobState> state, size_t limit, const std::string& after) const override;
 
-  enum class CancelOutcome { kNotFound, kCancelled, kCancelRequested, kDeleted, kStoreError };
   // Queued: cancelled now. Running: cancellation requested (the engine stops at its next check).
   // Finished: the job and its files deleted. kStoreError: the cancellation could not be recorded
   // durably (the job stays queued; `error` says why).
-  CancelOutcome cancel_or_delete(const std::string& id, proto::JobRecord* record, Status* error = nullptr);
+  CancelOutcome cancel_or_delete(const std::string& id, proto::JobRecord* record, Status* error = nullptr) override;
 
   // The file of a succeeded job's result: the canonical PLY, or another format converted from it
   // on first request and cached in the store. Blocking (disk, conversion): not on an I/O thread.
   // kNotFound "store_missing_file" when the canonical file is gone while the record says it is there.
-  StatusOr<std::string> result_file(const std::string& id, std::string_view kind, proto::MeshFormat format);
+  StatusOr<std::string> result_file(const std::string& id, std::string_view kind, proto::MeshFormat format) override;
 
   // Watch a job: `fn` runs after every change of it, and once when the manager shuts down.
-  uint64_t watch(const std::string& id, WatchFn fn);
-  void unwatch(uint64_t token);
+  uint64_t watch(const std::string& id, WatchFn fn) override;
+  void unwatch(uint64_t token) override;
   // True once the drain is over (streams end with a message saying the server stops).
-  bool closing() const { return closing_.load(); }
+  bool closing() const override { return closing_.load(); }
   // Jobs whose record on disk says queued (after a drain: the ones the next start runs).
-  int queued_on_disk() const;
+  int queued_on_disk() const override;
 
-  bool draining() const;
-  bool queue_full() const;
-  int queue_depth() const;
-  int running() const;
+  bool draining() const override;
+  bool queue_full() const override;
+  int queue_depth() const override;
+  int running() const override;
 
   // SIGTERM: refuse new jobs, workers take no more from the queue.
-  void begin_drain();
+  void begin_drain() override;
   // Wait up to `grace_s` for running jobs; then cancel them for requeue (they go back to "queued"
   // on disk) and wait up to `requeue_wait_s` more. Joins the workers. False if a run did not stop.
-  bool drain(double grace_s, double requeue_wait_s = 10);
+  bool drain(double grace_s, double requeue_wait_s = 10) override;
 
   // Delete results of jobs past retention (marks them expired), and the records (and every file)
   // of jobs expired for one more retention period. Run periodically and at start.
   void sweep_expired();
 
   // Stop the workers and the sweeper (after drain, or in tests). Running jobs are cancelled for requeue.
-  void stop();
+  void stop() override;
 
  private:
   struct Entry {
@@ -191,5 +168,24 @@ class JobManager {
   std::vector<std::thread> workers_;
   std::thread sweeper_;
 };
+
+// Shared by the embedded JobManager and the Redis backend (redis_service.h): the same checks, the
+// same engine run and the same files, whichever process runs the job.
+// An upload's checks before it becomes a job (empty, format by content, a PLY header past
+// max_points); the input format's name.
+StatusOr<std::string> check_upload(const JobService::Submission& submission, int64_t max_points);
+// Run job `record` on the store's input: engine, results, preview. The record at its end state
+// (succeeded/failed/cancelled), or queued with the attempt given back when requeue was requested.
+proto::JobRecord run_job_on_store(JobStore& store, const JobManagerOptions& options, const EngineFn& engine,
+                                  proto::JobRecord record, RunProgress& progress, int threads);
+Status write_job_results(JobStore& store, const proto::JobRecord& record, const QuadrangulateResult& result,
+                         const nlohmann::json& input_info);
+StatusOr<std::string> result_file_on_store(JobStore& store, const std::string& id, std::string_view kind,
+                                           proto::MeshFormat format);
+// End state, error, finished/expires times, seq + 1.
+void finish_record(proto::JobRecord& record, double retention_s, proto::JobState state,
+                   std::optional<proto::JobError> error);
+// "j" + 24 random hex digits.
+std::string new_random_job_id();
 
 }  // namespace quadcloud::server

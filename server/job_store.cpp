@@ -269,4 +269,98 @@ void LocalJobStore::account_file(const std::string& path) { used_ += file_bytes(
 
 void LocalJobStore::recount() { used_ = tree_bytes(jobs_dir_) + tree_bytes(tmp_dir_); }
 
+SharedJobStore::SharedJobStore(std::string store_dir, int64_t max_bytes, double stale_s)
+    : dir_(std::move(store_dir)), jobs_dir_(dir_ + "/jobs"), tmp_dir_(dir_ + "/tmp"), max_bytes_(max_bytes), stale_s_(stale_s) {}
+
+Status SharedJobStore::init() {
+  std::error_code ec;
+  for (const std::string& d : {dir_, jobs_dir_, tmp_dir_}) {
+    fs::create_directories(d, ec);
+    if (ec) return Status(StatusCode::kIoError, "store", "create " + d + ": " + ec.message());
+  }
+  // Leftovers of a process killed mid-upload or mid-create: only old ones (others are writing now).
+  const auto now = fs::file_time_type::clock::now();
+  auto stale = [&](const fs::directory_entry& e) {
+    std::error_code t;
+    const auto mtime = e.last_write_time(t);
+    return !t && now - mtime > std::chrono::duration_cast<fs::file_time_type::duration>(std::chrono::duration<double>(stale_s_));
+  };
+  for (const auto& entry : fs::directory_iterator(tmp_dir_, ec)) {
+    if (stale(entry)) fs::remove_all(entry.path(), ec);
+  }
+  for (const auto& entry : fs::directory_iterator(jobs_dir_, ec)) {
+    if (entry.path().filename().string().rfind(".new-", 0) == 0 && stale(entry)) fs::remove_all(entry.path(), ec);
+  }
+  recount();
+  return Status::ok();
+}
+
+std::string SharedJobStore::new_spool_path() { return tmp_dir_ + "/upload-" + random_hex(16); }
+std::string SharedJobStore::job_dir(const std::string& id) const { return jobs_dir_ + "/" + id; }
+std::string SharedJobStore::input_path(const std::string& id) const { return job_dir(id) + "/input"; }
+std::string SharedJobStore::diagnostics_path(const std::string& id) const { return job_dir(id) + "/diagnostics.json"; }
+std::string SharedJobStore::cache_path(const std::string& id, std::string_view name) const {
+  return job_dir(id) + "/cache/" + std::string(name);
+}
+std::string SharedJobStore::result_path(const std::string& id, std::string_view kind, proto::MeshFormat format) const {
+  const std::string name = std::string(kind) + "." + std::string(proto::mesh_format_extension(format));
+  return format == proto::MeshFormat::kPly ? job_dir(id) + "/" + name : job_dir(id) + "/cache/" + name;
+}
+
+Status SharedJobStore::create(const proto::JobRecord& record, const std::string& spooled_input) {
+  const std::string staging = jobs_dir_ + "/.new-" + record.id;
+  std::error_code ec;
+  fs::create_directory(staging, ec);
+  if (ec) return Status(StatusCode::kIoError, "store", "create " + staging + ": " + ec.message());
+  auto fail = [&](Status s) {
+    fs::remove_all(staging, ec);
+    return s;
+  };
+  if (::rename(spooled_input.c_str(), (staging + "/input").c_str()) != 0) return fail(io_error("rename", spooled_input));
+  if (Status s = fsync_path(staging); !s.is_ok()) return fail(s);
+  if (::rename(staging.c_str(), job_dir(record.id).c_str()) != 0) return fail(io_error("rename", staging));
+  return fsync_path(jobs_dir_);
+}
+
+Status SharedJobStore::remove_input(const std::string& id) {
+  const int64_t n = file_bytes(input_path(id));
+  std::error_code ec;
+  if (fs::remove(input_path(id), ec)) used_ -= n;
+  return Status::ok();
+}
+
+Status SharedJobStore::remove_results(const std::string& id) {
+  std::error_code ec;
+  for (const std::string& path : {result_path(id, "quads", proto::MeshFormat::kPly),
+                                  result_path(id, "triangles", proto::MeshFormat::kPly), diagnostics_path(id)}) {
+    const int64_t n = file_bytes(path);
+    if (fs::remove(path, ec)) used_ -= n;
+  }
+  const int64_t n = tree_bytes(job_dir(id) + "/cache");
+  fs::remove_all(job_dir(id) + "/cache", ec);
+  if (!ec) used_ -= n;
+  return Status::ok();
+}
+
+Status SharedJobStore::remove(const std::string& id) {
+  const int64_t n = tree_bytes(job_dir(id));
+  std::error_code ec;
+  fs::remove_all(job_dir(id), ec);
+  if (ec) return Status(StatusCode::kIoError, "store", "remove " + job_dir(id) + ": " + ec.message());
+  used_ -= n;
+  return fsync_path(jobs_dir_);
+}
+
+bool SharedJobStore::try_charge(int64_t bytes) {
+  int64_t now = used_.load();
+  for (;;) {
+    if (max_bytes_ > 0 && bytes > 0 && now + bytes > max_bytes_) return false;
+    if (used_.compare_exchange_weak(now, now + bytes)) return true;
+  }
+}
+
+void SharedJobStore::account_file(const std::string& path) { used_ += file_bytes(path); }
+
+void SharedJobStore::recount() { used_ = tree_bytes(jobs_dir_) + tree_bytes(tmp_dir_); }
+
 }  // namespace quadcloud::server

@@ -111,6 +111,48 @@ class LocalJobStore final : public JobStore {
   int lock_fd_ = -1;
 };
 
+// SharedJobStore: the files of the Redis backend (issue 12) on a directory every replica and worker
+// mounts (--store-dir: NFS, a ReadWriteMany volume). Same layout as LocalJobStore's jobs/ and tmp/,
+// without job.json (records live in Redis) and without the flock (many processes share it):
+// create() moves the fsynced spool into jobs/.new-<id>/input and renames the directory into place,
+// so another process sees a job's input whole or not at all; results go through
+// write_file_durably (temporary name, fsync, rename). init() removes only leftovers older than
+// `stale_s` (a spool another replica is writing right now is young). Bytes are counted per process
+// (each recounts the tree): --max-store-bytes is approximate across processes.
+class SharedJobStore final : public JobStore {
+ public:
+  explicit SharedJobStore(std::string store_dir, int64_t max_bytes = 0, double stale_s = 3600);
+
+  Status init() override;
+  std::string new_spool_path() override;
+  std::string job_dir(const std::string& id) const;
+  std::string input_path(const std::string& id) const override;
+  std::string diagnostics_path(const std::string& id) const override;
+  std::string cache_path(const std::string& id, std::string_view name) const override;
+  std::string result_path(const std::string& id, std::string_view kind, proto::MeshFormat format) const override;
+  // Publishes the input only; the record is the caller's (Redis).
+  Status create(const proto::JobRecord& record, const std::string& spooled_input) override;
+  Status save(const proto::JobRecord&) override { return Status::ok(); }
+  std::vector<proto::JobRecord> load_all(std::vector<UnreadableJob>*) override { return {}; }
+  Status remove_input(const std::string& id) override;
+  Status remove_results(const std::string& id) override;
+  Status remove(const std::string& id) override;
+  bool try_charge(int64_t bytes) override;
+  void release(int64_t bytes) override { used_ -= bytes; }
+  void account_file(const std::string& path) override;
+  int64_t bytes_used() const override { return used_.load(); }
+  int64_t max_bytes() const override { return max_bytes_; }
+  void recount() override;
+
+ private:
+  std::string dir_;
+  std::string jobs_dir_;
+  std::string tmp_dir_;
+  const int64_t max_bytes_;
+  const double stale_s_;
+  std::atomic<int64_t> used_{0};
+};
+
 // Write `bytes` to `path` through a temporary file, fsync, rename, fsync the directory.
 Status write_file_durably(const std::string& path, std::string_view bytes);
 // fsync a file or directory by path.

@@ -178,7 +178,7 @@ std::pair<std::string, std::map<std::string, std::string>> split_target(std::str
   return {path, query};
 }
 
-Router::Router(JobManager& jobs, JobStore& store, Metrics& metrics, const ServerConfig& config)
+Router::Router(JobService& jobs, JobStore& store, Metrics& metrics, const ServerConfig& config)
     : jobs_(jobs), store_(store), metrics_(metrics), config_(config),
       static_files_(std::make_shared<const StaticFiles>(config.web_dir)) {}
 
@@ -230,6 +230,13 @@ std::optional<HttpResponse> Router::admit(const HttpRequest& request) const {
     r.route = "/v1/jobs";
     return r;
   }
+  if (std::string why = jobs_.unavailable_reason(); !why.empty()) {
+    HttpResponse r = problem(proto::make_problem(503, "unavailable", "", "the job backend cannot be reached (" + why +
+                                                     "); nothing was stored, retry later", path));
+    r.headers.emplace_back("Retry-After", "2");
+    r.route = "/v1/jobs";
+    return r;
+  }
   if (jobs_.queue_full()) {
     HttpResponse r = problem(proto::make_problem(503, "queue_full", "",
                                                  "the job queue is full (" + std::to_string(config_.queue_length) +
@@ -261,10 +268,19 @@ HttpResponse Router::handle(const HttpRequest& request) const {
   }
   auto [path, query] = split_target(request.target);
   if (!valid_utf8(path)) return *admit(request);
-  if (auto page = static_files_->handle(request, path)) return *page;  // the web page (static_files.h)
+  // --role worker serves its health and metrics only (static_files_ is not consulted either).
+  const bool worker_only = config_.role == "worker";
+  if (!worker_only) {
+    if (auto page = static_files_->handle(request, path)) return *page;  // the web page (static_files.h)
+  }
   std::string id;
   const std::string route = match_route(path, &id);
   HttpResponse r;
+  if (worker_only && route != "/livez" && route != "/readyz" && route != "/metrics") {
+    r = problem(proto::make_problem(404, "not_found", "", "a worker (--role worker) serves /livez, /readyz and /metrics only", path));
+    r.route = "unmatched";
+    return r;
+  }
   if (route.empty()) {
     r = problem(proto::make_problem(404, "not_found", "", "no such resource: " + path, path));
     r.route = "unmatched";
@@ -284,8 +300,22 @@ HttpResponse Router::handle(const HttpRequest& request) const {
     r.route = route;
     return r;
   }
+  std::string unavailable;
+  if (route.rfind("/v1/jobs", 0) == 0) unavailable = jobs_.unavailable_reason();
   if (!id.empty() && !valid_job_id(id)) {
     r = problem(proto::make_problem(404, "not_found", "", "no job " + id, path));
+  } else if (!unavailable.empty()) {
+    r = problem(proto::make_problem(503, "unavailable", "", "the job backend cannot be reached (" + unavailable + "); retry later", path));
+    r.headers.emplace_back("Retry-After", "2");
+    if (!request.body_file.empty()) {
+      std::error_code ec;
+      std::filesystem::remove(request.body_file, ec);
+    }
+    if (request.upload) {
+      std::error_code ec;
+      const auto size = std::filesystem::file_size(request.upload->path, ec);
+      if (std::filesystem::remove(request.upload->path, ec) && size > 0) store_.release(static_cast<int64_t>(size));
+    }
   } else if (route == "/v1/jobs") {
     r = request.method == "POST" ? submit(request, query) : list(query, path);
     if (request.method == "POST") {
@@ -309,6 +339,8 @@ HttpResponse Router::handle(const HttpRequest& request) const {
   } else if (route == "/readyz") {
     if (jobs_.draining()) {
       r = problem(proto::make_problem(503, "draining", "", "the server is draining", path));
+    } else if (std::string why = jobs_.unavailable_reason(); !why.empty()) {
+      r = problem(proto::make_problem(503, "unavailable", "", "the job backend cannot be reached: " + why, path));
     } else {
       r = json_response(200, {{"status", "ready"}, {"queue_depth", jobs_.queue_depth()}, {"jobs_running", jobs_.running()}});
     }
@@ -316,7 +348,7 @@ HttpResponse Router::handle(const HttpRequest& request) const {
     r.status = 200;
     r.headers.emplace_back("Content-Type", "text/plain; version=0.0.4; charset=utf-8");
     metrics_.set_store_bytes(store_.bytes_used(), store_.max_bytes());
-    r.body = metrics_.render(jobs_.queue_depth(), jobs_.running());
+    r.body = metrics_.render(jobs_.queue_depth(), jobs_.running()) + jobs_.extra_metrics();
   } else if (route == "/openapi.json") {
     r.status = 200;
     r.headers.emplace_back("Content-Type", std::string(kJson));
@@ -371,7 +403,7 @@ HttpResponse Router::submit(const HttpRequest& request, const std::map<std::stri
     discard();
     return problem(proto::make_problem(400, "invalid_argument", "", "Idempotency-Key longer than 200 characters", path));
   }
-  JobManager::Submission submission;
+  JobService::Submission submission;
   submission.spool_path = input;
   submission.bytes = upload->bytes;
   submission.sha256 = upload->sha256;
@@ -379,8 +411,8 @@ HttpResponse Router::submit(const HttpRequest& request, const std::map<std::stri
   submission.options = *options;
   submission.idempotency_key = key;
   submission.request_id = request.request_id;
-  JobManager::SubmitResult s = jobs_.submit(std::move(submission));
-  using O = JobManager::SubmitOutcome;
+  JobService::SubmitResult s = jobs_.submit(std::move(submission));
+  using O = JobService::SubmitOutcome;
   switch (s.outcome) {
     case O::kCreated: {
       HttpResponse r = json_response(202, proto::to_json(s.record));
@@ -399,6 +431,14 @@ HttpResponse Router::submit(const HttpRequest& request, const std::map<std::stri
       if (early) return *early;
       HttpResponse r = problem(proto::make_problem(503, "queue_full", "", "the job queue is full; retry later", path));
       r.headers.emplace_back("Retry-After", "5");
+      return r;
+    }
+    case O::kUnavailable: {
+      HttpResponse r = problem(proto::make_problem(503, "unavailable", "",
+                                                   "the job backend cannot be reached (" + s.status.message() +
+                                                       "); nothing was stored, retry later",
+                                                   path));
+      r.headers.emplace_back("Retry-After", "2");
       return r;
     }
     case O::kKeyConflict:
@@ -454,7 +494,7 @@ HttpResponse Router::list(const std::map<std::string, std::string>& query, const
       return problem(proto::make_problem(400, "invalid_argument", "", key + ": unknown parameter (state, limit, after)", path));
     }
   }
-  JobManager::Page page = jobs_.list(state, limit, after);  // (after: any text; a non-id matches nothing)
+  JobService::Page page = jobs_.list(state, limit, after);  // (after: any text; a non-id matches nothing)
   json jobs = json::array();
   for (const JobRecord& r : page.jobs) jobs.push_back(proto::to_json(r));
   return json_response(200, {{"jobs", jobs}, {"next_cursor", page.next_cursor.empty() ? json(nullptr) : json(page.next_cursor)}});
@@ -644,7 +684,7 @@ HttpResponse Router::diagnostics(const std::string& id, const std::string& path)
 HttpResponse Router::remove(const std::string& id, const std::string& path) const {
   JobRecord record;
   Status error;
-  using O = JobManager::CancelOutcome;
+  using O = JobService::CancelOutcome;
   switch (jobs_.cancel_or_delete(id, &record, &error)) {
     case O::kStoreError:
       if (is_no_space(error)) return insufficient_storage("the cancellation could not be recorded: " + error.message(), path);

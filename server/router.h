@@ -75,7 +75,7 @@ class StaticFiles;  // static_files.h: the web page
 
 class Router {
  public:
-  Router(JobManager& jobs, JobStore& store, Metrics& metrics, const ServerConfig& config);
+  Router(JobService& jobs, JobStore& store, Metrics& metrics, const ServerConfig& config);
 
   HttpResponse handle(const HttpRequest& request) const;
 
@@ -116,7 +116,7 @@ class Router {
   std::optional<HttpResponse> result_unavailable(const std::optional<proto::JobRecord>& job, const std::string& id,
                                                  const std::string& path) const;
 
-  JobManager& jobs_;
+  JobService& jobs_;
   JobStore& store_;
   Metrics& metrics_;
   const ServerConfig& config_;

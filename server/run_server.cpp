@@ -9,6 +9,9 @@
 #include "config.h"
 #include "http_server.h"
 #include "router.h"
+#ifdef QUADCLOUD_HAVE_REDIS
+#include "redis_service.h"
+#endif
 
 namespace quadcloud::server {
 namespace {
@@ -30,13 +33,6 @@ int run_server(int argc, char** argv, EngineFn engine) {
   Logger logger(parse_level(config.log_level));
   std::signal(SIGPIPE, SIG_IGN);
 
-  LocalJobStore store(config.data_dir, config.max_store_bytes);
-  if (Status s = store.init(); !s.is_ok()) {
-    logger.error("cannot open the data directory", {{"error", s.to_string()}});
-    std::fprintf(stderr, "quadcloud-server: %s\n", s.message().c_str());
-    return 1;
-  }
-  Metrics metrics;
   JobManagerOptions job_options;
   job_options.workers = config.workers;
   job_options.threads_per_job = config.threads_per_job;
@@ -45,7 +41,46 @@ int run_server(int argc, char** argv, EngineFn engine) {
   job_options.retention_s = config.retention_s;
   job_options.max_attempts = config.max_attempts;
   job_options.max_points = config.max_points;
-  JobManager jobs(store, job_options, std::move(engine), logger, metrics);
+  Metrics metrics;
+  // Embedded default: LocalJobStore + JobManager. With --redis: SharedJobStore + RedisJobService.
+  std::unique_ptr<JobStore> store_owner;
+  std::unique_ptr<JobService> jobs_owner;
+  if (config.redis_url.empty()) {
+    auto local = std::make_unique<LocalJobStore>(config.data_dir, config.max_store_bytes);
+    if (Status s = local->init(); !s.is_ok()) {
+      logger.error("cannot open the data directory", {{"error", s.to_string()}});
+      std::fprintf(stderr, "quadcloud-server: %s\n", s.message().c_str());
+      return 1;
+    }
+    jobs_owner = std::make_unique<JobManager>(*local, job_options, std::move(engine), logger, metrics);
+    store_owner = std::move(local);
+  } else {
+#ifdef QUADCLOUD_HAVE_REDIS
+    StatusOr<redis::RedisUrl> url = redis::parse_redis_url(config.redis_url);
+    if (!url.is_ok()) {
+      std::fprintf(stderr, "quadcloud-server: --redis: %s\n", url.status().message().c_str());
+      return 2;
+    }
+    const std::string dir = config.store_dir.empty() ? config.data_dir : config.store_dir;
+    auto shared = std::make_unique<SharedJobStore>(dir, config.max_store_bytes);
+    if (Status s = shared->init(); !s.is_ok()) {
+      logger.error("cannot open the store directory", {{"error", s.to_string()}});
+      std::fprintf(stderr, "quadcloud-server: %s\n", s.message().c_str());
+      return 1;
+    }
+    RedisServiceOptions redis_options;
+    redis_options.role = config.role;
+    redis_options.jobs = job_options;
+    redis_options.lease_s = config.lease_s;
+    jobs_owner = std::make_unique<RedisJobService>(*url, redis_options, *shared, std::move(engine), logger, metrics);
+    store_owner = std::move(shared);
+#else
+    std::fprintf(stderr, "quadcloud-server: --redis: this build has no Redis backend (libhiredis-dev was not found)\n");
+    return 2;
+#endif
+  }
+  JobStore& store = *store_owner;
+  JobService& jobs = *jobs_owner;
 
   boost::asio::io_context io(config.io_threads);
   Router router(jobs, store, metrics, config);
@@ -68,7 +103,7 @@ int run_server(int argc, char** argv, EngineFn engine) {
   std::printf("listening on http://%s:%u\n", address.c_str(), static_cast<unsigned>(endpoint.port()));
   std::fflush(stdout);
   logger.info("listening", {{"address", address + ":" + std::to_string(endpoint.port())},
-                            {"data_dir", config.data_dir},
+                            {"data_dir", config.redis_url.empty() || config.store_dir.empty() ? config.data_dir : config.store_dir},
                             {"workers", config.workers},
                             {"queue_length", config.queue_length},
                             {"max_upload_bytes", config.max_upload_bytes},

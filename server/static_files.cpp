@@ -289,7 +289,7 @@ Status write_input_preview(JobStore& store, const std::string& id, const std::ve
   return Status::ok();
 }
 
-HttpResponse input_preview(const JobManager& jobs, JobStore& store, const ServerConfig& config,
+HttpResponse input_preview(const JobService& jobs, JobStore& store, const ServerConfig& config,
                            const std::string& id, const std::map<std::string, std::string>& query,
                            const std::string& path) {
   int64_t max_points = kDefaultPreviewPoints;

@@ -63,7 +63,7 @@ Status write_input_preview(JobStore& store, const std::string& id, const std::ve
 // is kept as a cache entry of the job (written with the results, since the input is deleted when the
 // job ends; or on the first request before that); other sizes are made per request, not kept, while
 // the input exists.
-HttpResponse input_preview(const JobManager& jobs, JobStore& store, const ServerConfig& config,
+HttpResponse input_preview(const JobService& jobs, JobStore& store, const ServerConfig& config,
                            const std::string& id, const std::map<std::string, std::string>& query,
                            const std::string& path);
 

@@ -104,6 +104,24 @@ if(Python3_Interpreter_FOUND)
   add_test(NAME Deploy.RuntimeLibraries
     COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_deploy.py runtime-libs ${PROJECT_SOURCE_DIR}
             $<TARGET_FILE:quadcloud-server> $<TARGET_FILE:quadcloud>)
+  # Scale-out deployment files (issue 12), parsed with python3-yaml.
+  add_test(NAME Deploy.Compose
+    COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_deploy.py compose ${PROJECT_SOURCE_DIR})
+  add_test(NAME Deploy.Kubernetes
+    COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/deploy/check_deploy.py kubernetes ${PROJECT_SOURCE_DIR})
+endif()
+
+# Scale-out (issue 12) against real processes: redis-server, 2 API replicas and 2 workers of
+# quadcloud-test-server on one store directory (tests/integration/scaleout_test.py); skipped
+# (77) without redis-server.
+if(Python3_Interpreter_FOUND AND TARGET quadcloud_redis)
+  foreach(scenario round-robin worker-kill api-kill redis-restart worker-drain)
+    add_test(NAME Scaleout.${scenario}
+      COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/integration/scaleout_test.py ${scenario}
+              $<TARGET_FILE:quadcloud-test-server>)
+    set_tests_properties(Scaleout.${scenario} PROPERTIES SKIP_RETURN_CODE 77 RESOURCE_LOCK server TIMEOUT 240
+                         LABELS scaleout)
+  endforeach()
 endif()
 
 # The web page (issue 15) in headless Debian chromium (playwright-core, resolved from web/node_modules)

@@ -31,6 +31,8 @@ command -v npm >/dev/null 2>&1 || packages+=(npm)
 # libhiredis-dev: the C client of the Redis backend (server/redis, issue 12); redis-server (7.0 in
 # Debian 12): the real Redis its tests start on a loopback port (they skip without it).
 packages+=(libhiredis-dev redis-server)
+# python3-yaml: tests/deploy/check_deploy.py parses docker/compose.yaml and deploy/kubernetes/*.yaml.
+packages+=(python3-yaml)
 # libpugixml-dev: the XML section of E57 scans (Debian has no E57 library; the rest of E57 is ours).
 packages+=(libpugixml-dev)
 # pcl-tools: PCL's writers of PCD (ascii, binary, binary_compressed), an independent writer for the PCD tests.

@@ -9,6 +9,16 @@
   check_deploy.py runtime-libs SOURCE_DIR BINARY...
       Every shared library the binaries load belongs to a package of docker/runtime-packages.txt
       or to one of their (installed, recursive) dependencies.
+  check_deploy.py compose SOURCE_DIR
+      docker/compose.yaml (YAML, anchors merged): Redis with appendonly yes, two API replicas and two
+      workers of one image, each with the Redis URL of the redis service, one shared named volume
+      mounted by all of them at the store directory.
+  check_deploy.py kubernetes SOURCE_DIR
+      deploy/kubernetes/*.yaml: every document has apiVersion, kind and name; an API Deployment and
+      its Service, a worker Deployment, a Redis StatefulSet with AOF, a ReadWriteMany claim every
+      quadcloud pod mounts; probes on /livez and /readyz and resource requests on every container;
+      selectors match their pods' labels; the optional KEDA ScaledObject targets the worker
+      Deployment and reads the stream and group the server uses (server/redis/redis_queue.h).
 Exits 1 with a message per failed check.
 """
 import os
@@ -139,12 +149,128 @@ def check_runtime_libs(src, binaries):
                   f"{binary}: {lib} (package {', '.join(owners)}) is not in docker/runtime-packages.txt's closure")
 
 
+def env_of(container):
+    """{name: value} of a container's env (Kubernetes list or compose mapping)."""
+    env = container.get("env") or container.get("environment") or {}
+    if isinstance(env, list):
+        return {e.get("name"): str(e.get("value")) for e in env if isinstance(e, dict)}
+    return {k: str(v) for k, v in env.items()}
+
+
+def queue_defaults(src):
+    """The stream key and group the server's queue uses, from server/redis/redis_queue.h."""
+    with open(os.path.join(src, "server", "redis", "redis_queue.h"), encoding="utf-8") as f:
+        text = f.read()
+    stream = re.search(r'std::string stream = "([^"]+)"', text)
+    group = re.search(r'std::string group = "([^"]+)"', text)
+    return (stream.group(1) if stream else None, group.group(1) if group else None)
+
+
+def check_compose(src):
+    import yaml
+    path = os.path.join(src, "docker", "compose.yaml")
+    with open(path, encoding="utf-8") as f:
+        doc = yaml.safe_load(f)
+    services = doc.get("services") or {}
+    redis = [n for n, s in services.items() if "redis" in str(s.get("image", ""))]
+    check(len(redis) == 1, f"one Redis service, found {redis}")
+    if redis:
+        command = " ".join(map(str, services[redis[0]].get("command") or []))
+        check("--appendonly yes" in command, "Redis runs with --appendonly yes")
+    roles = {}
+    volumes = set()
+    for name, svc in services.items():
+        if name in redis:
+            continue
+        env = env_of(svc)
+        roles.setdefault(env.get("QUADCLOUD_ROLE", "all"), []).append(name)
+        check(str(svc.get("image", "")).startswith("quadcloud"), f"{name} runs the quadcloud image")
+        check(bool(redis) and env.get("QUADCLOUD_REDIS_URL", "").startswith(f"redis://{redis[0] if redis else ''}:"),
+              f"{name}: QUADCLOUD_REDIS_URL names the redis service")
+        store = env.get("QUADCLOUD_STORE_DIR")
+        mounts = [str(v) for v in svc.get("volumes") or []]
+        mounted = [m.split(":")[0] for m in mounts if store and m.split(":")[1:2] == [store]]
+        check(len(mounted) == 1, f"{name}: its store directory {store} is a mounted volume ({mounts})")
+        volumes.update(mounted)
+    check(len(roles.get("api", [])) >= 2, f"two API replicas, found {roles.get('api')}")
+    check(len(roles.get("worker", [])) >= 2, f"two workers, found {roles.get('worker')}")
+    check(len(volumes) == 1, f"every replica and worker shares one volume, found {sorted(volumes)}")
+    check(all(v in (doc.get("volumes") or {}) for v in volumes), "the shared volume is declared under volumes:")
+
+
+def check_kubernetes(src):
+    import yaml
+    folder = os.path.join(src, "deploy", "kubernetes")
+    docs = []
+    for name in sorted(os.listdir(folder)):
+        if name.endswith((".yaml", ".yml")):
+            with open(os.path.join(folder, name), encoding="utf-8") as f:
+                for d in yaml.safe_load_all(f):
+                    if d is None:
+                        continue
+                    check(all(k in d for k in ("apiVersion", "kind")) and d.get("metadata", {}).get("name"),
+                          f"{name}: a document without apiVersion, kind or metadata.name")
+                    docs.append((name, d))
+    by_kind = {}
+    for name, d in docs:
+        by_kind.setdefault(d.get("kind"), []).append(d)
+    pvcs = {d["metadata"]["name"]: d for d in by_kind.get("PersistentVolumeClaim", [])}
+    rwx = [n for n, d in pvcs.items() if "ReadWriteMany" in d["spec"].get("accessModes", [])]
+    check(len(rwx) == 1, f"one ReadWriteMany PersistentVolumeClaim, found {rwx}")
+    deployments = {}
+    for d in by_kind.get("Deployment", []):
+        pod = d["spec"]["template"]
+        labels = pod["metadata"].get("labels", {})
+        selector = d["spec"]["selector"].get("matchLabels", {})
+        check(selector and all(labels.get(k) == v for k, v in selector.items()),
+              f"Deployment {d['metadata']['name']}: its selector matches its pods")
+        for c in pod["spec"]["containers"]:
+            role = env_of(c).get("QUADCLOUD_ROLE")
+            deployments.setdefault(role, []).append(d)
+            check(c.get("livenessProbe", {}).get("httpGet", {}).get("path") == "/livez",
+                  f"{d['metadata']['name']}: livenessProbe on /livez")
+            check(c.get("readinessProbe", {}).get("httpGet", {}).get("path") == "/readyz",
+                  f"{d['metadata']['name']}: readinessProbe on /readyz")
+            check(bool(c.get("resources", {}).get("requests")), f"{d['metadata']['name']}: resource requests")
+            check(env_of(c).get("QUADCLOUD_REDIS_URL", "").startswith("redis://"), f"{d['metadata']['name']}: a Redis URL")
+            store = env_of(c).get("QUADCLOUD_STORE_DIR")
+            mounts = {m["mountPath"]: m["name"] for m in c.get("volumeMounts", [])}
+            volumes = {v["name"]: v.get("persistentVolumeClaim", {}).get("claimName") for v in pod["spec"].get("volumes", [])}
+            check(store in mounts and volumes.get(mounts[store]) in rwx,
+                  f"{d['metadata']['name']}: {store} is the ReadWriteMany claim")
+    check(len(deployments.get("api", [])) == 1, "one API Deployment (QUADCLOUD_ROLE=api)")
+    check(len(deployments.get("worker", [])) == 1, "one worker Deployment (QUADCLOUD_ROLE=worker)")
+    api_labels = deployments["api"][0]["spec"]["template"]["metadata"]["labels"] if deployments.get("api") else {}
+    services = [s for s in by_kind.get("Service", []) if s["spec"].get("selector") and
+                all(api_labels.get(k) == v for k, v in s["spec"]["selector"].items())]
+    check(len(services) == 1, "one Service selects the API pods")
+    sts = by_kind.get("StatefulSet", [])
+    check(len(sts) == 1, "one StatefulSet (Redis)")
+    if sts:
+        c = sts[0]["spec"]["template"]["spec"]["containers"][0]
+        check("redis" in c.get("image", ""), "the StatefulSet runs Redis")
+        check("--appendonly yes" in " ".join(c.get("args", []) + c.get("command", [])), "Redis with --appendonly yes")
+        check(bool(sts[0]["spec"].get("volumeClaimTemplates")), "Redis keeps its AOF on a volume claim")
+    stream, group = queue_defaults(src)
+    for so in by_kind.get("ScaledObject", []):
+        check(deployments.get("worker") and so["spec"]["scaleTargetRef"]["name"] == deployments["worker"][0]["metadata"]["name"],
+              "the ScaledObject scales the worker Deployment")
+        for t in so["spec"]["triggers"]:
+            m = t.get("metadata", {})
+            check(t.get("type") == "redis-streams" and m.get("stream") == stream and m.get("consumerGroup") == group,
+                  f"the ScaledObject reads stream {stream} group {group}, got {m.get('stream')} {m.get('consumerGroup')}")
+
+
 def main():
-    if len(sys.argv) < 3 or sys.argv[1] not in ("dockerfile", "runtime-libs"):
+    if len(sys.argv) < 3 or sys.argv[1] not in ("dockerfile", "runtime-libs", "compose", "kubernetes"):
         print(__doc__)
         return 2
     if sys.argv[1] == "dockerfile":
         check_dockerfile(sys.argv[2])
+    elif sys.argv[1] == "compose":
+        check_compose(sys.argv[2])
+    elif sys.argv[1] == "kubernetes":
+        check_kubernetes(sys.argv[2])
     else:
         check_runtime_libs(sys.argv[2], sys.argv[3:])
     for f in failures:

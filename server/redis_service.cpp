@@ -517,6 +517,13 @@ void RedisJobService::run_entry(redis::RedisJobRecords& records, redis::RedisJob
     if (!acked.is_ok()) note_redis_error(acked.status());
     return;
   }
+  if (draining_ || stopping_) {
+    // Taken just as the drain began: hand it back at once (not counted as an attempt).
+    auto t = records.requeue(entry.job_id, begun->attempt, queue, entry.entry_id);
+    if (!t.is_ok()) note_redis_error(t.status());  // else it is taken over after the lease
+    logger_.info("job handed back", {{"job_id", entry.job_id}, {"applied", t.is_ok() && t->applied}, {"before_start", true}});
+    return;
+  }
   auto fetched = records.get(entry.job_id);
   if (!fetched.is_ok()) {
     note_redis_error(fetched.status());

@@ -115,13 +115,18 @@ endif()
 # quadcloud-test-server on one store directory (tests/integration/scaleout_test.py); skipped
 # (77) without redis-server.
 if(Python3_Interpreter_FOUND AND TARGET quadcloud_redis)
-  foreach(scenario round-robin worker-kill api-kill redis-restart worker-drain)
+  foreach(scenario round-robin worker-kill api-kill redis-restart worker-drain attempts)
     add_test(NAME Scaleout.${scenario}
       COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/integration/scaleout_test.py ${scenario}
               $<TARGET_FILE:quadcloud-test-server>)
     set_tests_properties(Scaleout.${scenario} PROPERTIES SKIP_RETURN_CODE 77 RESOURCE_LOCK server TIMEOUT 240
                          LABELS scaleout)
   endforeach()
+  add_test(NAME Scaleout.readme
+    COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/integration/scaleout_test.py readme
+            $<TARGET_FILE:quadcloud-test-server>)
+  set_tests_properties(Scaleout.readme PROPERTIES SKIP_RETURN_CODE 77 RESOURCE_LOCK server TIMEOUT 240
+                       LABELS scaleout ENVIRONMENT "QUADCLOUD_CLIENT=$<TARGET_FILE:quadcloud>")
 endif()
 
 # The web page (issue 15) in headless Debian chromium (playwright-core, resolved from web/node_modules)

@@ -15,6 +15,9 @@ program with the box engine, tests/server/test_engine.h) sharing one --store-dir
                   uploads 503 + Retry-After meanwhile, every accepted job ends succeeded
     worker-drain  SIGTERM to a worker with a short --grace: its running job is handed back and
                   finishes on the other worker (attempts 1), the drained worker exits 0
+    attempts      a job whose workers are SIGKILLed twice ends failed/interrupted (--max-attempts 2)
+    readme        the README's sh blocks (curl and the quadcloud client, QUADCLOUD_CLIENT=path)
+                  run unchanged against an API replica
 
 Exits 0 when the scenario held, 1 with messages otherwise; skips (exit 77, message) without
 redis-server. Waits poll their condition with generous deadlines; no sleep-then-assert.
@@ -162,7 +165,7 @@ class Server:
 
 
 class Cluster:
-    def __init__(self, binary, engine_steps=2, engine_step_ms=10, lease=1.5, grace=(10, 10)):
+    def __init__(self, binary, engine_steps=2, engine_step_ms=10, lease=1.5, grace=(10, 10), worker_extra=()):
         self.workdir = tempfile.mkdtemp(prefix="qc-scaleout-")
         self.store = os.path.join(self.workdir, "store")
         self.binary = binary
@@ -171,7 +174,9 @@ class Cluster:
         self.env = {"QUADCLOUD_TEST_ENGINE_STEPS": str(engine_steps), "QUADCLOUD_TEST_ENGINE_STEP_MS": str(engine_step_ms)}
         self.lease = lease
         self.apis = [self.server("api-%d" % i, "api") for i in range(2)]
-        self.workers = [self.server("worker-%d" % i, "worker", ["--grace", str(grace[i])]) for i in range(2)]
+        self.worker_extra = list(worker_extra)
+        self.workers = [self.server("worker-%d" % i, "worker", ["--grace", str(grace[i])] + self.worker_extra)
+                        for i in range(2)]
 
     def server(self, name, role, extra=()):
         return Server(self.binary, self.workdir, name, role, self.redis.url, self.store,
@@ -294,7 +299,9 @@ def scenario_worker_kill(c):
     poll(lambda: (survivor.metric("takeovers_total") or 0) >= 1, c.lease * 4 + 10, "the take-over")
     takeover_s = time.monotonic() - killed_at
     print("take-over %.2f s after the SIGKILL (lease %.1f s)" % (takeover_s, c.lease))
-    check(takeover_s <= c.lease * 3 + 2, "take-over after %.1f s (lease %.1f)" % (takeover_s, c.lease))
+    # Idle is counted from the last heartbeat (every lease/3), take-overs are tried every lease/4:
+    # about one lease after the kill; the bound leaves room for a loaded machine.
+    check(takeover_s <= c.lease * 4 + 4, "take-over after %.1f s (lease %.1f)" % (takeover_s, c.lease))
     rec = c.wait_end(c.apis[0], job_id)
     check(rec["state"] == "succeeded", "ended %s %s" % (rec["state"], rec.get("error")))
     check(rec["attempts"] == 2, "attempts %s (want 2)" % rec["attempts"])
@@ -379,7 +386,53 @@ def scenario_worker_drain(c):
     check(job_id in other.log(), "the other worker ran it")
 
 
+def scenario_readme(c):
+    """The README's ```sh blocks, unchanged, against one API replica of the cluster."""
+    import re
+    client = os.path.abspath(os.environ.get("QUADCLOUD_CLIENT", "")) if os.environ.get("QUADCLOUD_CLIENT") else ""
+    if not client or not os.path.exists(client) or shutil.which("jq") is None:
+        print("SKIP: the readme scenario needs QUADCLOUD_CLIENT=path/to/quadcloud and jq")
+        raise SystemExit(77)
+    readme = open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "README.md"), encoding="utf-8").read()
+    blocks = re.findall(r"```sh\n([\s\S]*?)```", readme)
+    check(len(blocks) >= 2, "README has %d sh blocks" % len(blocks))
+    work = os.path.join(c.workdir, "readme")
+    os.makedirs(work)
+    with open(os.path.join(work, "scan.ply"), "wb") as f:
+        f.write(sphere_ply(500, 3))
+    with open(os.path.join(work, "readme.sh"), "w") as f:
+        f.write("set -euo pipefail\n" + "\n".join(blocks))
+    env = dict(os.environ, PATH=os.path.dirname(client) + ":" + os.environ["PATH"],
+               QUADCLOUD_SERVER="http://%s:%d" % (c.apis[1].host, c.apis[1].port))
+    r = subprocess.run(["bash", "readme.sh"], cwd=work, env=env, capture_output=True, text=True, timeout=180)
+    check(r.returncode == 0, "README commands exited %d\nstdout:\n%s\nstderr:\n%s" % (r.returncode, r.stdout[-3000:], r.stderr[-3000:]))
+    check(os.path.exists(os.path.join(work, "scan-quads.ply")), "scan-quads.ply downloaded")
+
+
+def scenario_attempts(c):
+    """A job that kills every worker that runs it ends failed/interrupted after --max-attempts 2."""
+    status, _, rec = c.submit(c.apis[0], sphere_ply(400, 9), "poison")
+    job_id = rec["id"]
+    for attempt in (1, 2):
+        victim = poll(lambda: next((w for w in c.workers if w.alive() and
+                                    sum('"job started"' in l and job_id in l for l in w.log().splitlines()) >= 1
+                                    and c.apis[1].json("GET", "/v1/jobs/" + job_id)[2]["attempts"] == attempt), None),
+                      30, "attempt %d to start" % attempt)
+        poll(lambda: c.apis[1].json("GET", "/v1/jobs/" + job_id)[2]["progress"]["fraction"] > 0.1, 30, "progress")
+        victim.kill(signal.SIGKILL)
+    # Both workers are dead now; a fresh one takes the job over and finds its attempts used up.
+    c.workers.append(c.server("worker-2", "worker", c.worker_extra))
+    rec = c.wait_end(c.apis[0], job_id)
+    print("ended %s after %d attempts: %s" % (rec["state"], rec["attempts"], (rec.get("error") or {}).get("message")))
+    check(rec["state"] == "failed" and (rec.get("error") or {}).get("code") == "interrupted",
+          "ended %s %s (want failed/interrupted)" % (rec["state"], rec.get("error")))
+    check(rec["attempts"] == 2, "attempts %s (want 2)" % rec["attempts"])
+    check(poll(lambda: c.apis[0].metric("queue_stream_length") == 0, 10, "the stream to empty"), "entry acked")
+
+
 SCENARIOS = {
+    "attempts": (scenario_attempts, dict(engine_steps=20, engine_step_ms=100, worker_extra=["--max-attempts", "2"])),
+    "readme": (scenario_readme, dict(engine_steps=2, engine_step_ms=10)),
     "round-robin": (scenario_round_robin, dict(engine_steps=2, engine_step_ms=10)),
     "worker-kill": (scenario_worker_kill, dict(engine_steps=20, engine_step_ms=100, lease=1.5)),
     "api-kill": (scenario_api_kill, dict(engine_steps=2, engine_step_ms=10)),

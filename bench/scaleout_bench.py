@@ -110,9 +110,11 @@ def throughput(args, bodies):
             if mode.startswith("embedded"):
                 workdir = tempfile.mkdtemp(prefix="qc-scalebench-")
                 s = Embedded(args.bin, workdir, int(mode[-1]))
-                res = run_jobs(s, bodies)
-                s.kill(signal.SIGTERM)
-                shutil.rmtree(workdir, ignore_errors=True)
+                try:
+                    res = run_jobs(s, bodies)
+                finally:
+                    s.kill(signal.SIGKILL)
+                    shutil.rmtree(workdir, ignore_errors=True)
             else:
                 workdir, redis, api, ws = cluster(args.bin, int(mode[-2]))
                 procs = [api] + ws
@@ -121,11 +123,13 @@ def throughput(args, bodies):
                 time.sleep(3)  # the idle rate: health checks and blocked takes, no job
                 idle_rate = (round_trips(procs) - idle0) / (time.monotonic() - t0)
                 before, t1 = round_trips(procs), time.monotonic()
-                res = run_jobs(api, bodies)
-                total = round_trips(procs) - before
-                res["round_trips_per_job"] = total / len(bodies)
-                res["round_trips_per_job_net"] = (total - idle_rate * (time.monotonic() - t1)) / len(bodies)
-                close(workdir, redis, procs)
+                try:
+                    res = run_jobs(api, bodies)
+                    total = round_trips(procs) - before
+                    res["round_trips_per_job"] = total / len(bodies)
+                    res["round_trips_per_job_net"] = (total - idle_rate * (time.monotonic() - t1)) / len(bodies)
+                finally:
+                    close(workdir, redis, procs)
             print("  ", json.dumps(res), flush=True)
             results.setdefault(mode, []).append(res)
     print("\nmedians over %d rounds (%d jobs of %d points each):" % (args.rounds, len(bodies), args.points))

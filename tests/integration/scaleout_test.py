@@ -173,10 +173,17 @@ class Cluster:
         self.redis.start()
         self.env = {"QUADCLOUD_TEST_ENGINE_STEPS": str(engine_steps), "QUADCLOUD_TEST_ENGINE_STEP_MS": str(engine_step_ms)}
         self.lease = lease
-        self.apis = [self.server("api-%d" % i, "api") for i in range(2)]
+        self.apis, self.workers = [], []
         self.worker_extra = list(worker_extra)
-        self.workers = [self.server("worker-%d" % i, "worker", ["--grace", str(grace[i])] + self.worker_extra)
-                        for i in range(2)]
+        try:
+            for i in range(2):
+                self.apis.append(self.server("api-%d" % i, "api"))
+            for i in range(2):
+                self.workers.append(self.server("worker-%d" % i, "worker", ["--grace", str(grace[i])] + self.worker_extra))
+        except BaseException:
+            failures.append("the cluster did not start")
+            self.close()
+            raise
 
     def server(self, name, role, extra=()):
         return Server(self.binary, self.workdir, name, role, self.redis.url, self.store,

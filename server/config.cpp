@@ -62,6 +62,8 @@ StatusOr<ServerConfig> parse_server_config(int argc, char** argv, int* exit_code
       ->envname("QUADCLOUD_STORE_DIR");
   app.add_option("--lease", c.lease_s, "with --redis: seconds a worker's claim lasts without a heartbeat before another worker takes the job over")
       ->envname("QUADCLOUD_LEASE")->check(CLI::Range(0.3, 3600.0));
+  app.add_option("--orphan-grace", c.orphan_grace_s, "with --redis: seconds before the sweep deletes an input directory or spool on the store that no record names")
+      ->envname("QUADCLOUD_ORPHAN_GRACE")->check(CLI::PositiveNumber);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

@@ -37,6 +37,7 @@ struct ServerConfig {
   std::string redis_url;                     // redis://host:port/db; "" = embedded (QUADCLOUD_REDIS_URL)
   std::string store_dir;                     // shared files with --redis; "" = --data-dir (QUADCLOUD_STORE_DIR)
   double lease_s = 30;                       // a worker's claim on a job; renewed every lease/3 (QUADCLOUD_LEASE)
+  double orphan_grace_s = 3600;              // store dirs/spools without a record older than this are swept (QUADCLOUD_ORPHAN_GRACE)
   std::string web_dir;                       // the page; "" = <exe dir>/../share/quadcloud/web (QUADCLOUD_WEB_DIR)
 };
 

@@ -279,18 +279,7 @@ Status SharedJobStore::init() {
     if (ec) return Status(StatusCode::kIoError, "store", "create " + d + ": " + ec.message());
   }
   // Leftovers of a process killed mid-upload or mid-create: only old ones (others are writing now).
-  const auto now = fs::file_time_type::clock::now();
-  auto stale = [&](const fs::directory_entry& e) {
-    std::error_code t;
-    const auto mtime = e.last_write_time(t);
-    return !t && now - mtime > std::chrono::duration_cast<fs::file_time_type::duration>(std::chrono::duration<double>(stale_s_));
-  };
-  for (const auto& entry : fs::directory_iterator(tmp_dir_, ec)) {
-    if (stale(entry)) fs::remove_all(entry.path(), ec);
-  }
-  for (const auto& entry : fs::directory_iterator(jobs_dir_, ec)) {
-    if (entry.path().filename().string().rfind(".new-", 0) == 0 && stale(entry)) fs::remove_all(entry.path(), ec);
-  }
+  remove_stale(stale_s_);
   recount();
   return Status::ok();
 }
@@ -360,6 +349,49 @@ bool SharedJobStore::try_charge(int64_t bytes) {
 }
 
 void SharedJobStore::account_file(const std::string& path) { used_ += file_bytes(path); }
+
+namespace {
+double age_seconds(const fs::directory_entry& e, fs::file_time_type now) {
+  std::error_code ec;
+  const auto mtime = e.last_write_time(ec);
+  if (ec) return 0;  // vanished meanwhile (another process removed it): not stale
+  return std::chrono::duration<double>(now - mtime).count();
+}
+}  // namespace
+
+std::vector<SharedJobStore::StoredJob> SharedJobStore::job_dirs() const {
+  std::vector<StoredJob> out;
+  const auto now = fs::file_time_type::clock::now();
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(jobs_dir_, ec)) {
+    const std::string name = entry.path().filename().string();
+    std::error_code t;
+    if (name.empty() || name[0] == '.' || !entry.is_directory(t)) continue;
+    out.push_back({name, age_seconds(entry, now)});
+  }
+  return out;
+}
+
+int SharedJobStore::remove_stale(double age_s) {
+  const auto now = fs::file_time_type::clock::now();
+  int removed = 0;
+  std::error_code ec;
+  auto drop = [&](const fs::directory_entry& e) {
+    const int64_t n = tree_bytes(e.path().string()) + file_bytes(e.path().string());
+    std::error_code rm;
+    if (fs::remove_all(e.path(), rm) > 0 && !rm) {
+      used_ -= n;
+      ++removed;
+    }
+  };
+  for (const auto& entry : fs::directory_iterator(tmp_dir_, ec)) {
+    if (age_seconds(entry, now) > age_s) drop(entry);
+  }
+  for (const auto& entry : fs::directory_iterator(jobs_dir_, ec)) {
+    if (entry.path().filename().string().rfind(".new-", 0) == 0 && age_seconds(entry, now) > age_s) drop(entry);
+  }
+  return removed;
+}
 
 void SharedJobStore::recount() { used_ = tree_bytes(jobs_dir_) + tree_bytes(tmp_dir_); }
 

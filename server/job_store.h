@@ -119,6 +119,7 @@ class LocalJobStore final : public JobStore {
 // write_file_durably (temporary name, fsync, rename). init() removes only leftovers older than
 // `stale_s` (a spool another replica is writing right now is young). Bytes are counted per process
 // (each recounts the tree): --max-store-bytes is approximate across processes.
+// Retention and orphans are swept by RedisJobService (it knows which directories have a record).
 class SharedJobStore final : public JobStore {
  public:
   explicit SharedJobStore(std::string store_dir, int64_t max_bytes = 0, double stale_s = 3600);
@@ -143,6 +144,16 @@ class SharedJobStore final : public JobStore {
   int64_t bytes_used() const override { return used_.load(); }
   int64_t max_bytes() const override { return max_bytes_; }
   void recount() override;
+
+  // For the Redis backend's sweep: the job directories on the store (not the .new- ones), with the
+  // seconds since each was last changed; and removal of spools and .new- directories older than
+  // `age_s` (leftovers of processes killed mid-upload), returning how many went.
+  struct StoredJob {
+    std::string id;
+    double age_s = 0;
+  };
+  std::vector<StoredJob> job_dirs() const;
+  int remove_stale(double age_s);
 
  private:
   std::string dir_;

@@ -34,6 +34,45 @@ std::string default_consumer() {
   return std::string(host) + "-" + std::to_string(::getpid()) + "-" + suffix;
 }
 
+// Mark a terminal job expired and give its keys a TTL of one more retention (then 404, as the
+// embedded default prunes records one retention after their results). KEYS: job, events, [idem].
+// ARGV: retention ms, id. Returns 1 when applied, 0 when the record is gone or not terminal.
+redis::RedisScript expire_script(R"lua(
+local st = redis.call('HMGET', KEYS[1], 'state', 'expires_ms')
+if not st[1] then return 0 end
+if st[1] ~= 'succeeded' and st[1] ~= 'failed' and st[1] ~= 'cancelled' then return 0 end
+local at = (tonumber(st[2]) or 0) + tonumber(ARGV[1])
+redis.call('HSET', KEYS[1], 'expired', '1')
+redis.call('HINCRBY', KEYS[1], 'version', 1)
+redis.call('PEXPIREAT', KEYS[1], at)
+redis.call('PEXPIREAT', KEYS[2], at)
+if KEYS[3] and redis.call('GET', KEYS[3]) == ARGV[2] then redis.call('PEXPIREAT', KEYS[3], at) end
+return 1
+)lua");
+
+// Remove consumers idle longer than ARGV[2] ms with nothing pending (not ARGV[3], this process),
+// atomically: a consumer cannot take an entry between the check and XGROUP DELCONSUMER (which
+// would drop that entry from the group's pending list). KEYS: stream. ARGV: group, min idle, self.
+redis::RedisScript prune_consumers_script(R"lua(
+local removed = {}
+local ok, consumers = pcall(redis.call, 'XINFO', 'CONSUMERS', KEYS[1], ARGV[1])
+if not ok then return removed end
+for _, c in ipairs(consumers) do
+  local f = {}
+  for i = 1, #c, 2 do f[c[i]] = c[i + 1] end
+  if f['pending'] == 0 and f['idle'] > tonumber(ARGV[2]) and f['name'] ~= ARGV[3] then
+    redis.call('XGROUP', 'DELCONSUMER', KEYS[1], ARGV[1], f['name'])
+    removed[#removed + 1] = f['name']
+  end
+end
+return removed
+)lua");
+
+// The embedded default answers a job past expires_ms as expired at once (410), sweep or not.
+void mark_if_expired(JobRecord& r) {
+  if (proto::is_terminal(r.state) && r.expires_ms > 0 && r.expires_ms <= now_unix_ms()) r.expired = true;
+}
+
 }  // namespace
 
 RedisJobService::RedisJobService(redis::RedisUrl url, RedisServiceOptions options, JobStore& store, EngineFn engine,
@@ -52,6 +91,7 @@ RedisJobService::RedisJobService(redis::RedisUrl url, RedisServiceOptions option
   health_client_ = std::make_unique<redis::RedisClient>(url_, fast);
   watch_client_ = std::make_unique<redis::RedisClient>(url_, fast);
   run_client_ = std::make_unique<redis::RedisClient>(url_);
+  sweep_client_ = std::make_unique<redis::RedisClient>(url_, fast);
   redis::JobRecordsOptions ro;
   ro.max_attempts = options_.jobs.max_attempts;
   ro.retention_ms = static_cast<int64_t>(options_.jobs.retention_s * 1000);
@@ -93,6 +133,7 @@ Status RedisJobService::start() {
                                  {"lease_s", options_.lease_s}, {"workers", has_workers() ? options_.jobs.workers : 0}});
   threads_.emplace_back([this] { health_loop(); });
   threads_.emplace_back([this] { watcher_loop(); });
+  threads_.emplace_back([this] { sweeper_loop(); });
   if (has_workers()) {
     threads_.emplace_back([this] { reporter_loop(); });
     for (int i = 0; i < options_.jobs.workers; ++i) threads_.emplace_back([this, i] { worker_loop(i); });
@@ -283,7 +324,8 @@ JobService::SubmitResult RedisJobService::submit(Submission sub) {
   if (!created.is_ok()) {
     note_redis_error(created.status());
     // Not accepted. A create that timed out may still have run on Redis: then the input must stay
-    // (the record names it); otherwise it is an unreferenced directory (see README: not swept yet).
+    // (the record names it); otherwise it is an unreferenced directory, deleted by the sweep after
+    // --orphan-grace.
     if (!redis::is_redis_unavailable(created.status())) store_.remove(r.id);
     out.outcome = redis::is_redis_unavailable(created.status()) ? SubmitOutcome::kUnavailable : SubmitOutcome::kRejected;
     out.status = created.status();
@@ -304,6 +346,7 @@ JobService::SubmitResult RedisJobService::submit(Submission sub) {
 std::optional<JobRecord> RedisJobService::get(const std::string& id) const {
   auto r = api_records_->get(id);
   if (r.is_ok()) {
+    mark_if_expired(*r);
     std::lock_guard lock(cache_mu_);
     if (last_seen_.size() > 10000) last_seen_.clear();
     last_seen_[id] = *r;
@@ -352,6 +395,7 @@ JobService::Page RedisJobService::list(std::optional<JobState> state, size_t lim
       for (size_t k = 0; k + 1 < reply.elements.size(); k += 2) fields[reply.elements[k].as_string()] = reply.elements[k + 1].as_string();
       auto record = redis::job_record_from_fields(fields);
       if (!record.is_ok() || (state && record->state != *state)) continue;
+      mark_if_expired(*record);
       if (page.jobs.size() == limit) {
         more = true;
         break;
@@ -416,7 +460,8 @@ int RedisJobService::running() const {
 
 std::string RedisJobService::extra_metrics() const {
   uint64_t errors = 0, round_trips = 0, connects = 0;
-  std::vector<const redis::RedisClient*> clients{api_client_.get(), health_client_.get(), watch_client_.get(), run_client_.get()};
+  std::vector<const redis::RedisClient*> clients{api_client_.get(), health_client_.get(), watch_client_.get(), run_client_.get(),
+                                                 sweep_client_.get()};
   for (const auto& c : take_clients_) clients.push_back(c.get());
   for (const redis::RedisClient* c : clients) {
     const redis::RedisClientStats s = c->stats();
@@ -441,6 +486,15 @@ std::string RedisJobService::extra_metrics() const {
       << "# HELP leases_lost_total Runs of this process stopped because another worker took their job over.\n"
          "# TYPE leases_lost_total counter\nleases_lost_total "
       << lost_leases_.load() << "\n"
+      << "# HELP sweep_expired_total Ended jobs whose results this process expired (retention).\n"
+         "# TYPE sweep_expired_total counter\nsweep_expired_total "
+      << swept_expired_.load() << "\n"
+      << "# HELP sweep_orphans_total Store directories and spools without a record this process deleted.\n"
+         "# TYPE sweep_orphans_total counter\nsweep_orphans_total "
+      << swept_orphans_.load() << "\n"
+      << "# HELP consumers_pruned_total Dead worker consumer names this process removed from the group.\n"
+         "# TYPE consumers_pruned_total counter\nconsumers_pruned_total "
+      << pruned_consumers_.load() << "\n"
       << "# HELP redis_errors_total Redis calls of this process that failed (any kind).\n"
          "# TYPE redis_errors_total counter\nredis_errors_total "
       << errors << "\n"
@@ -685,6 +739,126 @@ void RedisJobService::reporter_loop() {
         }
       }
     }
+  }
+}
+
+// ---- retention, orphans, dead consumers: one process at a time ----
+
+void RedisJobService::sweeper_loop() {
+  const double period_s = std::clamp(options_.jobs.retention_s / 10, 0.05, 60.0);
+  const auto period = milliseconds(static_cast<int64_t>(period_s * 1000));
+  const redis::JobKeys keys;
+  while (sleep_unless_stopping(period)) {
+    if (!up_) continue;
+    // The lock lives one period: whoever takes it sweeps, the others skip this round.
+    auto got = sweep_client_->command({"SET", keys.prefix + "sweep", consumer_, "NX", "PX", std::to_string(period.count())});
+    if (!got.is_ok()) {
+      note_redis_error(got.status());
+      continue;
+    }
+    if (got->is_nil()) continue;
+    sweep();
+  }
+}
+
+void RedisJobService::sweep() {
+  const redis::JobKeys keys;
+  redis::RedisClient& client = *sweep_client_;
+  auto* shared = dynamic_cast<SharedJobStore*>(&store_);
+  const int64_t now = now_unix_ms();
+  const int64_t retention_ms = static_cast<int64_t>(options_.jobs.retention_s * 1000);
+
+  // Every job Redis or the store knows of: the index (records, and ids whose record expired) and
+  // the store's directories (a record's files, or an input whose create failed).
+  std::map<std::string, double> dirs;  // id -> age s
+  if (shared) {
+    for (const auto& d : shared->job_dirs()) dirs.emplace(d.id, d.age_s);
+  }
+  auto indexed = client.command({"ZRANGE", keys.index(), "0", "-1"});
+  if (!indexed.is_ok()) {
+    note_redis_error(indexed.status());
+    return;
+  }
+  std::map<std::string, bool> ids;  // id -> in the index
+  for (const redis::RedisReply& e : indexed->elements) ids[e.as_string()] = true;
+  for (const auto& [id, age] : dirs) ids.emplace(id, false);
+
+  std::vector<std::string> order;
+  for (const auto& [id, in_index] : ids) order.push_back(id);
+  for (size_t i = 0; i < order.size(); i += 200) {
+    const size_t end = std::min(order.size(), i + 200);
+    std::vector<std::vector<std::string>> cmds;
+    for (size_t j = i; j < end; ++j) {
+      cmds.push_back({"HMGET", keys.job(order[j]), "state", "expires_ms", "expired", "idempotency_key"});
+    }
+    auto replies = client.pipeline(cmds);
+    if (!replies.is_ok()) {
+      note_redis_error(replies.status());
+      return;
+    }
+    for (size_t j = i; j < end; ++j) {
+      const std::string& id = order[j];
+      const redis::RedisReply& f = (*replies)[j - i];
+      if (!f.is_array() || f.elements.size() != 4) continue;
+      const auto dir = dirs.find(id);
+      if (f.elements[0].is_nil()) {
+        // No record: expired (its TTL ran out) or deleted, or an input whose create never made one.
+        if (ids[id]) {
+          auto z = client.command({"ZREM", keys.index(), id});
+          if (!z.is_ok()) note_redis_error(z.status());
+        }
+        if (dir != dirs.end() && dir->second > options_.orphan_grace_s) {
+          if (store_.remove(id).is_ok()) {
+            ++swept_orphans_;
+            logger_.info("orphan store directory deleted", {{"job_id", id}, {"age_s", dir->second}});
+          }
+        }
+        continue;
+      }
+      const auto state = proto::parse_job_state(f.elements[0].as_string());
+      if (!state || !proto::is_terminal(*state)) continue;
+      const int64_t expires_ms = f.elements[1].as_integer(0);
+      const bool expired = f.elements[2].as_string() == "1";
+      if (expires_ms <= 0 || (expires_ms > now && !expired)) continue;
+      if (!expired) {
+        std::vector<std::string> ks{keys.job(id), keys.events(id)};
+        const std::string key = f.elements[3].is_nil() ? "" : f.elements[3].as_string();
+        if (!key.empty()) ks.push_back(keys.idempotency(key));
+        auto t = client.eval(expire_script, ks, {std::to_string(retention_ms), id});
+        if (!t.is_ok()) {
+          note_redis_error(t.status());
+          return;
+        }
+        if (t->as_integer(0) != 1) continue;
+        ++swept_expired_;
+        logger_.info("job results expired", {{"job_id", id}});
+      }
+      // Marked expired first (the API answers 410 and serves no file), then the files go; a sweep
+      // interrupted here finds the directory again next time.
+      if (dir != dirs.end()) {
+        Status s = shared ? store_.remove(id) : store_.remove_results(id);
+        if (!s.is_ok()) logger_.error("expired job files not deleted", {{"job_id", id}, {"error", s.to_string()}});
+      }
+    }
+  }
+  if (shared) {
+    if (int n = shared->remove_stale(options_.orphan_grace_s); n > 0) {
+      swept_orphans_ += static_cast<uint64_t>(n);
+      logger_.info("stale spools deleted", {{"count", n}});
+    }
+  }
+  // Consumers of processes that are gone: idle for 3 leases (a live worker polls every 500 ms)
+  // with nothing pending. A live one removed by mistake is made again by its next XREADGROUP.
+  redis::QueueOptions qo;
+  const int64_t min_idle_ms = std::max<int64_t>(2000, static_cast<int64_t>(options_.lease_s * 3000));
+  auto pruned = client.eval(prune_consumers_script, {qo.stream}, {qo.group, std::to_string(min_idle_ms), consumer_});
+  if (!pruned.is_ok()) {
+    note_redis_error(pruned.status());
+    return;
+  }
+  for (const redis::RedisReply& name : pruned->elements) {
+    ++pruned_consumers_;
+    logger_.info("dead consumer removed from the group", {{"consumer", name.as_string()}});
   }
 }
 

@@ -10,6 +10,11 @@
 //   all    both in one process
 // Watchers of /v1/jobs/{id}/events and long polls are woken by one XREAD per process over the event
 // streams of the jobs watched there, so a replica follows a job that runs on another machine live.
+// Retention (every role, one process at a time by a lock key, qc:sweep SET NX PX one period): a
+// terminal job past expires_ms is marked expired (410 for its results, as the embedded default),
+// its files deleted, and its hash, events and idempotency key get a TTL of one more retention
+// (then 404); store directories and spools that no record names are deleted after orphan_grace_s;
+// consumers idle for 3 leases with nothing pending leave the group.
 // Redis down: unavailable_reason() says so (/readyz 503, uploads and job routes 503 + Retry-After),
 // running jobs go on and their finish() is retried until Redis is back.
 #pragma once
@@ -36,6 +41,7 @@ struct RedisServiceOptions {
   double lease_s = 30;        // a claim without heartbeat for this long is taken over
   std::string consumer;       // this process' consumer name; "" = host-pid-random
   double progress_interval_s = 0.25;  // progress reports are sent at most this often per job
+  double orphan_grace_s = 3600;       // the sweep deletes store directories no record names after this
 };
 
 class RedisJobService final : public JobService {
@@ -85,6 +91,8 @@ class RedisJobService final : public JobService {
   void watcher_loop();
   void worker_loop(int index);
   void reporter_loop();
+  void sweeper_loop();
+  void sweep();
   void run_entry(redis::RedisJobRecords& records, redis::RedisJobQueue& queue, const redis::QueueEntry& entry);
   void notify(const std::string& id);
   void notify_all();
@@ -103,6 +111,7 @@ class RedisJobService final : public JobService {
   std::unique_ptr<redis::RedisClient> health_client_;  // PING + counts
   std::unique_ptr<redis::RedisClient> watch_client_;   // the watchers' XREAD
   std::unique_ptr<redis::RedisClient> run_client_;     // begin/progress/finish/heartbeat of runs
+  std::unique_ptr<redis::RedisClient> sweep_client_;   // the retention sweep
   std::vector<std::unique_ptr<redis::RedisClient>> take_clients_;  // one per worker thread
   std::unique_ptr<redis::RedisJobRecords> api_records_;
   std::unique_ptr<redis::RedisJobQueue> api_queue_;
@@ -118,6 +127,9 @@ class RedisJobService final : public JobService {
   mutable std::atomic<int64_t> last_error_ms_{0};  // steady ms of the last Redis failure seen
   std::atomic<uint64_t> takeovers_{0};
   std::atomic<uint64_t> lost_leases_{0};
+  std::atomic<uint64_t> swept_expired_{0};     // jobs this process expired (results deleted)
+  std::atomic<uint64_t> swept_orphans_{0};     // store directories / spools without a record deleted
+  std::atomic<uint64_t> pruned_consumers_{0};  // dead consumer names removed from the group
 
   // Last record seen per job, answered while Redis is unreachable (streams do not end as "deleted").
   mutable std::mutex cache_mu_;

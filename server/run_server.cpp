@@ -62,7 +62,7 @@ int run_server(int argc, char** argv, EngineFn engine) {
       return 2;
     }
     const std::string dir = config.store_dir.empty() ? config.data_dir : config.store_dir;
-    auto shared = std::make_unique<SharedJobStore>(dir, config.max_store_bytes);
+    auto shared = std::make_unique<SharedJobStore>(dir, config.max_store_bytes, config.orphan_grace_s);
     if (Status s = shared->init(); !s.is_ok()) {
       logger.error("cannot open the store directory", {{"error", s.to_string()}});
       std::fprintf(stderr, "quadcloud-server: %s\n", s.message().c_str());
@@ -72,6 +72,7 @@ int run_server(int argc, char** argv, EngineFn engine) {
     redis_options.role = config.role;
     redis_options.jobs = job_options;
     redis_options.lease_s = config.lease_s;
+    redis_options.orphan_grace_s = config.orphan_grace_s;
     jobs_owner = std::make_unique<RedisJobService>(*url, redis_options, *shared, std::move(engine), logger, metrics);
     store_owner = std::move(shared);
 #else

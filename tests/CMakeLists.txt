@@ -115,7 +115,7 @@ endif()
 # quadcloud-test-server on one store directory (tests/integration/scaleout_test.py); skipped
 # (77) without redis-server.
 if(Python3_Interpreter_FOUND AND TARGET quadcloud_redis)
-  foreach(scenario round-robin worker-kill api-kill redis-restart worker-drain attempts)
+  foreach(scenario round-robin worker-kill api-kill redis-restart worker-drain attempts retention)
     add_test(NAME Scaleout.${scenario}
       COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/integration/scaleout_test.py ${scenario}
               $<TARGET_FILE:quadcloud-test-server>)

@@ -16,6 +16,10 @@ program with the box engine, tests/server/test_engine.h) sharing one --store-dir
     worker-drain  SIGTERM to a worker with a short --grace: its running job is handed back and
                   finishes on the other worker (attempts 1), the drained worker exits 0
     attempts      a job whose workers are SIGKILLed twice ends failed/interrupted (--max-attempts 2)
+    retention     --retention 2, --orphan-grace 1: ended jobs answer 410 for their results, then
+                  404, their Redis keys (record, events, idempotency key, index) and store files
+                  are gone, the key can be used again; an input directory and a spool without a
+                  record are deleted; a SIGKILLed idle worker's consumer leaves the group
     readme        the README's sh blocks (curl and the quadcloud client, QUADCLOUD_CLIENT=path)
                   run unchanged against an API replica
 
@@ -165,7 +169,7 @@ class Server:
 
 
 class Cluster:
-    def __init__(self, binary, engine_steps=2, engine_step_ms=10, lease=1.5, grace=(10, 10), worker_extra=()):
+    def __init__(self, binary, engine_steps=2, engine_step_ms=10, lease=1.5, grace=(10, 10), worker_extra=(), extra=()):
         self.workdir = tempfile.mkdtemp(prefix="qc-scaleout-")
         self.store = os.path.join(self.workdir, "store")
         self.binary = binary
@@ -175,6 +179,7 @@ class Cluster:
         self.lease = lease
         self.apis, self.workers = [], []
         self.worker_extra = list(worker_extra)
+        self.extra = list(extra)
         try:
             for i in range(2):
                 self.apis.append(self.server("api-%d" % i, "api"))
@@ -187,7 +192,7 @@ class Cluster:
 
     def server(self, name, role, extra=()):
         return Server(self.binary, self.workdir, name, role, self.redis.url, self.store,
-                      ["--lease", str(self.lease)] + list(extra), self.env)
+                      ["--lease", str(self.lease)] + self.extra + list(extra), self.env)
 
     def close(self):
         for s in self.apis + self.workers:
@@ -214,6 +219,11 @@ class Cluster:
                 return rec
             return None
         return poll(ended, deadline_s, "job %s to end" % job_id)
+
+    def redis_cli(self, *args):
+        out = subprocess.run(["redis-cli", "-p", str(self.redis.port), "--no-raw"] + list(args), capture_output=True,
+                             timeout=10, check=True)
+        return out.stdout.decode()
 
     def worker_running(self, job_id):
         """The worker whose log says it started job_id (its latest start)."""
@@ -437,8 +447,74 @@ def scenario_attempts(c):
     check(poll(lambda: c.apis[0].metric("queue_stream_length") == 0, 10, "the stream to empty"), "entry acked")
 
 
+def consumer_of(server):
+    for line in server.log().splitlines():
+        if '"redis backend"' in line:
+            return json.loads(line)["consumer"]
+    return None
+
+
+def scenario_retention(c):
+    """Redis mode expires what the embedded default expires (--retention 2 here), and sweeps orphans
+    (--orphan-grace 1) and dead consumers (idle 3 leases, nothing pending)."""
+    # An input whose create failed (Redis down) and a spool of a killed upload: no record names them.
+    orphan = os.path.join(c.store, "jobs", "orphan0123456789")
+    os.makedirs(orphan)
+    with open(os.path.join(orphan, "input"), "wb") as f:
+        f.write(sphere_ply(100, 1))
+    spool = os.path.join(c.store, "tmp", "upload-orphan")
+    with open(spool, "wb") as f:
+        f.write(b"half an upload")
+    jobs = []
+    for i in range(3):
+        status, _, rec = c.submit(c.apis[i % 2], sphere_ply(300, 40 + i), "keep-%d" % i)
+        check(status == 202, "submit %d: %s %s" % (i, status, rec))
+        jobs.append(rec["id"])
+    for job_id in jobs:
+        check(c.wait_end(c.apis[1], job_id)["state"] == "succeeded", "job %s succeeded" % job_id)
+    # A worker that ran a job (Redis makes a consumer on its first delivery), killed idle: nothing
+    # pending, and its name would stay in the group forever.
+    victim = next(w for w in c.workers if any(c.worker_running(j) is w for j in jobs))
+    live = [w for w in c.workers if w is not victim][0]
+    dead_name = consumer_of(victim)
+    check(dead_name and dead_name in c.redis_cli("XINFO", "CONSUMERS", "qc:queue", "workers"),
+          "the worker's consumer %s is in the group" % dead_name)
+    victim.kill(signal.SIGKILL)
+    first = jobs[0]
+    # Results: 410 from either replica once expired (as the embedded default), files gone.
+    for api in c.apis:
+        poll(lambda: api.request("GET", "/v1/jobs/%s/result" % first)[0] == 410, 30, "410 for the expired result")
+    status, _, rec = c.apis[0].json("GET", "/v1/jobs/" + first)
+    check(status == 404 or rec.get("expired") is True, "the record says expired: %s %s" % (status, rec))
+    for job_id in jobs:
+        poll(lambda: not os.path.exists(os.path.join(c.store, "jobs", job_id)), 30, "job %s's files to go" % job_id)
+    # Records: gone one retention later (404), with their events, idempotency keys and index entries.
+    for job_id in jobs:
+        poll(lambda: c.apis[1].request("GET", "/v1/jobs/" + job_id)[0] == 404, 30, "404 for %s" % job_id)
+    keys = ["qc:job:%s" % j for j in jobs] + ["qc:job:%s:events" % j for j in jobs] + ["qc:idem:keep-%d" % i for i in range(3)]
+    check(c.redis_cli("EXISTS", *keys).strip() == "(integer) 0", "keys of expired jobs left: %s" %
+          [k for k in keys if c.redis_cli("EXISTS", k).strip() != "(integer) 0"])
+    poll(lambda: c.redis_cli("ZCARD", "qc:jobs").strip() == "(integer) 0", 30, "the job index to empty")
+    status, _, rec = c.submit(c.apis[0], sphere_ply(300, 40), "keep-0")
+    check(status == 202 and rec["id"] != first, "the expired key makes a new job: %s %s" % (status, rec.get("id")))
+    # Orphans: past the grace, deleted; the new job's directory stays.
+    poll(lambda: not os.path.exists(orphan) and not os.path.exists(spool), 30, "the orphan input and spool to go")
+    check(os.path.isdir(os.path.join(c.store, "jobs", rec["id"])) or
+          c.apis[0].json("GET", "/v1/jobs/" + rec["id"])[2].get("state") in ("succeeded", "failed"),
+          "a live job's directory was kept")
+    # The dead worker's consumer left the group; the live worker still takes jobs (an idle consumer
+    # may be pruned too: Redis makes it again on its next delivery).
+    poll(lambda: dead_name not in c.redis_cli("XINFO", "CONSUMERS", "qc:queue", "workers"), 30, "the dead consumer to go")
+    check(c.wait_end(c.apis[0], rec["id"])["state"] == "succeeded", "the job after the sweeps succeeded")
+    check(c.worker_running(rec["id"]) is live, "the live worker ran the last job")
+    print("pruned consumers: %s, orphans: %s" % (sum(a.metric("consumers_pruned_total") or 0 for a in c.apis + [live]),
+                                               sum(a.metric("sweep_orphans_total") or 0 for a in c.apis + [live])))
+
+
 SCENARIOS = {
     "attempts": (scenario_attempts, dict(engine_steps=20, engine_step_ms=100, worker_extra=["--max-attempts", "2"])),
+    "retention": (scenario_retention, dict(engine_steps=2, engine_step_ms=10,
+                                           extra=["--retention", "2", "--orphan-grace", "1"])),
     "readme": (scenario_readme, dict(engine_steps=2, engine_step_ms=10)),
     "round-robin": (scenario_round_robin, dict(engine_steps=2, engine_step_ms=10)),
     "worker-kill": (scenario_worker_kill, dict(engine_steps=20, engine_step_ms=100, lease=1.5)),

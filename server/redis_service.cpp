@@ -847,8 +847,9 @@ void RedisJobService::sweep() {
       logger_.info("stale spools deleted", {{"count", n}});
     }
   }
-  // Consumers of processes that are gone: idle for 3 leases (a live worker polls every 500 ms)
-  // with nothing pending. A live one removed by mistake is made again by its next XREADGROUP.
+  // Consumers of processes that are gone: idle for 3 leases with nothing pending. An idle live
+  // worker can match too (a blocked XREADGROUP on an empty stream does not refresh its idle time):
+  // it holds nothing, and Redis makes it again on its next delivery.
   redis::QueueOptions qo;
   const int64_t min_idle_ms = std::max<int64_t>(2000, static_cast<int64_t>(options_.lease_s * 3000));
   auto pruned = client.eval(prune_consumers_script, {qo.stream}, {qo.group, std::to_string(min_idle_ms), consumer_});

@@ -35,7 +35,9 @@ MODELS = {
     "armadillo-1m": ("armadillo/derived/armadillo_1m.ply", 0, 0),
     "bunny-merged": ("bunny-scans/derived/bunny_merged.ply", None, None),
 }
-GENERATED = {"sphere": (0, 0), "torus": (1, 0)}
+# generated shape -> (expected genus, boundary loops, components); gen_cloud makes them (--shapes)
+GENERATED = {"sphere": (0, 0, 1), "torus": (1, 0, 1), "tube": (0, 2, 1), "saddle": (0, 1, 1),
+             "holey_plate": (16, 0, 1), "pretzel": (3, 0, 1), "sheets": (0, 2, 2), "noisy_ellipsoid": (0, 0, 1)}
 
 
 def run_once(cmd):
@@ -52,7 +54,7 @@ def run_once(cmd):
     return wall, usage.ru_maxrss * 1024, proc.returncode, err
 
 
-def bench_model(quadcloud, name, path, genus, loops, runs, extra, workdir):
+def bench_model(quadcloud, name, path, genus, loops, runs, extra, workdir, components=1):
     out_mesh = os.path.join(workdir, name + ".drc")
     diag_path = os.path.join(workdir, name + ".json")
     walls, rss, stage_times, diag, failure = [], [], {}, None, None
@@ -69,7 +71,7 @@ def bench_model(quadcloud, name, path, genus, loops, runs, extra, workdir):
         for t in diag.get("timings", []):
             stage_times.setdefault(t["stage"], []).append(t["seconds"])
     row = {"model": name, "path": path, "runs": len(walls), "expected_genus": genus,
-           "expected_loops": loops}
+           "expected_loops": loops, "expected_components": components}
     if failure:
         row["failure"] = failure
         return row
@@ -97,7 +99,7 @@ def bench_model(quadcloud, name, path, genus, loops, runs, extra, workdir):
     row["topology_ok"] = ((genus is None or abs(topo["genus"] - genus) < 1e-9)
                           and (loops is None or topo["boundary_loops"] == loops)
                           and topo["nonmanifold_edges"] == 0 and topo["nonmanifold_vertices"] == 0
-                          and topo["components"] == 1)
+                          and topo["components"] == components)
     return row
 
 
@@ -107,7 +109,7 @@ def fmt(v, spec):
 
 def print_table(rows):
     head = (f"{'model':<15}{'points':>9}{'wall s':>8}{'min':>7}{'max':>7}{'MiB':>7}{'faces':>8}"
-            f"{'quad%':>7}{'chi':>5}{'g':>5}{'loops':>6}{'irr%':>6}{'ang':>6}{'SJ':>6}{'dist%':>7}{'edge%':>7}  ok")
+            f"{'quad%':>7}{'chi':>5}{'g':>5}{'loops':>6}{'irr%':>6}{'ang':>6}{'SJ':>6}{'dist%':>7}{'edge%':>7}{'comp':>5}{'att':>4}  ok")
     print(head)
     print("-" * len(head))
     for r in rows:
@@ -118,7 +120,8 @@ def print_table(rows):
               f"{r['peak_rss_mib_median']:>7.0f}{r['faces']:>8}{100 * r['quad_fraction']:>7.1f}{r['euler']:>5}"
               f"{r['genus']:>5.1f}{r['boundary_loops']:>6}{100 * r['irregular_fraction']:>6.1f}"
               f"{r['angle_rms_deg']:>6.1f}{r['sj_mean']:>6.2f}{fmt(r['dist_rms'] and 100 * r['dist_rms'], '>7.3f')}"
-              f"{fmt(r['edge_error'] and 100 * r['edge_error'], '>7.1f')}  {'yes' if r['topology_ok'] else 'NO'}")
+              f"{fmt(r['edge_error'] and 100 * r['edge_error'], '>7.1f')}{r['components']:>5}"
+              f"{int(r['counts'].get('topology_attempts', 1)):>4}  {'yes' if r['topology_ok'] else 'NO'}")
     print()
     stages = []
     for r in rows:
@@ -138,6 +141,7 @@ def main():
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--models", default=",".join(MODELS))
     ap.add_argument("--sizes", default="10000,100000,1000000", help="generated sphere/torus sizes")
+    ap.add_argument("--shapes", default="sphere,torus", help="generated shapes: " + ",".join(GENERATED))
     ap.add_argument("--data", default=os.path.join(ROOT, "..", "shared", "data"))
     ap.add_argument("--out", default=os.path.join(HERE, "results", "latest.json"))
     ap.add_argument("extra", nargs="*", help="extra flags for quadcloud mesh (after --)")
@@ -158,11 +162,14 @@ def main():
             rows.append(bench_model(quadcloud, name, path, genus, loops, args.runs, args.extra, work))
             print_progress(rows[-1])
         for size in [int(s) for s in args.sizes.split(",") if s]:
-            for shape, (genus, loops) in GENERATED.items():
+            for shape in [s for s in args.shapes.split(",") if s]:
+                if shape not in GENERATED:
+                    sys.exit(f"unknown shape {shape}; known: {', '.join(GENERATED)}")
+                genus, loops, components = GENERATED[shape]
                 path = os.path.join(work, f"{shape}_{size}.ply")
                 subprocess.run([gen, shape, str(size), path], check=True)
                 rows.append(bench_model(quadcloud, f"{shape}-{size // 1000}k", path, genus, loops,
-                                        args.runs, args.extra, work))
+                                        args.runs, args.extra, work, components))
                 print_progress(rows[-1])
     print()
     print_table(rows)

@@ -78,6 +78,11 @@ int run_mesh(int argc, char** argv) {
   app.add_option("--faces", options.target_faces, "target number of quads")->capture_default_str()
       ->check(CLI::PositiveNumber);
   app.add_flag("--pure-quad", options.pure_quad, "every face a quad");
+  app.add_flag("--uniform-size", options.uniform_size,
+               "keep the asked edge length even where it cannot resolve the cloud's topology (else: mesh finer, "
+               "or fail with a reason)");
+  app.add_option("--relax-rounds", options.relax_rounds, "angle relaxation rounds on the surface, 0 = none")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--alignment", options.alignment, "weight of principal-direction alignment, 0 = smooth only")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--seed", options.seed, "seed; same input + options + seed = same output")->capture_default_str();

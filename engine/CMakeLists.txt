@@ -41,6 +41,8 @@ add_library(quadcloud_engine
   src/stages/subsample.cpp
   src/stages/surrogate_mesh.cpp
   src/stages/surface_projection.cpp
+  src/stages/relax_quads.cpp
+  src/topology_guard.cpp
 )
 target_include_directories(quadcloud_engine PUBLIC include PRIVATE src)
 target_link_libraries(quadcloud_engine PUBLIC quadcloud_core PRIVATE quadcloud_io Threads::Threads)

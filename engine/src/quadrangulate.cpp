@@ -4,6 +4,7 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <cmath>
 #include <atomic>
 #include <exception>
@@ -25,6 +26,8 @@
 #include "stages/subsample.h"
 #include "stages/surface_projection.h"
 #include "stages/surrogate_mesh.h"
+#include "stages/relax_quads.h"
+#include "topology_guard.h"
 
 namespace quadcloud {
 namespace {
@@ -327,7 +330,39 @@ NoiseEstimate estimate_noise(const KnnIndex& index) {
   return e;
 }
 
-StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOptions& options, Progress* progress) {
+// The topology guard (topology_guard.h): a result must be a manifold with the components, loops and
+// chi of the cloud's surface and at least this many faces ...
+constexpr int kMinFaces = 24;
+// ... else the run is repeated with the edge shorter by this factor, at most this many runs in all,
+constexpr double kRefineFactor = 0.7;
+constexpr int kMaxAttempts = 4;
+// and a repeated run may go down to this many noise sigmas (4-5 keeps the flips few; the topology
+// held at 4 on every noisy shape measured, see kMinEdgeInNoise).
+constexpr double kMinEdgeInNoiseRefined = 3.0;
+// The reference surrogate's spacing: this many point spacings (at 1.5, the surrogate's spacing at the
+// smallest edge, random sampling gaps and sharp edges open holes and handles in it: a 16-hole plate
+// came out with chi -39 and 9 loops for -30 and 0; at 2.5 armadillo-100k is closed, the plate and
+// the pretzel right), at least this many noise sigmas, and coarse enough for at most this many samples.
+constexpr double kReferenceSpacings = 2.5;
+constexpr double kReferenceInNoise = 2.0;
+constexpr double kReferenceMaxSamples = 150000;
+// The reference is the surrogate itself when that is at most this much coarser.
+constexpr double kReferenceReuse = 1.2;
+
+// One run of the pipeline at one edge length, and what the topology guard needs from it.
+struct Attempt {
+  double edge = 0;              // in: the edge to use (normalized), 0 = from the options
+  double noise_floor = kMinEdgeInNoise;  // in: h is at least this many noise sigmas
+  std::optional<CloudTopology> reference;  // in/out: the cloud's topology (computed by the first run)
+  // out:
+  double h = 0, h_floor = 0;    // the edge used; the smallest a refined run may use
+  double spacing = 0, sigma = 0, area = 0, scale = 1;
+  bool noisy = false;
+  std::size_t points = 0;
+};
+
+StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOptions& options, Progress* progress,
+                                  Attempt& attempt) {
   QuadrangulateResult result;
   Diagnostics& diag = result.diagnostics;
   StageClock clock(diag);
@@ -372,23 +407,30 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   const double noise_fit_radius = noisy ? kNoiseFitRadius * sigma : 0.0;
   if (noisy) sampling.area = noise.area_per_point * static_cast<double>(index.size());
   double h = options.target_edge_length / norm.scale;
-  if (!(h > 0)) {
-    h = std::sqrt(sampling.area / std::max(1, options.target_faces));
-    diag.counts["surface_area_estimate"] = sampling.area * norm.scale * norm.scale;
-  }
+  if (!(h > 0)) h = std::sqrt(sampling.area / std::max(1, options.target_faces));
+  diag.counts["surface_area_estimate"] = sampling.area * norm.scale * norm.scale;
+  if (attempt.edge > 0) h = attempt.edge;
+  attempt.h_floor = std::max(kMinEdgeInSpacings * spacing, kMinEdgeInNoiseRefined * sigma);
   if (h < kMinEdgeInSpacings * spacing) {
     diag.warnings.push_back("target edge length raised to " + std::to_string(kMinEdgeInSpacings) +
                             " point spacings (" + std::to_string(kMinEdgeInSpacings * spacing * norm.scale) +
                             "): a shorter edge aliases on this sampling density");
     h = kMinEdgeInSpacings * spacing;
   }
-  if (h < kMinEdgeInNoise * sigma) {
-    diag.warnings.push_back("target edge length raised to " + std::to_string(kMinEdgeInNoise) +
-                            " noise sigmas (" + std::to_string(kMinEdgeInNoise * sigma * norm.scale) +
+  if (h < attempt.noise_floor * sigma) {
+    diag.warnings.push_back("target edge length raised to " + std::to_string(attempt.noise_floor) +
+                            " noise sigmas (" + std::to_string(attempt.noise_floor * sigma * norm.scale) +
                             "): the cloud's noise (sigma " + std::to_string(sigma * norm.scale) +
                             ") hides shorter features");
-    h = kMinEdgeInNoise * sigma;
+    h = attempt.noise_floor * sigma;
   }
+  attempt.h = h;
+  attempt.spacing = spacing;
+  attempt.sigma = sigma;
+  attempt.area = sampling.area;
+  attempt.scale = norm.scale;
+  attempt.noisy = noisy;
+  attempt.points = index.size();
   diag.counts["target_edge_length"] = h * norm.scale;
   diag.counts["point_spacing_median"] = spacing * norm.scale;
   diag.counts["noise_sigma_estimate"] = sigma * norm.scale;
@@ -506,6 +548,68 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.counts["surrogate_holes_unfillable"] = static_cast<double>(surrogate.holes_unfillable);
   diag.counts["surrogate_samples_merged"] = static_cast<double>(surrogate.samples_merged);
 
+  // The cloud's topology at the resolution it supports (once per quadrangulate(): the first run's).
+  if (!attempt.reference) {
+    double s_ref = std::max(kReferenceSpacings * spacing, std::sqrt(sampling.area / kReferenceMaxSamples));
+    if (noisy) s_ref = std::max(s_ref, kReferenceInNoise * sigma);
+    if (s <= kReferenceReuse * s_ref && s * kReferenceReuse >= s_ref) {
+      attempt.reference = topology_of(surrogate, s);
+    } else {
+      // Its own normals, from working points at the reference spacing: normals oriented on the
+      // coarse working cloud of a long edge are wrong around features that edge cannot resolve.
+      SubsampleOptions ref_thin;
+      ref_thin.spacing = s_ref;
+      QC_ASSIGN_OR_RETURN(std::vector<int32_t> ref_keep, subsample_poisson(cloud, ref_thin, progress));
+      PointCloud ref_working = subset(cloud, std::move(ref_keep));
+      if (noisy) {
+        SurfaceProjectionOptions denoise;
+        denoise.radius = noise_fit_radius;
+        denoise.max_k = kNoiseFitMaxNeighbours;
+        QC_ASSIGN_OR_RETURN(ref_working.positions, project_to_surface(index, ref_working.positions, denoise, progress));
+      }
+      FieldOptions ref_field;
+      if (!noisy) {
+        ref_field.dense = &index;
+        ref_field.thin.radius = kThinPartRadiusPerEdge * s_ref / kSurrogateSpacingPerEdge;
+        ref_field.thin.min_offset = kThinPartMinOffsetInSpacings * spacing;
+      }
+      QC_ASSIGN_OR_RETURN(FieldHalfway ref_half, compute_field_normals(ref_working, ref_field, progress));
+      QC_ASSIGN_OR_RETURN(KnnIndex ref_index, KnnIndex::build(ref_working.positions));
+      PointCloud ref_oriented;
+      ref_oriented.positions = cloud.positions;
+      ref_oriented.normals.resize(cloud.size());
+      std::vector<int32_t> ref_nearest(cloud.size(), 0);
+      parallel_for(static_cast<int64_t>(cloud.size()), [&](int64_t i) {
+        double d2 = 0;
+        if (ref_index.knn(cloud.positions[i], 1, &ref_nearest[i], &d2) < 1) ref_nearest[i] = 0;
+      });
+      for (std::size_t i = 0; i < cloud.size(); ++i) ref_oriented.normals[i] = ref_half.result.normals[ref_nearest[i]];
+      if (!noisy) {
+        ThinPartOptions thin_parts;
+        thin_parts.margin = kThinPartMarginPerEdge * s_ref / kSurrogateSpacingPerEdge;
+        ThinPartReport thin_report;
+        QC_RETURN_IF_ERROR(refit_thin_parts(index, ref_index, ref_half.result.thin, ref_nearest, thin_parts,
+                                            ref_oriented.normals, &thin_report));
+      }
+      SurrogateOptions ref_options = sur_options;
+      ref_options.spacing = s_ref;
+      ref_options.fit_radius = SurrogateOptions().fit_radius;
+      if (noisy) ref_options.fit_radius = std::max(ref_options.fit_radius, kSurrogateFitInNoise * sigma / s_ref);
+      QC_ASSIGN_OR_RETURN(CloudTopology reference, estimate_cloud_topology(ref_oriented, index, ref_options, progress));
+      attempt.reference = reference;
+    }
+    clock.lap("cloud_topology");
+  }
+  diag.counts["cloud_components"] = attempt.reference->components;
+  diag.counts["cloud_boundary_loops"] = attempt.reference->boundary_loops;
+  diag.counts["cloud_euler"] = attempt.reference->euler;
+  diag.counts["cloud_topology_spacing"] = attempt.reference->spacing * norm.scale;
+  diag.counts["cloud_short_loops_filled"] = attempt.reference->short_loops;
+  const TopologyReport surrogate_topology = compute_topology(surrogate.mesh);
+  diag.counts["surrogate_euler"] = surrogate_topology.euler;
+  diag.counts["surrogate_boundary_loops"] = surrogate_topology.boundary_loops;
+  diag.counts["surrogate_components"] = surrogate_topology.components;
+
   if (side_by_side) QC_RETURN_IF_ERROR(directions.get());
   for (std::size_t t = first_half_timings; t < field.timings.size(); ++t) diag.timings.push_back(field.timings[t]);
   diag.counts["field_singularities_plus"] = field.singularities.count_plus;
@@ -554,8 +658,24 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   QC_ASSIGN_OR_RETURN(std::optional<KnnIndex> surrogate_boundary, boundary_vertex_index(surrogate));
   CleanMeshOptions clean_options;
   clean_options.quads_only = options.pure_quad;
+  // And one that does not follow a real boundary of the cloud's reference surrogate (its long loops).
+  std::optional<KnnIndex> real_boundary;
+  if (!attempt.reference->boundary.empty()) {
+    QC_ASSIGN_OR_RETURN(KnnIndex real_index, KnnIndex::build(attempt.reference->boundary));
+    real_boundary.emplace(std::move(real_index));
+  }
+  const double real_match = std::max(kBoundaryMatchInEdges * h, 2 * attempt.reference->spacing);
   clean_options.fill_large_hole = [&](const std::vector<int32_t>& loop) {
-    if (!surrogate_boundary) return true;
+    if (!surrogate_boundary || !real_boundary) return true;
+    int near_real = 0;
+    for (int32_t v : loop) {
+      int32_t nearest = 0;
+      double d2 = 0;
+      if (real_boundary->knn(param.quads.vertices[v], 1, &nearest, &d2) == 1 && d2 <= real_match * real_match) {
+        ++near_real;
+      }
+    }
+    if (2 * near_real < static_cast<int>(loop.size())) return true;
     int near = 0;
     for (int32_t v : loop) {
       int32_t nearest = 0;
@@ -583,11 +703,21 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
     final_projection.max_k = 256;
   }
   QC_ASSIGN_OR_RETURN(std::vector<Vec3> projected, project_to_surface(index, param.quads.vertices, final_projection, progress));
-  for (Vec3& p : projected) p = norm.to_input(p);
   result.quads = std::move(param.quads);
   result.quads.vertices = std::move(projected);
-  result.triangles = param::triangulate_polygons(result.quads);
   clock.lap("project");
+
+  // Corner angles: tangential, flip-free relaxation on the point-set surface (valences kept).
+  RelaxQuadsOptions relax_options;
+  relax_options.rounds = options.relax_rounds;
+  relax_options.projection = final_projection;
+  RelaxQuadsReport relaxed;
+  QC_RETURN_IF_ERROR(relax_quads(result.quads, index, relax_options, &relaxed, progress));
+  diag.counts["relax_angle_rms_before_deg"] = relaxed.angle_rms_before_deg;
+  diag.counts["relax_moves_rejected"] = relaxed.moves_rejected;
+  for (Vec3& p : result.quads.vertices) p = norm.to_input(p);
+  result.triangles = param::triangulate_polygons(result.quads);
+  clock.lap("relax");
 
   // Stage 10: the metrics of both meshes against the input.
   std::vector<MeshMetrics> metrics = compute_metrics({&result.quads, &result.triangles}, &input);
@@ -597,6 +727,89 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   clock.lap("metrics");
   diag.total_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count();
   return result;
+}
+
+std::string fixed(double x, int digits) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*g", digits, x);
+  return buf;
+}
+
+// Runs the pipeline until the result has the cloud's topology and enough faces, each time with a
+// shorter edge (kRefineFactor) down to the smallest the sampling and the noise allow; then either
+// the result, or kDegenerateInput with what was tried and what the cloud would need.
+StatusOr<QuadrangulateResult> run_guarded(const PointCloud& cloud, const QuadrangulateOptions& options,
+                                          Progress* progress) {
+  Attempt attempt;
+  std::string tried;
+  const auto start = Clock::now();
+  double earlier_seconds = 0;
+  double first_h = 0;
+  int first_faces = 0;
+  for (int k = 1;; ++k) {
+    StatusOr<QuadrangulateResult> r = run(cloud, options, progress, attempt);
+    if (!r.is_ok()) return r;
+    Diagnostics& diag = r->diagnostics;
+    const TopologyReport& t = diag.quad_metrics.topology;
+    const CloudTopology& ref = *attempt.reference;
+    const bool enough = t.faces >= kMinFaces;
+    const bool match = topology_matches(t, ref);
+    if (k == 1) {
+      first_h = attempt.h;
+      first_faces = t.faces;
+    }
+    const std::string outcome = "edge " + fixed(attempt.h * attempt.scale, 4) + ": " + std::to_string(t.faces) +
+                                " faces, " + describe(t);
+    tried += (tried.empty() ? "" : "; ") + outcome;
+    diag.counts["topology_attempts"] = k;
+    diag.counts["smallest_edge_used"] = attempt.h * attempt.scale;
+    if (k > 1) {
+      diag.counts["refinement_seconds"] = earlier_seconds;
+      diag.total_seconds = std::chrono::duration<double>(Clock::now() - start).count();
+      diag.counts["refined_edge_ratio"] = attempt.h / first_h;
+      diag.counts["faces_before_refinement"] = first_faces;
+    }
+    if (enough && match) {
+      if (k > 1) {
+        diag.warnings.push_back("meshed finer than asked to keep the cloud's topology (" + describe(ref) +
+                                " at spacing " + fixed(ref.spacing * attempt.scale, 3) + "): tried " + tried);
+      }
+      return r;
+    }
+    const bool finer_possible = attempt.h > attempt.h_floor * (1 + 1e-6) && k < kMaxAttempts;
+    if (options.uniform_size && enough) {
+      diag.warnings.push_back("the mesh does not have the cloud's topology (" + describe(ref) + " at spacing " +
+                              fixed(ref.spacing * attempt.scale, 3) + "); uniform_size keeps the asked edge: " + outcome);
+      diag.counts["topology_mismatch"] = 1;
+      return r;
+    }
+    if (!finer_possible || options.uniform_size) {
+      const double n = static_cast<double>(attempt.points);
+      std::string message;
+      if (attempt.noisy || attempt.h <= attempt.noise_floor * attempt.sigma * (1 + 1e-6)) {
+        // Averaging m points of noise sigma leaves sigma / sqrt(m); the finest edge tried needs that
+        // under a twentieth of itself from the points within half an edge.
+        const double h = attempt.h;
+        const double m = std::max(1.0, 400 * attempt.sigma * attempt.sigma / (h * h));
+        const double needed = m * attempt.area / (3.14159265358979323846 * h * h / 4);
+        message = std::to_string(attempt.points) + " points with noise sigma " +
+                  fixed(attempt.sigma * attempt.scale, 3) + " (" + fixed(attempt.sigma / attempt.spacing, 2) +
+                  " point spacings) are too few to mesh; need about " + std::to_string(static_cast<long long>(
+                      std::max(needed, 2 * n) / 100 + 1) * 100) + " (the cloud's surface: " + describe(ref) + "; tried " +
+                  tried + ")";
+      } else {
+        message = "the mesh does not keep the cloud's topology (" + describe(ref) + " at spacing " +
+                  fixed(ref.spacing * attempt.scale, 3) + ") at any edge down to " +
+                  fixed(attempt.h * attempt.scale, 4) + " (tried " + tried + "); sample the thin parts about twice " +
+                  "as densely (about " + std::to_string(static_cast<long long>(2 * n / 100 + 1) * 100) + " points)" +
+                  (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");
+      }
+      return Status(StatusCode::kDegenerateInput, "topology", message);
+    }
+    earlier_seconds = std::chrono::duration<double>(Clock::now() - start).count();
+    attempt.edge = std::max(attempt.h * kRefineFactor, attempt.h_floor);
+    attempt.noise_floor = kMinEdgeInNoiseRefined;
+  }
 }
 
 }  // namespace
@@ -613,9 +826,10 @@ StatusOr<QuadrangulateResult> quadrangulate(const PointCloud& cloud, const Quadr
     return Status(StatusCode::kInvalidArgument, "options", "alignment must be >= 0 and finite");
   }
   if (options.threads < 0) return Status(StatusCode::kInvalidArgument, "options", "threads must be >= 0");
+  if (options.relax_rounds < 0) return Status(StatusCode::kInvalidArgument, "options", "relax_rounds must be >= 0");
   ScopedWorkerLimit limit(options.threads);
   try {
-    return run(cloud, options, progress);
+    return run_guarded(cloud, options, progress);
   } catch (const std::bad_alloc&) {
     return Status(StatusCode::kTooLarge, "engine", "out of memory");
   } catch (const std::exception& e) {

@@ -133,6 +133,7 @@ QuadrangulateOptions JobOptions::to_engine() const {
   o.pure_quad = pure_quad;
   o.alignment = alignment;
   o.seed = seed;
+  o.uniform_size = uniform_size;
   o.threads = 1;  // the server runs one job per worker; parallelism comes from the pool
   return o;
 }
@@ -153,6 +154,10 @@ Status apply_job_option(JobOptions& options, std::string_view key, std::string_v
     auto v = to_bool(value);
     if (!v) return invalid(k, "must be true or false, got '" + std::string(value) + "'");
     options.pure_quad = *v;
+  } else if (key == "uniform_size") {
+    auto v = to_bool(value);
+    if (!v) return invalid(k, "must be true or false, got '" + std::string(value) + "'");
+    options.uniform_size = *v;
   } else if (key == "alignment") {
     auto v = to_double(value);
     if (!v || *v < 0 || *v > 10) return invalid(k, "must be a number in [0, 10], got '" + std::string(value) + "'");
@@ -166,7 +171,8 @@ Status apply_job_option(JobOptions& options, std::string_view key, std::string_v
     if (!v) return invalid(k, "must be ply, obj or draco, got '" + std::string(value) + "'");
     options.format = *v;
   } else {
-    return invalid(k, "unknown option (known: target_edge_length, target_faces, pure_quad, alignment, seed, format)");
+    return invalid(k, "unknown option (known: target_edge_length, target_faces, pure_quad, uniform_size, alignment, seed, "
+                           "format)");
   }
   return Status::ok();
 }
@@ -202,6 +208,7 @@ json to_json(const JobOptions& o) {
   return json{{"target_edge_length", o.target_edge_length},
               {"target_faces", o.target_faces},
               {"pure_quad", o.pure_quad},
+              {"uniform_size", o.uniform_size},
               {"alignment", o.alignment},
               {"seed", o.seed},
               {"format", mesh_format_name(o.format)}};

@@ -6,6 +6,7 @@
 #include <map>
 #include <random>
 #include <utility>
+#include <vector>
 
 namespace quadcloud::testing {
 namespace {
@@ -243,6 +244,204 @@ Mesh make_icosphere(int subdivisions, double radius) {
   for (const Vec3& p : v) m.vertices.push_back(radius * p);
   for (const auto& tri : f) m.add_face({tri[0], tri[1], tri[2]});
   return m;
+}
+
+
+// ---- Failure-class shapes (issue 13) ----
+
+namespace {
+
+double hole_radius(int i, int j, double small, double large) { return ((i + j) % 2 == 0) ? small : large; }
+
+Vec3 hole_centre(int i, int j, int holes, double width) {
+  const double pitch = width / holes;
+  return Vec3(-width / 2 + pitch * (i + 0.5), -width / 2 + pitch * (j + 0.5), 0);
+}
+
+}  // namespace
+
+PointCloud sample_holey_plate(int n, double width, double thickness, int holes, double radius_small,
+                              double radius_large, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  double hole_area = 0, wall_area = 0;
+  for (int i = 0; i < holes; ++i) {
+    for (int j = 0; j < holes; ++j) {
+      const double r = hole_radius(i, j, radius_small, radius_large);
+      hole_area += kPi * r * r;
+      wall_area += 2 * kPi * r * thickness;
+    }
+  }
+  const double faces_area = 2 * (width * width - hole_area);
+  const double rim_area = 4 * width * thickness;
+  const double total = faces_area + rim_area + wall_area;
+  PointCloud c;
+  c.positions.reserve(n);
+  c.normals.reserve(n);
+  while (static_cast<int>(c.size()) < n) {
+    const double pick = u01(rng) * total;
+    if (pick < faces_area) {
+      const Vec3 p((u01(rng) - 0.5) * width, (u01(rng) - 0.5) * width, 0);
+      bool inside = false;
+      for (int i = 0; i < holes && !inside; ++i) {
+        for (int j = 0; j < holes && !inside; ++j) {
+          const Vec3 d = p - hole_centre(i, j, holes, width);
+          inside = d.norm() < hole_radius(i, j, radius_small, radius_large);
+        }
+      }
+      if (inside) continue;
+      const double side = u01(rng) < 0.5 ? 1.0 : -1.0;
+      c.positions.push_back(p + Vec3(0, 0, side * thickness / 2));
+      c.normals.push_back(Vec3(0, 0, side));
+    } else if (pick < faces_area + rim_area) {
+      const int side = static_cast<int>(u01(rng) * 4) % 4;
+      const double t = (u01(rng) - 0.5) * width, z = (u01(rng) - 0.5) * thickness;
+      const double x[4] = {width / 2, -width / 2, t, t}, y[4] = {t, t, width / 2, -width / 2};
+      const Vec3 nrm[4] = {Vec3::UnitX(), -Vec3::UnitX(), Vec3::UnitY(), -Vec3::UnitY()};
+      c.positions.push_back(Vec3(x[side], y[side], z));
+      c.normals.push_back(nrm[side]);
+    } else {
+      // A hole wall, chosen by its area.
+      double w = (pick - faces_area - rim_area) / (2 * kPi * thickness);  // in units of radius
+      int hi = 0, hj = 0;
+      for (int k = 0; k < holes * holes; ++k) {
+        hi = k / holes;
+        hj = k % holes;
+        const double r = hole_radius(hi, hj, radius_small, radius_large);
+        if (w < r || k == holes * holes - 1) break;
+        w -= r;
+      }
+      const double r = hole_radius(hi, hj, radius_small, radius_large);
+      const double phi = 2 * kPi * u01(rng);
+      const Vec3 dir(std::cos(phi), std::sin(phi), 0);
+      c.positions.push_back(hole_centre(hi, hj, holes, width) + r * dir +
+                            Vec3(0, 0, (u01(rng) - 0.5) * thickness));
+      c.normals.push_back(-dir);  // the wall faces the hole's axis
+    }
+  }
+  return c;
+}
+
+SurfaceTopology holey_plate_topology(int holes) { return {1, 0, 2 - 2 * holes * holes}; }
+
+namespace {
+
+constexpr double kPretzelHandleMajor = 0.45;
+
+// Handle k of `handles`: a torus centred on the equator of the unit sphere at angle 2 pi k / handles,
+// its axis tangent to the equator (so its ring lies in the plane through the z axis and the centre).
+struct Handle {
+  Vec3 centre, axis, radial;
+};
+
+Handle pretzel_handle(int k, int handles) {
+  const double a = 2 * kPi * k / handles;
+  Handle h;
+  h.radial = Vec3(std::cos(a), std::sin(a), 0);
+  h.centre = h.radial;
+  h.axis = Vec3(-std::sin(a), std::cos(a), 0);
+  return h;
+}
+
+double handle_sdf(const Vec3& p, const Handle& h, double r) {
+  const Vec3 q = p - h.centre;
+  const double along = q.dot(h.axis);
+  const double ring = (q - along * h.axis).norm() - kPretzelHandleMajor;
+  return std::hypot(ring, along) - r;
+}
+
+}  // namespace
+
+PointCloud sample_pretzel(int n, int handles, double handle_radius, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  const double sphere_area = 4 * kPi;
+  const double handle_area = 4 * kPi * kPi * kPretzelHandleMajor * handle_radius;
+  const double total = sphere_area + handles * handle_area;
+  std::vector<Handle> hs;
+  for (int k = 0; k < handles; ++k) hs.push_back(pretzel_handle(k, handles));
+  PointCloud c;
+  c.positions.reserve(n);
+  c.normals.reserve(n);
+  while (static_cast<int>(c.size()) < n) {
+    const double pick = u01(rng) * total;
+    if (pick < sphere_area) {
+      const Vec3 d = random_unit(rng);
+      bool inside = false;
+      for (const Handle& h : hs) inside = inside || handle_sdf(d, h, handle_radius) < 0;
+      if (inside) continue;
+      c.positions.push_back(d);
+      c.normals.push_back(d);
+    } else {
+      const int k = std::min(handles - 1, static_cast<int>((pick - sphere_area) / handle_area));
+      const Handle& h = hs[k];
+      const Vec3 e3 = h.axis.cross(h.radial);
+      auto [p, nrm] = torus_point(rng, Vec3::Zero(), kPretzelHandleMajor, handle_radius);
+      // The torus around z mapped to the handle's frame: x -> radial, y -> e3, z -> axis.
+      const Vec3 q = h.centre + p.x() * h.radial + p.y() * e3 + p.z() * h.axis;
+      const Vec3 m = nrm.x() * h.radial + nrm.y() * e3 + nrm.z() * h.axis;
+      if (q.norm() < 1.0) continue;  // inside the body
+      bool inside = false;
+      for (int o = 0; o < handles; ++o) inside = inside || (o != k && handle_sdf(q, hs[o], handle_radius) < 0);
+      if (inside) continue;
+      c.positions.push_back(q);
+      c.normals.push_back(m);
+    }
+  }
+  return c;
+}
+
+SurfaceTopology pretzel_topology(int handles) { return {1, 0, 2 - 2 * handles}; }
+
+PointCloud sample_parallel_sheets(int n, double side, double gap, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  PointCloud c;
+  for (int i = 0; i < n; ++i) {
+    const double z = (i % 2 == 0) ? 0.0 : gap;
+    c.positions.push_back(Vec3((u01(rng) - 0.5) * side, (u01(rng) - 0.5) * side, z));
+    c.normals.push_back(Vec3::UnitZ());
+  }
+  return c;
+}
+
+SurfaceTopology parallel_sheets_topology() { return {2, 2, 2}; }
+
+PointCloud sample_noisy_ellipsoid(int n, double a, double b, double c_axis, double sigma, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  std::normal_distribution<double> g(0.0, sigma);
+  // Area element of the map u -> (a u_x, b u_y, c u_z) of the unit sphere: abc |(u_x/a, u_y/b, u_z/c)|.
+  const double max_element = 1.0 / std::min({a, b, c_axis});
+  PointCloud c;
+  c.positions.reserve(n);
+  c.normals.reserve(n);
+  while (static_cast<int>(c.size()) < n) {
+    const Vec3 u = random_unit(rng);
+    const Vec3 grad(u.x() / a, u.y() / b, u.z() / c_axis);
+    if (u01(rng) * max_element > grad.norm()) continue;
+    c.positions.push_back(Vec3(a * u.x() + g(rng), b * u.y() + g(rng), c_axis * u.z() + g(rng)));
+    c.normals.push_back(grad.normalized());
+  }
+  return c;
+}
+
+PointCloud sample_saddle(int n, double width, double k, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  const double half = width / 2;
+  const double max_element = std::sqrt(1 + 8 * k * k * half * half);
+  PointCloud c;
+  c.positions.reserve(n);
+  c.normals.reserve(n);
+  while (static_cast<int>(c.size()) < n) {
+    const double x = (u01(rng) - 0.5) * width, y = (u01(rng) - 0.5) * width;
+    const Vec3 up(-2 * k * x, 2 * k * y, 1.0);  // (-dz/dx, -dz/dy, 1)
+    if (u01(rng) * max_element > up.norm()) continue;
+    c.positions.push_back(Vec3(x, y, k * (x * x - y * y)));
+    c.normals.push_back(up.normalized());
+  }
+  return c;
 }
 
 }  // namespace quadcloud::testing

@@ -26,6 +26,34 @@ PointCloud sample_thin_disc(int n, double radius, double thickness, uint64_t see
 // x = +1, blended smoothly where they meet. Roughly uniform (projected, then thinned).
 PointCloud sample_double_torus(int n, uint64_t seed);
 
+// Failure-class shapes of issue 13 (thin features a uniform target edge cannot resolve), each with
+// the topology of the sampled surface.
+struct SurfaceTopology {
+  int components = 1;
+  int boundary_loops = 0;
+  int euler = 2;  // chi = V - E + F of a mesh of it
+};
+// A solid plate width x width x thickness (centred, faces z = +-thickness/2) with holes x holes
+// circular through-holes of radii alternating between radius_small and radius_large on a regular
+// grid: sharp edges, genus holes^2.
+PointCloud sample_holey_plate(int n, double width, double thickness, int holes, double radius_small,
+                              double radius_large, uint64_t seed);
+SurfaceTopology holey_plate_topology(int holes);
+// A pretzel: a unit sphere with `handles` thin handles (half-tori of major radius 0.45 and minor
+// radius handle_radius standing on the equator, in the planes through the z axis), union without a
+// blend: genus `handles`.
+PointCloud sample_pretzel(int n, int handles, double handle_radius, uint64_t seed);
+SurfaceTopology pretzel_topology(int handles);
+// Two parallel open squares side x side at z = 0 and z = gap, n / 2 points each (two components,
+// two boundary loops, chi 2).
+PointCloud sample_parallel_sheets(int n, double side, double gap, uint64_t seed);
+SurfaceTopology parallel_sheets_topology();
+// An open saddle z = k (x^2 - y^2) over [-w/2, w/2]^2, uniform by area (one boundary loop, chi 1).
+PointCloud sample_saddle(int n, double width, double k, uint64_t seed);
+// An ellipsoid with semi-axes a, b, c, uniform by area, with isotropic Gaussian noise of `sigma`
+// (absolute units) per coordinate. Closed, genus 0.
+PointCloud sample_noisy_ellipsoid(int n, double a, double b, double c, double sigma, uint64_t seed);
+
 // Isotropic Gaussian noise, per-coordinate sigma = `fraction` of the bounding-box diagonal.
 void add_noise(PointCloud& cloud, double fraction, uint64_t seed);
 // Flip each normal with probability `probability`.

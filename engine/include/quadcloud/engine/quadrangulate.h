@@ -21,6 +21,13 @@ struct QuadrangulateOptions {
   double alignment = 1.0;         // weight of principal-direction alignment vs smoothness; 0 = smooth only
   uint64_t seed = 0;              // same input + options + seed => byte-identical output
   int threads = 0;                // worker threads for parallel stages; 0 = all cores
+  // The output must have the topology of the cloud's surface (components, boundary loops and chi of
+  // a fine surrogate at the resolution the sampling supports) and at least a few dozen faces. When it
+  // does not, the engine meshes again with shorter edges (down to 3 point spacings, or 3 noise sigmas),
+  // and fails with kDegenerateInput and a reason when no size works. true: keep the asked edge length
+  // (the behaviour before issue 13); a topology mismatch is then a warning, too few faces still fail.
+  bool uniform_size = false;
+  int relax_rounds = 6;           // rounds of angle relaxation of the final quads on the surface; 0 = none
 };
 
 struct QuadrangulateResult {

@@ -45,6 +45,7 @@ struct JobOptions {
   bool pure_quad = false;               // every face a quad
   double alignment = 1.0;               // 0 .. 10, principal-direction alignment weight
   uint64_t seed = 0;                    // determinism
+  bool uniform_size = false;            // keep the asked edge even where it loses the cloud's topology
   MeshFormat format = MeshFormat::kPly; // default format of GET .../result
 
   QuadrangulateOptions to_engine() const;

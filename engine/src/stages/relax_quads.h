@@ -1,0 +1,43 @@
+// Angle relaxation of the final quad mesh on the point-set surface (stage 9, after the clean-up).
+//
+// The parameterization places the vertices at the integer iso-lines of (u, v); rounding, the
+// foldover repair and the projection onto the surface leave corner angles away from 90 degrees. Each
+// round moves every interior vertex whose faces are all quads tangentially toward the position that
+// makes its quads squares (per quad v, a, b, c, counter-clockwise: the point of the square over the
+// diagonal a-c, v = (a + c) / 2 + n x (c - a) / 2, averaged over the quads), then projects it back
+// onto the point-set surface. A move is taken only if no incident quad loses a convex corner or gets
+// a worse smallest corner sine than before (flip-free); the connectivity, so the valences, never
+// change. Boundary vertices and vertices of non-quad faces stay where they are.
+#pragma once
+
+#include <vector>
+
+#include "quadcloud/engine/mesh.h"
+#include "quadcloud/engine/progress.h"
+#include "quadcloud/engine/status.h"
+#include "stages/knn_graph.h"
+#include "stages/surface_projection.h"
+
+namespace quadcloud {
+
+struct RelaxQuadsOptions {
+  int rounds = 6;           // relaxation rounds (each: move all, then project all); 0 = none
+  double step = 0.5;        // fraction of the way to the target per round (0..1]
+  SurfaceProjectionOptions projection;  // how vertices go back onto the surface after each round
+};
+
+struct RelaxQuadsReport {
+  int vertices_moved = 0;     // vertices moved in the last round
+  int moves_rejected = 0;     // moves refused in all rounds (a corner would fold or get sharper)
+  double angle_rms_before_deg = 0, angle_rms_after_deg = 0;  // RMS corner-angle deviation of the quads
+};
+
+// Relax `mesh` (vertices in the units of `index`'s points) in place. Deterministic.
+// Errors: kInvalidArgument (bad options), kCancelled (stage "relax").
+Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& options,
+                   RelaxQuadsReport* report = nullptr, Progress* progress = nullptr);
+
+// RMS of (corner angle - 90 deg) over the corners of the quads of `mesh`, degrees.
+double quad_angle_rms_deg(const Mesh& mesh);
+
+}  // namespace quadcloud

@@ -1,0 +1,84 @@
+#include "topology_guard.h"
+
+#include <map>
+#include <set>
+#include <utility>
+#include <vector>
+
+#include "stages/subsample.h"
+
+namespace quadcloud {
+
+CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing) {
+  const Mesh& mesh = surrogate.mesh;
+  const TopologyReport t = compute_topology(mesh);
+  CloudTopology c;
+  c.components = t.components;
+  c.boundary_loops = t.boundary_loops;
+  c.euler = t.euler;
+  c.spacing = spacing;
+  c.vertices = t.vertices;
+  // Boundary half-edges (a -> b in a face, b -> a in none); on the surrogate (manifold, disk or
+  // half-disk fans) each boundary vertex starts exactly one.
+  std::map<std::pair<int32_t, int32_t>, int> directed;
+  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+    const auto face = mesh.face(f);
+    for (std::size_t i = 0; i < face.size(); ++i) ++directed[{face[i], face[(i + 1) % face.size()]}];
+  }
+  std::map<int32_t, int32_t> next;
+  for (const auto& [e, count] : directed) {
+    if (directed.find({e.second, e.first}) == directed.end()) next[e.first] = e.second;
+  }
+  std::set<int32_t> seen;
+  for (const auto& [start, unused] : next) {
+    if (seen.count(start)) continue;
+    std::vector<int32_t> loop;
+    double length = 0;
+    int32_t v = start;
+    while (!seen.count(v)) {
+      seen.insert(v);
+      loop.push_back(v);
+      auto it = next.find(v);
+      if (it == next.end()) break;
+      length += (mesh.vertices[it->second] - mesh.vertices[v]).norm();
+      v = it->second;
+    }
+    if (length < kShortLoopSpacings * spacing) {
+      ++c.short_loops;
+      --c.boundary_loops;
+      ++c.euler;
+    } else {
+      for (int32_t w : loop) c.boundary.push_back(mesh.vertices[w]);
+    }
+  }
+  return c;
+}
+
+StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, const KnnIndex& index,
+                                                const SurrogateOptions& options, Progress* progress) {
+  SubsampleOptions sub;
+  sub.spacing = options.spacing;
+  QC_ASSIGN_OR_RETURN(std::vector<int32_t> samples, subsample_poisson(oriented, sub, progress));
+  QC_ASSIGN_OR_RETURN(SurrogateMesh surrogate, build_surrogate_mesh(oriented, index, samples, options, progress));
+  return topology_of(surrogate, options.spacing);
+}
+
+bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference) {
+  return mesh.manifold() && mesh.components == reference.components &&
+         mesh.boundary_loops == reference.boundary_loops && mesh.euler == reference.euler;
+}
+
+std::string describe(int euler, int loops, int components) {
+  return "chi " + std::to_string(euler) + ", " + std::to_string(loops) + (loops == 1 ? " boundary loop, " : " boundary loops, ") +
+         std::to_string(components) + (components == 1 ? " component" : " components");
+}
+
+std::string describe(const TopologyReport& t) {
+  std::string s = describe(t.euler, t.boundary_loops, t.components);
+  if (!t.manifold()) s += ", not manifold";
+  return s;
+}
+
+std::string describe(const CloudTopology& t) { return describe(t.euler, t.boundary_loops, t.components); }
+
+}  // namespace quadcloud

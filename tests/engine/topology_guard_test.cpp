@@ -1,0 +1,177 @@
+// Issue 13: the failure-class shapes (thin handles, many small holes, close sheets, a sparse noisy
+// cloud) come out with the topology of the sampled surface, or fail with a reason; never a silent
+// bad mesh. And the angle relaxation: flip-free, valences kept, angles better.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <string>
+
+#include "quadcloud/engine/metrics.h"
+#include "quadcloud/engine/quadrangulate.h"
+#include "stages/relax_quads.h"
+#include "support/shapes.h"
+
+namespace quadcloud {
+namespace {
+
+using testing::SurfaceTopology;
+
+std::string describe_result(const QuadrangulateResult& r) {
+  const TopologyReport& t = r.diagnostics.quad_metrics.topology;
+  std::string s = "faces " + std::to_string(t.faces) + ", chi " + std::to_string(t.euler) + ", loops " +
+                  std::to_string(t.boundary_loops) + ", components " + std::to_string(t.components);
+  for (const auto& [k, v] : r.diagnostics.counts) {
+    if (k.rfind("cloud_", 0) == 0 || k == "topology_attempts" || k == "smallest_edge_used") {
+      s += ", " + k + " " + std::to_string(v);
+    }
+  }
+  for (const std::string& w : r.diagnostics.warnings) s += "\n  warning: " + w;
+  return s;
+}
+
+// Either a manifold mesh with the surface's topology and enough faces, or kDegenerateInput with a
+// reason that says what was tried. Returns whether it meshed.
+bool expect_topology_or_clear_failure(const PointCloud& cloud, int faces, const SurfaceTopology& want,
+                                      bool must_mesh) {
+  QuadrangulateOptions options;
+  options.target_faces = faces;
+  StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+  if (!r.is_ok()) {
+    EXPECT_FALSE(must_mesh) << r.status().to_string();
+    EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
+    EXPECT_NE(r.status().message().find("tried"), std::string::npos) << r.status().to_string();
+    return false;
+  }
+  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+  EXPECT_TRUE(t.manifold()) << describe_result(*r);
+  EXPECT_EQ(t.components, want.components) << describe_result(*r);
+  EXPECT_EQ(t.boundary_loops, want.boundary_loops) << describe_result(*r);
+  EXPECT_EQ(t.euler, want.euler) << describe_result(*r);
+  EXPECT_GE(t.faces, 24) << describe_result(*r);
+  return true;
+}
+
+TEST(TopologyGuard, HoleyPlateKeepsEveryThroughHole) {
+  // 16 holes of radius 0.025 and 0.04 in a 1 x 1 x 0.1 plate: at 2000 quads (the finest this
+  // sampling allows) the holes are 1-2 edges across, at 500 half an edge.
+  const PointCloud cloud = testing::sample_holey_plate(24000, 1.0, 0.1, 4, 0.025, 0.04, 3);
+  PointCloud no_normals = cloud;
+  no_normals.normals.clear();
+  for (int faces : {5000, 1000, 500}) {
+    SCOPED_TRACE("target_faces " + std::to_string(faces));
+    expect_topology_or_clear_failure(no_normals, faces, testing::holey_plate_topology(4), true);
+  }
+}
+
+TEST(TopologyGuard, PretzelKeepsItsThinHandles) {
+  PointCloud cloud = testing::sample_pretzel(24000, 3, 0.06, 5);
+  cloud.normals.clear();
+  for (int faces : {5000, 1000, 500}) {
+    SCOPED_TRACE("target_faces " + std::to_string(faces));
+    expect_topology_or_clear_failure(cloud, faces, testing::pretzel_topology(3), true);
+  }
+}
+
+TEST(TopologyGuard, ParallelSheetsTwoSpacingsApartStayApartOrFailClearly) {
+  const int n = 12000;
+  const double gap = 2.0 * std::sqrt(1.0 / (n / 2));
+  PointCloud cloud = testing::sample_parallel_sheets(n, 1.0, gap, 7);
+  cloud.normals.clear();
+  for (int faces : {5000, 1000}) {
+    SCOPED_TRACE("target_faces " + std::to_string(faces));
+    expect_topology_or_clear_failure(cloud, faces, testing::parallel_sheets_topology(), false);
+  }
+}
+
+TEST(TopologyGuard, SparseNoisyEllipsoidMeshesClosedOrFailsWithTheNoise) {
+  // 3000 points, noise sigma 0.05 per coordinate: about one point spacing.
+  PointCloud cloud = testing::sample_noisy_ellipsoid(3000, 1.0, 0.7, 0.5, 0.05, 9);
+  cloud.normals.clear();
+  for (int faces : {5000, 1000}) {
+    SCOPED_TRACE("target_faces " + std::to_string(faces));
+    QuadrangulateOptions options;
+    options.target_faces = faces;
+    StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+    if (r.is_ok()) {
+      const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+      EXPECT_TRUE(t.manifold() && t.closed()) << describe_result(*r);
+      EXPECT_EQ(t.components, 1) << describe_result(*r);
+      EXPECT_EQ(t.euler, 2) << describe_result(*r);
+      EXPECT_GE(t.faces, 24) << describe_result(*r);
+      EXPECT_GT(r->diagnostics.counts.at("noise_sigma_estimate"), 0.02) << describe_result(*r);
+    } else {
+      EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput);
+      EXPECT_NE(r.status().message().find("noise sigma"), std::string::npos) << r.status().to_string();
+      EXPECT_NE(r.status().message().find("need about"), std::string::npos) << r.status().to_string();
+    }
+  }
+}
+
+TEST(TopologyGuard, NoiseEstimateDoesNotTakeCurvatureForNoise) {
+  // A small clean sphere sampled sparsely: its neighbourhoods are curved caps. The estimate must
+  // stay far below the spacing (noise of one spacing measures about 0.7 spacings).
+  for (int n : {1500, 3000}) {
+    PointCloud cloud = testing::sample_sphere(n, 0.5, 13);
+    cloud.normals.clear();
+    QuadrangulateOptions options;
+    options.target_faces = 200;
+    StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+    ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+    const double sigma = r->diagnostics.counts.at("noise_sigma_estimate");
+    const double spacing = r->diagnostics.counts.at("point_spacing_median");
+    EXPECT_LT(sigma, 0.1 * spacing) << "n " << n << ": sigma " << sigma << ", spacing " << spacing;
+    const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+    EXPECT_TRUE(t.closed() && t.manifold() && t.components == 1 && t.euler == 2) << describe_result(*r);
+  }
+}
+
+TEST(TopologyGuard, UniformSizeKeepsTheAskedEdgeAndWarns) {
+  PointCloud cloud = testing::sample_pretzel(24000, 3, 0.06, 5);
+  cloud.normals.clear();
+  QuadrangulateOptions options;
+  options.target_faces = 300;
+  options.uniform_size = true;
+  StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+  ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+  EXPECT_EQ(r->diagnostics.counts.at("topology_attempts"), 1);
+  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+  const bool matches = t.manifold() && t.euler == -4 && t.boundary_loops == 0 && t.components == 1;
+  EXPECT_EQ(r->diagnostics.counts.count("topology_mismatch") == 1, !matches) << describe_result(*r);
+}
+
+TEST(RelaxQuads, ImprovesAnglesKeepsValencesAndStaysFlipFree) {
+  // A regular grid on the unit sphere's octant-free band would be square already: shear a flat grid,
+  // relax it on the plane's cloud, and the angles go toward 90 degrees.
+  PointCloud plane = testing::sample_plane(20000, 2.0, 2.0, 17);
+  StatusOr<KnnIndex> index = KnnIndex::build(plane.positions);
+  ASSERT_TRUE(index.is_ok());
+  Mesh mesh;
+  const int n = 16;
+  for (int j = 0; j <= n; ++j) {
+    for (int i = 0; i <= n; ++i) {
+      const double x = -0.8 + 1.6 * i / n, y = -0.8 + 1.6 * j / n;
+      const double jitter = (i > 0 && i < n && j > 0 && j < n) ? 0.03 * std::sin(7.0 * i + 3.0 * j) : 0.0;
+      mesh.vertices.push_back(Vec3(x + 0.3 * y * 0.1 + jitter, y - jitter, 0));
+    }
+  }
+  for (int j = 0; j < n; ++j) {
+    for (int i = 0; i < n; ++i) {
+      const int32_t a = j * (n + 1) + i;
+      mesh.add_face({a, a + 1, a + n + 2, a + n + 1});
+    }
+  }
+  const MeshMetrics before = compute_metrics(mesh);
+  RelaxQuadsOptions options;
+  RelaxQuadsReport report;
+  ASSERT_TRUE(relax_quads(mesh, *index, options, &report).is_ok());
+  const MeshMetrics after = compute_metrics(mesh);
+  EXPECT_LT(after.angle_rms_deviation_deg, 0.5 * before.angle_rms_deviation_deg)
+      << before.angle_rms_deviation_deg << " -> " << after.angle_rms_deviation_deg;
+  EXPECT_EQ(after.irregular_vertices, before.irregular_vertices);
+  EXPECT_GT(after.scaled_jacobian_min, 0.0);
+  EXPECT_NEAR(report.angle_rms_after_deg, after.angle_rms_deviation_deg, 0.5);
+  for (const Vec3& p : mesh.vertices) EXPECT_NEAR(p.z(), 0.0, 1e-9);
+}
+
+}  // namespace
+}  // namespace quadcloud

@@ -344,6 +344,10 @@ constexpr double kMinEdgeInNoiseRefined = 3.0;
 // came out with chi -39 and 9 loops for -30 and 0; at 2.5 armadillo-100k is closed, the plate and
 // the pretzel right), at least this many noise sigmas, and coarse enough for at most this many samples.
 constexpr double kReferenceSpacings = 2.5;
+// But at 2.5 the reference misses what the mesh at the smallest edge still resolves (holes of radius
+// 2.5 spacings in a 24k-point plate, handles of 6 spacings' radius): a result may also match the
+// reference at this spacing, the surrogate's at the smallest edge, built with normals of its own.
+constexpr double kReferenceFineSpacings = kMinEdgeInSpacings * kSurrogateSpacingPerEdge;
 constexpr double kReferenceInNoise = 2.0;
 constexpr double kReferenceMaxSamples = 150000;
 // The reference is the surrogate itself when that is at most this much coarser.
@@ -353,7 +357,9 @@ constexpr double kReferenceReuse = 1.2;
 struct Attempt {
   double edge = 0;              // in: the edge to use (normalized), 0 = from the options
   double noise_floor = kMinEdgeInNoise;  // in: h is at least this many noise sigmas
-  std::optional<CloudTopology> reference;  // in/out: the cloud's topology (computed by the first run)
+  // in/out: the cloud's topology at kReferenceSpacings and at kReferenceFineSpacings (computed by the
+  // first run); a result must match one of them, and the coarser one says where real boundaries are.
+  std::optional<CloudTopology> reference, fine_reference;
   // out:
   double h = 0, h_floor = 0;    // the edge used; the smallest a refined run may use
   double spacing = 0, sigma = 0, area = 0, scale = 1;
@@ -549,11 +555,13 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.counts["surrogate_samples_merged"] = static_cast<double>(surrogate.samples_merged);
 
   // The cloud's topology at the resolution it supports (once per quadrangulate(): the first run's).
-  if (!attempt.reference) {
-    double s_ref = std::max(kReferenceSpacings * spacing, std::sqrt(sampling.area / kReferenceMaxSamples));
+  for (int level = 0; level < 2 && !attempt.reference; ++level) {
+    double s_ref = std::max((level == 0 ? kReferenceFineSpacings : kReferenceSpacings) * spacing,
+                            std::sqrt(sampling.area / kReferenceMaxSamples));
     if (noisy) s_ref = std::max(s_ref, kReferenceInNoise * sigma);
+    std::optional<CloudTopology>& slot = level == 0 ? attempt.fine_reference : attempt.reference;
     if (s <= kReferenceReuse * s_ref && s * kReferenceReuse >= s_ref) {
-      attempt.reference = topology_of(surrogate, s);
+      slot = topology_of(surrogate, s);
     } else {
       // Its own normals, from working points at the reference spacing: normals oriented on the
       // coarse working cloud of a long edge are wrong around features that edge cannot resolve.
@@ -596,15 +604,18 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
       ref_options.fit_radius = SurrogateOptions().fit_radius;
       if (noisy) ref_options.fit_radius = std::max(ref_options.fit_radius, kSurrogateFitInNoise * sigma / s_ref);
       QC_ASSIGN_OR_RETURN(CloudTopology reference, estimate_cloud_topology(ref_oriented, index, ref_options, progress));
-      attempt.reference = reference;
+      slot = reference;
     }
-    clock.lap("cloud_topology");
+    if (level == 1) clock.lap("cloud_topology");
   }
   diag.counts["cloud_components"] = attempt.reference->components;
   diag.counts["cloud_boundary_loops"] = attempt.reference->boundary_loops;
   diag.counts["cloud_euler"] = attempt.reference->euler;
   diag.counts["cloud_topology_spacing"] = attempt.reference->spacing * norm.scale;
   diag.counts["cloud_short_loops_filled"] = attempt.reference->short_loops;
+  diag.counts["cloud_fine_components"] = attempt.fine_reference->components;
+  diag.counts["cloud_fine_boundary_loops"] = attempt.fine_reference->boundary_loops;
+  diag.counts["cloud_fine_euler"] = attempt.fine_reference->euler;
   const TopologyReport surrogate_topology = compute_topology(surrogate.mesh);
   diag.counts["surrogate_euler"] = surrogate_topology.euler;
   diag.counts["surrogate_boundary_loops"] = surrogate_topology.boundary_loops;
@@ -752,8 +763,11 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& cloud, const Quadran
     Diagnostics& diag = r->diagnostics;
     const TopologyReport& t = diag.quad_metrics.topology;
     const CloudTopology& ref = *attempt.reference;
+    const CloudTopology& fine = *attempt.fine_reference;
+    const std::string refs = describe(ref) + " at spacing " + fixed(ref.spacing * attempt.scale, 3) + ", or " +
+                             describe(fine) + " at " + fixed(fine.spacing * attempt.scale, 3);
     const bool enough = t.faces >= kMinFaces;
-    const bool match = topology_matches(t, ref);
+    const bool match = topology_matches(t, ref) || topology_matches(t, *attempt.fine_reference);
     if (k == 1) {
       first_h = attempt.h;
       first_faces = t.faces;
@@ -771,15 +785,13 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& cloud, const Quadran
     }
     if (enough && match) {
       if (k > 1) {
-        diag.warnings.push_back("meshed finer than asked to keep the cloud's topology (" + describe(ref) +
-                                " at spacing " + fixed(ref.spacing * attempt.scale, 3) + "): tried " + tried);
+        diag.warnings.push_back("meshed finer than asked to keep the cloud's topology (" + refs + "): tried " + tried);
       }
       return r;
     }
     const bool finer_possible = attempt.h > attempt.h_floor * (1 + 1e-6) && k < kMaxAttempts;
     if (options.uniform_size && enough) {
-      diag.warnings.push_back("the mesh does not have the cloud's topology (" + describe(ref) + " at spacing " +
-                              fixed(ref.spacing * attempt.scale, 3) + "); uniform_size keeps the asked edge: " + outcome);
+      diag.warnings.push_back("the mesh does not have the cloud's topology (" + refs + "); uniform_size keeps the asked edge: " + outcome);
       diag.counts["topology_mismatch"] = 1;
       return r;
     }
@@ -795,11 +807,10 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& cloud, const Quadran
         message = std::to_string(attempt.points) + " points with noise sigma " +
                   fixed(attempt.sigma * attempt.scale, 3) + " (" + fixed(attempt.sigma / attempt.spacing, 2) +
                   " point spacings) are too few to mesh; need about " + std::to_string(static_cast<long long>(
-                      std::max(needed, 2 * n) / 100 + 1) * 100) + " (the cloud's surface: " + describe(ref) + "; tried " +
+                      std::max(needed, 2 * n) / 100 + 1) * 100) + " (the cloud's surface: " + refs + "; tried " +
                   tried + ")";
       } else {
-        message = "the mesh does not keep the cloud's topology (" + describe(ref) + " at spacing " +
-                  fixed(ref.spacing * attempt.scale, 3) + ") at any edge down to " +
+        message = "the mesh does not keep the cloud's topology (" + refs + ") at any edge down to " +
                   fixed(attempt.h * attempt.scale, 4) + " (tried " + tried + "); sample the thin parts about twice " +
                   "as densely (about " + std::to_string(static_cast<long long>(2 * n / 100 + 1) * 100) + " points)" +
                   (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");

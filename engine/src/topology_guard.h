@@ -21,10 +21,11 @@
 
 namespace quadcloud {
 
-// Boundary loops of the reference shorter than this many sample spacings are holes in its sampling
-// (gaps the surrogate could not prove covered), not boundaries of the surface: the topology counts
-// them as filled. The surrogate's own limit between holes and real boundaries (max_hole_perimeter).
-constexpr double kShortLoopSpacings = 40;
+// Boundary loops of the reference shorter than this many sample spacings are gaps in its sampling,
+// not boundaries of the surface: the topology counts them as filled. The surrogate's own limit for
+// regrowing a loop (max_regrow_perimeter); at its hole limit (40) the open ends of a 10k-point tube
+// (35 spacings around) counted as holes.
+constexpr double kShortLoopSpacings = 12;
 
 struct CloudTopology {
   int components = 0;

@@ -561,7 +561,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
     if (noisy) s_ref = std::max(s_ref, kReferenceInNoise * sigma);
     std::optional<CloudTopology>& slot = level == 0 ? attempt.fine_reference : attempt.reference;
     if (s <= kReferenceReuse * s_ref && s * kReferenceReuse >= s_ref) {
-      slot = topology_of(surrogate, s);
+      slot = topology_of(surrogate, s, &index);
     } else {
       // Its own normals, from working points at the reference spacing: normals oriented on the
       // coarse working cloud of a long edge are wrong around features that edge cannot resolve.

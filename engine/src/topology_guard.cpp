@@ -1,5 +1,6 @@
 #include "topology_guard.h"
 
+#include <cmath>
 #include <map>
 #include <set>
 #include <utility>
@@ -9,7 +10,33 @@
 
 namespace quadcloud {
 
-CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing) {
+namespace {
+
+// The cloud is one-sided at `p` (normal `n`): the centroid of its nearest points lies off it, and they
+// are one sheet (not a thin part whose other side lies across the normal: an ear thinner than the
+// sampling looks like the rim of a sheet, and its rim is no boundary).
+bool one_sided(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet_offset) {
+  int32_t idx[kLoopProbeNeighbours];
+  double d2[kLoopProbeNeighbours];
+  const int found = cloud.knn(p, kLoopProbeNeighbours, idx, d2);
+  if (found < 8) return true;
+  Vec3 c = Vec3::Zero();
+  double r2 = 0;
+  int off_sheet = 0;
+  for (int j = 0; j < found; ++j) {
+    c += cloud.points()[idx[j]];
+    r2 += d2[j];
+    if (std::abs((cloud.points()[idx[j]] - p).dot(n)) > sheet_offset) ++off_sheet;
+  }
+  if (off_sheet >= kOtherSheetShare * found) return false;
+  c /= found;
+  const double rms = std::sqrt(r2 / found);
+  return (c - p).norm() > kOneSidedOffset * rms;
+}
+
+}  // namespace
+
+CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud) {
   const Mesh& mesh = surrogate.mesh;
   const TopologyReport t = compute_topology(mesh);
   CloudTopology c;
@@ -43,7 +70,15 @@ CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing) {
       length += (mesh.vertices[it->second] - mesh.vertices[v]).norm();
       v = it->second;
     }
-    if (length < kShortLoopSpacings * spacing) {
+    bool real = length >= kShortLoopSpacings * spacing;
+    if (real && cloud != nullptr) {
+      int sided = 0;
+      for (int32_t w : loop) {
+        sided += one_sided(*cloud, mesh.vertices[w], surrogate.normals[w], kOtherSheetOffset * spacing) ? 1 : 0;
+      }
+      real = 2 * sided > static_cast<int>(loop.size());
+    }
+    if (!real) {
       ++c.short_loops;
       --c.boundary_loops;
       ++c.euler;
@@ -60,7 +95,7 @@ StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, cons
   sub.spacing = options.spacing;
   QC_ASSIGN_OR_RETURN(std::vector<int32_t> samples, subsample_poisson(oriented, sub, progress));
   QC_ASSIGN_OR_RETURN(SurrogateMesh surrogate, build_surrogate_mesh(oriented, index, samples, options, progress));
-  return topology_of(surrogate, options.spacing);
+  return topology_of(surrogate, options.spacing, &index);
 }
 
 bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference) {

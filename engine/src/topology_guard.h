@@ -31,7 +31,7 @@ struct CloudTopology {
   int components = 0;
   int boundary_loops = 0;       // long loops only (the surface's boundaries)
   int euler = 0;                // with the short loops filled
-  int short_loops = 0;          // loops counted as filled
+  int short_loops = 0;          // loops counted as filled (short, or not one-sided in the cloud)
   std::vector<Vec3> boundary;   // vertices of the long loops (the real boundaries)
   double spacing = 0;  // sample spacing of the reference surrogate (units of the cloud)
   int vertices = 0;    // its vertices
@@ -43,10 +43,20 @@ struct CloudTopology {
 StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, const KnnIndex& index,
                                                 const SurrogateOptions& options, Progress* progress = nullptr);
 
-// The topology of a surrogate that was already built (at `spacing`).
-CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing);
+// The topology of a surrogate that was already built (at `spacing`). With `cloud` (an index over the
+// cloud's points) a loop is a real boundary only if the cloud is one-sided along it: at most of its
+// vertices the kLoopProbeNeighbours nearest cloud points have their centroid off the vertex by more
+// than kOneSidedOffset of their RMS radius (a half-disk: 0.6, a full disk: 0); else it is a gap of
+// the sampling and counted as filled, like the short ones.
+// ... and at most kOtherSheetShare of them lie farther than kOtherSheetOffset sample spacings off its
+// tangent plane (else the vertex is on the rim of a part thinner than the sampling, two sheets).
+constexpr int kLoopProbeNeighbours = 32;
+constexpr double kOneSidedOffset = 0.3;
+constexpr double kOtherSheetShare = 0.2;
+constexpr double kOtherSheetOffset = 0.6;
+CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud = nullptr);
 
-// True when `mesh` is a manifold with the components, loops and chi of `reference`.
+// True when `mesh` is a manifold with the components, loops and chi of `reference` (its gaps filled).
 bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference);
 
 // "chi -4, 2 boundary loops, 1 component" for messages.

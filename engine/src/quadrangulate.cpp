@@ -554,8 +554,9 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.counts["surrogate_holes_unfillable"] = static_cast<double>(surrogate.holes_unfillable);
   diag.counts["surrogate_samples_merged"] = static_cast<double>(surrogate.samples_merged);
 
-  // The cloud's topology at the resolution it supports (once per quadrangulate(): the first run's).
-  for (int level = 0; level < 2 && !attempt.reference; ++level) {
+  // The cloud's topology at the resolution it supports (once per quadrangulate(): the first run's);
+  // the fine reference (level 0) only once a result differs from the coarse one (level 1).
+  auto build_reference = [&](int level) -> Status {
     double s_ref = std::max((level == 0 ? kReferenceFineSpacings : kReferenceSpacings) * spacing,
                             std::sqrt(sampling.area / kReferenceMaxSamples));
     if (noisy) s_ref = std::max(s_ref, kReferenceInNoise * sigma);
@@ -606,16 +607,17 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
       QC_ASSIGN_OR_RETURN(CloudTopology reference, estimate_cloud_topology(ref_oriented, index, ref_options, progress));
       slot = reference;
     }
-    if (level == 1) clock.lap("cloud_topology");
+    return Status::ok();
+  };
+  if (!attempt.reference) {
+    QC_RETURN_IF_ERROR(build_reference(1));
+    clock.lap("cloud_topology");
   }
   diag.counts["cloud_components"] = attempt.reference->components;
   diag.counts["cloud_boundary_loops"] = attempt.reference->boundary_loops;
   diag.counts["cloud_euler"] = attempt.reference->euler;
   diag.counts["cloud_topology_spacing"] = attempt.reference->spacing * norm.scale;
   diag.counts["cloud_short_loops_filled"] = attempt.reference->short_loops;
-  diag.counts["cloud_fine_components"] = attempt.fine_reference->components;
-  diag.counts["cloud_fine_boundary_loops"] = attempt.fine_reference->boundary_loops;
-  diag.counts["cloud_fine_euler"] = attempt.fine_reference->euler;
   const TopologyReport surrogate_topology = compute_topology(surrogate.mesh);
   diag.counts["surrogate_euler"] = surrogate_topology.euler;
   diag.counts["surrogate_boundary_loops"] = surrogate_topology.boundary_loops;
@@ -722,6 +724,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   RelaxQuadsOptions relax_options;
   relax_options.rounds = options.relax_rounds;
   relax_options.projection = final_projection;
+  relax_options.projection.iterations = 1;  // the moved vertices start a tangential step off the surface
   RelaxQuadsReport relaxed;
   QC_RETURN_IF_ERROR(relax_quads(result.quads, index, relax_options, &relaxed, progress));
   diag.counts["relax_angle_rms_before_deg"] = relaxed.angle_rms_before_deg;
@@ -736,6 +739,15 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.triangle_metrics = std::move(metrics[1]);
   QC_RETURN_IF_ERROR(check_progress(progress, "metrics", 1.0));
   clock.lap("metrics");
+  if (!attempt.fine_reference && !topology_matches(diag.quad_metrics.topology, *attempt.reference)) {
+    QC_RETURN_IF_ERROR(build_reference(0));
+    clock.lap("cloud_topology_fine");
+  }
+  if (attempt.fine_reference) {
+    diag.counts["cloud_fine_components"] = attempt.fine_reference->components;
+    diag.counts["cloud_fine_boundary_loops"] = attempt.fine_reference->boundary_loops;
+    diag.counts["cloud_fine_euler"] = attempt.fine_reference->euler;
+  }
   diag.total_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count();
   return result;
 }
@@ -763,11 +775,13 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& cloud, const Quadran
     Diagnostics& diag = r->diagnostics;
     const TopologyReport& t = diag.quad_metrics.topology;
     const CloudTopology& ref = *attempt.reference;
-    const CloudTopology& fine = *attempt.fine_reference;
-    const std::string refs = describe(ref) + " at spacing " + fixed(ref.spacing * attempt.scale, 3) + ", or " +
-                             describe(fine) + " at " + fixed(fine.spacing * attempt.scale, 3);
+    std::string refs = describe(ref) + " at spacing " + fixed(ref.spacing * attempt.scale, 3);
+    if (attempt.fine_reference) {
+      refs += ", or " + describe(*attempt.fine_reference) + " at " + fixed(attempt.fine_reference->spacing * attempt.scale, 3);
+    }
     const bool enough = t.faces >= kMinFaces;
-    const bool match = topology_matches(t, ref) || topology_matches(t, *attempt.fine_reference);
+    const bool match =
+        topology_matches(t, ref) || (attempt.fine_reference && topology_matches(t, *attempt.fine_reference));
     if (k == 1) {
       first_h = attempt.h;
       first_faces = t.faces;

@@ -134,11 +134,12 @@ int run_submit(int argc, char** argv) {
   double edge_length = -1, alignment = -1;
   int target_faces = 0;
   int64_t seed = -1;
-  bool pure_quad = false, print_json = false;
+  bool pure_quad = false, uniform_size = false, print_json = false;
   app.add_option("file", file, "point cloud file (.ply or .drc)")->required();
   app.add_option("--faces,--target-faces", target_faces, "wanted number of quads (as in quadcloud mesh)");
   app.add_option("--edge-length", edge_length, "wanted edge length in input units (overrides --target-faces)");
   app.add_flag("--pure-quad", pure_quad, "every face a quad");
+  app.add_flag("--uniform-size", uniform_size, "keep the asked edge length even where it loses the cloud's topology");
   app.add_option("--alignment", alignment, "principal-direction alignment weight, 0..10");
   app.add_option("--seed", seed, "seed for a reproducible result");
   app.add_option("--format", format, "default result format: ply, obj or draco");
@@ -157,6 +158,7 @@ int run_submit(int argc, char** argv) {
   if (target_faces > 0) add("target_faces", std::to_string(target_faces));
   if (edge_length >= 0) add("target_edge_length", std::to_string(edge_length));
   if (pure_quad) add("pure_quad", "true");
+  if (uniform_size) add("uniform_size", "true");
   if (alignment >= 0) add("alignment", std::to_string(alignment));
   if (seed >= 0) add("seed", std::to_string(seed));
   if (!format.empty()) add("format", format);

@@ -441,6 +441,15 @@ TEST(OpenApi, RoutesAndDescriptionAgree) {
   EXPECT_EQ(described, served);
 }
 
+TEST(Wire, UniformSizeOptionReachesTheEngine) {
+  auto options = proto::parse_job_options({{"uniform_size", "true"}});
+  ASSERT_TRUE(options.is_ok()) << options.status().to_string();
+  EXPECT_TRUE(options->to_engine().uniform_size);
+  EXPECT_FALSE(proto::parse_job_options({}).value().to_engine().uniform_size);
+  EXPECT_FALSE(proto::parse_job_options({{"uniform_size", "maybe"}}).is_ok());
+  EXPECT_EQ(proto::to_json(*options)["uniform_size"], true);
+}
+
 TEST(Wire, OptionsAndRecordRoundTrip) {
   auto options = proto::parse_job_options({{"target_faces", "800"}, {"pure_quad", "true"}, {"format", "drc"}});
   ASSERT_TRUE(options.is_ok()) << options.status().to_string();

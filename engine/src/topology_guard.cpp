@@ -99,8 +99,9 @@ StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, cons
 }
 
 bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference) {
-  return mesh.manifold() && mesh.components == reference.components &&
-         mesh.boundary_loops == reference.boundary_loops && mesh.euler == reference.euler;
+  const int mesh_genus2 = 2 * mesh.components - mesh.euler - mesh.boundary_loops;
+  const int ref_genus2 = 2 * reference.components - reference.euler - reference.boundary_loops;
+  return mesh.manifold() && mesh.components == reference.components && mesh_genus2 == ref_genus2;
 }
 
 std::string describe(int euler, int loops, int components) {

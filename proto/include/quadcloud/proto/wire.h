@@ -48,6 +48,7 @@ struct JobOptions {
   int target_faces = 5000;              // wanted quads, 10 .. 2,000,000; used when edge length is 0
   bool pure_quad = false;               // every face a quad
   double alignment = 1.0;               // 0 .. 10, principal-direction alignment weight
+  bool uniform_size = false;            // keep the asked edge even where it loses the cloud's topology
   MeshFormat format = MeshFormat::kPly; // default format of GET .../result
 
   QuadrangulateOptions to_engine() const;

@@ -631,6 +631,8 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.counts["cloud_euler"] = attempt.reference->euler;
   diag.counts["cloud_topology_spacing"] = attempt.reference->spacing * norm.scale;
   diag.counts["cloud_short_loops_filled"] = attempt.reference->short_loops;
+  diag.counts["cloud_bridge_faces"] = attempt.reference->bridge_faces;
+  diag.counts["cloud_euler_unbridged"] = attempt.reference->euler_unbridged;
   const TopologyReport surrogate_topology = compute_topology(surrogate.mesh);
   diag.counts["surrogate_euler"] = surrogate_topology.euler;
   diag.counts["surrogate_boundary_loops"] = surrogate_topology.boundary_loops;

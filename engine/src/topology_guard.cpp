@@ -6,6 +6,7 @@
 #include <utility>
 #include <vector>
 
+#include "stages/clean_mesh.h"
 #include "stages/subsample.h"
 
 namespace quadcloud {
@@ -34,9 +35,75 @@ bool one_sided(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet
   return (c - p).norm() > kOneSidedOffset * rms;
 }
 
+// The loops of `surrogate` (short ones and those not one-sided in the cloud counted as filled).
+CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud);
+
+// `surrogate` without its bridge faces (kBridgeAngleDeg), made manifold again (a vertex whose faces
+// fell into two fans split in two, as clean_polygon_mesh does) with area-weighted vertex normals;
+// how many bridges there were.
+int remove_bridges(const SurrogateMesh& surrogate, SurrogateMesh* out) {
+  const double min_cos = std::cos(kBridgeAngleDeg * 3.14159265358979323846 / 180);
+  const Mesh& mesh = surrogate.mesh;
+  out->mesh.clear();
+  out->mesh.vertices = mesh.vertices;
+  int bridges = 0;
+  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+    const auto face = mesh.face(f);
+    bool bridge = false;
+    if (face.size() == 3) {
+      const Vec3 n = (mesh.vertices[face[1]] - mesh.vertices[face[0]]).cross(mesh.vertices[face[2]] - mesh.vertices[face[0]]);
+      const double len = n.norm();
+      if (len > 0) {
+        for (int32_t v : face) bridge = bridge || n.dot(surrogate.normals[v]) < min_cos * len;
+      }
+    }
+    if (bridge) {
+      ++bridges;
+    } else {
+      out->mesh.add_face(face);
+    }
+  }
+  if (bridges == 0) return 0;
+  CleanMeshOptions manifold;
+  manifold.max_hole_edges = 0;
+  manifold.max_large_hole_edges = 0;
+  clean_polygon_mesh(out->mesh, manifold);
+  out->normals.assign(out->mesh.vertex_count(), Vec3::Zero());
+  for (std::size_t f = 0; f < out->mesh.face_count(); ++f) {
+    const auto face = out->mesh.face(f);
+    if (face.size() < 3) continue;
+    const Vec3 n = (out->mesh.vertices[face[1]] - out->mesh.vertices[face[0]])
+                       .cross(out->mesh.vertices[face[2]] - out->mesh.vertices[face[0]]);
+    for (int32_t v : face) out->normals[v] += n;
+  }
+  for (Vec3& n : out->normals) {
+    const double len = n.norm();
+    n = len > 0 ? Vec3(n / len) : Vec3(Vec3::UnitZ());
+  }
+  return bridges;
+}
+
 }  // namespace
 
 CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud) {
+  CloudTopology c = loop_topology(surrogate, spacing, cloud);
+  c.components_unbridged = c.components;
+  c.boundary_loops_unbridged = c.boundary_loops;
+  c.euler_unbridged = c.euler;
+  SurrogateMesh unbridged;
+  c.bridge_faces = remove_bridges(surrogate, &unbridged);
+  if (c.bridge_faces > 0) {
+    const CloudTopology u = loop_topology(unbridged, spacing, cloud);
+    c.components_unbridged = u.components;
+    c.boundary_loops_unbridged = u.boundary_loops;
+    c.euler_unbridged = u.euler;
+  }
+  return c;
+}
+
+namespace {
+
+CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud) {
   const Mesh& mesh = surrogate.mesh;
   const TopologyReport t = compute_topology(mesh);
   CloudTopology c;
@@ -89,6 +156,8 @@ CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const 
   return c;
 }
 
+}  // namespace
+
 StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, const KnnIndex& index,
                                                 const SurrogateOptions& options, Progress* progress) {
   SubsampleOptions sub;
@@ -101,7 +170,13 @@ StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, cons
 bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference) {
   const int mesh_genus2 = 2 * mesh.components - mesh.euler - mesh.boundary_loops;
   const int ref_genus2 = 2 * reference.components - reference.euler - reference.boundary_loops;
-  return mesh.manifold() && mesh.components == reference.components && mesh_genus2 == ref_genus2;
+  const int unbridged_genus2 =
+      2 * reference.components_unbridged - reference.euler_unbridged - reference.boundary_loops_unbridged;
+  // Bridges join sheets of one piece: an unbridged reference with other components is no reading of
+  // the cloud (bridges cut off a part), only one with fewer handles is.
+  const bool unbridged_valid = reference.components_unbridged == reference.components;
+  return mesh.manifold() && mesh.components == reference.components &&
+         (mesh_genus2 == ref_genus2 || (unbridged_valid && mesh_genus2 == unbridged_genus2));
 }
 
 std::string describe(int euler, int loops, int components) {
@@ -115,6 +190,14 @@ std::string describe(const TopologyReport& t) {
   return s;
 }
 
-std::string describe(const CloudTopology& t) { return describe(t.euler, t.boundary_loops, t.components); }
+std::string describe(const CloudTopology& t) {
+  std::string s = describe(t.euler, t.boundary_loops, t.components);
+  if (t.euler_unbridged != t.euler || t.boundary_loops_unbridged != t.boundary_loops ||
+      t.components_unbridged != t.components) {
+    s += " (" + describe(t.euler_unbridged, t.boundary_loops_unbridged, t.components_unbridged) + " without its " +
+         std::to_string(t.bridge_faces) + " bridge faces)";
+  }
+  return s;
+}
 
 }  // namespace quadcloud

@@ -35,8 +35,21 @@ struct CloudTopology {
   std::vector<Vec3> boundary;   // vertices of the long loops (the real boundaries)
   double spacing = 0;  // sample spacing of the reference surrogate (units of the cloud)
   int vertices = 0;    // its vertices
+  // The same without the bridges (kBridgeAngleDeg): faces across a gap the sampling cannot resolve.
+  int bridge_faces = 0;
+  int components_unbridged = 0, boundary_loops_unbridged = 0, euler_unbridged = 0;
   double genus() const { return (2.0 * components - euler - boundary_loops) / 2.0; }
 };
+
+// A face of the reference surrogate is a bridge when its normal is at more than this angle to one of
+// its vertices' normals: it spans a gap narrower than the sampling resolves, across to another sheet
+// (the two sides of a part thinner than about a spacing, or a curl touching itself: camelhead's ear,
+// 1.6 spacings thick, is bridged into two handles at both reference spacings). At a crease of 90
+// degrees a face is about 45 degrees off its vertices' fitted normals. The cloud supports both
+// readings of a bridged gap, so a result may match the reference with or without its bridges (with
+// the same components). camelhead: at 75 degrees 46 bridges, one handle left; at 65 both handles
+// gone; at 55 the unbridged reference falls into 3 pieces (then it is not used).
+constexpr double kBridgeAngleDeg = 65;
 
 // The topology of a surrogate of `oriented` (unit oriented normals) at `options.spacing`.
 // Errors: those of subsample_poisson and build_surrogate_mesh.

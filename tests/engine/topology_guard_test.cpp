@@ -9,6 +9,7 @@
 #include "quadcloud/engine/metrics.h"
 #include "quadcloud/engine/quadrangulate.h"
 #include "stages/relax_quads.h"
+#include "topology_guard.h"
 #include "support/shapes.h"
 
 namespace quadcloud {
@@ -141,6 +142,103 @@ TEST(TopologyGuard, UniformSizeKeepsTheAskedEdgeAndWarns) {
   const TopologyReport& t = r->diagnostics.quad_metrics.topology;
   const bool matches = t.manifold() && t.euler == -4 && t.boundary_loops == 0 && t.components == 1;
   EXPECT_EQ(r->diagnostics.counts.count("topology_mismatch") == 1, !matches) << describe_result(*r);
+}
+
+// A thin slab's surface as a reference surrogate would give it (spacing 1): a square sheet facing
+// down at z = 0 and one facing up at z = 0.8 (closer than a spacing), joined by a fold along x = N
+// (normals turning with it), open along its other three sides: a disk. `bridged` adds a tube of
+// faces straight across the gap through a square hole in each sheet, as a surrogate does where the
+// sampling cannot tell the sheets apart: one handle more, of faces across their vertices' normals.
+SurrogateMesh thin_slab(bool bridged) {
+  constexpr int N = 12, kFold = 4;
+  constexpr double gap = 0.8;
+  SurrogateMesh s;
+  auto vertex = [&](const Vec3& p, const Vec3& n) {
+    s.mesh.vertices.push_back(p);
+    s.normals.push_back(n);
+    return static_cast<int32_t>(s.mesh.vertices.size() - 1);
+  };
+  // Counter-clockwise seen from the side `out` points to (default: the vertices' normals).
+  auto triangle = [&](int32_t a, int32_t b, int32_t c, Vec3 out = Vec3::Zero()) {
+    const Vec3 n = (s.mesh.vertices[b] - s.mesh.vertices[a]).cross(s.mesh.vertices[c] - s.mesh.vertices[a]);
+    if (out == Vec3::Zero()) out = s.normals[a] + s.normals[b] + s.normals[c];
+    if (n.dot(out) < 0) std::swap(b, c);
+    s.mesh.add_face({a, b, c});
+  };
+  // Columns of vertices along y: the lower sheet's x = 0..N, the fold, the upper sheet's x = N..0.
+  std::vector<std::vector<int32_t>> column;
+  auto add_column = [&](double x, double z, const Vec3& n) {
+    column.emplace_back();
+    for (int j = 0; j <= N; ++j) column.back().push_back(vertex(Vec3(x, j, z), n));
+  };
+  for (int i = 0; i <= N; ++i) add_column(i, 0, Vec3(0, 0, -1));
+  for (int k = 1; k < kFold; ++k) {
+    const double phi = -M_PI / 2 + M_PI * k / kFold;
+    add_column(N + gap / 2 * std::cos(phi), gap / 2 + gap / 2 * std::sin(phi), Vec3(std::cos(phi), 0, std::sin(phi)));
+  }
+  for (int i = N; i >= 0; --i) add_column(i, gap, Vec3(0, 0, 1));
+  const int lower_hole = 4, upper_hole = static_cast<int>(column.size()) - 1 - 6;  // columns 4-6 and their twins
+  for (std::size_t c = 0; c + 1 < column.size(); ++c) {
+    for (int j = 0; j < N; ++j) {
+      const bool in_hole = bridged && j >= 4 && j < 6 &&
+                           ((static_cast<int>(c) >= lower_hole && static_cast<int>(c) < lower_hole + 2) ||
+                            (static_cast<int>(c) >= upper_hole && static_cast<int>(c) < upper_hole + 2));
+      if (in_hole) continue;
+      triangle(column[c][j], column[c + 1][j], column[c + 1][j + 1]);
+      triangle(column[c][j], column[c + 1][j + 1], column[c][j + 1]);
+    }
+  }
+  if (bridged) {
+    // The rings around the two holes (lower sheet's x = 4..6, upper's the same x), joined straight across.
+    std::vector<std::pair<int, int>> ring;  // (x offset, y) around the square
+    for (int a = 0; a < 2; ++a) ring.push_back({a, 4});
+    for (int a = 0; a < 2; ++a) ring.push_back({2, 4 + a});
+    for (int a = 0; a < 2; ++a) ring.push_back({2 - a, 6});
+    for (int a = 0; a < 2; ++a) ring.push_back({0, 6 - a});
+    for (std::size_t r = 0; r < ring.size(); ++r) {
+      const auto [dx0, y0] = ring[r];
+      const auto [dx1, y1] = ring[(r + 1) % ring.size()];
+      const int32_t a0 = column[lower_hole + dx0][y0], a1 = column[lower_hole + dx1][y1];
+      const int32_t b0 = column[upper_hole + 2 - dx0][y0], b1 = column[upper_hole + 2 - dx1][y1];
+      // The tunnel's side faces its axis (x = 5, y = 5): the outside of the slab.
+      const Vec3 axis(5, 5, s.mesh.vertices[a0].z());
+      triangle(a0, a1, b1, axis - s.mesh.vertices[a0]);
+      triangle(a0, b1, b0, axis - s.mesh.vertices[a0]);
+    }
+  }
+  return s;
+}
+
+TopologyReport report(int euler, int loops, int components) {
+  TopologyReport t;
+  t.euler = euler;
+  t.boundary_loops = loops;
+  t.components = components;
+  return t;
+}
+
+TEST(TopologyGuard, BridgesAcrossAGapTheSamplingCannotResolveAreNoHandles) {
+  const CloudTopology plain = topology_of(thin_slab(false), 1.0);
+  EXPECT_EQ(plain.euler, 1);
+  EXPECT_EQ(plain.boundary_loops, 1);
+  EXPECT_EQ(plain.components, 1);
+  EXPECT_EQ(plain.bridge_faces, 0);  // the fold's faces follow its normals
+
+  const CloudTopology bridged = topology_of(thin_slab(true), 1.0);
+  EXPECT_EQ(bridged.euler, -1) << describe(bridged);  // a disk with one handle
+  EXPECT_EQ(bridged.boundary_loops, 1);
+  EXPECT_EQ(bridged.components, 1);
+  EXPECT_EQ(bridged.bridge_faces, 16);
+  EXPECT_EQ(bridged.euler_unbridged, 1) << describe(bridged);  // the two holes left are short: filled
+  EXPECT_EQ(bridged.boundary_loops_unbridged, 1);
+  EXPECT_EQ(bridged.components_unbridged, 1);
+  // A mesh may read the gap either way; not with a handle more, nor in two pieces.
+  EXPECT_TRUE(topology_matches(report(1, 1, 1), bridged));
+  EXPECT_TRUE(topology_matches(report(-1, 1, 1), bridged));
+  EXPECT_TRUE(topology_matches(report(0, 2, 1), bridged));  // genus 0: a hole more is the clean-up's
+  EXPECT_FALSE(topology_matches(report(-3, 1, 1), bridged));
+  EXPECT_FALSE(topology_matches(report(2, 2, 2), bridged));
+  EXPECT_FALSE(topology_matches(report(-1, 1, 1), plain));
 }
 
 TEST(RelaxQuads, ImprovesAnglesKeepsValencesAndStaysFlipFree) {

@@ -4,8 +4,10 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
 #include <string>
 
+#include "quadcloud/engine/io.h"
 #include "quadcloud/engine/metrics.h"
 #include "quadcloud/engine/quadrangulate.h"
 #include "stages/relax_quads.h"
@@ -239,6 +241,23 @@ TEST(TopologyGuard, BridgesAcrossAGapTheSamplingCannotResolveAreNoHandles) {
   EXPECT_FALSE(topology_matches(report(-3, 1, 1), bridged));
   EXPECT_FALSE(topology_matches(report(2, 2, 2), bridged));
   EXPECT_FALSE(topology_matches(report(-1, 1, 1), plain));
+}
+
+// camelhead's curled ear (1.6 point spacings thick) is bridged into two handles in both references;
+// without the bridges the reference is the disk it is, and the mesh has its one loop (the open base).
+TEST(TopologyGuard, CamelheadMeshesWithItsOneLoop) {
+  const std::string path = std::string(QUADCLOUD_SHARED_DATA) + "/camelhead/derived/camelhead_30k.ply";
+  if (!std::filesystem::exists(path)) GTEST_SKIP() << "no benchmark data at " << path;
+  StatusOr<LoadedCloud> loaded = read_point_cloud_file(path);
+  ASSERT_TRUE(loaded.is_ok()) << loaded.status().to_string();
+  StatusOr<QuadrangulateResult> r = quadrangulate(loaded->cloud, QuadrangulateOptions());
+  ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+  EXPECT_TRUE(t.manifold());
+  EXPECT_EQ(t.euler, 1) << describe_result(*r);
+  EXPECT_EQ(t.boundary_loops, 1) << describe_result(*r);
+  EXPECT_EQ(t.components, 1);
+  EXPECT_EQ(r->diagnostics.counts.at("cloud_euler_unbridged"), 1);
 }
 
 TEST(RelaxQuads, ImprovesAnglesKeepsValencesAndStaysFlipFree) {

@@ -210,9 +210,16 @@ CleanMeshReport clean_polygon_mesh(Mesh& mesh, const CleanMeshOptions& options) 
   report.faces_removed = remove_bad_faces(mesh);
   report.vertices_split = split_nonmanifold_vertices(mesh);
   if (options.max_hole_edges >= 3) fill_small_holes(mesh, options, report);
-  // A fill can touch a loop vertex twice (figure-eight loops are skipped, but be sure).
-  report.faces_removed += remove_bad_faces(mesh);
-  report.vertices_split += split_nonmanifold_vertices(mesh);
+  // A fill can touch a loop vertex twice (figure-eight loops are skipped, but be sure), or add an
+  // edge a third face already has; the faces so removed leave a hole that one more pass closes
+  // (camelhead's mouth: a 6-edge loop stayed open).
+  for (int pass = 0; pass < 2; ++pass) {
+    const int64_t removed = remove_bad_faces(mesh);
+    report.faces_removed += removed;
+    report.vertices_split += split_nonmanifold_vertices(mesh);
+    if (removed == 0 || pass == 1 || options.max_hole_edges < 3) break;
+    fill_small_holes(mesh, options, report);
+  }
   report.vertices_removed = remove_unused_vertices(mesh);
   return report;
 }

@@ -352,7 +352,11 @@ constexpr double kReferenceSpacings = 2.5;
 // reference at this spacing, the surrogate's at the smallest edge, built with normals of its own.
 constexpr double kReferenceFineSpacings = kMinEdgeInSpacings * kSurrogateSpacingPerEdge;
 constexpr double kReferenceInNoise = 2.0;
-constexpr double kReferenceMaxSamples = 150000;
+// The samples are capped at the larger of these two: a flat cap and a number per quad of the run
+// (the reference then stays 1.4x finer than the run's surrogate, never reused). At a flat 150000 the
+// reference took 44 of armadillo-1m's 75 s (and 9 of bunny-merged's 19 s); at 50000, 11 s, same meshes.
+constexpr double kReferenceMaxSamples = 50000;
+constexpr double kReferenceSamplesPerQuad = 8;
 // The reference is the surrogate itself when that is at most this much coarser.
 constexpr double kReferenceReuse = 1.2;
 
@@ -571,7 +575,8 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   // the fine reference (level 0) only once a result differs from the coarse one (level 1).
   auto build_reference = [&](int level) -> Status {
     double s_ref = std::max((level == 0 ? kReferenceFineSpacings : kReferenceSpacings) * spacing,
-                            std::sqrt(sampling.area / kReferenceMaxSamples));
+                            std::sqrt(sampling.area / std::max(kReferenceMaxSamples,
+                                                               kReferenceSamplesPerQuad * sampling.area / (h * h))));
     if (noisy) s_ref = std::max(s_ref, kReferenceInNoise * sigma);
     std::optional<CloudTopology>& slot = level == 0 ? attempt.fine_reference : attempt.reference;
     if (s <= kReferenceReuse * s_ref && s * kReferenceReuse >= s_ref) {
@@ -744,6 +749,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   QC_RETURN_IF_ERROR(relax_quads(result.quads, index, relax_options, &relaxed, progress));
   diag.counts["relax_angle_rms_before_deg"] = relaxed.angle_rms_before_deg;
   diag.counts["relax_moves_rejected"] = relaxed.moves_rejected;
+  diag.counts["relax_reverted"] = relaxed.reverted ? 1 : 0;
   for (Vec3& p : result.quads.vertices) p = norm.to_input(p);
   result.triangles = param::triangulate_polygons(result.quads);
   clock.lap("relax");

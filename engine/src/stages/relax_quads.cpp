@@ -114,6 +114,7 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
   }
   if (moving.empty()) return Status::ok();
 
+  const std::vector<Vec3> original = mesh.vertices;
   std::vector<Vec3> face_normal(nf);
   std::vector<Vec3> points(moving.size());
   for (int round = 0; round < options.rounds; ++round) {
@@ -167,6 +168,14 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
     if (moved == 0) break;
   }
   rep.angle_rms_after_deg = quad_angle_rms_deg(mesh);
+  if (rep.angle_rms_after_deg > rep.angle_rms_before_deg) {
+    // A mesh already near squares (a 100k-point tube at 10k quads: 1.05 -> 1.06 deg) loses more to
+    // the projection than the moves gain: keep it as it was.
+    mesh.vertices = original;
+    rep.angle_rms_after_deg = rep.angle_rms_before_deg;
+    rep.vertices_moved = 0;
+    rep.reverted = true;
+  }
   return Status::ok();
 }
 

@@ -7,7 +7,8 @@
 // diagonal a-c, v = (a + c) / 2 + n x (c - a) / 2, averaged over the quads), then projects it back
 // onto the point-set surface. A move is taken only if no incident quad loses a convex corner or gets
 // a worse smallest corner sine than before (flip-free); the connectivity, so the valences, never
-// change. Boundary vertices and vertices of non-quad faces stay where they are.
+// change. Boundary vertices and vertices of non-quad faces stay where they are. When the angle RMS
+// comes out worse than it went in, the mesh is left as it came.
 #pragma once
 
 #include <vector>
@@ -30,6 +31,7 @@ struct RelaxQuadsReport {
   int vertices_moved = 0;     // vertices moved in the last round
   int moves_rejected = 0;     // moves refused in all rounds (a corner would fold or get sharper)
   double angle_rms_before_deg = 0, angle_rms_after_deg = 0;  // RMS corner-angle deviation of the quads
+  bool reverted = false;      // the relaxed angles were worse: the mesh was left as it came
 };
 
 // Relax `mesh` (vertices in the units of `index`'s points) in place. Deterministic.

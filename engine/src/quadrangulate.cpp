@@ -252,10 +252,11 @@ struct NoiseEstimate {
   double residual[kNoiseScaleCount] = {};  // per scale: median residual, median RMS in-plane radius
   double radius[kNoiseScaleCount] = {};
   double area_per_point = 0;  // surface area per point implied by the radius at the scale used
+  double kurtosis = 3;        // median kurtosis of the fit's residuals at the scale used (normal: 3)
 };
 
 // RMS residual of the quadric height fit over pts[0..k) and their RMS distance from the fit's axis.
-void quadric_residual(const Vec3* pts, int k, double& residual, double& radius) {
+void quadric_residual(const Vec3* pts, int k, double& residual, double& radius, double& kurtosis) {
   Vec3 c = Vec3::Zero();
   for (int j = 0; j < k; ++j) c += pts[j];
   c /= k;
@@ -266,6 +267,7 @@ void quadric_residual(const Vec3* pts, int k, double& residual, double& radius) 
   const Vec3 n = eig.eigenvectors().col(0), e1 = eig.eigenvectors().col(2), e2 = eig.eigenvectors().col(1);
   radius = std::sqrt(std::max(0.0, eig.eigenvalues()(1) + eig.eigenvalues()(2)) / k);
   residual = 0;
+  kurtosis = 3;
   if (!(radius > 0) || k <= 6) return;
   // z = a0 + a1 u + a2 v + a3 u^2 + a4 uv + a5 v^2, u, v, z in units of the radius.
   auto row = [&](const Vec3& p, double& z) {
@@ -287,13 +289,15 @@ void quadric_residual(const Vec3* pts, int k, double& residual, double& radius) 
   ata.diagonal().array() += 1e-12 * ata.trace();
   const Eigen::Matrix<double, 6, 1> a = ata.ldlt().solve(atz);
   if (!a.allFinite()) return;
-  double ssr = 0;
+  double ssr = 0, s4 = 0;
   for (int j = 0; j < k; ++j) {
     const Eigen::Matrix<double, 6, 1> r = row(pts[j], z);
     const double e = z - r.dot(a);
     ssr += e * e;
+    s4 += e * e * e * e;
   }
   residual = radius * std::sqrt(ssr / (k - 6));
+  if (ssr > 0) kurtosis = s4 * k / (ssr * ssr);
 }
 
 NoiseEstimate estimate_noise(const KnnIndex& index) {
@@ -302,7 +306,7 @@ NoiseEstimate estimate_noise(const KnnIndex& index) {
   if (n < 7) return e;
   const std::size_t stride = std::max<std::size_t>(1, n / kNoiseProbes);
   const std::size_t probes = (n + stride - 1) / stride;
-  std::vector<double> residual(probes), radius(probes);
+  std::vector<double> residual(probes), radius(probes), kurtosis(probes);
   // Scale by scale, the larger ones only while the smaller do not resolve the surface.
   for (int s = 0; s < kNoiseScaleCount; ++s) {
     e.scale = s;
@@ -313,6 +317,7 @@ NoiseEstimate estimate_noise(const KnnIndex& index) {
     const std::size_t step = probes / used;
     residual.assign(used, 0.0);
     radius.assign(used, 0.0);
+    kurtosis.assign(used, 3.0);
     parallel_for(static_cast<int64_t>(used), [&](int64_t i) {
       const int64_t j = i * static_cast<int64_t>(step);
       int32_t idx[kNoiseMaxK];
@@ -320,10 +325,11 @@ NoiseEstimate estimate_noise(const KnnIndex& index) {
       Vec3 pts[kNoiseMaxK];
       const int found = index.knn(index.points()[j * stride], k, idx, d2);
       for (int m = 0; m < found; ++m) pts[m] = index.points()[idx[m]];
-      quadric_residual(pts, found, residual[i], radius[i]);
+      quadric_residual(pts, found, residual[i], radius[i], kurtosis[i]);
     });
     e.residual[s] = median(residual);
     e.radius[s] = median(radius);
+    e.kurtosis = median(kurtosis);
     if (e.residual[s] <= kNoiseResolvedRatio * e.radius[s] || k == static_cast<int>(n)) break;
   }
   e.sigma = e.residual[e.scale];
@@ -332,6 +338,13 @@ NoiseEstimate estimate_noise(const KnnIndex& index) {
   e.area_per_point = 2 * 3.14159265358979323846 * e.radius[e.scale] * e.radius[e.scale] / k;
   return e;
 }
+
+// A noisy cloud whose fit residuals have a kurtosis under this is two sheets closer than the
+// sampling resolves (two sheets 2 spacings apart: 1.07; Gaussian noise: 3, measured 2.97-3.33 on
+// sphere-noisy, a noisy sphere and the sparse noisy ellipsoid; uniform across a slab: 1.8) ...
+constexpr double kTwoSheetKurtosis = 1.5;
+// ... and they need about this many point spacings across the gap to come apart.
+constexpr double kTwoSheetSpacingsPerGap = 3;
 
 // The topology guard (topology_guard.h): a result must be a manifold with the components, loops and
 // chi of the cloud's surface and at least this many faces ...
@@ -427,6 +440,23 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   // the noise, so the area it implies is too large (2-4x at 1-2 spacings of noise): the noise fit's
   // in-plane neighbourhood gives it instead.
   const bool noisy = sigma > kNoiseSignificantSpacings * spacing;
+  if (noisy && noise.kurtosis < kTwoSheetKurtosis) {
+    // Offsets from the local fit that cluster at +-sigma, not around 0: two sheets about 2 sigma
+    // apart, not one noisy surface. Meshing them as one would be a silent bad mesh.
+    const double gap = 2 * sigma;
+    const double denser = std::max(2.0, (kTwoSheetSpacingsPerGap * spacing / gap) * (kTwoSheetSpacingsPerGap * spacing / gap));
+    char text[512];
+    std::snprintf(text, sizeof text,
+                  "the points lie on two sheets about %.3g apart (%.2g point spacings; fit residual kurtosis "
+                  "%.2g where noise gives about 3), closer than the sampling resolves: sample them about %.2g "
+                  "times as densely (about %lld points)",
+                  gap * norm.scale, gap / spacing, noise.kurtosis, denser,
+                  static_cast<long long>(denser * static_cast<double>(index.size()) / 100 + 1) * 100);
+    const std::string message = text;
+    if (!options.uniform_size) return Status(StatusCode::kDegenerateInput, "topology", message);
+    diag.warnings.push_back(message + "; uniform_size meshes them as one noisy surface");
+    diag.counts["topology_mismatch"] = 1;
+  }
   const double noise_fit_radius = noisy ? kNoiseFitRadius * sigma : 0.0;
   if (noisy) sampling.area = noise.area_per_point * static_cast<double>(index.size());
   double h = options.target_edge_length / norm.scale;
@@ -458,6 +488,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.counts["point_spacing_median"] = spacing * norm.scale;
   diag.counts["noise_sigma_estimate"] = sigma * norm.scale;
   diag.counts["noise_fit_neighbours"] = kNoiseScales[noise.scale];
+  diag.counts["noise_kurtosis"] = noise.kurtosis;
   QC_RETURN_IF_ERROR(check_progress(progress, "sampling", 1.0));
   clock.lap("sampling");
 

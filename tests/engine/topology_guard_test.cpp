@@ -42,7 +42,9 @@ bool expect_topology_or_clear_failure(const PointCloud& cloud, int faces, const 
   if (!r.is_ok()) {
     EXPECT_FALSE(must_mesh) << r.status().to_string();
     EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
-    EXPECT_NE(r.status().message().find("tried"), std::string::npos) << r.status().to_string();
+    EXPECT_TRUE(r.status().message().find("tried") != std::string::npos ||
+                r.status().message().find("two sheets") != std::string::npos)
+        << r.status().to_string();
     return false;
   }
   const TopologyReport& t = r->diagnostics.quad_metrics.topology;
@@ -85,10 +87,10 @@ void check_sheets(double gap_in_spacings) {
 
 TEST(TopologyGuard, ParallelSheetsFourSpacingsApartStayApartOrFailClearly) { check_sheets(4.0); }
 
-// Known failure (issue 13): two sheets 2 spacings apart look like one sheet with noise of a spacing
-// (the noise estimate is half the gap), the reference surrogates merge them too, and the engine
-// returns one sheet (chi 1, 1 loop, 1 component) as a success.
-TEST(TopologyGuard, DISABLED_ParallelSheetsTwoSpacingsApartStayApartOrFailClearly) { check_sheets(2.0); }
+// Two sheets 2 spacings apart look like one sheet with noise of a spacing (the noise estimate is half
+// the gap) and the reference surrogates merge them too; the residuals' kurtosis (about 1 for two
+// sheets, 3 for noise) tells them apart, and the run fails saying so.
+TEST(TopologyGuard, ParallelSheetsTwoSpacingsApartStayApartOrFailClearly) { check_sheets(2.0); }
 
 TEST(TopologyGuard, SparseNoisyEllipsoidMeshesClosedOrFailsWithTheNoise) {
   // 3000 points, noise sigma 0.05 per coordinate: about one point spacing.

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <complex>
 #include <exception>
+#include <new>
 
 #include "conjugate_gradient.h"
 #include "parallel.h"
@@ -309,6 +310,8 @@ StatusOr<Eigen::VectorXcd> solve_direct(const std::vector<Vec3>& points, const s
         z /= norm;
       }
     }
+  } catch (const std::bad_alloc&) {
+    throw;  // out of memory: quadrangulate() reports it as kTooLarge
   } catch (const std::exception& e) {
     return Status(StatusCode::kInternal, "cross_field", std::string("field solve failed: ") + e.what());
   }

@@ -1,0 +1,203 @@
+#include "topology_guard.h"
+
+#include <cmath>
+#include <map>
+#include <set>
+#include <utility>
+#include <vector>
+
+#include "stages/clean_mesh.h"
+#include "stages/subsample.h"
+
+namespace quadcloud {
+
+namespace {
+
+// The cloud is one-sided at `p` (normal `n`): the centroid of its nearest points lies off it, and they
+// are one sheet (not a thin part whose other side lies across the normal: an ear thinner than the
+// sampling looks like the rim of a sheet, and its rim is no boundary).
+bool one_sided(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet_offset) {
+  int32_t idx[kLoopProbeNeighbours];
+  double d2[kLoopProbeNeighbours];
+  const int found = cloud.knn(p, kLoopProbeNeighbours, idx, d2);
+  if (found < 8) return true;
+  Vec3 c = Vec3::Zero();
+  double r2 = 0;
+  int off_sheet = 0;
+  for (int j = 0; j < found; ++j) {
+    c += cloud.points()[idx[j]];
+    r2 += d2[j];
+    if (std::abs((cloud.points()[idx[j]] - p).dot(n)) > sheet_offset) ++off_sheet;
+  }
+  if (off_sheet >= kOtherSheetShare * found) return false;
+  c /= found;
+  const double rms = std::sqrt(r2 / found);
+  return (c - p).norm() > kOneSidedOffset * rms;
+}
+
+// The loops of `surrogate` (short ones and those not one-sided in the cloud counted as filled).
+CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud);
+
+// `surrogate` without its bridge faces (kBridgeAngleDeg), made manifold again (a vertex whose faces
+// fell into two fans split in two, as clean_polygon_mesh does) with area-weighted vertex normals;
+// how many bridges there were.
+int remove_bridges(const SurrogateMesh& surrogate, SurrogateMesh* out) {
+  const double min_cos = std::cos(kBridgeAngleDeg * 3.14159265358979323846 / 180);
+  const Mesh& mesh = surrogate.mesh;
+  out->mesh.clear();
+  out->mesh.vertices = mesh.vertices;
+  int bridges = 0;
+  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+    const auto face = mesh.face(f);
+    bool bridge = false;
+    if (face.size() == 3) {
+      const Vec3 n = (mesh.vertices[face[1]] - mesh.vertices[face[0]]).cross(mesh.vertices[face[2]] - mesh.vertices[face[0]]);
+      const double len = n.norm();
+      if (len > 0) {
+        for (int32_t v : face) bridge = bridge || n.dot(surrogate.normals[v]) < min_cos * len;
+      }
+    }
+    if (bridge) {
+      ++bridges;
+    } else {
+      out->mesh.add_face(face);
+    }
+  }
+  if (bridges == 0) return 0;
+  CleanMeshOptions manifold;
+  manifold.max_hole_edges = 0;
+  manifold.max_large_hole_edges = 0;
+  clean_polygon_mesh(out->mesh, manifold);
+  out->normals.assign(out->mesh.vertex_count(), Vec3::Zero());
+  for (std::size_t f = 0; f < out->mesh.face_count(); ++f) {
+    const auto face = out->mesh.face(f);
+    if (face.size() < 3) continue;
+    const Vec3 n = (out->mesh.vertices[face[1]] - out->mesh.vertices[face[0]])
+                       .cross(out->mesh.vertices[face[2]] - out->mesh.vertices[face[0]]);
+    for (int32_t v : face) out->normals[v] += n;
+  }
+  for (Vec3& n : out->normals) {
+    const double len = n.norm();
+    n = len > 0 ? Vec3(n / len) : Vec3(Vec3::UnitZ());
+  }
+  return bridges;
+}
+
+}  // namespace
+
+CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud) {
+  CloudTopology c = loop_topology(surrogate, spacing, cloud);
+  c.components_unbridged = c.components;
+  c.boundary_loops_unbridged = c.boundary_loops;
+  c.euler_unbridged = c.euler;
+  SurrogateMesh unbridged;
+  c.bridge_faces = remove_bridges(surrogate, &unbridged);
+  if (c.bridge_faces > 0) {
+    const CloudTopology u = loop_topology(unbridged, spacing, cloud);
+    c.components_unbridged = u.components;
+    c.boundary_loops_unbridged = u.boundary_loops;
+    c.euler_unbridged = u.euler;
+  }
+  return c;
+}
+
+namespace {
+
+CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud) {
+  const Mesh& mesh = surrogate.mesh;
+  const TopologyReport t = compute_topology(mesh);
+  CloudTopology c;
+  c.components = t.components;
+  c.boundary_loops = t.boundary_loops;
+  c.euler = t.euler;
+  c.spacing = spacing;
+  c.vertices = t.vertices;
+  // Boundary half-edges (a -> b in a face, b -> a in none); on the surrogate (manifold, disk or
+  // half-disk fans) each boundary vertex starts exactly one.
+  std::map<std::pair<int32_t, int32_t>, int> directed;
+  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+    const auto face = mesh.face(f);
+    for (std::size_t i = 0; i < face.size(); ++i) ++directed[{face[i], face[(i + 1) % face.size()]}];
+  }
+  std::map<int32_t, int32_t> next;
+  for (const auto& [e, count] : directed) {
+    if (directed.find({e.second, e.first}) == directed.end()) next[e.first] = e.second;
+  }
+  std::set<int32_t> seen;
+  for (const auto& [start, unused] : next) {
+    if (seen.count(start)) continue;
+    std::vector<int32_t> loop;
+    double length = 0;
+    int32_t v = start;
+    while (!seen.count(v)) {
+      seen.insert(v);
+      loop.push_back(v);
+      auto it = next.find(v);
+      if (it == next.end()) break;
+      length += (mesh.vertices[it->second] - mesh.vertices[v]).norm();
+      v = it->second;
+    }
+    bool real = length >= kShortLoopSpacings * spacing;
+    if (real && cloud != nullptr) {
+      int sided = 0;
+      for (int32_t w : loop) {
+        sided += one_sided(*cloud, mesh.vertices[w], surrogate.normals[w], kOtherSheetOffset * spacing) ? 1 : 0;
+      }
+      real = 2 * sided > static_cast<int>(loop.size());
+    }
+    if (!real) {
+      ++c.short_loops;
+      --c.boundary_loops;
+      ++c.euler;
+    } else {
+      for (int32_t w : loop) c.boundary.push_back(mesh.vertices[w]);
+    }
+  }
+  return c;
+}
+
+}  // namespace
+
+StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, const KnnIndex& index,
+                                                const SurrogateOptions& options, Progress* progress) {
+  SubsampleOptions sub;
+  sub.spacing = options.spacing;
+  QC_ASSIGN_OR_RETURN(std::vector<int32_t> samples, subsample_poisson(oriented, sub, progress));
+  QC_ASSIGN_OR_RETURN(SurrogateMesh surrogate, build_surrogate_mesh(oriented, index, samples, options, progress));
+  return topology_of(surrogate, options.spacing, &index);
+}
+
+bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference) {
+  const int mesh_genus2 = 2 * mesh.components - mesh.euler - mesh.boundary_loops;
+  const int ref_genus2 = 2 * reference.components - reference.euler - reference.boundary_loops;
+  const int unbridged_genus2 =
+      2 * reference.components_unbridged - reference.euler_unbridged - reference.boundary_loops_unbridged;
+  // Bridges join sheets of one piece: an unbridged reference with other components is no reading of
+  // the cloud (bridges cut off a part), only one with fewer handles is.
+  const bool unbridged_valid = reference.components_unbridged == reference.components;
+  return mesh.manifold() && mesh.components == reference.components &&
+         (mesh_genus2 == ref_genus2 || (unbridged_valid && mesh_genus2 == unbridged_genus2));
+}
+
+std::string describe(int euler, int loops, int components) {
+  return "chi " + std::to_string(euler) + ", " + std::to_string(loops) + (loops == 1 ? " boundary loop, " : " boundary loops, ") +
+         std::to_string(components) + (components == 1 ? " component" : " components");
+}
+
+std::string describe(const TopologyReport& t) {
+  std::string s = describe(t.euler, t.boundary_loops, t.components);
+  if (!t.manifold()) s += ", not manifold";
+  return s;
+}
+
+std::string describe(const CloudTopology& t) {
+  std::string s = describe(t.euler, t.boundary_loops, t.components);
+  if (t.euler_unbridged != t.euler || t.boundary_loops_unbridged != t.boundary_loops ||
+      t.components_unbridged != t.components) {
+    s += " (" + describe(t.euler_unbridged, t.boundary_loops_unbridged, t.components_unbridged) + " without its " +
+         std::to_string(t.bridge_faces) + " bridge faces)";
+  }
+  return s;
+}
+
+}  // namespace quadcloud

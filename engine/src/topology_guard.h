@@ -1,0 +1,83 @@
+// The topology guard of quadrangulate(): what the cloud's surface is at the resolution its sampling
+// supports, and whether a mesh is that surface (issue 13: "never a silent bad mesh").
+//
+// A uniform target edge h cannot resolve a handle, tunnel, gap between sheets or thin part narrower
+// than about 2h: the surrogate closes or tears it. The reference is a surrogate triangulation of the
+// same oriented cloud at a fine spacing (about the spacing of the surrogate at the smallest edge the
+// engine allows, 1.5 point spacings, or coarser for noise and for very large clouds); its components,
+// boundary loops and Euler characteristic are the cloud's topology. quadrangulate() compares every
+// result with it, meshes finer where they differ, and fails with a reason when nothing finer works.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "quadcloud/engine/metrics.h"
+#include "quadcloud/engine/point_cloud.h"
+#include "quadcloud/engine/progress.h"
+#include "quadcloud/engine/status.h"
+#include "stages/knn_graph.h"
+#include "stages/surrogate_mesh.h"
+
+namespace quadcloud {
+
+// Boundary loops of the reference shorter than this many sample spacings are gaps in its sampling,
+// not boundaries of the surface: the topology counts them as filled. The surrogate's own limit for
+// regrowing a loop (max_regrow_perimeter); at its hole limit (40) the open ends of a 10k-point tube
+// (35 spacings around) counted as holes.
+constexpr double kShortLoopSpacings = 12;
+
+struct CloudTopology {
+  int components = 0;
+  int boundary_loops = 0;       // long loops only (the surface's boundaries)
+  int euler = 0;                // with the short loops filled
+  int short_loops = 0;          // loops counted as filled (short, or not one-sided in the cloud)
+  std::vector<Vec3> boundary;   // vertices of the long loops (the real boundaries)
+  double spacing = 0;  // sample spacing of the reference surrogate (units of the cloud)
+  int vertices = 0;    // its vertices
+  // The same without the bridges (kBridgeAngleDeg): faces across a gap the sampling cannot resolve.
+  int bridge_faces = 0;
+  int components_unbridged = 0, boundary_loops_unbridged = 0, euler_unbridged = 0;
+  double genus() const { return (2.0 * components - euler - boundary_loops) / 2.0; }
+};
+
+// A face of the reference surrogate is a bridge when its normal is at more than this angle to one of
+// its vertices' normals: it spans a gap narrower than the sampling resolves, across to another sheet
+// (the two sides of a part thinner than about a spacing, or a curl touching itself: camelhead's ear,
+// 1.6 spacings thick, is bridged into two handles at both reference spacings). At a crease of 90
+// degrees a face is about 45 degrees off its vertices' fitted normals. The cloud supports both
+// readings of a bridged gap, so a result may match the reference with or without its bridges (with
+// the same components). camelhead: at 75 degrees 46 bridges, one handle left; at 65 both handles
+// gone; at 55 the unbridged reference falls into 3 pieces (then it is not used).
+constexpr double kBridgeAngleDeg = 65;
+
+// The topology of a surrogate of `oriented` (unit oriented normals) at `options.spacing`.
+// Errors: those of subsample_poisson and build_surrogate_mesh.
+StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, const KnnIndex& index,
+                                                const SurrogateOptions& options, Progress* progress = nullptr);
+
+// The topology of a surrogate that was already built (at `spacing`). With `cloud` (an index over the
+// cloud's points) a loop is a real boundary only if the cloud is one-sided along it: at most of its
+// vertices the kLoopProbeNeighbours nearest cloud points have their centroid off the vertex by more
+// than kOneSidedOffset of their RMS radius (a half-disk: 0.6, a full disk: 0); else it is a gap of
+// the sampling and counted as filled, like the short ones.
+// ... and at most kOtherSheetShare of them lie farther than kOtherSheetOffset sample spacings off its
+// tangent plane (else the vertex is on the rim of a part thinner than the sampling, two sheets).
+constexpr int kLoopProbeNeighbours = 32;
+constexpr double kOneSidedOffset = 0.3;
+constexpr double kOtherSheetShare = 0.2;
+constexpr double kOtherSheetOffset = 0.6;
+CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud = nullptr);
+
+// True when `mesh` is a manifold with the components and the genus of `reference`. Loops are not
+// compared: the mesh's loops are those that follow the reference's real boundaries (the clean-up
+// fills the others), and on raw scans the reference keeps scan holes as loops (bunny-merged: 6 loops
+// in both references, genus 0 like the mesh's one loop; comparing loops failed it after 4 runs).
+bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference);
+
+// "chi -4, 2 boundary loops, 1 component" for messages.
+std::string describe(int euler, int loops, int components);
+std::string describe(const TopologyReport& t);
+std::string describe(const CloudTopology& t);
+
+}  // namespace quadcloud

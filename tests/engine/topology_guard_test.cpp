@@ -1,0 +1,300 @@
+// Issue 13: the failure-class shapes (thin handles, many small holes, close sheets, a sparse noisy
+// cloud) come out with the topology of the sampled surface, or fail with a reason; never a silent
+// bad mesh. And the angle relaxation: flip-free, valences kept, angles better.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <string>
+
+#include "quadcloud/engine/io.h"
+#include "quadcloud/engine/metrics.h"
+#include "quadcloud/engine/quadrangulate.h"
+#include "stages/relax_quads.h"
+#include "topology_guard.h"
+#include "support/shapes.h"
+
+namespace quadcloud {
+namespace {
+
+using testing::SurfaceTopology;
+
+std::string describe_result(const QuadrangulateResult& r) {
+  const TopologyReport& t = r.diagnostics.quad_metrics.topology;
+  std::string s = "faces " + std::to_string(t.faces) + ", chi " + std::to_string(t.euler) + ", loops " +
+                  std::to_string(t.boundary_loops) + ", components " + std::to_string(t.components);
+  for (const auto& [k, v] : r.diagnostics.counts) {
+    if (k.rfind("cloud_", 0) == 0 || k == "topology_attempts" || k == "smallest_edge_used") {
+      s += ", " + k + " " + std::to_string(v);
+    }
+  }
+  for (const std::string& w : r.diagnostics.warnings) s += "\n  warning: " + w;
+  return s;
+}
+
+// Either a manifold mesh with the surface's topology and enough faces, or kDegenerateInput with a
+// reason that says what was tried. Returns whether it meshed.
+bool expect_topology_or_clear_failure(const PointCloud& cloud, int faces, const SurfaceTopology& want,
+                                      bool must_mesh) {
+  QuadrangulateOptions options;
+  options.target_faces = faces;
+  StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+  if (!r.is_ok()) {
+    EXPECT_FALSE(must_mesh) << r.status().to_string();
+    EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
+    EXPECT_TRUE(r.status().message().find("tried") != std::string::npos ||
+                r.status().message().find("two sheets") != std::string::npos)
+        << r.status().to_string();
+    return false;
+  }
+  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+  EXPECT_TRUE(t.manifold()) << describe_result(*r);
+  EXPECT_EQ(t.components, want.components) << describe_result(*r);
+  EXPECT_EQ(t.boundary_loops, want.boundary_loops) << describe_result(*r);
+  EXPECT_EQ(t.euler, want.euler) << describe_result(*r);
+  EXPECT_GE(t.faces, 24) << describe_result(*r);
+  return true;
+}
+
+TEST(TopologyGuard, HoleyPlateKeepsEveryThroughHole) {
+  // 16 holes of radius 0.025 and 0.04 in a 1 x 1 x 0.1 plate: at 2000 quads (the finest this
+  // sampling allows) the holes are 1-2 edges across, at 500 half an edge.
+  const PointCloud cloud = testing::sample_holey_plate(24000, 1.0, 0.1, 4, 0.025, 0.04, 3);
+  PointCloud no_normals = cloud;
+  no_normals.normals.clear();
+  for (int faces : {5000, 1000}) {
+    SCOPED_TRACE("target_faces " + std::to_string(faces));
+    expect_topology_or_clear_failure(no_normals, faces, testing::holey_plate_topology(4), true);
+  }
+}
+
+TEST(TopologyGuard, PretzelKeepsItsThinHandles) {
+  PointCloud cloud = testing::sample_pretzel(24000, 3, 0.06, 5);
+  cloud.normals.clear();
+  for (int faces : {5000, 1000}) {
+    SCOPED_TRACE("target_faces " + std::to_string(faces));
+    expect_topology_or_clear_failure(cloud, faces, testing::pretzel_topology(3), true);
+  }
+}
+
+void check_sheets(double gap_in_spacings) {
+  const int n = 12000;
+  const double gap = gap_in_spacings * std::sqrt(1.0 / (n / 2));
+  PointCloud cloud = testing::sample_parallel_sheets(n, 1.0, gap, 7);
+  cloud.normals.clear();
+  expect_topology_or_clear_failure(cloud, 5000, testing::parallel_sheets_topology(), false);
+}
+
+TEST(TopologyGuard, ParallelSheetsFourSpacingsApartStayApartOrFailClearly) { check_sheets(4.0); }
+
+// Two sheets 2 spacings apart look like one sheet with noise of a spacing (the noise estimate is half
+// the gap) and the reference surrogates merge them too; the residuals' kurtosis (about 1 for two
+// sheets, 3 for noise) tells them apart, and the run fails saying so.
+TEST(TopologyGuard, ParallelSheetsTwoSpacingsApartStayApartOrFailClearly) { check_sheets(2.0); }
+
+TEST(TopologyGuard, SparseNoisyEllipsoidMeshesClosedOrFailsWithTheNoise) {
+  // 3000 points, noise sigma 0.05 per coordinate: about one point spacing.
+  PointCloud cloud = testing::sample_noisy_ellipsoid(3000, 1.0, 0.7, 0.5, 0.05, 9);
+  cloud.normals.clear();
+  for (int faces : {5000, 1000}) {
+    SCOPED_TRACE("target_faces " + std::to_string(faces));
+    QuadrangulateOptions options;
+    options.target_faces = faces;
+    StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+    if (r.is_ok()) {
+      const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+      EXPECT_TRUE(t.manifold() && t.closed()) << describe_result(*r);
+      EXPECT_EQ(t.components, 1) << describe_result(*r);
+      EXPECT_EQ(t.euler, 2) << describe_result(*r);
+      EXPECT_GE(t.faces, 24) << describe_result(*r);
+      EXPECT_GT(r->diagnostics.counts.at("noise_sigma_estimate"), 0.02) << describe_result(*r);
+    } else {
+      EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput);
+      EXPECT_NE(r.status().message().find("noise sigma"), std::string::npos) << r.status().to_string();
+      EXPECT_NE(r.status().message().find("need about"), std::string::npos) << r.status().to_string();
+    }
+  }
+}
+
+TEST(TopologyGuard, NoiseEstimateDoesNotTakeCurvatureForNoise) {
+  // A small clean sphere sampled sparsely: its neighbourhoods are curved caps. The estimate must
+  // stay far below the spacing (noise of one spacing measures about 0.7 spacings).
+  for (int n : {1500, 3000}) {
+    PointCloud cloud = testing::sample_sphere(n, 0.5, 13);
+    cloud.normals.clear();
+    QuadrangulateOptions options;
+    options.target_faces = 200;
+    StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+    ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+    const double sigma = r->diagnostics.counts.at("noise_sigma_estimate");
+    const double spacing = r->diagnostics.counts.at("point_spacing_median");
+    EXPECT_LT(sigma, 0.1 * spacing) << "n " << n << ": sigma " << sigma << ", spacing " << spacing;
+    const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+    EXPECT_TRUE(t.closed() && t.manifold() && t.components == 1 && t.euler == 2) << describe_result(*r);
+  }
+}
+
+TEST(TopologyGuard, UniformSizeKeepsTheAskedEdgeAndWarns) {
+  PointCloud cloud = testing::sample_pretzel(24000, 3, 0.06, 5);
+  cloud.normals.clear();
+  QuadrangulateOptions options;
+  options.target_faces = 300;
+  options.uniform_size = true;
+  StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+  ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+  EXPECT_EQ(r->diagnostics.counts.at("topology_attempts"), 1);
+  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+  const bool matches = t.manifold() && t.euler == -4 && t.boundary_loops == 0 && t.components == 1;
+  EXPECT_EQ(r->diagnostics.counts.count("topology_mismatch") == 1, !matches) << describe_result(*r);
+}
+
+// A thin slab's surface as a reference surrogate would give it (spacing 1): a square sheet facing
+// down at z = 0 and one facing up at z = 0.8 (closer than a spacing), joined by a fold along x = N
+// (normals turning with it), open along its other three sides: a disk. `bridged` adds a tube of
+// faces straight across the gap through a square hole in each sheet, as a surrogate does where the
+// sampling cannot tell the sheets apart: one handle more, of faces across their vertices' normals.
+SurrogateMesh thin_slab(bool bridged) {
+  constexpr int N = 12, kFold = 4;
+  constexpr double gap = 0.8;
+  SurrogateMesh s;
+  auto vertex = [&](const Vec3& p, const Vec3& n) {
+    s.mesh.vertices.push_back(p);
+    s.normals.push_back(n);
+    return static_cast<int32_t>(s.mesh.vertices.size() - 1);
+  };
+  // Counter-clockwise seen from the side `out` points to (default: the vertices' normals).
+  auto triangle = [&](int32_t a, int32_t b, int32_t c, Vec3 out = Vec3::Zero()) {
+    const Vec3 n = (s.mesh.vertices[b] - s.mesh.vertices[a]).cross(s.mesh.vertices[c] - s.mesh.vertices[a]);
+    if (out == Vec3::Zero()) out = s.normals[a] + s.normals[b] + s.normals[c];
+    if (n.dot(out) < 0) std::swap(b, c);
+    s.mesh.add_face({a, b, c});
+  };
+  // Columns of vertices along y: the lower sheet's x = 0..N, the fold, the upper sheet's x = N..0.
+  std::vector<std::vector<int32_t>> column;
+  auto add_column = [&](double x, double z, const Vec3& n) {
+    column.emplace_back();
+    for (int j = 0; j <= N; ++j) column.back().push_back(vertex(Vec3(x, j, z), n));
+  };
+  for (int i = 0; i <= N; ++i) add_column(i, 0, Vec3(0, 0, -1));
+  for (int k = 1; k < kFold; ++k) {
+    const double phi = -M_PI / 2 + M_PI * k / kFold;
+    add_column(N + gap / 2 * std::cos(phi), gap / 2 + gap / 2 * std::sin(phi), Vec3(std::cos(phi), 0, std::sin(phi)));
+  }
+  for (int i = N; i >= 0; --i) add_column(i, gap, Vec3(0, 0, 1));
+  const int lower_hole = 4, upper_hole = static_cast<int>(column.size()) - 1 - 6;  // columns 4-6 and their twins
+  for (std::size_t c = 0; c + 1 < column.size(); ++c) {
+    for (int j = 0; j < N; ++j) {
+      const bool in_hole = bridged && j >= 4 && j < 6 &&
+                           ((static_cast<int>(c) >= lower_hole && static_cast<int>(c) < lower_hole + 2) ||
+                            (static_cast<int>(c) >= upper_hole && static_cast<int>(c) < upper_hole + 2));
+      if (in_hole) continue;
+      triangle(column[c][j], column[c + 1][j], column[c + 1][j + 1]);
+      triangle(column[c][j], column[c + 1][j + 1], column[c][j + 1]);
+    }
+  }
+  if (bridged) {
+    // The rings around the two holes (lower sheet's x = 4..6, upper's the same x), joined straight across.
+    std::vector<std::pair<int, int>> ring;  // (x offset, y) around the square
+    for (int a = 0; a < 2; ++a) ring.push_back({a, 4});
+    for (int a = 0; a < 2; ++a) ring.push_back({2, 4 + a});
+    for (int a = 0; a < 2; ++a) ring.push_back({2 - a, 6});
+    for (int a = 0; a < 2; ++a) ring.push_back({0, 6 - a});
+    for (std::size_t r = 0; r < ring.size(); ++r) {
+      const auto [dx0, y0] = ring[r];
+      const auto [dx1, y1] = ring[(r + 1) % ring.size()];
+      const int32_t a0 = column[lower_hole + dx0][y0], a1 = column[lower_hole + dx1][y1];
+      const int32_t b0 = column[upper_hole + 2 - dx0][y0], b1 = column[upper_hole + 2 - dx1][y1];
+      // The tunnel's side faces its axis (x = 5, y = 5): the outside of the slab.
+      const Vec3 axis(5, 5, s.mesh.vertices[a0].z());
+      triangle(a0, a1, b1, axis - s.mesh.vertices[a0]);
+      triangle(a0, b1, b0, axis - s.mesh.vertices[a0]);
+    }
+  }
+  return s;
+}
+
+TopologyReport report(int euler, int loops, int components) {
+  TopologyReport t;
+  t.euler = euler;
+  t.boundary_loops = loops;
+  t.components = components;
+  return t;
+}
+
+TEST(TopologyGuard, BridgesAcrossAGapTheSamplingCannotResolveAreNoHandles) {
+  const CloudTopology plain = topology_of(thin_slab(false), 1.0);
+  EXPECT_EQ(plain.euler, 1);
+  EXPECT_EQ(plain.boundary_loops, 1);
+  EXPECT_EQ(plain.components, 1);
+  EXPECT_EQ(plain.bridge_faces, 0);  // the fold's faces follow its normals
+
+  const CloudTopology bridged = topology_of(thin_slab(true), 1.0);
+  EXPECT_EQ(bridged.euler, -1) << describe(bridged);  // a disk with one handle
+  EXPECT_EQ(bridged.boundary_loops, 1);
+  EXPECT_EQ(bridged.components, 1);
+  EXPECT_EQ(bridged.bridge_faces, 16);
+  EXPECT_EQ(bridged.euler_unbridged, 1) << describe(bridged);  // the two holes left are short: filled
+  EXPECT_EQ(bridged.boundary_loops_unbridged, 1);
+  EXPECT_EQ(bridged.components_unbridged, 1);
+  // A mesh may read the gap either way; not with a handle more, nor in two pieces.
+  EXPECT_TRUE(topology_matches(report(1, 1, 1), bridged));
+  EXPECT_TRUE(topology_matches(report(-1, 1, 1), bridged));
+  EXPECT_TRUE(topology_matches(report(0, 2, 1), bridged));  // genus 0: a hole more is the clean-up's
+  EXPECT_FALSE(topology_matches(report(-3, 1, 1), bridged));
+  EXPECT_FALSE(topology_matches(report(2, 2, 2), bridged));
+  EXPECT_FALSE(topology_matches(report(-1, 1, 1), plain));
+}
+
+// camelhead's curled ear (1.6 point spacings thick) is bridged into two handles in both references;
+// without the bridges the reference is the disk it is, and the mesh has its one loop (the open base).
+TEST(TopologyGuard, CamelheadMeshesWithItsOneLoop) {
+  const std::string path = std::string(QUADCLOUD_SHARED_DATA) + "/camelhead/derived/camelhead_30k.ply";
+  if (!std::filesystem::exists(path)) GTEST_SKIP() << "no benchmark data at " << path;
+  StatusOr<LoadedCloud> loaded = read_point_cloud_file(path);
+  ASSERT_TRUE(loaded.is_ok()) << loaded.status().to_string();
+  StatusOr<QuadrangulateResult> r = quadrangulate(loaded->cloud, QuadrangulateOptions());
+  ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+  EXPECT_TRUE(t.manifold());
+  EXPECT_EQ(t.euler, 1) << describe_result(*r);
+  EXPECT_EQ(t.boundary_loops, 1) << describe_result(*r);
+  EXPECT_EQ(t.components, 1);
+  EXPECT_EQ(r->diagnostics.counts.at("cloud_euler_unbridged"), 1);
+}
+
+TEST(RelaxQuads, ImprovesAnglesKeepsValencesAndStaysFlipFree) {
+  // A regular grid on the unit sphere's octant-free band would be square already: shear a flat grid,
+  // relax it on the plane's cloud, and the angles go toward 90 degrees.
+  PointCloud plane = testing::sample_plane(20000, 2.0, 2.0, 17);
+  StatusOr<KnnIndex> index = KnnIndex::build(plane.positions);
+  ASSERT_TRUE(index.is_ok());
+  Mesh mesh;
+  const int n = 16;
+  for (int j = 0; j <= n; ++j) {
+    for (int i = 0; i <= n; ++i) {
+      const double x = -0.8 + 1.6 * i / n, y = -0.8 + 1.6 * j / n;
+      const double jitter = (i > 0 && i < n && j > 0 && j < n) ? 0.03 * std::sin(7.0 * i + 3.0 * j) : 0.0;
+      mesh.vertices.push_back(Vec3(x + 0.3 * y * 0.1 + jitter, y - jitter, 0));
+    }
+  }
+  for (int j = 0; j < n; ++j) {
+    for (int i = 0; i < n; ++i) {
+      const int32_t a = j * (n + 1) + i;
+      mesh.add_face({a, a + 1, a + n + 2, a + n + 1});
+    }
+  }
+  const MeshMetrics before = compute_metrics(mesh);
+  RelaxQuadsOptions options;
+  RelaxQuadsReport report;
+  ASSERT_TRUE(relax_quads(mesh, *index, options, &report).is_ok());
+  const MeshMetrics after = compute_metrics(mesh);
+  EXPECT_LT(after.angle_rms_deviation_deg, 0.5 * before.angle_rms_deviation_deg)
+      << before.angle_rms_deviation_deg << " -> " << after.angle_rms_deviation_deg;
+  EXPECT_EQ(after.irregular_vertices, before.irregular_vertices);
+  EXPECT_GT(after.scaled_jacobian_min, 0.0);
+  EXPECT_NEAR(report.angle_rms_after_deg, after.angle_rms_deviation_deg, 0.5);
+  for (const Vec3& p : mesh.vertices) EXPECT_NEAR(p.z(), 0.0, 1e-9);
+}
+
+}  // namespace
+}  // namespace quadcloud

@@ -114,18 +114,9 @@ int run_mesh(int argc, char** argv) {
   // Streamed and thinned: a single cloud much denser than the target needs (about 64 points per
   // quad keep 8 points per quad edge), or one too large to hold. Several files (scans of one
   // object) are read whole and merged.
-  StreamOptions stream_options;
-  stream_options.max_points = max_kept > 0 ? max_kept
-                                           : std::clamp<int64_t>(int64_t{64} * options.target_faces, 1'000'000, 8'000'000);
-  if (options.target_edge_length > 0) {
-    stream_options.min_cell = options.target_edge_length / 8;
-    if (max_kept == 0) stream_options.max_points = 8'000'000;
-  }
+  StreamOptions stream_options = stream_options_for(options, max_kept);
   bool streamed = inputs.size() == 1 && stream_mode == "always";
-  if (inputs.size() == 1 && stream_mode == "auto") {
-    StatusOr<int64_t> estimate = estimate_point_count(inputs.front());
-    streamed = estimate.is_ok() && *estimate > stream_options.max_points;
-  }
+  if (inputs.size() == 1 && stream_mode == "auto") streamed = should_stream(inputs.front(), stream_options);
 
   std::signal(SIGINT, on_sigint);
   TerminalProgress progress(quiet);

@@ -28,6 +28,10 @@ StatusOr<ServerConfig> parse_server_config(int argc, char** argv, int* exit_code
       ->envname("QUADCLOUD_MAX_HEADER_BYTES")->check(CLI::Range(int64_t{1024}, int64_t{1} << 24));
   app.add_option("--max-points", c.max_points, "most points an input may declare (413 at upload for a PLY header, else the job fails too_large)")
       ->envname("QUADCLOUD_MAX_POINTS")->check(CLI::PositiveNumber);
+  app.add_option("--stream-points", c.stream_points,
+                 "an input of more points is streamed from its file and voxel-thinned to at most this many as it is "
+                 "read; 0 = 64 per target quad, 1M to 8M (as quadcloud mesh --stream auto)")
+      ->envname("QUADCLOUD_STREAM_POINTS")->check(CLI::NonNegativeNumber);
   app.add_option("--max-connections", c.max_connections, "open connections; more get 503 and are closed")
       ->envname("QUADCLOUD_MAX_CONNECTIONS")->check(CLI::Range(1, 1000000));
   app.add_option("--header-timeout", c.header_timeout_s, "seconds for a whole request header")

@@ -9,6 +9,7 @@
 #include "digest.h"
 #include "static_files.h"
 #include "quadcloud/engine/io.h"
+#include "quadcloud/engine/stream.h"
 
 namespace quadcloud::server {
 namespace {
@@ -631,18 +632,49 @@ JobRecord JobManager::run_job(JobRecord r, RunProgress& progress, int threads) {
 
   if (progress.cancelled()) return stopped(Status(StatusCode::kCancelled, "load", "cancelled"));
   progress.report("load", 0);
+  // An input read whole (one not streamed, or a Draco stream: libdraco decodes it whole) stays
+  // within the reader's default of 50M points whatever --max-points allows a streamed one.
   ReadLimits limits;
-  limits.max_points = options_.max_points;
-  StatusOr<LoadedCloud> loaded = read_point_cloud_file(store_.input_path(r.id), limits);
-  if (!loaded.is_ok()) return fail(loaded.status());
+  limits.max_points = std::min(options_.max_points, limits.max_points);
+  QuadrangulateOptions engine_options = r.options.to_engine();
+  engine_options.threads = threads;  // the server's thread policy, not the wire's
+  // A cloud denser than the target needs is streamed from the file and voxel-thinned as it is read
+  // (the CLI's --stream auto): its memory follows the target, not the upload.
+  const std::string input_path = store_.input_path(r.id);
+  StreamOptions stream_options = stream_options_for(engine_options, options_.stream_points);
+  stream_options.limits = limits;
+  LoadedCloud input;
+  std::optional<InputSummary> summary;
+  double stream_cell = 0;
+  bool has_colors = false;  // a streamed cloud keeps none
+  if (should_stream(input_path, stream_options)) {
+    StatusOr<StreamedCloud> s = stream_point_cloud_file(input_path, stream_options, [&](int64_t done, int64_t total) {
+      progress.report("load", total > 0 ? static_cast<double>(done) / static_cast<double>(total) : 1.0);
+      return progress.cancelled() ? Status(StatusCode::kCancelled, "load", "cancelled") : Status::ok();
+    });
+    if (!s.is_ok()) {
+      if (s.status().code() == StatusCode::kCancelled) return stopped(s.status());
+      return fail(s.status());
+    }
+    input.cloud = std::move(s->cloud);
+    input.format = s->format;
+    input.cleaning = s->cleaning;
+    input.faces_in_file = s->faces_in_file;
+    has_colors = s->has_colors;
+    stream_cell = s->cell;
+    summary = std::move(s->summary);
+  } else {
+    StatusOr<LoadedCloud> loaded = read_point_cloud_file(input_path, limits);
+    if (!loaded.is_ok()) return fail(loaded.status());
+    input = std::move(*loaded);
+    has_colors = input.cloud.has_colors();
+  }
   progress.report("load", 1);
   if (progress.cancelled()) return stopped(Status(StatusCode::kCancelled, "load", "cancelled"));
 
   StatusOr<QuadrangulateResult> result = Status(StatusCode::kInternal, "engine", "not run");
   try {
-    QuadrangulateOptions engine_options = r.options.to_engine();
-    engine_options.threads = threads;  // the server's thread policy, not the wire's
-    result = engine_(loaded->cloud, engine_options, &progress);
+    result = engine_(input.cloud, engine_options, &progress, summary ? &*summary : nullptr);
   } catch (const std::exception& e) {
     result = Status(StatusCode::kInternal, "engine", std::string("exception: ") + e.what());
   } catch (...) {
@@ -652,17 +684,25 @@ JobRecord JobManager::run_job(JobRecord r, RunProgress& progress, int threads) {
     if (result.status().code() == StatusCode::kCancelled || progress.cancelled()) return stopped(result.status());
     return fail(result.status());
   }
-  if (result->diagnostics.cleaning.points_in == 0) result->diagnostics.cleaning = loaded->cleaning;
-  const nlohmann::json input_info{{"format", file_format_name(loaded->format)},
-                                  {"bytes", r.input_bytes},
-                                  {"points", loaded->cloud.size()},
-                                  {"has_normals", loaded->cloud.has_normals()},
-                                  {"has_colors", loaded->cloud.has_colors()},
-                                  {"faces_in_file", loaded->faces_in_file}};
+  if (result->diagnostics.cleaning.points_in == 0 || summary) result->diagnostics.cleaning = input.cleaning;
+  nlohmann::json input_info{{"format", file_format_name(input.format)},
+                            {"bytes", r.input_bytes},
+                            {"points", input.cloud.size()},
+                            {"has_normals", input.cloud.has_normals()},
+                            {"has_colors", has_colors},
+                            {"faces_in_file", input.faces_in_file},
+                            {"streamed", summary.has_value()}};
+  if (summary) {
+    input_info["points_read"] = summary->points;
+    result->diagnostics.counts["stream_points_read"] = static_cast<double>(summary->points);
+    result->diagnostics.counts["stream_points_kept"] = static_cast<double>(input.cloud.size());
+    result->diagnostics.counts["stream_voxel_edge"] = stream_cell;
+  }
   // The page draws the input over the result, and the input is deleted when the job ends: its
   // preview is kept with the results (a cache entry, deleted with them).
-  StatusOr<std::vector<uint8_t>> preview = encode_input_preview(loaded->cloud, kDefaultPreviewPoints);
-  loaded = Status(StatusCode::kCancelled, "load", "released");  // free the cloud before writing
+  StatusOr<std::vector<uint8_t>> preview = encode_input_preview(input.cloud, kDefaultPreviewPoints);
+  input = LoadedCloud{};  // free the cloud before writing
+  summary.reset();
   progress.report("write", 0);
   Status written = write_results(r, *result, input_info);
   if (written.is_ok() && preview.is_ok()) written = write_input_preview(store_, r.id, *preview);

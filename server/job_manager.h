@@ -14,6 +14,7 @@
 #include <optional>
 #include <string>
 #include <thread>
+#include <type_traits>
 #include <vector>
 
 #include "job_store.h"
@@ -24,9 +25,35 @@
 
 namespace quadcloud::server {
 
-// The engine as the job runner sees it; the server binary passes quadcloud::quadrangulate.
-using EngineFn =
-    std::function<StatusOr<QuadrangulateResult>(const PointCloud&, const QuadrangulateOptions&, Progress*)>;
+// The engine as the job runner sees it; the server binary passes quadcloud::quadrangulate. `input`
+// is what a streamed input kept of the whole cloud (null when it was read whole); an engine that
+// takes no summary (the tests' box engine) is accepted too.
+class EngineFn {
+ public:
+  using Fn = std::function<StatusOr<QuadrangulateResult>(const PointCloud&, const QuadrangulateOptions&, Progress*,
+                                                         const InputSummary*)>;
+  EngineFn() = default;
+  template <class F>
+    requires(!std::is_same_v<std::decay_t<F>, EngineFn> &&
+             std::is_invocable_r_v<StatusOr<QuadrangulateResult>, F&, const PointCloud&, const QuadrangulateOptions&,
+                                   Progress*, const InputSummary*>)
+  EngineFn(F f) : fn_(std::move(f)) {}  // NOLINT(google-explicit-constructor): a lambda converts
+  template <class F>
+    requires(!std::is_invocable_v<F&, const PointCloud&, const QuadrangulateOptions&, Progress*, const InputSummary*> &&
+             std::is_invocable_r_v<StatusOr<QuadrangulateResult>, F&, const PointCloud&, const QuadrangulateOptions&,
+                                   Progress*>)
+  EngineFn(F f)  // NOLINT(google-explicit-constructor)
+      : fn_([f = std::move(f)](const PointCloud& c, const QuadrangulateOptions& o, Progress* p,
+                               const InputSummary*) mutable { return f(c, o, p); }) {}
+  StatusOr<QuadrangulateResult> operator()(const PointCloud& cloud, const QuadrangulateOptions& options,
+                                           Progress* progress, const InputSummary* input = nullptr) const {
+    return fn_(cloud, options, progress, input);
+  }
+  explicit operator bool() const { return static_cast<bool>(fn_); }
+
+ private:
+  Fn fn_;
+};
 
 struct JobManagerOptions {
   int workers = 2;              // jobs run at once (one worker thread each)
@@ -35,7 +62,11 @@ struct JobManagerOptions {
   double job_deadline_s = 900;  // a run past this is cancelled and fails with deadline_exceeded
   double retention_s = 86400;   // results deleted this long after the job ends (then 410)
   int max_attempts = 3;         // a job found "running" after this many starts fails as interrupted
-  int64_t max_points = 50'000'000;  // checked from the header at upload, and by the reader (kTooLarge)
+  int64_t max_points = 200'000'000;  // checked from the header at upload, and by the reader (kTooLarge)
+  // Inputs of more points than this (estimate_point_count) are streamed and voxel-thinned to at most
+  // this many as they are read (quadcloud/engine/stream.h); 0: the CLI's `--stream auto` policy for
+  // the job's target (64 points per quad, 1M to 8M).
+  int64_t stream_points = 0;
 };
 
 // Called on every change of a watched job (state, progress), from any thread, with no lock held;

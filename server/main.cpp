@@ -6,6 +6,8 @@
 int main(int argc, char** argv) {
   quadcloud::limit_library_threads();
   auto engine = [](const quadcloud::PointCloud& cloud, const quadcloud::QuadrangulateOptions& options,
-                   quadcloud::Progress* progress) { return quadcloud::quadrangulate(cloud, options, progress); };
+                   quadcloud::Progress* progress, const quadcloud::InputSummary* input) {
+    return quadcloud::quadrangulate(cloud, options, progress, input);
+  };
   return quadcloud::server::run_server(argc, argv, engine);
 }

@@ -45,6 +45,7 @@ int run_server(int argc, char** argv, EngineFn engine) {
   job_options.retention_s = config.retention_s;
   job_options.max_attempts = config.max_attempts;
   job_options.max_points = config.max_points;
+  job_options.stream_points = config.stream_points;
   JobManager jobs(store, job_options, std::move(engine), logger, metrics);
 
   boost::asio::io_context io(config.io_threads);

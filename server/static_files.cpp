@@ -14,6 +14,7 @@
 #include <sstream>
 
 #include "quadcloud/engine/io.h"
+#include "quadcloud/engine/stream.h"
 #include "digest.h"
 
 namespace quadcloud::server {
@@ -262,10 +263,23 @@ StatusOr<std::vector<uint8_t>> encode_input_preview(const PointCloud& cloud, int
 
 namespace {
 
+constexpr int64_t kWholePreviewPoints = 8'000'000;  // inputs of more points are sampled as they stream
+
 StatusOr<std::vector<uint8_t>> encode_input_file_preview(const std::string& input_path, int64_t max_points,
                                                          int64_t reader_max_points) {
-  ReadLimits limits;
-  limits.max_points = reader_max_points;
+  ReadLimits limits;  // a whole read within the reader's default, as a job's
+  limits.max_points = std::min(reader_max_points, limits.max_points);
+  if (StatusOr<int64_t> estimate = estimate_point_count(input_path); estimate.is_ok() && *estimate > kWholePreviewPoints) {
+    // A large upload is not held whole for its preview: a uniform sample of it, streamed.
+    StreamOptions options;
+    options.max_points = 1000;  // the thinned cloud is not used
+    options.probes = max_points;
+    options.limits = limits;
+    QC_ASSIGN_OR_RETURN(StreamedCloud streamed, stream_point_cloud_file(input_path, options));
+    PointCloud sample;
+    sample.positions = std::move(streamed.summary.probes);
+    return encode_input_preview(sample, max_points);
+  }
   QC_ASSIGN_OR_RETURN(LoadedCloud loaded, read_point_cloud_file(input_path, limits));
   return encode_input_preview(loaded.cloud, max_points);
 }

@@ -7,6 +7,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <memory>
+#include <mutex>
 #include <set>
 #include <thread>
 
@@ -39,16 +40,18 @@ class RouterTest : public ::testing::Test {
   }
 
   // (Re)start the service on dir_ with these options and engine step delay.
-  void start(JobManagerOptions options = {}, std::chrono::milliseconds step_delay = 5ms) {
+  void start(JobManagerOptions options = {}, std::chrono::milliseconds step_delay = 5ms, EngineFn engine = {}) {
     router_.reset();
     jobs_.reset();
     store_ = std::make_unique<LocalJobStore>(dir_);
     ASSERT_TRUE(store_->init().is_ok());
     config_.queue_length = options.queue_length;
-    auto engine = [step_delay](const PointCloud& c, const QuadrangulateOptions& o, Progress* p) {
-      return testing::box_engine(c, o, p, {4, step_delay});
-    };
-    jobs_ = std::make_unique<JobManager>(*store_, options, engine, logger_, metrics_);
+    if (!engine) {
+      engine = [step_delay](const PointCloud& c, const QuadrangulateOptions& o, Progress* p) {
+        return testing::box_engine(c, o, p, {4, step_delay});
+      };
+    }
+    jobs_ = std::make_unique<JobManager>(*store_, options, std::move(engine), logger_, metrics_);
     ASSERT_TRUE(jobs_->start().is_ok());
     router_ = std::make_unique<Router>(*jobs_, *store_, metrics_, config_);
   }
@@ -618,6 +621,57 @@ TEST_F(RouterTest, MaxPointsIsCheckedFromTheHeaderAtUpload) {
   EXPECT_NE(r.body.find("--max-points"), std::string::npos);
   EXPECT_TRUE(fs::is_empty(dir_ + "/jobs"));
   EXPECT_EQ(wait_for_end(submit(sphere_ply(50)))["state"], "succeeded");
+}
+
+// An input of more points than --stream-points is streamed from the file and voxel-thinned as it
+// is read (the CLI's --stream auto): the engine gets the thinned cloud and the whole input's summary,
+// and the diagnostics say so. A smaller one is read whole, as before.
+TEST_F(RouterTest, LargeInputIsStreamedAndThinnedBeforeTheEngine) {
+  struct Seen {
+    std::mutex mu;
+    std::vector<std::pair<size_t, int64_t>> runs;  // kept points, summary's points read (-1: no summary)
+    size_t probes = 0;
+  };
+  auto seen = std::make_shared<Seen>();
+  EngineFn engine = [seen](const PointCloud& c, const QuadrangulateOptions& o, Progress* p, const InputSummary* in) {
+    {
+      std::lock_guard lock(seen->mu);
+      seen->runs.emplace_back(c.size(), in ? in->points : -1);
+      if (in) seen->probes = in->probes.size();
+    }
+    return testing::box_engine(c, o, p, {1, 1ms});
+  };
+  JobManagerOptions options;
+  options.stream_points = 2000;
+  start(options, 1ms, engine);
+
+  const std::string big = submit(sphere_ply(20000, 3));
+  ASSERT_EQ(wait_for_end(big, 60s)["state"], "succeeded");
+  json d = json::parse(testing::read_text_file(store_->diagnostics_path(big)));
+  EXPECT_EQ(d["input"]["streamed"], true);
+  EXPECT_EQ(d["input"]["points_read"], 20000);
+  EXPECT_EQ(d["counts"]["stream_points_read"], 20000);
+  const double kept = d["counts"]["stream_points_kept"];
+  EXPECT_GT(kept, 100);
+  EXPECT_LE(kept, 2000);
+  EXPECT_EQ(d["input"]["points"], kept);
+  EXPECT_GT(d["counts"]["stream_voxel_edge"].get<double>(), 0);
+  EXPECT_EQ(d["cleaning"]["points_in"], 20000);
+  EXPECT_EQ(d["cleaning"]["points_out"], kept);
+
+  const std::string small = submit(sphere_ply(1500, 4));
+  ASSERT_EQ(wait_for_end(small, 60s)["state"], "succeeded");
+  json ds = json::parse(testing::read_text_file(store_->diagnostics_path(small)));
+  EXPECT_EQ(ds["input"]["streamed"], false);
+  EXPECT_FALSE(ds["counts"].contains("stream_points_read"));
+  EXPECT_EQ(ds["input"]["points"], 1500);
+
+  std::lock_guard lock(seen->mu);
+  ASSERT_EQ(seen->runs.size(), 2u);
+  EXPECT_EQ(seen->runs[0].first, static_cast<size_t>(kept));
+  EXPECT_EQ(seen->runs[0].second, 20000);  // the engine measured against the whole input's summary
+  EXPECT_EQ(seen->probes, 20000u);         // every point, fewer than the 50k reservoir
+  EXPECT_EQ(seen->runs[1], (std::pair<size_t, int64_t>{1500, -1}));
 }
 
 TEST_F(RouterTest, HeadWhereverGetAndUnservableAcceptIs406) {

@@ -21,6 +21,7 @@
 #include "io/ply.h"
 #include "io/ptx.h"
 #include "io/reducing_sink.h"
+#include "io/stream_bytes.h"
 
 namespace quadcloud {
 namespace {
@@ -98,12 +99,12 @@ Status feed(const PointCloud& cloud, io::PointSink& sink) {
   return Status::ok();
 }
 
-StatusOr<StreamedCloud> stream(const std::string& path, const StreamOptions& options,
-                               const std::function<Status(int64_t, int64_t)>& progress) {
-  QC_ASSIGN_OR_RETURN(MappedFile file, MappedFile::open(path));
-  const std::span<const uint8_t> bytes = file.bytes();
-  FileFormat format = sniff_format(bytes.subspan(0, std::min<std::size_t>(bytes.size(), kSniffBytes)));
-  if (format == FileFormat::kUnknown) format = format_from_extension(path);
+StatusOr<StreamedCloud> reduce(std::span<const uint8_t> bytes, FileFormat format, const StreamOptions& options,
+                                const std::function<Status(std::size_t)>& on_offset) {
+  const int64_t total = static_cast<int64_t>(bytes.size());
+  if (format == FileFormat::kUnknown) {
+    format = sniff_format(bytes.subspan(0, std::min<std::size_t>(bytes.size(), kSniffBytes)));
+  }
   io::ReduceOptions reduce;
   reduce.max_points = options.max_points;
   reduce.min_cell = options.min_cell;
@@ -112,13 +113,11 @@ StatusOr<StreamedCloud> stream(const std::string& path, const StreamOptions& opt
   io::ReducingSink sink(reduce);
   StreamedCloud out;
   out.format = format;
-  const int64_t total = static_cast<int64_t>(bytes.size());
   if (format == FileFormat::kPly) {
     ReadLimits limits = options.limits;
     limits.max_points = std::numeric_limits<int64_t>::max();
     QC_ASSIGN_OR_RETURN(out.faces_in_file, io::stream_ply(bytes, limits, sink, [&](std::size_t offset) {
-                          file.release_before(offset);
-                          return progress ? progress(static_cast<int64_t>(offset), total) : Status::ok();
+                          return on_offset ? on_offset(offset) : Status::ok();
                         }));
     out.has_colors = sink.header().has_colors;
   } else if (format == FileFormat::kLas || format == FileFormat::kPcd || format == FileFormat::kPtx ||
@@ -131,11 +130,11 @@ StatusOr<StreamedCloud> stream(const std::string& path, const StreamOptions& opt
                         : format == FileFormat::kPtx ? io::read_ptx
                                                      : io::read_e57;
     QC_RETURN_IF_ERROR(reader(bytes, limits, sink));
-    if (progress) QC_RETURN_IF_ERROR(progress(total, total));
+    if (on_offset) QC_RETURN_IF_ERROR(on_offset(static_cast<std::size_t>(total)));
     out.has_colors = sink.header().has_colors;
   } else {
     QC_ASSIGN_OR_RETURN(LoadedCloud loaded, read_point_cloud(bytes, format, options.limits));
-    if (progress) QC_RETURN_IF_ERROR(progress(total, total));
+    if (on_offset) QC_RETURN_IF_ERROR(on_offset(static_cast<std::size_t>(total)));
     out.faces_in_file = loaded.faces_in_file;
     out.has_colors = loaded.cloud.has_colors();
     loaded.cloud.colors.clear();
@@ -153,7 +152,35 @@ StatusOr<StreamedCloud> stream(const std::string& path, const StreamOptions& opt
   return out;
 }
 
+StatusOr<StreamedCloud> stream(const std::string& path, const StreamOptions& options,
+                               const std::function<Status(int64_t, int64_t)>& progress) {
+  QC_ASSIGN_OR_RETURN(MappedFile file, MappedFile::open(path));
+  const std::span<const uint8_t> bytes = file.bytes();
+  FileFormat format = sniff_format(bytes.subspan(0, std::min<std::size_t>(bytes.size(), kSniffBytes)));
+  if (format == FileFormat::kUnknown) format = format_from_extension(path);
+  const int64_t total = static_cast<int64_t>(bytes.size());
+  return reduce(bytes, format, options, [&](std::size_t offset) {
+    file.release_before(offset);
+    return progress ? progress(static_cast<int64_t>(offset), total) : Status::ok();
+  });
+}
+
 }  // namespace
+
+namespace io {
+
+StatusOr<StreamedCloud> stream_point_cloud_bytes(std::span<const uint8_t> bytes, FileFormat format,
+                                                 const StreamOptions& options) {
+  try {
+    return reduce(bytes, format, options, {});
+  } catch (const std::bad_alloc&) {
+    return Status(StatusCode::kTooLarge, kStage, "not enough memory for this input");
+  } catch (const std::exception& e) {
+    return Status(StatusCode::kInternal, kStage, std::string("unexpected error: ") + e.what());
+  }
+}
+
+}  // namespace io
 
 StatusOr<StreamedCloud> stream_point_cloud_file(const std::string& path, const StreamOptions& options,
                                                 const std::function<Status(int64_t, int64_t)>& progress) {
@@ -164,6 +191,23 @@ StatusOr<StreamedCloud> stream_point_cloud_file(const std::string& path, const S
   } catch (const std::exception& e) {
     return Status(StatusCode::kInternal, kStage, std::string("unexpected error: ") + e.what());
   }
+}
+
+StreamOptions stream_options_for(const QuadrangulateOptions& options, int64_t max_kept) {
+  // About 64 points per quad keep 8 points per quad edge.
+  StreamOptions out;
+  out.max_points = max_kept > 0 ? max_kept
+                                : std::clamp<int64_t>(int64_t{64} * std::max(options.target_faces, 1), 1'000'000, 8'000'000);
+  if (options.target_edge_length > 0) {
+    out.min_cell = options.target_edge_length / 8;
+    if (max_kept <= 0) out.max_points = 8'000'000;
+  }
+  return out;
+}
+
+bool should_stream(const std::string& path, const StreamOptions& options) {
+  StatusOr<int64_t> estimate = estimate_point_count(path);
+  return estimate.is_ok() && *estimate > options.max_points;
 }
 
 StatusOr<int64_t> estimate_point_count(const std::string& path) {

@@ -19,7 +19,7 @@
 namespace quadcloud {
 
 struct StreamOptions {
-  int64_t max_points = 4'000'000;  // points kept, at most
+  int64_t max_points = 4'000'000;  // points kept, at most (8 at least: a voxel per octant about the origin)
   double min_cell = 0;             // smallest voxel edge, input units (0: 2^-16 of the first batch's extent)
   int64_t probes = 50'000;         // reservoir sample for the metrics
   uint64_t seed = 1;
@@ -43,6 +43,13 @@ struct StreamedCloud {
 // and is returned (cancellation). Errors as read_point_cloud_file's.
 StatusOr<StreamedCloud> stream_point_cloud_file(const std::string& path, const StreamOptions& options = {},
                                                 const std::function<Status(int64_t, int64_t)>& progress = {});
+
+// The streaming policy of `quadcloud mesh --stream auto` and of the service: the points kept for
+// this target (`max_kept` when positive, else 64 per target quad within 1M to 8M; 8M and a voxel of
+// at least an eighth of the edge when `target_edge_length` is set), and a file is streamed when it
+// holds more points than that (by estimate_point_count()).
+StreamOptions stream_options_for(const QuadrangulateOptions& options, int64_t max_kept = 0);
+bool should_stream(const std::string& path, const StreamOptions& options);
 
 // Points a file holds, cheaply: a PLY's declared vertex count; otherwise its size over 12 bytes (a
 // float32 point). kNotFound / kIoError when it cannot be opened.

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Build the libFuzzer targets (the PLY reader, the Draco decoder, the scanner formats' readers LAS,
-# PCD, PTX and E57, the multipart parser and the request-target decoder) with clang in build-fuzz and
-# run each for SECONDS (default 60). Fails on any crash, sanitizer report, leak, timeout or
+# PCD, PTX and E57, the streaming reduction over any of them or over raw points, the multipart parser
+# and the request-target decoder) with clang in build-fuzz and run each for SECONDS (default 60). Fails on any crash, sanitizer report, leak, timeout or
 # out-of-memory; prints each target's executions. Crash inputs land in build-fuzz/artifacts/.
 #   scripts/fuzz.sh [SECONDS]
 set -euo pipefail
@@ -13,11 +13,11 @@ jobs=$(nproc)
 CC=clang CXX=clang++ cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DQUADCLOUD_FUZZ=ON -DQUADCLOUD_SANITIZE=address -DQUADCLOUD_BUILD_BENCH=OFF \
   -DCMAKE_CXX_FLAGS="-fsanitize=fuzzer-no-link" >/dev/null
-cmake --build "$build" -j "$jobs" --target fuzz_ply fuzz_draco fuzz_las fuzz_pcd fuzz_ptx fuzz_e57 fuzz_multipart fuzz_url >/dev/null
+cmake --build "$build" -j "$jobs" --target fuzz_ply fuzz_draco fuzz_las fuzz_pcd fuzz_ptx fuzz_e57 fuzz_stream fuzz_multipart fuzz_url >/dev/null
 
 mkdir -p "$build/artifacts"
 status=0
-for target in ply draco las pcd ptx e57 multipart url; do
+for target in ply draco las pcd ptx e57 stream multipart url; do
   t=$seconds
   # New inputs go to a scratch corpus; the checked-in seeds stay as they are.
   scratch="$build/corpus/$target"

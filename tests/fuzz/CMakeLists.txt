@@ -1,11 +1,12 @@
-# libFuzzer targets (clang only): the PLY reader, the Draco decoder, the multipart parser and the
-# request-target decoder, built with -DQUADCLOUD_FUZZ=ON; scripts/fuzz.sh builds and runs them.
+# libFuzzer targets (clang only): the PLY reader, the Draco decoder, the scanner readers, the streaming
+# reduction (fuzz_stream), the multipart parser and the request-target decoder, built with
+# -DQUADCLOUD_FUZZ=ON; scripts/fuzz.sh builds and runs them.
 # Configure the whole build with -DQUADCLOUD_SANITIZE=address and CMAKE_CXX_FLAGS=-fsanitize=fuzzer-no-link
 # so that quadcloud_io is instrumented too; each target links the fuzzer's main.
 if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
   message(FATAL_ERROR "QUADCLOUD_FUZZ needs clang++ (CXX=clang++), found ${CMAKE_CXX_COMPILER_ID}")
 endif()
-foreach(target fuzz_ply fuzz_draco fuzz_las fuzz_pcd fuzz_ptx fuzz_e57)
+foreach(target fuzz_ply fuzz_draco fuzz_las fuzz_pcd fuzz_ptx fuzz_e57 fuzz_stream)
   add_executable(${target} ${target}.cpp)
   target_link_libraries(${target} PRIVATE quadcloud_io)
   target_compile_options(${target} PRIVATE -fsanitize=fuzzer,address)
@@ -13,6 +14,8 @@ foreach(target fuzz_ply fuzz_draco fuzz_las fuzz_pcd fuzz_ptx fuzz_e57)
 endforeach()
 # fuzz_e57 writes the page checksums with the reader's crc32c.
 target_include_directories(fuzz_e57 PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+# fuzz_stream drives the reducing sink and the in-memory stream directly.
+target_include_directories(fuzz_stream PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 # The server's parsers of request bytes: multipart uploads and request targets (path, query).
 foreach(target fuzz_multipart fuzz_url)
   add_executable(${target} ${target}.cpp)

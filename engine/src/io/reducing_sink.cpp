@@ -4,10 +4,13 @@
 #include <cmath>
 #include <string>
 
+#include "parallel.h"
+
 namespace quadcloud::io {
 namespace {
 
 constexpr double kMaxCellIndex = 4.0e18;  // |coordinate / cell| beyond this does not fit an int64
+constexpr int64_t kMinKept = 8;           // the least max_points (see the constructor)
 
 uint64_t splitmix(uint64_t& state) {
   uint64_t z = (state += 0x9e3779b97f4a7c15ULL);
@@ -21,7 +24,9 @@ double power_of_two_below(double x) { return std::ldexp(1.0, static_cast<int>(st
 }  // namespace
 
 ReducingSink::ReducingSink(const ReduceOptions& options) : options_(options), rng_(options.seed) {
-  if (options_.max_points < 1) options_.max_points = 1;
+  // The voxels are aligned at the origin, so a cloud around it keeps a point in each of the 8
+  // octants whatever the edge: a smaller budget would double the edge to infinity (the fuzzer's find).
+  options_.max_points = std::max<int64_t>(options_.max_points, kMinKept);
   if (options_.probes < 0) options_.probes = 0;
   if (options_.min_cell > 0 && std::isfinite(options_.min_cell)) set_cell(power_of_two_below(options_.min_cell));
 }
@@ -31,11 +36,16 @@ Status ReducingSink::begin(const CloudHeader& header) {
   return Status::ok();
 }
 
+// floor(coordinate / edge), with g = coordinate * (1 / edge): exact for a power-of-two edge but where
+// the product underflows to -0 (a negative coordinate smaller than 2^-1074 edges), whose floor is -1.
+static int64_t cell_index(double coordinate, double g) {
+  return g == 0 && coordinate < 0 ? -1 : static_cast<int64_t>(std::floor(g));
+}
+
 bool ReducingSink::key_of(const Vec3& p, Key* key) const {
-  const Vec3 g = p * inv_cell_;  // exact: the edge is a power of two
+  const Vec3 g = p * inv_cell_;
   if (!(g.cwiseAbs().maxCoeff() < kMaxCellIndex)) return false;
-  *key = {static_cast<int64_t>(std::floor(g.x())), static_cast<int64_t>(std::floor(g.y())),
-          static_cast<int64_t>(std::floor(g.z()))};
+  *key = {cell_index(p.x(), g.x()), cell_index(p.y(), g.y()), cell_index(p.z(), g.z())};
   return true;
 }
 
@@ -50,47 +60,63 @@ uint64_t ReducingSink::hash_of(const Key& k) {
 }
 
 // A table slot: the kept point's index + 1 in the low 32 bits (0: empty), the high 32 bits of its
-// voxel's hash above them, so that most probes compare no positions.
-void ReducingSink::insert(const Vec3& p, const Vec3* normal) {
-  Key key{};
-  while (!key_of(p, &key)) rebuild(cell_ * 2);  // a point far out: a coarser grid (rare)
-  // Grow the table at half load (capacity a power of two).
-  if (2 * (positions_.size() + 1) > table_.size()) {
-    std::vector<uint64_t> old = std::move(table_);
-    table_.assign(std::max<std::size_t>(1024, old.size() * 2), 0);
-    mask_ = table_.size() - 1;
-    for (uint64_t entry : old) {
-      if (entry == 0) continue;
-      Key k{};
-      key_of(positions_[(entry & 0xffffffffu) - 1], &k);
-      uint64_t s = hash_of(k) & mask_;
-      while (table_[s] != 0) s = (s + 1) & mask_;
-      table_[s] = entry;
-    }
+// voxel's hash above them, so that most probes compare no voxels. The kept points' voxels are
+// stored (`keys_`), so a probe reads no position and a coarser edge shifts them (floor(floor(x / c)
+// / 2) = floor(x / 2c), and x / c is exact for a power-of-two edge).
+void ReducingSink::grow_table() {
+  std::vector<uint64_t> old = std::move(table_);
+  table_.assign(std::max<std::size_t>(1024, old.size() * 2), 0);
+  mask_ = table_.size() - 1;
+  for (uint64_t entry : old) {
+    if (entry == 0) continue;
+    uint64_t s = hash_of(keys_[(entry & 0xffffffffu) - 1]) & mask_;
+    while (table_[s] != 0) s = (s + 1) & mask_;
+    table_[s] = entry;
   }
-  const uint64_t h = hash_of(key);
+}
+
+void ReducingSink::insert_keyed(const Vec3& p, const Vec3* normal, const Key& key, uint64_t h) {
   const uint64_t tag = h >> 32 << 32;
   uint64_t s = h & mask_;
   while (table_[s] != 0) {
-    if ((table_[s] & ~uint64_t{0xffffffffu}) == tag) {
-      Key other{};
-      key_of(positions_[(table_[s] & 0xffffffffu) - 1], &other);
-      if (other == key) return;  // the voxel has its point
+    if ((table_[s] & ~uint64_t{0xffffffffu}) == tag && keys_[(table_[s] & 0xffffffffu) - 1] == key) {
+      return;  // the voxel has its point
     }
     s = (s + 1) & mask_;
   }
   table_[s] = tag | static_cast<uint64_t>(positions_.size() + 1);
   positions_.push_back(p);
+  keys_.push_back(key);
   if (normals_ok_) normals_.push_back(normal != nullptr ? *normal : Vec3::Zero());
 }
 
+void ReducingSink::insert(const Vec3& p, const Vec3* normal) {
+  Key key{};
+  while (!key_of(p, &key)) rebuild(cell_ * 2);  // a point far out: a coarser grid (rare)
+  if (2 * (positions_.size() + 1) > table_.size()) grow_table();  // half load at most
+  insert_keyed(p, normal, key, hash_of(key));
+}
+
 void ReducingSink::rebuild(double cell) {
+  // Only ever doubles the edge (from set_cell's power of two): the voxels halve their indices.
+  const double factor = cell / cell_;
   set_cell(cell);
   std::fill(table_.begin(), table_.end(), 0);
   std::vector<Vec3> positions = std::move(positions_), normals = std::move(normals_);
+  std::vector<Key> keys = std::move(keys_);
   positions_.clear();
   normals_.clear();
-  for (std::size_t i = 0; i < positions.size(); ++i) insert(positions[i], normals_ok_ ? &normals[i] : nullptr);
+  keys_.clear();
+  for (std::size_t i = 0; i < positions.size(); ++i) {
+    Key key = keys[i];
+    if (factor == 2) {
+      key = {key.x >> 1, key.y >> 1, key.z >> 1};
+    } else {
+      key_of(positions[i], &key);
+    }
+    if (2 * (positions_.size() + 1) > table_.size()) grow_table();
+    insert_keyed(positions[i], normals_ok_ ? &normals[i] : nullptr, key, hash_of(key));
+  }
 }
 
 Status ReducingSink::add(const PointBatch& batch) {
@@ -109,9 +135,24 @@ Status ReducingSink::add(const PointBatch& batch) {
       b.extend(p);
       largest = std::max(largest, p.cwiseAbs().maxCoeff());
     }
-    const double extent = std::max({b.diagonal(), largest * 1e-12, 1e-300});
+    // (The diagonal of coordinates near the largest double overflows: their size instead. A start
+    // from an infinite extent had no finite edge and doubled forever: the fuzzer's find.)
+    const double diagonal = std::isfinite(b.diagonal()) ? b.diagonal() : largest;
+    const double extent = std::max({diagonal, largest * 1e-12, 1e-300});
     set_cell(power_of_two_below(extent * std::ldexp(1.0, -16)));
   }
+  // The voxels and their hashes on every core; the table is filled in order (the first point of a
+  // voxel in file order is the one kept), its slots fetched a few points ahead.
+  batch_keys_.resize(n);
+  batch_hashes_.resize(n);
+  batch_ok_.resize(n);
+  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+    const Vec3& p = batch.positions[i];
+    batch_ok_[i] = p.allFinite() && key_of(p, &batch_keys_[i]);
+    batch_hashes_[i] = batch_ok_[i] ? hash_of(batch_keys_[i]) : 0;
+  }, 4096);
+  const double keyed_cell = cell_;
+  constexpr std::size_t kAhead = 8;
   for (std::size_t i = 0; i < n; ++i) {
     const Vec3& p = batch.positions[i];
     ++points_read_;
@@ -128,7 +169,14 @@ Status ReducingSink::add(const PointBatch& batch) {
       const uint64_t j = static_cast<uint64_t>((static_cast<unsigned __int128>(splitmix(rng_)) * (t + 1)) >> 64);
       if (j < static_cast<uint64_t>(options_.probes)) probes_[j] = p;
     }
-    insert(p, normals_ok_ ? &batch.normals[i] : nullptr);
+    const Vec3* normal = normals_ok_ ? &batch.normals[i] : nullptr;
+    if (!batch_ok_[i] || cell_ != keyed_cell) {
+      insert(p, normal);  // far out (the grid coarsens) or keyed on a finer grid
+      continue;
+    }
+    if (2 * (positions_.size() + 1) > table_.size()) grow_table();
+    if (i + kAhead < n) __builtin_prefetch(&table_[batch_hashes_[i + kAhead] & mask_]);
+    insert_keyed(p, normal, batch_keys_[i], batch_hashes_[i]);
   }
   while (static_cast<int64_t>(positions_.size()) > options_.max_points) rebuild(cell_ * 2);
   if (positions_.size() >= 0xfffffffeu) return Status(StatusCode::kTooLarge, "stream", "too many points kept");
@@ -141,6 +189,8 @@ PointCloud ReducingSink::take() {
   if (normals_ok_) cloud.normals = std::move(normals_);
   positions_.clear();
   normals_.clear();
+  keys_.clear();
+  keys_.shrink_to_fit();
   table_.clear();
   table_.shrink_to_fit();
   return cloud;

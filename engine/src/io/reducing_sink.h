@@ -20,7 +20,7 @@
 namespace quadcloud::io {
 
 struct ReduceOptions {
-  int64_t max_points = 4'000'000;  // kept points, at most (plus one batch between checks)
+  int64_t max_points = 4'000'000;  // kept points, at most (plus one batch between checks); 8 at least
   double min_cell = 0;             // smallest voxel edge (input units; rounded down to a power of two);
                                    // 0: 2^-16 of the first batch's bounding-box diagonal
   int64_t probes = 50'000;         // reservoir size
@@ -54,15 +54,22 @@ class ReducingSink final : public PointSink {
     inv_cell_ = 1 / cell;
   }
   void insert(const Vec3& p, const Vec3* normal);
+  // The same with the point's voxel and its hash known (on this edge); `s` starts the probe.
+  void insert_keyed(const Vec3& p, const Vec3* normal, const Key& key, uint64_t h);
+  void grow_table();
   void rebuild(double cell);  // re-thin the kept points on a grid of this edge
 
   ReduceOptions options_;
   CloudHeader header_;
   double cell_ = 0, inv_cell_ = 0;
   std::vector<Vec3> positions_, normals_;
+  std::vector<Key> keys_;  // each kept point's voxel on the current edge
   bool normals_ok_ = true;
   std::vector<uint64_t> table_;  // open addressing (see insert())
   uint64_t mask_ = 0;
+  std::vector<Key> batch_keys_;  // a batch's voxels and hashes, computed on every core
+  std::vector<uint64_t> batch_hashes_;
+  std::vector<char> batch_ok_;
   std::vector<Vec3> probes_;
   uint64_t rng_ = 0;
   int64_t finite_ = 0, points_read_ = 0, non_finite_ = 0;

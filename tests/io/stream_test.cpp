@@ -84,6 +84,33 @@ TEST(Clean, SameAsSortingWithDuplicatesSignedZerosAndNonFinite) {
   EXPECT_EQ(r.points_in - r.non_finite_dropped - r.duplicates_merged, r.points_out);
 }
 
+// Past 32k points the cleaning works partition by partition (by hash, on every core): still the
+// sort's result, point for point, with duplicates far apart in the file.
+TEST(Clean, SameAsSortingAcrossPartitions) {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(-1, 1);
+  PointCloud c;
+  std::vector<Vec3> repeated;
+  for (int i = 0; i < 1000; ++i) repeated.emplace_back(u(rng), u(rng), u(rng));
+  for (int i = 0; i < 300000; ++i) {
+    Vec3 p = i % 5 == 0 ? repeated[rng() % repeated.size()] : Vec3(u(rng), u(rng), u(rng));
+    if (i % 1009 == 0) p.z() = std::numeric_limits<double>::quiet_NaN();
+    c.positions.push_back(p);
+    c.normals.push_back(Vec3(i, 0, 0));
+  }
+  const PointCloud expected = clean_by_sorting(c);
+  PointCloud got = c;
+  const CleaningReport r = clean_point_cloud(got);
+  ASSERT_EQ(got.size(), expected.size());
+  for (std::size_t i = 0; i < got.size(); ++i) {
+    ASSERT_EQ(got.positions[i], expected.positions[i]) << i;
+    ASSERT_EQ(got.normals[i], expected.normals[i]) << i;
+  }
+  EXPECT_GT(r.duplicates_merged, 50000);
+  EXPECT_EQ(r.non_finite_dropped, 298);
+  EXPECT_EQ(r.points_in - r.non_finite_dropped - r.duplicates_merged, r.points_out);
+}
+
 TEST(Clean, OnePointRepeatedIsLinear) {
   PointCloud c;
   c.positions.assign(300000, Vec3(1, 2, 3));  // quadratic within a bucket would take minutes

@@ -8,6 +8,8 @@
 #include <string>
 #include <utility>
 
+#include "parallel.h"
+
 namespace quadcloud {
 namespace {
 
@@ -23,13 +25,63 @@ struct PointAdaptor {
 using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, PointAdaptor>, PointAdaptor,
                                                  3, uint32_t>;
 
+// Interleave the low 21 bits of x, y, z (a Morton code).
+uint64_t spread_bits(uint64_t x) {
+  x &= 0x1fffff;
+  x = (x | x << 32) & 0x1f00000000ffffULL;
+  x = (x | x << 16) & 0x1f0000ff0000ffULL;
+  x = (x | x << 8) & 0x100f00f00f00f00fULL;
+  x = (x | x << 4) & 0x10c30c30c30c30c3ULL;
+  x = (x | x << 2) & 0x1249249249249249ULL;
+  return x;
+}
+
+// Below this many points the tree is built over the points as given.
+constexpr std::size_t kSpatialOrderMin = 4096;
+
 }  // namespace
 
+// The tree is built over a copy of the points in Morton order of a 2^21 grid over their bounding
+// box, not in the caller's order: a scan's or a generator's order can be spatially random, and
+// then the build's partitions and every query's leaf visits miss the caches at each step (a 1M-point
+// random-order tube: the build 5x and 7-NN queries 6x slower than over the sorted copy, here). The
+// tree's indices are mapped back to the caller's (`original`) before the results are ordered, so
+// queries answer exactly what they did over the points as given (the k nearest, ties by index).
 struct KnnIndex::Impl {
-  std::vector<Vec3> points;
+  std::vector<Vec3> points;  // as given
+  std::vector<Vec3> sorted;  // in Morton order (empty: the tree is over `points`)
+  std::vector<uint32_t> original;  // sorted position -> index in `points`
   PointAdaptor adaptor;
   std::unique_ptr<Tree> tree;
+  uint32_t to_original(uint32_t i) const { return original.empty() ? i : original[i]; }
 };
+
+namespace {
+
+void sort_spatially(KnnIndex::Impl& impl) {
+  const std::size_t n = impl.points.size();
+  if (n < kSpatialOrderMin) return;
+  BoundingBox box;
+  for (const Vec3& p : impl.points) box.extend(p);
+  const Vec3 extent = (box.max - box.min).cwiseMax(Vec3::Constant(1e-300));
+  const Vec3 scale = Vec3::Constant(static_cast<double>((1 << 21) - 1)).cwiseQuotient(extent);
+  std::vector<std::pair<uint64_t, uint32_t>> keys(n);
+  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+    const Vec3 g = ((impl.points[i] - box.min).cwiseProduct(scale)).cwiseMax(Vec3::Zero()).cwiseMin(Vec3::Constant((1 << 21) - 1));
+    keys[i] = {spread_bits(static_cast<uint64_t>(g.x())) | spread_bits(static_cast<uint64_t>(g.y())) << 1 |
+                   spread_bits(static_cast<uint64_t>(g.z())) << 2,
+               static_cast<uint32_t>(i)};
+  });
+  std::sort(keys.begin(), keys.end());
+  impl.sorted.resize(n);
+  impl.original.resize(n);
+  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+    impl.sorted[i] = impl.points[keys[i].second];
+    impl.original[i] = keys[i].second;
+  });
+}
+
+}  // namespace
 
 KnnIndex::KnnIndex(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 KnnIndex::KnnIndex(KnnIndex&&) noexcept = default;
@@ -46,7 +98,8 @@ StatusOr<KnnIndex> KnnIndex::build(std::vector<Vec3> points) {
   try {
     auto impl = std::make_unique<Impl>();
     impl->points = std::move(points);
-    impl->adaptor.points = &impl->points;
+    sort_spatially(*impl);
+    impl->adaptor.points = impl->sorted.empty() ? &impl->points : &impl->sorted;
     // Leaves of 16: nanoflann 1.4 splits a run of identical points at its midpoint, so duplicates
     // only make leaves deeper, never loop; larger leaves keep such trees shallow.
     impl->tree = std::make_unique<Tree>(3, impl->adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(16));
@@ -63,8 +116,10 @@ const std::vector<Vec3>& KnnIndex::points() const { return impl_->points; }
 namespace {
 
 // The k nearest within squared distance `bound` (all of them when `bound` is infinite), sorted.
-int bounded_knn(const Tree& tree, std::size_t size, const Vec3& query, int k, double bound, int32_t* out_indices,
+int bounded_knn(const KnnIndex::Impl& impl, const Vec3& query, int k, double bound, int32_t* out_indices,
                 double* out_sqdist) {
+  const Tree& tree = *impl.tree;
+  const std::size_t size = impl.points.size();
   if (k <= 0 || size == 0) return 0;
   const std::size_t want = std::min<std::size_t>(static_cast<std::size_t>(k), size);
   // nanoflann writes uint32_t indices; int32_t has the same layout for indices < 2^31.
@@ -76,6 +131,9 @@ int bounded_knn(const Tree& tree, std::size_t size, const Vec3& query, int k, do
   if (bound < std::numeric_limits<double>::max()) out_sqdist[want - 1] = bound;
   tree.findNeighbors(result, query.data(), nanoflann::SearchParams());
   const int count = static_cast<int>(result.size());
+  if (!impl.original.empty()) {
+    for (int m = 0; m < count; ++m) out_indices[m] = static_cast<int32_t>(impl.original[out_indices[m]]);
+  }
   // Order ties by index so results do not depend on the tree's traversal.
   for (int a = 1; a < count; ++a) {
     for (int b = a; b > 0 && out_sqdist[b] == out_sqdist[b - 1] && out_indices[b] < out_indices[b - 1]; --b) {
@@ -88,13 +146,12 @@ int bounded_knn(const Tree& tree, std::size_t size, const Vec3& query, int k, do
 }  // namespace
 
 int KnnIndex::knn(const Vec3& query, int k, int32_t* out_indices, double* out_sqdist) const {
-  return bounded_knn(*impl_->tree, impl_->points.size(), query, k, std::numeric_limits<double>::max(), out_indices,
-                     out_sqdist);
+  return bounded_knn(*impl_, query, k, std::numeric_limits<double>::max(), out_indices, out_sqdist);
 }
 
 int KnnIndex::knn_within(const Vec3& query, int k, double r, int32_t* out_indices, double* out_sqdist) const {
   if (!(r >= 0)) return 0;
-  return bounded_knn(*impl_->tree, impl_->points.size(), query, k, r * r * (1 + 1e-12), out_indices, out_sqdist);
+  return bounded_knn(*impl_, query, k, r * r * (1 + 1e-12), out_indices, out_sqdist);
 }
 
 void KnnIndex::knn(const Vec3& query, int k, std::vector<int32_t>& out_indices, std::vector<double>& out_sqdist) const {
@@ -110,6 +167,7 @@ void KnnIndex::radius(const Vec3& query, double r, std::vector<int32_t>& out_ind
   if (impl_->points.empty() || !(r >= 0)) return;
   std::vector<std::pair<uint32_t, double>> found;
   impl_->tree->radiusSearch(query.data(), r * r * (1 + 1e-12), found, nanoflann::SearchParams(32, 0, true));
+  for (auto& entry : found) entry.first = impl_->to_original(entry.first);
   std::stable_sort(found.begin(), found.end(), [](const auto& a, const auto& b) {
     return a.second < b.second || (a.second == b.second && a.first < b.first);
   });

@@ -40,8 +40,9 @@ class KnnIndex {
   // All points within distance `r` (inclusive) of `query`, sorted by increasing distance.
   void radius(const Vec3& query, double r, std::vector<int32_t>& out_indices) const;
 
+  struct Impl;  // knn_index.cpp's
+
  private:
-  struct Impl;
   explicit KnnIndex(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };

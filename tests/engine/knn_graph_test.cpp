@@ -42,6 +42,42 @@ TEST(KnnGraph, IndexMatchesBruteForce) {
   }
 }
 
+// Past 4096 points the tree is built over a copy in Morton order; the answers are still about the
+// points as given: the brute force's indices, ties (points on a grid, repeated points) by index.
+TEST(KnnGraph, SpatiallyOrderedIndexAnswersInTheCallersIndices) {
+  std::vector<Vec3> pts = random_points(6000, 5);
+  for (int i = 0; i < 3000; ++i) pts.emplace_back(0.25 * (i % 10), 0.25 * (i / 10 % 10), 0.25 * (i / 100));  // a grid: ties
+  for (int i = 0; i < 50; ++i) pts.push_back(pts[i * 3]);  // exact repeats
+  std::shuffle(pts.begin(), pts.end(), std::mt19937_64(9));
+  StatusOr<KnnIndex> index = KnnIndex::build(pts);
+  ASSERT_TRUE(index.is_ok());
+  ASSERT_EQ(index->points(), pts);
+  std::vector<int32_t> idx, near;
+  std::vector<double> d2;
+  for (int q = 0; q < 150; ++q) {
+    const Vec3 query = q % 2 == 0 ? pts[q * 53] : pts[q * 53] + Vec3(0.004, -0.003, 0.002);
+    std::vector<std::pair<double, int32_t>> all;
+    for (int i = 0; i < static_cast<int>(pts.size()); ++i) all.emplace_back((pts[i] - query).squaredNorm(), i);
+    std::sort(all.begin(), all.end());
+    index->knn(query, 7, idx, d2);
+    ASSERT_EQ(idx.size(), 7u);
+    // Ranks whose distance is shared by the 8th may hold any of the tied points; the others exactly
+    // the brute force's.
+    for (int c = 0; c < 7; ++c) {
+      EXPECT_DOUBLE_EQ(d2[c], all[c].first) << "query " << q << " rank " << c;
+      if (all[c].first < all[7].first) {
+        EXPECT_EQ(idx[c], all[c].second) << "query " << q << " rank " << c;
+      }
+    }
+    index->radius(query, 0.26, near);
+    std::vector<int32_t> inside;
+    for (const auto& [dist2, i] : all) {
+      if (dist2 <= 0.26 * 0.26 * (1 + 1e-12)) inside.push_back(i);
+    }
+    EXPECT_EQ(near, inside) << "query " << q;
+  }
+}
+
 TEST(KnnGraph, BoundedKnnIsTheKnnPrefixWithinTheRadius) {
   const std::vector<Vec3> pts = random_points(2000, 3);
   StatusOr<KnnIndex> index = KnnIndex::build(pts);

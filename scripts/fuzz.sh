@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Build the libFuzzer targets (the PLY reader, the Draco decoder, the scanner formats' readers LAS,
 # PCD, PTX and E57, the streaming reduction over any of them or over raw points, the multipart parser
-# and the request-target decoder) with clang in build-fuzz and run each for SECONDS (default 60). Fails on any crash, sanitizer report, leak, timeout or
-# out-of-memory; prints each target's executions. Crash inputs land in build-fuzz/artifacts/.
+# and the request-target decoder) with clang in build-fuzz and run each for SECONDS (default 60).
+# Fails on any crash, sanitizer report, leak, timeout or out-of-memory; prints each target's executions. Crash inputs land in build-fuzz/artifacts/.
 #   scripts/fuzz.sh [SECONDS]
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Build the libFuzzer targets (the PLY reader, the Draco decoder, the scanner formats' readers LAS,
-# PCD, PTX and E57, the multipart parser and the request-target decoder) with clang, AddressSanitizer
+# PCD, PTX and E57, the streaming reduction over any of them or over raw points, the multipart parser
+# and the request-target decoder) with clang, AddressSanitizer
 # and UndefinedBehaviorSanitizer in build-asan (the tree scripts/sanitize.sh tests the readers in),
 # and run each for SECONDS (default 60), as many at once as there are cores. Fails on any crash,
 # sanitizer report, leak, timeout or out-of-memory; prints each target's executions. Crash inputs
@@ -11,7 +12,7 @@ cd "$(dirname "$0")/.."
 seconds=${1:-60}
 source scripts/asan-config.sh
 build=$asan_build
-targets=(ply draco las pcd ptx e57 multipart url)
+targets=(ply draco las pcd ptx e57 stream multipart url)
 cmake --build "$build" -j "$(nproc)" --target "${targets[@]/#/fuzz_}" >/dev/null
 
 mkdir -p "$build/artifacts"

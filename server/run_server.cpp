@@ -41,6 +41,7 @@ int run_server(int argc, char** argv, EngineFn engine) {
   job_options.retention_s = config.retention_s;
   job_options.max_attempts = config.max_attempts;
   job_options.max_points = config.max_points;
+  job_options.stream_points = config.stream_points;
   Metrics metrics;
   // Embedded default: LocalJobStore + JobManager. With --redis: SharedJobStore + RedisJobService.
   std::unique_ptr<JobStore> store_owner;

@@ -781,6 +781,8 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   diag.counts["relax_angle_rms_before_deg"] = relaxed.angle_rms_before_deg;
   diag.counts["relax_moves_rejected"] = relaxed.moves_rejected;
   diag.counts["relax_reverted"] = relaxed.reverted ? 1 : 0;
+  diag.counts["relax_crease_vertices"] = relaxed.crease_vertices;
+  diag.counts["relax_corner_vertices"] = relaxed.corner_vertices;
   for (Vec3& p : result.quads.vertices) p = norm.to_input(p);
   result.triangles = param::triangulate_polygons(result.quads);
   clock.lap("relax");

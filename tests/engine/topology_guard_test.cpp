@@ -3,7 +3,10 @@
 // bad mesh. And the angle relaxation: flip-free, valences kept, angles better.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
+#include <map>
+#include <random>
 #include <filesystem>
 #include <string>
 
@@ -294,6 +297,98 @@ TEST(RelaxQuads, ImprovesAnglesKeepsValencesAndStaysFlipFree) {
   EXPECT_GT(after.scaled_jacobian_min, 0.0);
   EXPECT_NEAR(report.angle_rms_after_deg, after.angle_rms_deviation_deg, 0.5);
   for (const Vec3& p : mesh.vertices) EXPECT_NEAR(p.z(), 0.0, 1e-9);
+}
+
+
+TEST(RelaxQuads, CreaseVerticesStayOnTheCubesEdges) {
+  // A cube [-1, 1]^3 sampled by area, and a jittered n x n quad grid on each face (vertices on the
+  // cube's surface, edge vertices jittered along their edge). The point-set surface rounds the edges,
+  // so projecting an edge vertex would pull it off: crease vertices may only slide along the edge.
+  PointCloud cloud;
+  std::mt19937_64 rng(29);
+  std::uniform_real_distribution<double> uni(-1.0, 1.0);
+  std::uniform_int_distribution<int> side(0, 5);
+  for (int k = 0; k < 60000; ++k) {
+    const int s = side(rng), axis = s / 2;
+    Vec3 p(uni(rng), uni(rng), uni(rng));
+    p[axis] = s % 2 == 0 ? -1.0 : 1.0;
+    cloud.positions.push_back(p);
+  }
+  StatusOr<KnnIndex> index = KnnIndex::build(cloud.positions);
+  ASSERT_TRUE(index.is_ok());
+
+  const int n = 8;
+  Mesh mesh;
+  std::map<std::array<int, 3>, int32_t> ids;
+  auto vertex = [&](std::array<int, 3> g) {
+    auto [it, fresh] = ids.try_emplace(g, static_cast<int32_t>(mesh.vertices.size()));
+    if (fresh) {
+      Vec3 p;
+      int extremes = 0;
+      for (int a = 0; a < 3; ++a) extremes += (g[a] == 0 || g[a] == n) ? 1 : 0;
+      for (int a = 0; a < 3; ++a) {
+        const bool free = g[a] != 0 && g[a] != n;
+        // Face interiors jitter in both tangent directions, edges along the edge, corners not at all.
+        const double jitter = free && extremes <= 2 ? 0.25 * std::sin(3.1 * g[0] + 1.7 * g[1] + 2.3 * g[2] + a) : 0.0;
+        p[a] = -1.0 + 2.0 * (g[a] + jitter) / n;
+      }
+      mesh.vertices.push_back(p);
+    }
+    return it->second;
+  };
+  for (int axis = 0; axis < 3; ++axis) {
+    const int b = (axis + 1) % 3, c = (axis + 2) % 3;  // e_b x e_c = e_axis
+    for (int sign = 0; sign < 2; ++sign) {
+      for (int i = 0; i < n; ++i) {
+        for (int j = 0; j < n; ++j) {
+          auto at = [&](int di, int dj) {
+            std::array<int, 3> g{};
+            g[axis] = sign == 1 ? n : 0;
+            g[b] = i + di;
+            g[c] = j + dj;
+            return vertex(g);
+          };
+          if (sign == 1) mesh.add_face({at(0, 0), at(1, 0), at(1, 1), at(0, 1)});
+          else mesh.add_face({at(0, 0), at(0, 1), at(1, 1), at(1, 0)});
+        }
+      }
+    }
+  }
+  // Distance to the nearest of the cube's 12 edges, for a point near the cube.
+  auto edge_distance = [](const Vec3& p) {
+    double best = 1e9;
+    for (int free = 0; free < 3; ++free) {
+      const int a = (free + 1) % 3, b = (free + 2) % 3;
+      for (double sa : {-1.0, 1.0}) {
+        for (double sb : {-1.0, 1.0}) best = std::min(best, std::hypot(p[a] - sa, p[b] - sb));
+      }
+    }
+    return best;
+  };
+  std::vector<int32_t> on_edge;
+  for (std::size_t v = 0; v < mesh.vertices.size(); ++v) {
+    if (edge_distance(mesh.vertices[v]) < 1e-12) on_edge.push_back(static_cast<int32_t>(v));
+  }
+  ASSERT_EQ(on_edge.size(), static_cast<std::size_t>(12 * (n - 1) + 8));
+  const std::vector<Vec3> before_positions = mesh.vertices;
+
+  RelaxQuadsOptions options;
+  RelaxQuadsReport report;
+  ASSERT_TRUE(relax_quads(mesh, *index, options, &report).is_ok());
+  EXPECT_FALSE(report.reverted);
+  EXPECT_LT(report.angle_rms_after_deg, report.angle_rms_before_deg);
+  EXPECT_EQ(report.crease_vertices, 12 * (n - 1));
+  EXPECT_EQ(report.corner_vertices, 8);
+  double worst = 0, slid = 0;
+  for (int32_t v : on_edge) {
+    worst = std::max(worst, edge_distance(mesh.vertices[v]));
+    slid = std::max(slid, (mesh.vertices[v] - before_positions[v]).norm());
+  }
+  const double h = 2.0 / n;
+  EXPECT_LT(worst, 1e-3 * h) << "a crease vertex left the cube's edges";
+  EXPECT_GT(slid, 0.02 * h) << "crease vertices should slide along the edge, not stay frozen";
+  const MeshMetrics after = compute_metrics(mesh);
+  EXPECT_GT(after.scaled_jacobian_min, 0.0);
 }
 
 }  // namespace

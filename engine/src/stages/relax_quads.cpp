@@ -1,6 +1,7 @@
 #include "stages/relax_quads.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <utility>
 
@@ -11,6 +12,9 @@ constexpr double kPi = 3.14159265358979323846;
 // A move may lower the smallest corner sine of an incident quad only while it stays above this
 // (sin 30 deg); below it, only improvements are taken.
 constexpr double kSafeCornerSine = 0.5;
+// An edge whose two quads' normals differ by more than this is a crease edge (cos 35 deg); a vertex
+// whose incident quads' normals spread by more than it is on a crease or a corner.
+const double kCreaseCos = std::cos(35.0 * kPi / 180.0);
 
 Vec3 newell_normal(const Mesh& mesh, std::size_t f) {
   const auto face = mesh.face(f);
@@ -108,25 +112,70 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
     for (const auto& e : edges) ok = ok && e.second == 2;
     movable[v] = ok ? 1 : 0;
   }
-  std::vector<int32_t> moving;
-  for (std::size_t v = 0; v < nv; ++v) {
-    if (movable[v]) moving.push_back(static_cast<int32_t>(v));
-  }
-  if (moving.empty()) return Status::ok();
-
-  const std::vector<Vec3> original = mesh.vertices;
   std::vector<Vec3> face_normal(nf);
-  std::vector<Vec3> points(moving.size());
-  for (int round = 0; round < options.rounds; ++round) {
-    if (progress != nullptr) {
-      progress->report("relax", static_cast<double>(round) / options.rounds);
-      if (progress->cancelled()) return Status(StatusCode::kCancelled, "relax", "cancelled");
-    }
+  auto compute_face_normals = [&] {
     for (std::size_t f = 0; f < nf; ++f) {
       const Vec3 n = newell_normal(mesh, f);
       const double l = n.norm();
       face_normal[f] = l > 0 ? Vec3(n / l) : Vec3::Zero();
     }
+  };
+  // Creases and corners, from the mesh as it came: the point-set projection rounds a sharp edge, so
+  // a vertex on one may only slide along the mesh's own crease edges (exactly two of them: a 1-D
+  // move on that polyline, never projected), and a corner (one, or three or more crease edges, or a
+  // normal spread with no crease edge pair) stays where it is.
+  compute_face_normals();
+  std::vector<std::array<int32_t, 2>> crease_ends(nv, {-1, -1});
+  for (std::size_t v = 0; v < nv; ++v) {
+    if (!movable[v]) continue;
+    bool spread = false;
+    for (int32_t k = start[v]; k < start[v + 1] && !spread; ++k) {
+      for (int32_t l = k + 1; l < start[v + 1] && !spread; ++l) {
+        spread = face_normal[incident[k]].dot(face_normal[incident[l]]) < kCreaseCos;
+      }
+    }
+    if (!spread) continue;
+    // Crease edges: the neighbours w along an edge whose two quads (the ones holding v and w as
+    // neighbours) bend by more than the threshold.
+    std::vector<int32_t> ends;
+    for (int32_t k = start[v]; k < start[v + 1]; ++k) {
+      const auto face = mesh.face(incident[k]);
+      int i = 0;
+      while (face[i] != static_cast<int32_t>(v)) ++i;
+      const int32_t w = face[(i + 1) % 4];  // edge v -> w of this quad; its twin is w -> v of another
+      for (int32_t l = start[v]; l < start[v + 1]; ++l) {
+        if (l == k) continue;
+        const auto other = mesh.face(incident[l]);
+        int j = 0;
+        while (other[j] != static_cast<int32_t>(v)) ++j;
+        if (other[(j + 3) % 4] != w) continue;
+        if (face_normal[incident[k]].dot(face_normal[incident[l]]) < kCreaseCos) ends.push_back(w);
+      }
+    }
+    movable[v] = 0;
+    if (ends.size() == 2) {
+      crease_ends[v] = {ends[0], ends[1]};
+      movable[v] = 2;
+      ++rep.crease_vertices;
+    } else {
+      ++rep.corner_vertices;
+    }
+  }
+  std::vector<int32_t> moving, projected_ids;
+  for (std::size_t v = 0; v < nv; ++v) {
+    if (movable[v]) moving.push_back(static_cast<int32_t>(v));
+    if (movable[v] == 1) projected_ids.push_back(static_cast<int32_t>(v));
+  }
+  if (moving.empty()) return Status::ok();
+
+  const std::vector<Vec3> original = mesh.vertices;
+  std::vector<Vec3> points(projected_ids.size());
+  for (int round = 0; round < options.rounds; ++round) {
+    if (progress != nullptr) {
+      progress->report("relax", static_cast<double>(round) / options.rounds);
+      if (progress->cancelled()) return Status(StatusCode::kCancelled, "relax", "cancelled");
+    }
+    compute_face_normals();
     int moved = 0;
     // Gauss-Seidel in vertex order: each move sees the moves before it (deterministic).
     for (int32_t v : moving) {
@@ -134,6 +183,7 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
       for (int32_t k = start[v]; k < start[v + 1]; ++k) normal += face_normal[incident[k]];
       if (!(normal.norm() > 0)) continue;
       normal.normalize();
+      const bool on_crease = movable[v] == 2;
       Vec3 target = Vec3::Zero();
       for (int32_t k = start[v]; k < start[v + 1]; ++k) {
         const auto face = mesh.face(incident[k]);
@@ -141,12 +191,30 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
         while (face[i] != v) ++i;
         const Vec3& a = mesh.vertices[face[(i + 1) % 4]];
         const Vec3& c = mesh.vertices[face[(i + 3) % 4]];
-        target += (a + c) / 2 + normal.cross(c - a) / 2;
+        // On a crease each quad squares itself in its own plane (the mean normal is neither side's).
+        const Vec3& n = on_crease ? face_normal[incident[k]] : normal;
+        target += (a + c) / 2 + n.cross(c - a) / 2;
       }
       target /= static_cast<double>(start[v + 1] - start[v]);
       Vec3 d = target - mesh.vertices[v];
-      d -= normal * normal.dot(d);
-      const Vec3 position = mesh.vertices[v] + options.step * d;
+      Vec3 position;
+      if (on_crease) {
+        // Along the crease polyline only: toward whichever crease neighbour the target lies, at most
+        // a third of the way to it, so the vertex stays on the segment (and never passes it).
+        const Vec3& p = mesh.vertices[v];
+        const Vec3 e0 = mesh.vertices[crease_ends[v][0]] - p, e1 = mesh.vertices[crease_ends[v][1]] - p;
+        const double l0 = e0.norm(), l1 = e1.norm();
+        if (!(l0 > 0 && l1 > 0)) continue;
+        const double t0 = d.dot(e0) / l0, t1 = d.dot(e1) / l1;
+        const bool first = t0 >= t1;
+        const double t = std::max(first ? t0 : t1, 0.0);
+        const double l = first ? l0 : l1;
+        if (!(t > 0)) continue;
+        position = p + (first ? e0 : e1) * (std::min(options.step * t, l / 3) / l);
+      } else {
+        d -= normal * normal.dot(d);
+        position = mesh.vertices[v] + options.step * d;
+      }
       bool ok = true;
       for (int32_t k = start[v]; k < start[v + 1] && ok; ++k) {
         const int32_t f = incident[k];
@@ -162,9 +230,11 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
       ++moved;
     }
     rep.vertices_moved = moved;
-    for (std::size_t i = 0; i < moving.size(); ++i) points[i] = mesh.vertices[moving[i]];
+    // Crease vertices are not projected: the point-set surface is rounded there and would pull
+    // them off the edge.
+    for (std::size_t i = 0; i < projected_ids.size(); ++i) points[i] = mesh.vertices[projected_ids[i]];
     QC_ASSIGN_OR_RETURN(std::vector<Vec3> projected, project_to_surface(index, points, options.projection));
-    for (std::size_t i = 0; i < moving.size(); ++i) mesh.vertices[moving[i]] = projected[i];
+    for (std::size_t i = 0; i < projected_ids.size(); ++i) mesh.vertices[projected_ids[i]] = projected[i];
     if (moved == 0) break;
   }
   rep.angle_rms_after_deg = quad_angle_rms_deg(mesh);

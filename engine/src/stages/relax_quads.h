@@ -7,7 +7,10 @@
 // diagonal a-c, v = (a + c) / 2 + n x (c - a) / 2, averaged over the quads), then projects it back
 // onto the point-set surface. A move is taken only if no incident quad loses a convex corner or gets
 // a worse smallest corner sine than before (flip-free); the connectivity, so the valences, never
-// change. Boundary vertices and vertices of non-quad faces stay where they are. When the angle RMS
+// change. Boundary vertices and vertices of non-quad faces stay where they are. A vertex whose quads'
+// normals spread by more than 35 degrees is on a crease: with exactly two crease edges (quads
+// bending over 35 degrees across them) it slides only along them and is not projected (the
+// point-set surface rounds the edge); otherwise it is a corner and stays. When the angle RMS
 // comes out worse than it went in, the mesh is left as it came.
 #pragma once
 
@@ -32,6 +35,8 @@ struct RelaxQuadsReport {
   int moves_rejected = 0;     // moves refused in all rounds (a corner would fold or get sharper)
   double angle_rms_before_deg = 0, angle_rms_after_deg = 0;  // RMS corner-angle deviation of the quads
   bool reverted = false;      // the relaxed angles were worse: the mesh was left as it came
+  int crease_vertices = 0;    // vertices on a sharp crease: moved only along it, not projected
+  int corner_vertices = 0;    // vertices at a corner (or an unclear crease): not moved
 };
 
 // Relax `mesh` (vertices in the units of `index`'s points) in place. Deterministic.

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <limits>
 #include <cmath>
 #include <utility>
 
@@ -12,6 +13,11 @@ constexpr double kPi = 3.14159265358979323846;
 // A move may lower the smallest corner sine of an incident quad only while it stays above this
 // (sin 30 deg); below it, only improvements are taken.
 constexpr double kSafeCornerSine = 0.5;
+// Cloud points around a vertex whose distance to its quads a move may not make worse.
+constexpr int kGuardPoints = 16;
+// ... by more than this fraction in one round (0: on kitten the angles gain nothing; 0.02: the
+// distance creeps over the unrelaxed mesh's).
+constexpr double kGuardTolerance = 0.01;
 // An edge whose two quads' normals differ by more than this is a crease edge (cos 35 deg); a vertex
 // whose incident quads' normals spread by more than it is on a crease or a corner.
 const double kCreaseCos = std::cos(35.0 * kPi / 180.0);
@@ -38,6 +44,29 @@ double min_corner_sine(const Mesh& mesh, std::size_t f, const Vec3& normal, int3
     worst = std::min(worst, e1.cross(e2).dot(normal) / l);
   }
   return worst;
+}
+
+// Squared distance from p to triangle abc (Ericson, Real-Time Collision Detection 5.1.5).
+double point_triangle_sqdist(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c) {
+  const Vec3 ab = b - a, ac = c - a, ap = p - a;
+  const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+  if (d1 <= 0 && d2 <= 0) return ap.squaredNorm();
+  const Vec3 bp = p - b;
+  const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+  if (d3 >= 0 && d4 <= d3) return bp.squaredNorm();
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) return (ap - ab * (d1 / (d1 - d3))).squaredNorm();
+  const Vec3 cp = p - c;
+  const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+  if (d6 >= 0 && d5 <= d6) return cp.squaredNorm();
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) return (ap - ac * (d2 / (d2 - d6))).squaredNorm();
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
+    return (bp - (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))).squaredNorm();
+  }
+  const double denom = 1 / (va + vb + vc);
+  return (ap - ab * (vb * denom) - ac * (vc * denom)).squaredNorm();
 }
 
 }  // namespace
@@ -170,12 +199,16 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
 
   const std::vector<Vec3> original = mesh.vertices;
   std::vector<Vec3> points(projected_ids.size());
+  std::vector<Vec3> round_start;
+  std::vector<int32_t> guard_ids;
+  std::vector<double> guard_sqdist;
   for (int round = 0; round < options.rounds; ++round) {
     if (progress != nullptr) {
       progress->report("relax", static_cast<double>(round) / options.rounds);
       if (progress->cancelled()) return Status(StatusCode::kCancelled, "relax", "cancelled");
     }
     compute_face_normals();
+    round_start = mesh.vertices;
     int moved = 0;
     // Gauss-Seidel in vertex order: each move sees the moves before it (deterministic).
     for (int32_t v : moving) {
@@ -235,6 +268,43 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
     for (std::size_t i = 0; i < projected_ids.size(); ++i) points[i] = mesh.vertices[projected_ids[i]];
     QC_ASSIGN_OR_RETURN(std::vector<Vec3> projected, project_to_surface(index, points, options.projection));
     for (std::size_t i = 0; i < projected_ids.size(); ++i) mesh.vertices[projected_ids[i]] = projected[i];
+    // Distance guard: a vertex whose quads fit the cloud points around it worse than at the start of
+    // the round (by more than kGuardTolerance) (the sum of their squared distances to its quads' triangles, both diagonals) goes
+    // back, unless that would make a corner sharper than the flip-free bound. The relaxation may
+    // trade angle for nothing but angle.
+    for (int32_t v : moving) {
+      const Vec3 now = mesh.vertices[v];
+      const Vec3 was = round_start[v];
+      if (now == was) continue;
+      index.knn(was, kGuardPoints, guard_ids, guard_sqdist);
+      auto local_error = [&](const std::vector<Vec3>& at) {
+        double e = 0;
+        for (int32_t q : guard_ids) {
+          const Vec3& p = index.points()[q];
+          double best = std::numeric_limits<double>::infinity();
+          for (int32_t k = start[v]; k < start[v + 1]; ++k) {
+            const auto face = mesh.face(incident[k]);
+            const Vec3 &a = at[face[0]], &b = at[face[1]], &c = at[face[2]], &d = at[face[3]];
+            best = std::min({best, point_triangle_sqdist(p, a, b, c), point_triangle_sqdist(p, a, c, d),
+                             point_triangle_sqdist(p, a, b, d), point_triangle_sqdist(p, b, c, d)});
+          }
+          e += best;
+        }
+        return e;
+      };
+      const double after = local_error(mesh.vertices);
+      mesh.vertices[v] = was;
+      const double before = local_error(mesh.vertices);
+      bool revert = after > before * (1 + kGuardTolerance);
+      if (revert) {
+        for (int32_t k = start[v]; k < start[v + 1] && revert; ++k) {
+          const int32_t f = incident[k];
+          revert = min_corner_sine(mesh, f, face_normal[f], -1, Vec3::Zero()) >= kSafeCornerSine;
+        }
+      }
+      if (!revert) mesh.vertices[v] = now;
+      else ++rep.moves_reverted;
+    }
     if (moved == 0) break;
   }
   rep.angle_rms_after_deg = quad_angle_rms_deg(mesh);

@@ -13,10 +13,10 @@ constexpr double kPi = 3.14159265358979323846;
 // A move may lower the smallest corner sine of an incident quad only while it stays above this
 // (sin 30 deg); below it, only improvements are taken.
 constexpr double kSafeCornerSine = 0.5;
-// Cloud points around a vertex whose distance to its quads a move may not make worse.
+// Distance guard: the cloud points around a vertex whose fit to its quads a round may not make
+// worse by more than kGuardTolerance (at 0 kitten's angles gain nothing; at 0.02 its points -> mesh
+// distance comes out over the unrelaxed mesh's).
 constexpr int kGuardPoints = 16;
-// ... by more than this fraction in one round (0: on kitten the angles gain nothing; 0.02: the
-// distance creeps over the unrelaxed mesh's).
 constexpr double kGuardTolerance = 0.01;
 // An edge whose two quads' normals differ by more than this is a crease edge (cos 35 deg); a vertex
 // whose incident quads' normals spread by more than it is on a crease or a corner.
@@ -269,9 +269,9 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
     QC_ASSIGN_OR_RETURN(std::vector<Vec3> projected, project_to_surface(index, points, options.projection));
     for (std::size_t i = 0; i < projected_ids.size(); ++i) mesh.vertices[projected_ids[i]] = projected[i];
     // Distance guard: a vertex whose quads fit the cloud points around it worse than at the start of
-    // the round (by more than kGuardTolerance) (the sum of their squared distances to its quads' triangles, both diagonals) goes
-    // back, unless that would make a corner sharper than the flip-free bound. The relaxation may
-    // trade angle for nothing but angle.
+    // the round, by more than kGuardTolerance (the sum of their squared distances to its quads'
+    // triangles, both diagonals), goes back, unless that would make a corner sharper than the
+    // flip-free bound: angles are not bought with distance.
     for (int32_t v : moving) {
       const Vec3 now = mesh.vertices[v];
       const Vec3 was = round_start[v];

@@ -526,7 +526,10 @@ TEST_F(Service, ExpiredResultsAre410AfterRestartToo) {
   EXPECT_EQ(http("GET", "/v1/jobs/" + id + "/result").status, 200);
   wait_status("/v1/jobs/" + id + "/result", 410, 10);
   EXPECT_EQ(server_.stop(SIGTERM), 0);
-  start({"--retention", "0.5"});
+  // The record itself goes one retention after its results: restarted with a longer retention the
+  // server keeps it however long the restart takes (under ThreadSanitizer it took over the 0.5 s a
+  // second 0.5 s retention would have left, and the record was pruned: 404).
+  start({"--retention", "60"});
   EXPECT_EQ(http("GET", "/v1/jobs/" + id + "/result").status, 410);
 }
 

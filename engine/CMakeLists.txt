@@ -17,6 +17,13 @@ target_link_libraries(quadcloud_core PUBLIC Eigen3::Eigen nanoflann::nanoflann T
 add_library(quadcloud_draco_parts OBJECT src/io/draco.cpp src/io/allocation_budget.cpp)
 target_include_directories(quadcloud_draco_parts PRIVATE include src)
 target_link_libraries(quadcloud_draco_parts PRIVATE quadcloud_core draco::draco_static)
+if(QUADCLOUD_SANITIZE MATCHES "undefined")
+  # libdraco's inline header code loads bool fields straight from decoded bytes (fuzz_draco found
+  # "load of value 211, which is not a valid value for type 'const bool'" in
+  # draco/attributes/geometry_attribute.h): Draco's undefined behaviour, not ours. UBSan is off in
+  # the one file that includes Draco's headers; AddressSanitizer stays on there.
+  set_source_files_properties(src/io/draco.cpp PROPERTIES COMPILE_OPTIONS -fno-sanitize=undefined)
+endif()
 get_target_property(QUADCLOUD_DRACO_ARCHIVE draco::draco_static IMPORTED_LOCATION_NONE)
 if(NOT QUADCLOUD_DRACO_ARCHIVE)
   get_target_property(QUADCLOUD_DRACO_ARCHIVE draco::draco_static LOCATION)

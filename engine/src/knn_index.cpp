@@ -8,6 +8,7 @@
 #include <string>
 #include <utility>
 
+#include "morton.h"
 #include "parallel.h"
 
 namespace quadcloud {
@@ -25,16 +26,6 @@ struct PointAdaptor {
 using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, PointAdaptor>, PointAdaptor,
                                                  3, uint32_t>;
 
-// Interleave the low 21 bits of x, y, z (a Morton code).
-uint64_t spread_bits(uint64_t x) {
-  x &= 0x1fffff;
-  x = (x | x << 32) & 0x1f00000000ffffULL;
-  x = (x | x << 16) & 0x1f0000ff0000ffULL;
-  x = (x | x << 8) & 0x100f00f00f00f00fULL;
-  x = (x | x << 4) & 0x10c30c30c30c30c3ULL;
-  x = (x | x << 2) & 0x1249249249249249ULL;
-  return x;
-}
 
 // Below this many points the tree is built over the points as given.
 constexpr std::size_t kSpatialOrderMin = 4096;
@@ -68,8 +59,7 @@ void sort_spatially(KnnIndex::Impl& impl) {
   std::vector<std::pair<uint64_t, uint32_t>> keys(n);
   parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
     const Vec3 g = ((impl.points[i] - box.min).cwiseProduct(scale)).cwiseMax(Vec3::Zero()).cwiseMin(Vec3::Constant((1 << 21) - 1));
-    keys[i] = {spread_bits(static_cast<uint64_t>(g.x())) | spread_bits(static_cast<uint64_t>(g.y())) << 1 |
-                   spread_bits(static_cast<uint64_t>(g.z())) << 2,
+    keys[i] = {morton_code(static_cast<uint64_t>(g.x()), static_cast<uint64_t>(g.y()), static_cast<uint64_t>(g.z())),
                static_cast<uint32_t>(i)};
   });
   std::sort(keys.begin(), keys.end());

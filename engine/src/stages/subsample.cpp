@@ -7,6 +7,7 @@
 #include <unordered_map>
 #include <utility>
 
+#include "morton.h"
 #include "parallel.h"
 
 namespace quadcloud {
@@ -16,19 +17,6 @@ constexpr const char* kStage = "subsample";
 constexpr int64_t kMaxCellsPerAxis = int64_t{1} << 21;  // Morton code: 21 bits per axis
 constexpr std::size_t kProgressEvery = 1 << 16;
 
-// Interleave the low 21 bits of x, y, z.
-uint64_t spread_bits(uint64_t x) {
-  x &= 0x1fffff;
-  x = (x | x << 32) & 0x1f00000000ffffULL;
-  x = (x | x << 16) & 0x1f0000ff0000ffULL;
-  x = (x | x << 8) & 0x100f00f00f00f00fULL;
-  x = (x | x << 4) & 0x10c30c30c30c30c3ULL;
-  x = (x | x << 2) & 0x1249249249249249ULL;
-  return x;
-}
-uint64_t morton_code(uint64_t x, uint64_t y, uint64_t z) {
-  return spread_bits(x) | spread_bits(y) << 1 | spread_bits(z) << 2;
-}
 
 // A dense grid of cell heads is used up to this many cells per point (or this many in all).
 constexpr int64_t kDenseCellsPerPoint = 4;

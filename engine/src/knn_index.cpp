@@ -102,6 +102,7 @@ StatusOr<KnnIndex> KnnIndex::build(std::vector<Vec3> points) {
 
 std::size_t KnnIndex::size() const { return impl_->points.size(); }
 const std::vector<Vec3>& KnnIndex::points() const { return impl_->points; }
+const std::vector<uint32_t>& KnnIndex::spatial_order() const { return impl_->original; }
 
 namespace {
 
@@ -163,6 +164,18 @@ void KnnIndex::radius(const Vec3& query, double r, std::vector<int32_t>& out_ind
   });
   out_indices.reserve(found.size());
   for (const auto& [index, sqdist] : found) out_indices.push_back(static_cast<int32_t>(index));
+}
+
+std::vector<int32_t> nearest_of_each(const KnnIndex& from, const KnnIndex& to) {
+  const std::vector<Vec3>& points = from.points();
+  const std::vector<uint32_t>& order = from.spatial_order();
+  std::vector<int32_t> nearest(points.size(), 0);
+  parallel_for(static_cast<int64_t>(points.size()), [&](int64_t k) {
+    const std::size_t i = order.empty() ? static_cast<std::size_t>(k) : order[k];
+    double d2 = 0;
+    if (to.knn(points[i], 1, &nearest[i], &d2) < 1) nearest[i] = 0;
+  });
+  return nearest;
 }
 
 }  // namespace quadcloud

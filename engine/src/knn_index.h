@@ -25,6 +25,10 @@ class KnnIndex {
 
   std::size_t size() const;
   const std::vector<Vec3>& points() const;
+  // The points' indices in the tree's spatial (Morton) order; empty when the tree is over the
+  // points as given (small sets). A loop of queries from the points themselves that walks this
+  // order finds the tree's cells in the cache, one query after the other.
+  const std::vector<uint32_t>& spatial_order() const;
 
   // The min(k, size()) nearest points to `query` (the query itself included if it is in the set),
   // sorted by increasing distance, ties by index. Writes indices and squared distances (units of
@@ -46,5 +50,9 @@ class KnnIndex {
   explicit KnnIndex(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };
+
+// For every point of `from`, the index of its nearest point in `to` (ties by index; 0 when `to` is
+// empty), as to.knn(p, 1) gives it; the queries run on every core in from's spatial order.
+std::vector<int32_t> nearest_of_each(const KnnIndex& from, const KnnIndex& to);
 
 }  // namespace quadcloud

@@ -558,10 +558,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
     for (std::size_t i = 0; i < cloud.size(); ++i) nearest_working[i] = static_cast<int32_t>(i);
   } else {
     QC_ASSIGN_OR_RETURN(KnnIndex working_index, KnnIndex::build(working.positions));
-    parallel_for(static_cast<int64_t>(cloud.size()), [&](int64_t i) {
-      double d2 = 0;
-      if (working_index.knn(cloud.positions[i], 1, &nearest_working[i], &d2) < 1) nearest_working[i] = 0;
-    });
+    nearest_working = nearest_of_each(index, working_index);
     thinned_index.emplace(std::move(working_index));
   }
   PointCloud oriented;
@@ -636,11 +633,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
       PointCloud ref_oriented;
       ref_oriented.positions = cloud.positions;
       ref_oriented.normals.resize(cloud.size());
-      std::vector<int32_t> ref_nearest(cloud.size(), 0);
-      parallel_for(static_cast<int64_t>(cloud.size()), [&](int64_t i) {
-        double d2 = 0;
-        if (ref_index.knn(cloud.positions[i], 1, &ref_nearest[i], &d2) < 1) ref_nearest[i] = 0;
-      });
+      const std::vector<int32_t> ref_nearest = nearest_of_each(index, ref_index);
       for (std::size_t i = 0; i < cloud.size(); ++i) ref_oriented.normals[i] = ref_half.result.normals[ref_nearest[i]];
       if (!noisy) {
         ThinPartOptions thin_parts;

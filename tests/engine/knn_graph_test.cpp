@@ -78,6 +78,28 @@ TEST(KnnGraph, SpatiallyOrderedIndexAnswersInTheCallersIndices) {
   }
 }
 
+TEST(KnnGraph, NearestOfEachIsTheNearestOfEveryPoint) {
+  // A shuffled cloud (spatially ordered inside the index) against a coarser one with ties.
+  std::vector<Vec3> from = random_points(9000, 11);
+  for (int i = 0; i < 30; ++i) from.push_back(from[i * 7]);
+  std::shuffle(from.begin(), from.end(), std::mt19937_64(3));
+  std::vector<Vec3> to = random_points(700, 12);
+  for (int i = 0; i < 100; ++i) to.emplace_back(0.5 * (i % 5) - 1, 0.5 * (i / 5 % 5) - 1, 0.5 * (i / 25) - 1);
+  StatusOr<KnnIndex> a = KnnIndex::build(from);
+  StatusOr<KnnIndex> b = KnnIndex::build(to);
+  ASSERT_TRUE(a.is_ok() && b.is_ok());
+  ASSERT_FALSE(a->spatial_order().empty());
+  const std::vector<int32_t> nearest = nearest_of_each(*a, *b);
+  ASSERT_EQ(nearest.size(), from.size());
+  for (std::size_t i = 0; i < from.size(); ++i) {
+    int32_t best = 0;
+    for (int32_t j = 1; j < static_cast<int32_t>(to.size()); ++j) {
+      if ((to[j] - from[i]).squaredNorm() < (to[best] - from[i]).squaredNorm()) best = j;
+    }
+    ASSERT_EQ(nearest[i], best) << "point " << i;
+  }
+}
+
 TEST(KnnGraph, BoundedKnnIsTheKnnPrefixWithinTheRadius) {
   const std::vector<Vec3> pts = random_points(2000, 3);
   StatusOr<KnnIndex> index = KnnIndex::build(pts);

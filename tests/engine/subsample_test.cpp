@@ -2,8 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <numeric>
+#include <random>
 
+#include "morton.h"
 #include "stages/knn_graph.h"
 #include "support/shapes.h"
 
@@ -57,6 +61,65 @@ TEST(SubsampleTest, IsDeterministic) {
   StatusOr<std::vector<int32_t>> b = subsample_poisson(cloud, {.spacing = 0.07});
   ASSERT_TRUE(a.is_ok() && b.is_ok());
   EXPECT_EQ(*a, *b);
+}
+
+// The definition, by brute force: points in Morton order of their cell (ties by index), each kept
+// when no kept point with a compatible normal lies closer than s.
+std::vector<int32_t> greedy_reference(const PointCloud& cloud, double s, double max_normal_angle_deg) {
+  const BoundingBox box = bounding_box(cloud.positions);
+  std::vector<std::pair<uint64_t, int32_t>> order;
+  for (std::size_t i = 0; i < cloud.size(); ++i) {
+    const Vec3 g = (cloud.positions[i] - box.min) / s;
+    order.emplace_back(morton_code(static_cast<int64_t>(g.x()), static_cast<int64_t>(g.y()), static_cast<int64_t>(g.z())),
+                       static_cast<int32_t>(i));
+  }
+  std::sort(order.begin(), order.end());
+  const double min_cos = std::cos(max_normal_angle_deg * M_PI / 180);
+  std::vector<int32_t> kept;
+  for (const auto& [code, i] : order) {
+    bool suppressed = false;
+    for (int32_t j : kept) {
+      if ((cloud.positions[j] - cloud.positions[i]).squaredNorm() >= s * s) continue;
+      if (cloud.has_normals() && cloud.normals[j].dot(cloud.normals[i]) < min_cos) continue;
+      suppressed = true;
+      break;
+    }
+    if (!suppressed) kept.push_back(i);
+  }
+  return kept;
+}
+
+TEST(SubsampleTest, IsTheGreedyDefinitionOnDenseAndSparseGrids) {
+  // Clusters of 8 points over a sphere, shuffled: at s = 0.1 the cells are a dense grid, at
+  // s = 0.012 (over 2M cells) a hash table of the occupied ones.
+  const PointCloud centres = testing::sample_sphere(400, 1.0, 5);
+  PointCloud cloud;
+  std::mt19937_64 rng(2);
+  std::uniform_real_distribution<double> u(-0.01, 0.01);
+  for (std::size_t c = 0; c < centres.size(); ++c) {
+    for (int k = 0; k < 8; ++k) {
+      cloud.positions.push_back(centres.positions[c] + Vec3(u(rng), u(rng), u(rng)));
+      cloud.normals.push_back((k % 4 == 3 ? -1.0 : 1.0) * centres.normals[c]);
+    }
+  }
+  std::vector<std::size_t> perm(cloud.size());
+  std::iota(perm.begin(), perm.end(), 0);
+  std::shuffle(perm.begin(), perm.end(), rng);
+  PointCloud shuffled;
+  for (std::size_t i : perm) {
+    shuffled.positions.push_back(cloud.positions[i]);
+    shuffled.normals.push_back(cloud.normals[i]);
+  }
+  for (double s : {0.1, 0.012}) {
+    for (bool normals : {false, true}) {
+      PointCloud c = shuffled;
+      if (!normals) c.normals.clear();
+      StatusOr<std::vector<int32_t>> samples = subsample_poisson(c, {.spacing = s});
+      ASSERT_TRUE(samples.is_ok());
+      EXPECT_EQ(*samples, greedy_reference(c, s, SubsampleOptions().max_normal_angle_deg))
+          << "s=" << s << " normals=" << normals;
+    }
+  }
 }
 
 TEST(SubsampleTest, KeepsBothSidesOfAThinPlate) {

@@ -1,10 +1,10 @@
 #include "stages/subsample.h"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <numbers>
 #include <string>
-#include <unordered_map>
 #include <utility>
 
 #include "morton.h"
@@ -29,6 +29,82 @@ struct Cell {
   int64_t x, y, z;
 };
 
+// The indices 0..n-1 ordered by (code, index): a stable least-significant-digit radix sort of the
+// codes, 11 bits a pass, over as many passes as the largest code needs (a std::sort of (code,
+// index) pairs gives the same order, several times slower at 1M points).
+std::vector<int32_t> order_by_code(const std::vector<uint64_t>& code) {
+  const std::size_t n = code.size();
+  uint64_t all = 0;
+  for (uint64_t c : code) all |= c;
+  constexpr int kBits = 11;
+  constexpr std::size_t kBuckets = std::size_t{1} << kBits;
+  std::vector<int32_t> order(n), scratch(n);
+  for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<int32_t>(i);
+  std::vector<std::size_t> start(kBuckets);
+  for (int shift = 0; shift < 64 && (all >> shift) != 0; shift += kBits) {
+    std::fill(start.begin(), start.end(), 0);
+    for (std::size_t i = 0; i < n; ++i) ++start[(code[i] >> shift) & (kBuckets - 1)];
+    std::size_t total = 0;
+    for (std::size_t& s : start) {
+      const std::size_t c = s;
+      s = total;
+      total += c;
+    }
+    for (int32_t i : order) scratch[start[(code[i] >> shift) & (kBuckets - 1)]++] = i;
+    std::swap(order, scratch);
+  }
+  return order;
+}
+
+// Heads of the cells' lists of kept samples by cell key: open addressing, linear probing, grown at
+// half load (a std::unordered_map cost a heap node and a pointer chase per cell).
+class CellHeads {
+ public:
+  int32_t find(uint64_t key) const {
+    if (slots_.empty()) return -1;
+    for (std::size_t s = slot_of(key);; s = (s + 1) & mask_) {
+      if (slots_[s].key == key) return slots_[s].head;
+      if (slots_[s].key == kEmpty) return -1;
+    }
+  }
+  int32_t& at(uint64_t key) {
+    if (2 * (used_ + 1) > slots_.size()) grow();
+    std::size_t s = slot_of(key);
+    for (; slots_[s].key != key; s = (s + 1) & mask_) {
+      if (slots_[s].key == kEmpty) {
+        slots_[s] = {key, -1};
+        ++used_;
+        break;
+      }
+    }
+    return slots_[s].head;
+  }
+
+ private:
+  static constexpr uint64_t kEmpty = ~uint64_t{0};  // never a key (its fields are 22 bits, offset by 1)
+  struct Slot {
+    uint64_t key;
+    int32_t head;
+  };
+  // The top bits of a multiplicative hash: they depend on every bit of the key.
+  std::size_t slot_of(uint64_t key) const { return static_cast<std::size_t>((key * 0x9e3779b97f4a7c15ULL) >> shift_); }
+  void grow() {
+    std::vector<Slot> old = std::move(slots_);
+    slots_.assign(std::max<std::size_t>(1024, 2 * old.size()), {kEmpty, -1});
+    mask_ = slots_.size() - 1;
+    shift_ = 64 - std::countr_zero(slots_.size());
+    for (const Slot& o : old) {
+      if (o.key == kEmpty) continue;
+      std::size_t s = slot_of(o.key);
+      while (slots_[s].key != kEmpty) s = (s + 1) & mask_;
+      slots_[s] = o;
+    }
+  }
+  std::vector<Slot> slots_;
+  std::size_t mask_ = 0, used_ = 0;
+  int shift_ = 64;
+};
+
 }  // namespace
 
 StatusOr<std::vector<int32_t>> subsample_poisson(const PointCloud& cloud, const SubsampleOptions& options,
@@ -49,24 +125,38 @@ StatusOr<std::vector<int32_t>> subsample_poisson(const PointCloud& cloud, const 
 
   // Visit points in Morton order of their grid cell, ties by index.
   const std::size_t n = cloud.size();
-  std::vector<Cell> cells(n);
-  std::vector<std::pair<uint64_t, int32_t>> order(n);
-  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
-    const Vec3 g = (cloud.positions[i] - box.min) / s;
-    cells[i] = {static_cast<int64_t>(g.x()), static_cast<int64_t>(g.y()), static_cast<int64_t>(g.z())};
-    order[i] = {morton_code(cells[i].x, cells[i].y, cells[i].z), static_cast<int32_t>(i)};
-  });
-  std::sort(order.begin(), order.end());
+  auto cell_of = [&](const Vec3& p) {
+    const Vec3 g = (p - box.min) / s;
+    return Cell{static_cast<int64_t>(g.x()), static_cast<int64_t>(g.y()), static_cast<int64_t>(g.z())};
+  };
+  std::vector<int32_t> order;
+  {
+    std::vector<uint64_t> code(n);
+    parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+      const Cell c = cell_of(cloud.positions[i]);
+      code[i] = morton_code(c.x, c.y, c.z);
+    });
+    order = order_by_code(code);
+  }
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.1));
+  // The points (and normals) in visit order: the greedy pass below then reads the input in order,
+  // and a kept sample's own copy next to the samples kept just before it (spatial neighbours). An
+  // input in spatially random order (a shuffled scan, the generated tubes) made every read of it a
+  // cache miss.
+  std::vector<Vec3> visit_pos(n), visit_nrm(use_normals ? n : 0);
+  parallel_for(static_cast<int64_t>(n), [&](int64_t k) {
+    visit_pos[k] = cloud.positions[order[k]];
+    if (use_normals) visit_nrm[k] = cloud.normals[order[k]];
+  });
 
   // Kept samples by grid cell (cell size = spacing, so conflicts are in the 27 cells around), as
   // linked lists: the cell's last kept sample, then next_kept[sample]. The cells' heads are a dense
-  // grid when it is small (array reads), else a hash map of the cells that have one.
+  // grid when it is small (array reads), else a hash table of the cells that have one.
   const int64_t nx = cells_per_axis(extent.x()), ny = cells_per_axis(extent.y()), nz = cells_per_axis(extent.z());
   const bool dense = static_cast<double>(nx) * static_cast<double>(ny) * static_cast<double>(nz) <=
                      static_cast<double>(std::max<int64_t>(kDenseCellsPerPoint * static_cast<int64_t>(n), kDenseCellsMin));
   std::vector<int32_t> dense_head(dense ? nx * ny * nz : 0, -1);
-  std::unordered_map<uint64_t, int32_t> sparse_head;
+  CellHeads sparse_head;
   auto key = [](int64_t x, int64_t y, int64_t z) {
     return static_cast<uint64_t>(x + 1) | static_cast<uint64_t>(y + 1) << 22 | static_cast<uint64_t>(z + 1) << 44;
   };
@@ -75,24 +165,22 @@ StatusOr<std::vector<int32_t>> subsample_poisson(const PointCloud& cloud, const 
       if (x < 0 || y < 0 || z < 0 || x >= nx || y >= ny || z >= nz) return -1;
       return dense_head[(z * ny + y) * nx + x];
     }
-    const auto it = sparse_head.find(key(x, y, z));
-    return it == sparse_head.end() ? -1 : it->second;
+    return sparse_head.find(key(x, y, z));
   };
   std::vector<int32_t> samples, next_kept;
+  std::vector<Vec3> kept_pos, kept_nrm;  // per sample, copies in the order kept
   const double s2 = s * s;
   for (std::size_t k = 0; k < n; ++k) {
     if (k % kProgressEvery == 0 && k > 0) {
       QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.1 + 0.9 * static_cast<double>(k) / n));
     }
-    const int32_t i = order[k].second;
-    const Vec3& p = cloud.positions[i];
-    const Cell c = cells[i];
+    const Vec3& p = visit_pos[k];
+    const Cell c = cell_of(p);
     // Whether a kept sample in cell (x, y, z) suppresses the point.
     auto suppresses = [&](int64_t x, int64_t y, int64_t z) {
       for (int32_t m = head(x, y, z); m >= 0; m = next_kept[m]) {
-        const int32_t j = samples[m];
-        if ((cloud.positions[j] - p).squaredNorm() >= s2) continue;
-        if (use_normals && cloud.normals[j].dot(cloud.normals[i]) < min_cos) continue;
+        if ((kept_pos[m] - p).squaredNorm() >= s2) continue;
+        if (use_normals && kept_nrm[m].dot(visit_nrm[k]) < min_cos) continue;
         return true;
       }
       return false;
@@ -108,11 +196,12 @@ StatusOr<std::vector<int32_t>> subsample_poisson(const PointCloud& cloud, const 
     }
     if (suppressed) continue;
     const auto m = static_cast<int32_t>(samples.size());
-    int32_t& cell_head =
-        dense ? dense_head[(c.z * ny + c.y) * nx + c.x] : sparse_head.try_emplace(key(c.x, c.y, c.z), -1).first->second;
+    int32_t& cell_head = dense ? dense_head[(c.z * ny + c.y) * nx + c.x] : sparse_head.at(key(c.x, c.y, c.z));
     next_kept.push_back(cell_head);
     cell_head = m;
-    samples.push_back(i);
+    samples.push_back(order[k]);
+    kept_pos.push_back(p);
+    if (use_normals) kept_nrm.push_back(visit_nrm[k]);
   }
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 1.0));
   return samples;

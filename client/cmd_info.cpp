@@ -15,11 +15,12 @@ constexpr const char* kUsage =
     "usage: quadcloud info FILE\n"
     "\n"
     "Reads FILE (.ply .drc .obj .xyz .pts .las .pcd .ptx .e57; PLY, Draco, LAS, PCD, PTX and E57 are\n"
-    "recognised by content) as a point cloud, its scans posed and merged, cleans it as the service does\n"
-    "(drops NaN/Inf points, merges exact duplicates), and prints one JSON object: format, scans, points,\n"
+    "recognised by content) as a point cloud, its scans posed and merged, counts what cleaning it as the\n"
+    "service does would drop (NaN/Inf points, exact duplicates), and prints one JSON object: format, scans, points,\n"
     "normals, colors, intensities (read from the file; the engine does not use them), bounding_box\n"
     "{min, max, diagonal}, faces_in_file, cleaning {points_in, non_finite_dropped, duplicates_merged,\n"
-    "points_out}.\n"
+    "points_out}. PLY, LAS, PCD, PTX and E57 are read in a streamed pass that holds no points (a second\n"
+    "one only when two points hash alike); the other formats are read whole and cleaned.\n"
     "A file of more points than can be held (over 50M) is streamed instead: the same object with\n"
     "\"streamed\": true, duplicates_merged null and points_out the finite points.\n"
     "Exit 0, or 3 with a one-line reason on stderr when the file cannot be read.\n";
@@ -81,22 +82,24 @@ int run_info(int argc, char** argv) {
     std::printf("%s\n", out.dump().c_str());
     return kExitOk;
   }
-  StatusOr<LoadedCloud> loaded = read_point_cloud_file(path, limits);
-  if (!loaded.is_ok()) {
-    std::fprintf(stderr, "quadcloud info: %s: %s (%s)\n", path, loaded.status().to_string().c_str(),
-                 std::string(status_code_name(loaded.status().code())).c_str());
+  // Counts, box and attributes from a streamed pass over the file's map (the whole-file read for the
+  // formats that do not stream): no cloud of doubles is built, nor cleaned.
+  StatusOr<CloudSummary> summary = summarize_point_cloud_file(path, limits);
+  if (!summary.is_ok()) {
+    std::fprintf(stderr, "quadcloud info: %s: %s (%s)\n", path, summary.status().to_string().c_str(),
+                 std::string(status_code_name(summary.status().code())).c_str());
     return kExitBadInput;
   }
-  const LoadedCloud& l = *loaded;
-  const BoundingBox box = bounding_box(l.cloud.positions);
+  const CloudSummary& l = *summary;
+  const BoundingBox& box = l.box;
   nlohmann::json out;
   out["file"] = path;
   out["format"] = std::string(file_format_name(l.format));
   out["scans"] = l.scans;
-  out["points"] = l.cloud.size();
-  out["normals"] = l.cloud.has_normals();
-  out["colors"] = l.cloud.has_colors();
-  out["intensities"] = l.has_intensity;
+  out["points"] = l.cleaning.points_out;
+  out["normals"] = l.normals;
+  out["colors"] = l.colors;
+  out["intensities"] = l.intensities;
   if (box.empty()) {
     out["bounding_box"] = nullptr;
   } else {

@@ -46,6 +46,7 @@ add_library(quadcloud_io
   src/io/clean.cpp
   src/io/stream.cpp
   src/io/reducing_sink.cpp
+  src/io/summary_sink.cpp
   src/io/ply.cpp
   src/io/draco_preflight.cpp
   src/io/obj.cpp

@@ -73,7 +73,7 @@ endif()
 
 # Geometry I/O: round trips, malformed input, interop with Debian's draco tools, `quadcloud info/convert`.
 quadcloud_add_test(io_test SOURCES io/roundtrip_test.cpp io/malformed_test.cpp io/interop_test.cpp
-  io/scan_formats_test.cpp LIBS quadcloud_io)
+  io/scan_formats_test.cpp io/summary_test.cpp LIBS quadcloud_io)
 # The scanner-format tests call the readers' helpers (crc32c, lzf_decompress) directly.
 target_include_directories(io_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 # Writes the scanner-format fixtures to a folder (fuzz seeds, checks by independent readers); not a test.

@@ -3,41 +3,15 @@
 // partition lists its points in file order), and each partition deduplicated within itself. The
 // result is the one the former sort by position gave (same points, same order).
 #include <algorithm>
-#include <bit>
 #include <cstdint>
-#include <cstring>
 #include <vector>
 
+#include "io/position_hash.h"
 #include "parallel.h"
 #include "quadcloud/engine/io.h"
 
 namespace quadcloud {
-namespace {
-
-// Coordinate bits with -0 as +0 (they compare equal, so they must hash equal).
-uint64_t coordinate_bits(double v) {
-  if (v == 0) return 0;
-  uint64_t bits;
-  std::memcpy(&bits, &v, sizeof bits);
-  return bits;
-}
-
-uint64_t mix(uint64_t x) {  // splitmix64's finalizer
-  x ^= x >> 30;
-  x *= 0xbf58476d1ce4e5b9ULL;
-  x ^= x >> 27;
-  x *= 0x94d049bb133111ebULL;
-  x ^= x >> 31;
-  return x;
-}
-
-uint64_t position_hash(const Vec3& p) {
-  uint64_t h = mix(coordinate_bits(p.x()) + 0x9e3779b97f4a7c15ULL);
-  h = mix(h ^ coordinate_bits(p.y()));
-  return mix(h ^ coordinate_bits(p.z()));
-}
-
-}  // namespace
+using io::position_hash;
 
 CleaningReport clean_point_cloud(PointCloud& cloud) {
   CleaningReport report;

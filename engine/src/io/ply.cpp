@@ -482,7 +482,13 @@ Status stream_vertices(const Element& element, const VertexLayout& layout, DataR
     Vec3* nrm = normals.empty() ? nullptr : normals.data();
     std::array<uint8_t, 3>* col = colors.empty() ? nullptr : colors.data();
     if (fast) {
-      decode_fixed(*fixed, reader.here(), reader.swapped(), count, positions.data(), nrm, col);
+      // On every core, as the whole-file read does (one core decoded a batch while the other waited).
+      const uint8_t* data = reader.here();
+      const bool swap = reader.swapped();
+      parallel_for_chunks(static_cast<int64_t>(count), [&](int64_t begin, int64_t end) {
+        decode_fixed(*fixed, data + begin * fixed->bytes, swap, static_cast<std::size_t>(end - begin),
+                     positions.data() + begin, nrm ? nrm + begin : nullptr, col ? col + begin : nullptr);
+      }, 1 << 13);
       reader.advance(count * fixed->bytes);
     } else {
       QC_RETURN_IF_ERROR(read_vertices_generic(element, target, reader, first, count, n, positions.data(), nrm, col));

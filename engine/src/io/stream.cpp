@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <cstring>
 #include <exception>
@@ -21,6 +22,7 @@
 #include "io/ply.h"
 #include "io/ptx.h"
 #include "io/reducing_sink.h"
+#include "io/summary_sink.h"
 #include "io/stream_bytes.h"
 
 namespace quadcloud {
@@ -186,6 +188,91 @@ StatusOr<StreamedCloud> stream_point_cloud_file(const std::string& path, const S
                                                 const std::function<Status(int64_t, int64_t)>& progress) {
   try {
     return stream(path, options, progress);
+  } catch (const std::bad_alloc&) {
+    return Status(StatusCode::kTooLarge, kStage, "not enough memory for this input");
+  } catch (const std::exception& e) {
+    return Status(StatusCode::kInternal, kStage, std::string("unexpected error: ") + e.what());
+  }
+}
+
+namespace {
+
+bool ends_with_conf(const std::string& path) {
+  if (path.size() < 5) return false;
+  std::string tail = path.substr(path.size() - 5);
+  for (char& c : tail) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return tail == ".conf";
+}
+
+// The whole-file path's report, for the formats that do not stream.
+CloudSummary summary_of(const LoadedCloud& l) {
+  CloudSummary out;
+  out.format = l.format;
+  out.scans = l.scans;
+  out.normals = l.cloud.has_normals();
+  out.colors = l.cloud.has_colors();
+  out.intensities = l.has_intensity;
+  out.box = bounding_box(l.cloud.positions);
+  out.faces_in_file = l.faces_in_file;
+  out.cleaning = l.cleaning;
+  return out;
+}
+
+// One pass of a streaming reader over `bytes` into `sink`; the faces it counted.
+StatusOr<int64_t> stream_into(std::span<const uint8_t> bytes, FileFormat format, const ReadLimits& limits,
+                              io::PointSink& sink) {
+  if (format == FileFormat::kPly) return io::stream_ply(bytes, limits, sink);
+  const auto reader = format == FileFormat::kLas   ? io::read_las
+                      : format == FileFormat::kPcd ? io::read_pcd
+                      : format == FileFormat::kPtx ? io::read_ptx
+                                                   : io::read_e57;
+  QC_RETURN_IF_ERROR(reader(bytes, limits, sink));
+  return int64_t{0};
+}
+
+StatusOr<CloudSummary> summarize(const std::string& path, const ReadLimits& limits) {
+  if (ends_with_conf(path)) {
+    QC_ASSIGN_OR_RETURN(LoadedCloud loaded, read_point_cloud_file(path, limits));
+    return summary_of(loaded);
+  }
+  QC_ASSIGN_OR_RETURN(MappedFile file, MappedFile::open(path));
+  const std::span<const uint8_t> bytes = file.bytes();
+  FileFormat format = sniff_format(bytes.subspan(0, std::min<std::size_t>(bytes.size(), kSniffBytes)));
+  if (format == FileFormat::kUnknown) format = format_from_extension(path);
+  if (format != FileFormat::kPly && format != FileFormat::kLas && format != FileFormat::kPcd &&
+      format != FileFormat::kPtx && format != FileFormat::kE57) {
+    QC_ASSIGN_OR_RETURN(LoadedCloud loaded, read_point_cloud(bytes, format, limits));
+    return summary_of(loaded);
+  }
+  io::SummarySink sink;
+  QC_ASSIGN_OR_RETURN(const int64_t faces, stream_into(bytes, format, limits, sink));
+  CloudSummary out;
+  out.format = format;
+  out.streamed = true;
+  out.scans = sink.header().scans;
+  out.faces_in_file = faces;
+  out.box = sink.box();
+  out.cleaning.points_in = sink.points();
+  out.cleaning.non_finite_dropped = sink.non_finite();
+  std::vector<uint64_t> repeated = sink.repeated_hashes();
+  if (!repeated.empty()) {
+    io::RepeatSink repeats(std::move(repeated));
+    QC_RETURN_IF_ERROR(stream_into(bytes, format, limits, repeats).status());
+    out.cleaning.duplicates_merged = repeats.duplicates();
+  }
+  out.cleaning.points_out = out.cleaning.points_in - out.cleaning.non_finite_dropped - out.cleaning.duplicates_merged;
+  // As the whole-file read reports them: attributes of a cloud with points left.
+  out.normals = sink.normals() && out.cleaning.points_out > 0;
+  out.colors = sink.colors() && out.cleaning.points_out > 0;
+  out.intensities = sink.intensities();
+  return out;
+}
+
+}  // namespace
+
+StatusOr<CloudSummary> summarize_point_cloud_file(const std::string& path, const ReadLimits& limits) {
+  try {
+    return summarize(path, limits);
   } catch (const std::bad_alloc&) {
     return Status(StatusCode::kTooLarge, kStage, "not enough memory for this input");
   } catch (const std::exception& e) {

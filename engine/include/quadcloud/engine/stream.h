@@ -44,6 +44,23 @@ struct StreamedCloud {
 StatusOr<StreamedCloud> stream_point_cloud_file(const std::string& path, const StreamOptions& options = {},
                                                 const std::function<Status(int64_t, int64_t)>& progress = {});
 
+// What a point cloud file holds, as `quadcloud info` reports it: the counts and the cleaning that
+// read_point_cloud_file() would do (NaN/Inf dropped, exact duplicates counted), the bounding box of
+// the finite points and the attributes. PLY, LAS, PCD, PTX and E57 are streamed through the file's
+// memory map without holding the points (8 bytes a point of hashes; a second pass over the map only
+// when two points hash alike, to compare them); the other formats (and .conf scan sets) are read
+// whole and cleaned. Errors as read_point_cloud_file's.
+struct CloudSummary {
+  FileFormat format = FileFormat::kUnknown;
+  int scans = 1;
+  bool normals = false, colors = false, intensities = false;
+  BoundingBox box;  // of the points left (empty when none)
+  int64_t faces_in_file = 0;
+  CleaningReport cleaning;
+  bool streamed = false;  // read by the streamed pass
+};
+StatusOr<CloudSummary> summarize_point_cloud_file(const std::string& path, const ReadLimits& limits = {});
+
 // The streaming policy of `quadcloud mesh --stream auto` and of the service: the points kept for
 // this target (`max_kept` when positive, else 64 per target quad within 1M to 8M; 8M and a voxel of
 // at least an eighth of the edge when `target_edge_length` is set), and a file is streamed when it

@@ -56,18 +56,17 @@ void sort_spatially(KnnIndex::Impl& impl) {
   for (const Vec3& p : impl.points) box.extend(p);
   const Vec3 extent = (box.max - box.min).cwiseMax(Vec3::Constant(1e-300));
   const Vec3 scale = Vec3::Constant(static_cast<double>((1 << 21) - 1)).cwiseQuotient(extent);
-  std::vector<std::pair<uint64_t, uint32_t>> keys(n);
+  std::vector<uint64_t> code(n);
   parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
     const Vec3 g = ((impl.points[i] - box.min).cwiseProduct(scale)).cwiseMax(Vec3::Zero()).cwiseMin(Vec3::Constant((1 << 21) - 1));
-    keys[i] = {morton_code(static_cast<uint64_t>(g.x()), static_cast<uint64_t>(g.y()), static_cast<uint64_t>(g.z())),
-               static_cast<uint32_t>(i)};
+    code[i] = morton_code(static_cast<uint64_t>(g.x()), static_cast<uint64_t>(g.y()), static_cast<uint64_t>(g.z()));
   });
-  std::sort(keys.begin(), keys.end());
+  const std::vector<int32_t> order = order_by_code(code);  // by (code, index)
   impl.sorted.resize(n);
   impl.original.resize(n);
   parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
-    impl.sorted[i] = impl.points[keys[i].second];
-    impl.original[i] = keys[i].second;
+    impl.sorted[i] = impl.points[order[i]];
+    impl.original[i] = static_cast<uint32_t>(order[i]);
   });
 }
 

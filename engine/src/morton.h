@@ -1,8 +1,11 @@
-// Morton codes (z-order) of 3-D grid cells, 21 bits per axis: the spatial sort of the subsampling
-// stage and of KnnIndex's tree.
+// Morton codes (z-order) of 3-D grid cells, 21 bits per axis, and the order they sort points in:
+// the spatial sort of the subsampling stage and of KnnIndex's tree.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
+#include <utility>
+#include <vector>
 
 namespace quadcloud {
 
@@ -19,6 +22,35 @@ inline uint64_t spread_bits(uint64_t x) {
 
 inline uint64_t morton_code(uint64_t x, uint64_t y, uint64_t z) {
   return spread_bits(x) | spread_bits(y) << 1 | spread_bits(z) << 2;
+}
+
+// The indices 0..n-1 ordered by (code, index): a stable least-significant-digit radix sort of
+// (code, index) pairs, 11 bits a pass, over as many passes as the largest code needs (std::sort of
+// the pairs gives the same order, several times slower at 1M points).
+inline std::vector<int32_t> order_by_code(const std::vector<uint64_t>& code) {
+  const std::size_t n = code.size();
+  uint64_t all = 0;
+  for (uint64_t c : code) all |= c;
+  constexpr int kBits = 11;
+  constexpr std::size_t kBuckets = std::size_t{1} << kBits;
+  std::vector<std::pair<uint64_t, int32_t>> keys(n), scratch(n);
+  for (std::size_t i = 0; i < n; ++i) keys[i] = {code[i], static_cast<int32_t>(i)};
+  std::vector<std::size_t> start(kBuckets);
+  for (int shift = 0; shift < 64 && (all >> shift) != 0; shift += kBits) {
+    std::fill(start.begin(), start.end(), 0);
+    for (const auto& k : keys) ++start[(k.first >> shift) & (kBuckets - 1)];
+    std::size_t total = 0;
+    for (std::size_t& s : start) {
+      const std::size_t c = s;
+      s = total;
+      total += c;
+    }
+    for (const auto& k : keys) scratch[start[(k.first >> shift) & (kBuckets - 1)]++] = k;
+    std::swap(keys, scratch);
+  }
+  std::vector<int32_t> order(n);
+  for (std::size_t i = 0; i < n; ++i) order[i] = keys[i].second;
+  return order;
 }
 
 }  // namespace quadcloud

@@ -29,33 +29,6 @@ struct Cell {
   int64_t x, y, z;
 };
 
-// The indices 0..n-1 ordered by (code, index): a stable least-significant-digit radix sort of the
-// codes, 11 bits a pass, over as many passes as the largest code needs (a std::sort of (code,
-// index) pairs gives the same order, several times slower at 1M points).
-std::vector<int32_t> order_by_code(const std::vector<uint64_t>& code) {
-  const std::size_t n = code.size();
-  uint64_t all = 0;
-  for (uint64_t c : code) all |= c;
-  constexpr int kBits = 11;
-  constexpr std::size_t kBuckets = std::size_t{1} << kBits;
-  std::vector<int32_t> order(n), scratch(n);
-  for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<int32_t>(i);
-  std::vector<std::size_t> start(kBuckets);
-  for (int shift = 0; shift < 64 && (all >> shift) != 0; shift += kBits) {
-    std::fill(start.begin(), start.end(), 0);
-    for (std::size_t i = 0; i < n; ++i) ++start[(code[i] >> shift) & (kBuckets - 1)];
-    std::size_t total = 0;
-    for (std::size_t& s : start) {
-      const std::size_t c = s;
-      s = total;
-      total += c;
-    }
-    for (int32_t i : order) scratch[start[(code[i] >> shift) & (kBuckets - 1)]++] = i;
-    std::swap(order, scratch);
-  }
-  return order;
-}
-
 // Heads of the cells' lists of kept samples by cell key: open addressing, linear probing, grown at
 // half load (a std::unordered_map cost a heap node and a pointer chase per cell).
 class CellHeads {

@@ -64,7 +64,7 @@ uint64_t ReducingSink::hash_of(const Key& k) {
 // stored (`keys_`), so a probe reads no position and a coarser edge shifts them (floor(floor(x / c)
 // / 2) = floor(x / 2c), and x / c is exact for a power-of-two edge).
 void ReducingSink::grow_table() {
-  std::vector<uint64_t> old = std::move(table_);
+  std::vector<uint64_t, HugePageAllocator<uint64_t>> old = std::move(table_);
   table_.assign(std::max<std::size_t>(1024, old.size() * 2), 0);
   mask_ = table_.size() - 1;
   for (uint64_t entry : old) {
@@ -103,7 +103,7 @@ void ReducingSink::rebuild(double cell) {
   set_cell(cell);
   std::fill(table_.begin(), table_.end(), 0);
   std::vector<Vec3> positions = std::move(positions_), normals = std::move(normals_);
-  std::vector<Key> keys = std::move(keys_);
+  std::vector<Key, HugePageAllocator<Key>> keys = std::move(keys_);
   positions_.clear();
   normals_.clear();
   keys_.clear();
@@ -152,7 +152,10 @@ Status ReducingSink::add(const PointBatch& batch) {
     batch_hashes_[i] = batch_ok_[i] ? hash_of(batch_keys_[i]) : 0;
   }, 4096);
   const double keyed_cell = cell_;
-  constexpr std::size_t kAhead = 8;
+  // Two misses a point otherwise: its table slot, then (a voxel seen before, most points) the kept
+  // point's voxel that the slot names. The slot is fetched kAhead points ahead, and kKeyAhead points
+  // ahead, the slot being in the cache by then, the voxel it names.
+  constexpr std::size_t kAhead = 16, kKeyAhead = 8;
   for (std::size_t i = 0; i < n; ++i) {
     const Vec3& p = batch.positions[i];
     ++points_read_;
@@ -176,6 +179,10 @@ Status ReducingSink::add(const PointBatch& batch) {
     }
     if (2 * (positions_.size() + 1) > table_.size()) grow_table();
     if (i + kAhead < n) __builtin_prefetch(&table_[batch_hashes_[i + kAhead] & mask_]);
+    if (i + kKeyAhead < n) {
+      const uint64_t entry = table_[batch_hashes_[i + kKeyAhead] & mask_];
+      if (entry != 0) __builtin_prefetch(&keys_[(entry & 0xffffffffu) - 1]);
+    }
     insert_keyed(p, normal, batch_keys_[i], batch_hashes_[i]);
   }
   while (static_cast<int64_t>(positions_.size()) > options_.max_points) rebuild(cell_ * 2);

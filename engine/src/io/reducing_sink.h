@@ -14,6 +14,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "huge_pages.h"
 #include "io/point_sink.h"
 #include "quadcloud/engine/point_cloud.h"
 
@@ -63,9 +64,9 @@ class ReducingSink final : public PointSink {
   CloudHeader header_;
   double cell_ = 0, inv_cell_ = 0;
   std::vector<Vec3> positions_, normals_;
-  std::vector<Key> keys_;  // each kept point's voxel on the current edge
+  std::vector<Key, HugePageAllocator<Key>> keys_;  // each kept point's voxel on the current edge
   bool normals_ok_ = true;
-  std::vector<uint64_t> table_;  // open addressing (see insert())
+  std::vector<uint64_t, HugePageAllocator<uint64_t>> table_;  // open addressing (see insert())
   uint64_t mask_ = 0;
   std::vector<Key> batch_keys_;  // a batch's voxels and hashes, computed on every core
   std::vector<uint64_t> batch_hashes_;

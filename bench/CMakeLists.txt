@@ -9,3 +9,8 @@ if(benchmark_FOUND)
   target_include_directories(micro_bench PRIVATE ${PROJECT_SOURCE_DIR}/tests ${PROJECT_SOURCE_DIR}/engine/src)
   target_link_libraries(micro_bench PRIVATE quadcloud_engine benchmark::benchmark)
 endif()
+
+# The parse alone of a PLY file (the yardstick of `quadcloud info`'s goal in issue 14).
+add_executable(parse_ply parse_ply.cpp)
+target_include_directories(parse_ply PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+target_link_libraries(parse_ply PRIVATE quadcloud_io)

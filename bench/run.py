@@ -63,7 +63,7 @@ def run_once(cmd):
 def bench_model(quadcloud, name, path, genus, loops, runs, extra, workdir, components=1):
     out_mesh = os.path.join(workdir, name + ".drc")
     diag_path = os.path.join(workdir, name + ".json")
-    walls, rss, stage_times, diag, failure = [], [], {}, None, None
+    walls, rss, stage_times, diag, failure, engine = [], [], {}, None, None, []
     for _ in range(runs):
         cmd = [quadcloud, "mesh", path, "-o", out_mesh, "--diagnostics", diag_path] + extra
         wall, peak, code, err = run_once(cmd)
@@ -76,6 +76,7 @@ def bench_model(quadcloud, name, path, genus, loops, runs, extra, workdir, compo
             diag = json.load(f)
         for t in diag.get("timings", []):
             stage_times.setdefault(t["stage"], []).append(t["seconds"])
+        engine.append(diag.get("total_seconds", 0))
     row = {"model": name, "path": path, "runs": len(walls), "expected_genus": genus,
            "expected_loops": loops, "expected_components": components}
     if failure:
@@ -90,6 +91,9 @@ def bench_model(quadcloud, name, path, genus, loops, runs, extra, workdir, compo
         "points": int(diag.get("counts", {}).get("stream_points_read", diag["cleaning"]["points_out"])),
         "wall_median": statistics.median(walls), "wall_min": min(walls), "wall_max": max(walls),
         "peak_rss_mib_median": statistics.median(rss) / 2**20,
+        # The engine's own time, and the rest of the wall time: reading (streamed: and thinning), writing.
+        "engine_seconds_median": statistics.median(engine),
+        "outside_engine_seconds_median": statistics.median(w - e for w, e in zip(walls, engine)),
         "stage_median": {k: statistics.median(v) for k, v in stage_times.items()},
         "output_bytes": os.path.getsize(out_mesh),
         "faces": topo["faces"], "quad_fraction": q["quad_fraction"],
@@ -107,6 +111,28 @@ def bench_model(quadcloud, name, path, genus, loops, runs, extra, workdir, compo
                           and (loops is None or topo["boundary_loops"] == loops)
                           and topo["nonmanifold_edges"] == 0 and topo["nonmanifold_vertices"] == 0
                           and topo["components"] == components)
+    return row
+
+
+def bench_info(quadcloud, parse_ply, path, runs):
+    """`quadcloud info` (read and clean, as the issue's goal puts it) against `cat file > /dev/null`
+    and a parse alone (bench/parse_ply), interleaved, each `runs` times (the file is in the page cache
+    after the mesh runs). The goal: info within 3x of cat + parse."""
+    cat, info, parse = [], [], []
+    for _ in range(runs):
+        with open(os.devnull, "wb") as null:
+            start = time.perf_counter()
+            subprocess.run(["cat", path], stdout=null, check=True)
+            cat.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            subprocess.run([quadcloud, "info", path], stdout=null, check=True)
+            info.append(time.perf_counter() - start)
+            if os.path.exists(parse_ply):
+                out = subprocess.run([parse_ply, path, "1"], capture_output=True, text=True, check=True).stdout
+                parse.append(float(out.split()[2]))
+    row = {"info_seconds_median": statistics.median(info), "cat_seconds_median": statistics.median(cat)}
+    if parse:
+        row["parse_seconds_median"] = statistics.median(parse)
     return row
 
 
@@ -135,6 +161,16 @@ def print_table(rows):
         for s in r.get("stage_median", {}):
             if s not in stages:
                 stages.append(s)
+    for r in rows:
+        if "engine_seconds_median" in r:
+            line = (f"  {r['model']:<15}engine {r['engine_seconds_median']:.2f} s, read/thin/write "
+                    f"{r['outside_engine_seconds_median']:.2f} s")
+            if "info_seconds_median" in r:
+                line += f"; info {r['info_seconds_median']:.2f} s, cat {r['cat_seconds_median']:.3f} s"
+                if "parse_seconds_median" in r:
+                    line += f", parse {r['parse_seconds_median']:.3f} s"
+            print(line)
+    print()
     if stages:
         print("per-stage medians (s): " + ", ".join(stages))
         for r in rows:
@@ -189,6 +225,7 @@ def main():
                 os.rename(path + ".part", path)
             name = f"tube-{size // 1000000}m" if size >= 1000000 else f"tube-{size // 1000}k"
             rows.append(bench_model(quadcloud, name, path, TUBE[0], TUBE[1], args.runs, args.extra, work))
+            rows[-1].update(bench_info(quadcloud, os.path.join(args.build, "bench", "parse_ply"), path, args.runs))
             print_progress(rows[-1])
     print()
     print_table(rows)

@@ -8,6 +8,7 @@
 #include <memory>
 #include <mutex>
 #include <thread>
+#include <utility>
 
 namespace quadcloud::detail {
 namespace {
@@ -129,7 +130,11 @@ void run_on_pool(int64_t n, int64_t chunk, int helpers, ChunkFn fn) {
   loop->work();
   loop->close_and_wait();
   if (copies > 0) p.withdraw(loop.get());
-  if (loop->error) std::rethrow_exception(loop->error);
+  // The caller takes the error out of the loop, so that the exception is released on this thread:
+  // a helper may still hold the loop and destroy it after this returns, and libstdc++'s exception
+  // reference count is not visible to ThreadSanitizer (it reported that release as a race with the
+  // caller's catch block).
+  if (std::exception_ptr error = std::exchange(loop->error, nullptr)) std::rethrow_exception(error);
 }
 
 int pool_threads() { return pool().threads(); }

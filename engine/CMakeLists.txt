@@ -62,6 +62,7 @@ target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE pugixml::pugixm
 # The pipeline stages and quadrangulate().
 add_library(quadcloud_engine
   src/quadrangulate.cpp
+  src/stages/estimate.cpp
   src/metrics.cpp
   src/stages/clean_mesh.cpp
   src/stages/mesh_field.cpp

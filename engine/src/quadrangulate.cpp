@@ -1,7 +1,6 @@
 // quadrangulate(): the stages of ENGINE.md in order, each timed, each polled for cancellation.
 #include "quadcloud/engine/quadrangulate.h"
 
-#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -18,6 +17,7 @@
 #include "metrics_reference.h"
 #include "parallel.h"
 #include "stages/clean_mesh.h"
+#include "stages/estimate.h"
 #include "stages/extract_quads.h"
 #include "stages/field_pipeline.h"
 #include "stages/knn_graph.h"
@@ -33,7 +33,6 @@
 namespace quadcloud {
 namespace {
 
-constexpr int kMinPoints = 10;
 // A target edge shorter than this many point spacings aliases the grid (ENGINE.md pitfalls).
 constexpr double kMinEdgeInSpacings = 3.0;
 // A target edge shorter than this many noise sigmas follows the noise, not the surface. Measured on
@@ -41,25 +40,11 @@ constexpr double kMinEdgeInSpacings = 3.0;
 // CGAL's noisy sphere: at 4 all came out with the right topology but with up to 20 flipped parameter
 // triangles left, at 5 with at most 12 (at 6 none); 3 (no noise clamp) broke most of them apart.
 constexpr double kMinEdgeInNoise = 5.0;
-// A cloud is noisy when its noise estimate exceeds this many point spacings (clean models measure
-// under 0.06, the raw merged bunny scans 0.24; Gaussian noise of 0.5 / 1 / 2 true spacings measures
-// 0.43 / 0.72 / 1.15 spacings, the measured spacing growing with the noise). Then the working cloud is
-// always thinned and projected onto fits of the full cloud over kNoiseFitRadius noise sigmas (at most
-// kNoiseFitMaxNeighbours points), the surrogate fits over at least kSurrogateFitInNoise sigmas, the
-// final vertices are projected onto fits over one target edge, and the surface area comes from the
-// noise fit's in-plane neighbourhoods.
-constexpr double kNoiseSignificantSpacings = 0.35;
-constexpr double kNoiseFitRadius = 3.0;
+// A noisy cloud's working points are projected onto fits of at most this many full-cloud points.
 constexpr int kNoiseFitMaxNeighbours = 128;
-constexpr double kSurrogateFitInNoise = 4.5;
 // A boundary loop of the quad mesh is a real boundary when most of its vertices lie within this
 // many target edges of a boundary vertex of the surrogate.
 constexpr double kBoundaryMatchInEdges = 1.0;
-// Points closer than this (units of the bounding-box diagonal) are one point.
-constexpr double kNearDuplicate = 1e-6;
-// A point whose spacing exceeds this many median spacings is an outlier to the area estimate (a
-// tenfold density fall-off in a scan is about 3 spacings).
-constexpr double kOutlierSpacings = 6.0;
 // The field stages work on points this fraction of the target edge length apart ...
 constexpr double kWorkingSpacingPerEdge = 0.5;
 // ... when the input is at least this much denser (in spacing); else on all points.
@@ -71,15 +56,8 @@ constexpr double kThinPartRadiusPerEdge = 1.0;
 constexpr double kThinPartMinOffsetInSpacings = 1.5;
 // working points this close to a thin one are refit with it and give it its orientation.
 constexpr double kThinPartMarginPerEdge = 1.0;
-// Points probed for the sampling density.
-constexpr std::size_t kSamplingProbes = 20000;
 // The surrogate mesh is sampled at this fraction of the target edge length.
 constexpr double kSurrogateSpacingPerEdge = 0.5;
-// A streamed input's area is estimated from its reservoir when it has at least this many probes.
-constexpr std::size_t kMinAreaProbes = 1000;
-// Area per point of a uniform random sample, in units of its mean distance to 6 neighbours squared
-// (2D Poisson process: E[mean d_1..6] = 1.733 / sqrt(pi rho)).
-constexpr double kAreaPerSpacingSquared = 1.046;
 
 using Clock = std::chrono::steady_clock;
 
@@ -140,38 +118,6 @@ struct Normalization {
   Vec3 to_input(const Vec3& p) const { return centre + scale * p; }
 };
 
-Status check_geometry(const PointCloud& cloud) {
-  if (cloud.size() < static_cast<std::size_t>(kMinPoints)) {
-    return Status(StatusCode::kDegenerateInput, "input",
-                  "need at least " + std::to_string(kMinPoints) + " distinct finite points, got " +
-                      std::to_string(cloud.size()));
-  }
-  Vec3 mean = Vec3::Zero();
-  for (const Vec3& p : cloud.positions) mean += p;
-  mean /= static_cast<double>(cloud.size());
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-  for (const Vec3& p : cloud.positions) cov += (p - mean) * (p - mean).transpose();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
-  const Vec3 ev = eig.eigenvalues();  // ascending
-  if (!(ev(2) > 0)) return Status(StatusCode::kDegenerateInput, "input", "all points are identical");
-  if (ev(1) < 1e-12 * ev(2)) return Status(StatusCode::kDegenerateInput, "input", "the points are collinear");
-  return Status::ok();
-}
-
-// Sampling density of a cloud from a strided subset of its points: the median spacing (mean
-// distance to the 6 nearest neighbours) and the surface area it implies.
-struct SamplingEstimate {
-  int64_t near_duplicate_probes = 0;  // probes with a neighbour closer than kNearDuplicate
-  double spacing_median = 0;
-  double area = 0;
-};
-
-double median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
-
 // The vertices on boundary edges of the surrogate, as a search tree; none if it is closed.
 StatusOr<std::optional<KnnIndex>> boundary_vertex_index(const SurrogateMesh& surrogate) {
   std::vector<Vec3> points;
@@ -192,159 +138,6 @@ PointCloud subset(const PointCloud& cloud, std::vector<int32_t> keep) {
   }
   return out;
 }
-
-SamplingEstimate estimate_sampling(const KnnIndex& index) {
-  const std::size_t n = index.size();
-  const std::size_t stride = std::max<std::size_t>(1, n / kSamplingProbes);
-  std::vector<double> spacing;
-  for (std::size_t i = 0; i < n; i += stride) spacing.push_back(0.0);
-  std::vector<char> near(spacing.size(), 0);
-  parallel_for(static_cast<int64_t>(spacing.size()), [&](int64_t j) {
-    int32_t idx[7];
-    double d2[7];
-    const int found = index.knn(index.points()[j * stride], 7, idx, d2);
-    if (found > 1 && d2[1] < kNearDuplicate * kNearDuplicate) near[j] = 1;
-    double sum = 0;
-    for (int m = 1; m < found; ++m) sum += std::sqrt(d2[m]);
-    spacing[j] = found > 1 ? sum / (found - 1) : 0.0;
-  });
-  SamplingEstimate e;
-  for (char c : near) e.near_duplicate_probes += c;
-  e.spacing_median = median(spacing);
-  // Area: each point's share is ~ its spacing squared. Points much farther from their neighbours
-  // than the median are outliers (stray returns, speckle), not sparse surface: they own no area
-  // (1% of scattered outliers otherwise inflated the area tenfold and cut the quads to a fifth).
-  double sum_square = 0;
-  std::size_t inliers = 0;
-  for (double s : spacing) {
-    if (s > kOutlierSpacings * e.spacing_median) continue;
-    sum_square += s * s;
-    ++inliers;
-  }
-  const double mean_square = inliers > 0 ? sum_square / static_cast<double>(inliers) : 0.0;
-  e.area = kAreaPerSpacingSquared * mean_square * static_cast<double>(n) * static_cast<double>(inliers) /
-           static_cast<double>(spacing.size());
-  return e;
-}
-
-
-// Noise: the scatter of the points about their surface, normal to it. Per probe point (strided, like
-// the sampling probe) a local quadric height fit (an order-2 jet over the PCA plane) over its k nearest
-// neighbours at a few scales; its RMS residual (with the fit's degrees of freedom taken out) is the noise
-// there plus what a quadric misses of the shape. A quadric absorbs curvature, so on a clean cloud the
-// residual is a tiny fraction of the spacing; but under noise comparable to the neighbourhood's radius
-// the PCA plane is ill-determined (the neighbourhood is a blob, the fit follows the noise) and the
-// residual underestimates. So the scales grow until the median residual is small against the median
-// in-plane radius of the neighbourhood: the first such scale gives the estimate (the largest if none
-// does). Measured ratios: clean clouds 0.00-0.03 at k = 24; noise of 1-2 spacings 0.42-0.52 at 24,
-// 0.18-0.33 at 192, 0.25 at 384, where the estimate is within 3% of the true sigma.
-constexpr std::size_t kNoiseProbes = 3000;
-constexpr std::size_t kNoiseProbeNeighbours = 3000 * 48;  // probes * k at the larger scales
-constexpr int kNoiseScales[] = {24, 48, 96, 192, 384};
-constexpr int kNoiseScaleCount = 5;
-constexpr int kNoiseMaxK = 384;
-// A scale resolves the surface when median residual <= this * median RMS in-plane radius.
-constexpr double kNoiseResolvedRatio = 0.2;
-
-struct NoiseEstimate {
-  double sigma = 0;  // normalized units
-  int scale = 0;     // index into kNoiseScales of the scale used
-  double residual[kNoiseScaleCount] = {};  // per scale: median residual, median RMS in-plane radius
-  double radius[kNoiseScaleCount] = {};
-  double area_per_point = 0;  // surface area per point implied by the radius at the scale used
-  double kurtosis = 3;        // median kurtosis of the fit's residuals at the scale used (normal: 3)
-};
-
-// RMS residual of the quadric height fit over pts[0..k) and their RMS distance from the fit's axis.
-void quadric_residual(const Vec3* pts, int k, double& residual, double& radius, double& kurtosis) {
-  Vec3 c = Vec3::Zero();
-  for (int j = 0; j < k; ++j) c += pts[j];
-  c /= k;
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-  for (int j = 0; j < k; ++j) cov += (pts[j] - c) * (pts[j] - c).transpose();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
-  eig.computeDirect(cov);
-  const Vec3 n = eig.eigenvectors().col(0), e1 = eig.eigenvectors().col(2), e2 = eig.eigenvectors().col(1);
-  radius = std::sqrt(std::max(0.0, eig.eigenvalues()(1) + eig.eigenvalues()(2)) / k);
-  residual = 0;
-  kurtosis = 3;
-  if (!(radius > 0) || k <= 6) return;
-  // z = a0 + a1 u + a2 v + a3 u^2 + a4 uv + a5 v^2, u, v, z in units of the radius.
-  auto row = [&](const Vec3& p, double& z) {
-    const Vec3 d = (p - c) / radius;
-    const double u = d.dot(e1), v = d.dot(e2);
-    z = d.dot(n);
-    Eigen::Matrix<double, 6, 1> r;
-    r << 1, u, v, u * u, u * v, v * v;
-    return r;
-  };
-  Eigen::Matrix<double, 6, 6> ata = Eigen::Matrix<double, 6, 6>::Zero();
-  Eigen::Matrix<double, 6, 1> atz = Eigen::Matrix<double, 6, 1>::Zero();
-  double z = 0;
-  for (int j = 0; j < k; ++j) {
-    const Eigen::Matrix<double, 6, 1> r = row(pts[j], z);
-    ata += r * r.transpose();
-    atz += r * z;
-  }
-  ata.diagonal().array() += 1e-12 * ata.trace();
-  const Eigen::Matrix<double, 6, 1> a = ata.ldlt().solve(atz);
-  if (!a.allFinite()) return;
-  double ssr = 0, s4 = 0;
-  for (int j = 0; j < k; ++j) {
-    const Eigen::Matrix<double, 6, 1> r = row(pts[j], z);
-    const double e = z - r.dot(a);
-    ssr += e * e;
-    s4 += e * e * e * e;
-  }
-  residual = radius * std::sqrt(ssr / (k - 6));
-  if (ssr > 0) kurtosis = s4 * k / (ssr * ssr);
-}
-
-NoiseEstimate estimate_noise(const KnnIndex& index) {
-  const std::size_t n = index.size();
-  NoiseEstimate e;
-  if (n < 7) return e;
-  const std::size_t stride = std::max<std::size_t>(1, n / kNoiseProbes);
-  const std::size_t probes = (n + stride - 1) / stride;
-  std::vector<double> residual(probes), radius(probes), kurtosis(probes);
-  // Scale by scale, the larger ones only while the smaller do not resolve the surface.
-  for (int s = 0; s < kNoiseScaleCount; ++s) {
-    e.scale = s;
-    const int k = static_cast<int>(std::min<std::size_t>(kNoiseScales[s], n));
-    // Fewer probes at the larger scales (a kNN query costs about k^2 there); medians of RMS
-    // residuals over many points each vary little from probe to probe.
-    const std::size_t used = std::min(probes, std::max<std::size_t>(200, kNoiseProbeNeighbours / k));
-    const std::size_t step = probes / used;
-    residual.assign(used, 0.0);
-    radius.assign(used, 0.0);
-    kurtosis.assign(used, 3.0);
-    parallel_for(static_cast<int64_t>(used), [&](int64_t i) {
-      const int64_t j = i * static_cast<int64_t>(step);
-      int32_t idx[kNoiseMaxK];
-      double d2[kNoiseMaxK];
-      Vec3 pts[kNoiseMaxK];
-      const int found = index.knn(index.points()[j * stride], k, idx, d2);
-      for (int m = 0; m < found; ++m) pts[m] = index.points()[idx[m]];
-      quadric_residual(pts, found, residual[i], radius[i], kurtosis[i]);
-    });
-    e.residual[s] = median(residual);
-    e.radius[s] = median(radius);
-    e.kurtosis = median(kurtosis);
-    if (e.residual[s] <= kNoiseResolvedRatio * e.radius[s] || k == static_cast<int>(n)) break;
-  }
-  e.sigma = e.residual[e.scale];
-  // k points spread evenly over a disc have an RMS distance from its centre of R / sqrt(2).
-  const double k = static_cast<double>(std::min<std::size_t>(kNoiseScales[e.scale], n));
-  e.area_per_point = 2 * 3.14159265358979323846 * e.radius[e.scale] * e.radius[e.scale] / k;
-  return e;
-}
-
-// A noisy cloud whose fit residuals have a kurtosis under this is two sheets closer than the
-// sampling resolves (two sheets 2 spacings apart: 1.07; Gaussian noise: 3, measured 2.97-3.33 on
-// sphere-noisy, a noisy sphere and the sparse noisy ellipsoid; uniform across a slab: 1.8) ...
-constexpr double kTwoSheetKurtosis = 1.5;
-// ... and they need about this many point spacings across the gap to come apart.
-constexpr double kTwoSheetSpacingsPerGap = 3;
 
 // The topology guard (topology_guard.h): a result must be a manifold with the components, loops and
 // chi of the cloud's surface and at least this many faces ...
@@ -440,19 +233,9 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   // the noise, so the area it implies is too large (2-4x at 1-2 spacings of noise): the noise fit's
   // in-plane neighbourhood gives it instead.
   const bool noisy = sigma > kNoiseSignificantSpacings * spacing;
-  if (noisy && noise.kurtosis < kTwoSheetKurtosis) {
-    // Offsets from the local fit that cluster at +-sigma, not around 0: two sheets about 2 sigma
-    // apart, not one noisy surface. Meshing them as one would be a silent bad mesh.
-    const double gap = 2 * sigma;
-    const double denser = std::max(2.0, (kTwoSheetSpacingsPerGap * spacing / gap) * (kTwoSheetSpacingsPerGap * spacing / gap));
-    char text[512];
-    std::snprintf(text, sizeof text,
-                  "the points lie on two sheets about %.3g apart (%.2g point spacings; fit residual kurtosis "
-                  "%.2g where noise gives about 3), closer than the sampling resolves: sample them about %.2g "
-                  "times as densely (about %lld points)",
-                  gap * norm.scale, gap / spacing, noise.kurtosis, denser,
-                  static_cast<long long>(denser * static_cast<double>(index.size()) / 100 + 1) * 100);
-    const std::string message = text;
+  if (lies_on_two_sheets(noise, spacing)) {
+    // Meshing them as one would be a silent bad mesh.
+    const std::string message = two_sheets_message(noise, spacing, index.size(), norm.scale);
     if (!options.uniform_size) return Status(StatusCode::kDegenerateInput, "topology", message);
     diag.warnings.push_back(message + "; uniform_size meshes them as one noisy surface");
     diag.counts["topology_mismatch"] = 1;

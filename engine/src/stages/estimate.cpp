@@ -1,0 +1,177 @@
+#include "stages/estimate.h"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <vector>
+
+#include "parallel.h"
+
+namespace quadcloud {
+namespace {
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+
+// RMS residual of the quadric height fit over pts[0..k) and their RMS distance from the fit's axis.
+void quadric_residual(const Vec3* pts, int k, double& residual, double& radius, double& kurtosis) {
+  Vec3 c = Vec3::Zero();
+  for (int j = 0; j < k; ++j) c += pts[j];
+  c /= k;
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (int j = 0; j < k; ++j) cov += (pts[j] - c) * (pts[j] - c).transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+  eig.computeDirect(cov);
+  const Vec3 n = eig.eigenvectors().col(0), e1 = eig.eigenvectors().col(2), e2 = eig.eigenvectors().col(1);
+  radius = std::sqrt(std::max(0.0, eig.eigenvalues()(1) + eig.eigenvalues()(2)) / k);
+  residual = 0;
+  kurtosis = 3;
+  if (!(radius > 0) || k <= 6) return;
+  // z = a0 + a1 u + a2 v + a3 u^2 + a4 uv + a5 v^2, u, v, z in units of the radius.
+  auto row = [&](const Vec3& p, double& z) {
+    const Vec3 d = (p - c) / radius;
+    const double u = d.dot(e1), v = d.dot(e2);
+    z = d.dot(n);
+    Eigen::Matrix<double, 6, 1> r;
+    r << 1, u, v, u * u, u * v, v * v;
+    return r;
+  };
+  Eigen::Matrix<double, 6, 6> ata = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Matrix<double, 6, 1> atz = Eigen::Matrix<double, 6, 1>::Zero();
+  double z = 0;
+  for (int j = 0; j < k; ++j) {
+    const Eigen::Matrix<double, 6, 1> r = row(pts[j], z);
+    ata += r * r.transpose();
+    atz += r * z;
+  }
+  ata.diagonal().array() += 1e-12 * ata.trace();
+  const Eigen::Matrix<double, 6, 1> a = ata.ldlt().solve(atz);
+  if (!a.allFinite()) return;
+  double ssr = 0, s4 = 0;
+  for (int j = 0; j < k; ++j) {
+    const Eigen::Matrix<double, 6, 1> r = row(pts[j], z);
+    const double e = z - r.dot(a);
+    ssr += e * e;
+    s4 += e * e * e * e;
+  }
+  residual = radius * std::sqrt(ssr / (k - 6));
+  if (ssr > 0) kurtosis = s4 * k / (ssr * ssr);
+}
+
+}  // namespace
+
+Status check_geometry(const PointCloud& cloud) {
+  if (cloud.size() < static_cast<std::size_t>(kMinPoints)) {
+    return Status(StatusCode::kDegenerateInput, "input",
+                  "need at least " + std::to_string(kMinPoints) + " distinct finite points, got " +
+                      std::to_string(cloud.size()));
+  }
+  Vec3 mean = Vec3::Zero();
+  for (const Vec3& p : cloud.positions) mean += p;
+  mean /= static_cast<double>(cloud.size());
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const Vec3& p : cloud.positions) cov += (p - mean) * (p - mean).transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+  const Vec3 ev = eig.eigenvalues();  // ascending
+  if (!(ev(2) > 0)) return Status(StatusCode::kDegenerateInput, "input", "all points are identical");
+  if (ev(1) < 1e-12 * ev(2)) return Status(StatusCode::kDegenerateInput, "input", "the points are collinear");
+  return Status::ok();
+}
+
+
+SamplingEstimate estimate_sampling(const KnnIndex& index) {
+  const std::size_t n = index.size();
+  const std::size_t stride = std::max<std::size_t>(1, n / kSamplingProbes);
+  std::vector<double> spacing;
+  for (std::size_t i = 0; i < n; i += stride) spacing.push_back(0.0);
+  std::vector<char> near(spacing.size(), 0);
+  parallel_for(static_cast<int64_t>(spacing.size()), [&](int64_t j) {
+    int32_t idx[7];
+    double d2[7];
+    const int found = index.knn(index.points()[j * stride], 7, idx, d2);
+    if (found > 1 && d2[1] < kNearDuplicate * kNearDuplicate) near[j] = 1;
+    double sum = 0;
+    for (int m = 1; m < found; ++m) sum += std::sqrt(d2[m]);
+    spacing[j] = found > 1 ? sum / (found - 1) : 0.0;
+  });
+  SamplingEstimate e;
+  for (char c : near) e.near_duplicate_probes += c;
+  e.spacing_median = median(spacing);
+  // Area: each point's share is ~ its spacing squared. Points much farther from their neighbours
+  // than the median are outliers (stray returns, speckle), not sparse surface: they own no area
+  // (1% of scattered outliers otherwise inflated the area tenfold and cut the quads to a fifth).
+  double sum_square = 0;
+  std::size_t inliers = 0;
+  for (double s : spacing) {
+    if (s > kOutlierSpacings * e.spacing_median) continue;
+    sum_square += s * s;
+    ++inliers;
+  }
+  const double mean_square = inliers > 0 ? sum_square / static_cast<double>(inliers) : 0.0;
+  e.area = kAreaPerSpacingSquared * mean_square * static_cast<double>(n) * static_cast<double>(inliers) /
+           static_cast<double>(spacing.size());
+  return e;
+}
+
+
+NoiseEstimate estimate_noise(const KnnIndex& index) {
+  const std::size_t n = index.size();
+  NoiseEstimate e;
+  if (n < 7) return e;
+  const std::size_t stride = std::max<std::size_t>(1, n / kNoiseProbes);
+  const std::size_t probes = (n + stride - 1) / stride;
+  std::vector<double> residual(probes), radius(probes), kurtosis(probes);
+  // Scale by scale, the larger ones only while the smaller do not resolve the surface.
+  for (int s = 0; s < kNoiseScaleCount; ++s) {
+    e.scale = s;
+    const int k = static_cast<int>(std::min<std::size_t>(kNoiseScales[s], n));
+    // Fewer probes at the larger scales (a kNN query costs about k^2 there); medians of RMS
+    // residuals over many points each vary little from probe to probe.
+    const std::size_t used = std::min(probes, std::max<std::size_t>(200, kNoiseProbeNeighbours / k));
+    const std::size_t step = probes / used;
+    residual.assign(used, 0.0);
+    radius.assign(used, 0.0);
+    kurtosis.assign(used, 3.0);
+    parallel_for(static_cast<int64_t>(used), [&](int64_t i) {
+      const int64_t j = i * static_cast<int64_t>(step);
+      int32_t idx[kNoiseMaxK];
+      double d2[kNoiseMaxK];
+      Vec3 pts[kNoiseMaxK];
+      const int found = index.knn(index.points()[j * stride], k, idx, d2);
+      for (int m = 0; m < found; ++m) pts[m] = index.points()[idx[m]];
+      quadric_residual(pts, found, residual[i], radius[i], kurtosis[i]);
+    });
+    e.residual[s] = median(residual);
+    e.radius[s] = median(radius);
+    e.kurtosis = median(kurtosis);
+    if (e.residual[s] <= kNoiseResolvedRatio * e.radius[s] || k == static_cast<int>(n)) break;
+  }
+  e.sigma = e.residual[e.scale];
+  // k points spread evenly over a disc have an RMS distance from its centre of R / sqrt(2).
+  const double k = static_cast<double>(std::min<std::size_t>(kNoiseScales[e.scale], n));
+  e.area_per_point = 2 * 3.14159265358979323846 * e.radius[e.scale] * e.radius[e.scale] / k;
+  return e;
+}
+
+bool lies_on_two_sheets(const NoiseEstimate& noise, double spacing) {
+  return noise.sigma > kNoiseSignificantSpacings * spacing && noise.kurtosis < kTwoSheetKurtosis;
+}
+
+std::string two_sheets_message(const NoiseEstimate& noise, double spacing, std::size_t points, double scale) {
+  const double gap = 2 * noise.sigma;
+  const double denser = std::max(2.0, (kTwoSheetSpacingsPerGap * spacing / gap) * (kTwoSheetSpacingsPerGap * spacing / gap));
+  char text[512];
+  std::snprintf(text, sizeof text,
+                "the points lie on two sheets about %.3g apart (%.2g point spacings; fit residual kurtosis "
+                "%.2g where noise gives about 3), closer than the sampling resolves: sample them about %.2g "
+                "times as densely (about %lld points)",
+                gap * scale, gap / spacing, noise.kurtosis, denser,
+                static_cast<long long>(denser * static_cast<double>(points) / 100 + 1) * 100);
+  return text;
+}
+
+}  // namespace quadcloud

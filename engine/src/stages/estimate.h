@@ -1,0 +1,101 @@
+// Estimators of stage 1: whether a cleaned cloud can be meshed at all (check_geometry), its sampling
+// density (estimate_sampling: point spacing, surface area) and its noise (estimate_noise: the scatter
+// of the points about their surface, and whether they lie on two sheets instead). quadrangulate()
+// derives the target edge length and the radii of every later local fit from them.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+
+#include "knn_index.h"
+#include "quadcloud/engine/point_cloud.h"
+#include "quadcloud/engine/status.h"
+
+namespace quadcloud {
+
+constexpr int kMinPoints = 10;
+
+// kDegenerateInput (stage "input") for fewer than kMinPoints points, identical or collinear points.
+Status check_geometry(const PointCloud& cloud);
+
+// Points closer than this (units of the bounding-box diagonal) are one point.
+constexpr double kNearDuplicate = 1e-6;
+// A point whose spacing exceeds this many median spacings is an outlier to the area estimate (a
+// tenfold density fall-off in a scan is about 3 spacings).
+constexpr double kOutlierSpacings = 6.0;
+// Points probed for the sampling density.
+constexpr std::size_t kSamplingProbes = 20000;
+// A streamed input's area is estimated from its reservoir when it has at least this many probes.
+constexpr std::size_t kMinAreaProbes = 1000;
+// Area per point of a uniform random sample, in units of its mean distance to 6 neighbours squared
+// (2D Poisson process: E[mean d_1..6] = 1.733 / sqrt(pi rho)).
+constexpr double kAreaPerSpacingSquared = 1.046;
+
+// Sampling density of a cloud from a strided subset of its points: the median spacing (mean
+// distance to the 6 nearest neighbours) and the surface area it implies.
+struct SamplingEstimate {
+  int64_t near_duplicate_probes = 0;  // probes with a neighbour closer than kNearDuplicate
+  double spacing_median = 0;          // units of the index's points
+  double area = 0;                    // their square
+};
+
+// At most about kSamplingProbes points of `index`, evenly strided in index order; points farther
+// from their neighbours than kOutlierSpacings median spacings own no area.
+SamplingEstimate estimate_sampling(const KnnIndex& index);
+
+// A cloud is noisy when its noise estimate exceeds this many point spacings (clean models measure
+// under 0.06, the raw merged bunny scans 0.24; Gaussian noise of 0.5 / 1 / 2 true spacings measures
+// 0.43 / 0.72 / 1.15 spacings, the measured spacing growing with the noise). Then the working cloud is
+// always thinned and projected onto fits of the full cloud over kNoiseFitRadius noise sigmas (at most
+// kNoiseFitMaxNeighbours points), the surrogate fits over at least kSurrogateFitInNoise sigmas, the
+// final vertices are projected onto fits over one target edge, and the surface area comes from the
+// noise fit's in-plane neighbourhoods.
+constexpr double kNoiseSignificantSpacings = 0.35;
+constexpr double kNoiseFitRadius = 3.0;
+constexpr double kSurrogateFitInNoise = 4.5;
+
+// Noise: the scatter of the points about their surface, normal to it. Per probe point (strided, like
+// the sampling probe) a local quadric height fit (an order-2 jet over the PCA plane) over its k nearest
+// neighbours at a few scales; its RMS residual (with the fit's degrees of freedom taken out) is the noise
+// there plus what a quadric misses of the shape. A quadric absorbs curvature, so on a clean cloud the
+// residual is a tiny fraction of the spacing; but under noise comparable to the neighbourhood's radius
+// the PCA plane is ill-determined (the neighbourhood is a blob, the fit follows the noise) and the
+// residual underestimates. So the scales grow until the median residual is small against the median
+// in-plane radius of the neighbourhood: the first such scale gives the estimate (the largest if none
+// does). Measured ratios: clean clouds 0.00-0.03 at k = 24; noise of 1-2 spacings 0.42-0.52 at 24,
+// 0.18-0.33 at 192, 0.25 at 384, where the estimate is within 3% of the true sigma.
+constexpr std::size_t kNoiseProbes = 3000;
+constexpr std::size_t kNoiseProbeNeighbours = 3000 * 48;  // probes * k at the larger scales
+constexpr int kNoiseScales[] = {24, 48, 96, 192, 384};
+constexpr int kNoiseScaleCount = 5;
+constexpr int kNoiseMaxK = 384;
+// A scale resolves the surface when median residual <= this * median RMS in-plane radius.
+constexpr double kNoiseResolvedRatio = 0.2;
+
+struct NoiseEstimate {
+  double sigma = 0;  // units of the index's points
+  int scale = 0;     // index into kNoiseScales of the scale used
+  double residual[kNoiseScaleCount] = {};  // per scale: median residual, median RMS in-plane radius
+  double radius[kNoiseScaleCount] = {};
+  double area_per_point = 0;  // surface area per point implied by the radius at the scale used
+  double kurtosis = 3;        // median kurtosis of the fit's residuals at the scale used (normal: 3)
+};
+
+NoiseEstimate estimate_noise(const KnnIndex& index);
+
+// A noisy cloud whose fit residuals have a kurtosis under this is two sheets closer than the
+// sampling resolves (two sheets 2 spacings apart: 1.07; Gaussian noise: 3, measured 2.97-3.33 on
+// sphere-noisy, a noisy sphere and the sparse noisy ellipsoid; uniform across a slab: 1.8) ...
+constexpr double kTwoSheetKurtosis = 1.5;
+// ... and they need about this many point spacings across the gap to come apart.
+constexpr double kTwoSheetSpacingsPerGap = 3;
+
+// Offsets from the local fit that cluster at +-sigma, not around 0: two sheets about 2 sigma apart,
+// not one noisy surface (a noisy cloud, `spacing` its point spacing, with kurtosis < kTwoSheetKurtosis).
+bool lies_on_two_sheets(const NoiseEstimate& noise, double spacing);
+// What to tell the user about it: the gap (times `scale`, in input units) and how densely to sample
+// (`points` the cloud's points).
+std::string two_sheets_message(const NoiseEstimate& noise, double spacing, std::size_t points, double scale);
+
+}  // namespace quadcloud

@@ -63,6 +63,7 @@ target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE pugixml::pugixm
 add_library(quadcloud_engine
   src/quadrangulate.cpp
   src/stages/estimate.cpp
+  src/stages/working_cloud.cpp
   src/metrics.cpp
   src/stages/clean_mesh.cpp
   src/stages/mesh_field.cpp

@@ -27,6 +27,7 @@
 #include "stages/subsample.h"
 #include "stages/surface_projection.h"
 #include "stages/surrogate_mesh.h"
+#include "stages/working_cloud.h"
 #include "stages/relax_quads.h"
 #include "topology_guard.h"
 
@@ -40,22 +41,9 @@ constexpr double kMinEdgeInSpacings = 3.0;
 // CGAL's noisy sphere: at 4 all came out with the right topology but with up to 20 flipped parameter
 // triangles left, at 5 with at most 12 (at 6 none); 3 (no noise clamp) broke most of them apart.
 constexpr double kMinEdgeInNoise = 5.0;
-// A noisy cloud's working points are projected onto fits of at most this many full-cloud points.
-constexpr int kNoiseFitMaxNeighbours = 128;
 // A boundary loop of the quad mesh is a real boundary when most of its vertices lie within this
 // many target edges of a boundary vertex of the surrogate.
 constexpr double kBoundaryMatchInEdges = 1.0;
-// The field stages work on points this fraction of the target edge length apart ...
-constexpr double kWorkingSpacingPerEdge = 0.5;
-// ... when the input is at least this much denser (in spacing); else on all points.
-constexpr double kThinningDensityRatio = 1.5;
-// Thin parts: a working point is thin when the full cloud has another side of the surface across
-// it, closer than this many target edges (the working neighbourhoods reach about that far) ...
-constexpr double kThinPartRadiusPerEdge = 1.0;
-// ... and farther than this many point spacings along its normal;
-constexpr double kThinPartMinOffsetInSpacings = 1.5;
-// working points this close to a thin one are refit with it and give it its orientation.
-constexpr double kThinPartMarginPerEdge = 1.0;
 // The surrogate mesh is sampled at this fraction of the target edge length.
 constexpr double kSurrogateSpacingPerEdge = 0.5;
 
@@ -125,18 +113,6 @@ StatusOr<std::optional<KnnIndex>> boundary_vertex_index(const SurrogateMesh& sur
   if (points.empty()) return std::optional<KnnIndex>();
   QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(std::move(points)));
   return std::optional<KnnIndex>(std::move(index));
-}
-
-// The points of `cloud` (and their normals) at `keep`, in index order.
-PointCloud subset(const PointCloud& cloud, std::vector<int32_t> keep) {
-  std::sort(keep.begin(), keep.end());
-  PointCloud out;
-  out.positions.reserve(keep.size());
-  for (int32_t i : keep) {
-    out.positions.push_back(cloud.positions[i]);
-    if (cloud.has_normals()) out.normals.push_back(cloud.normals[i]);
-  }
-  return out;
 }
 
 // The topology guard (topology_guard.h): a result must be a manifold with the components, loops and
@@ -275,36 +251,14 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   QC_RETURN_IF_ERROR(check_progress(progress, "sampling", 1.0));
   clock.lap("sampling");
 
-  // The working cloud: the field needs a few points per quad edge, not every point of a dense scan,
-  // so a cloud much denser than that is thinned (Poisson-disk, input points kept as they are).
-  PointCloud working;
-  const double working_spacing = kWorkingSpacingPerEdge * h;
-  if (working_spacing > kThinningDensityRatio * spacing || (noisy && working_spacing > spacing)) {
-    SubsampleOptions thin;
-    thin.spacing = working_spacing;
-    QC_ASSIGN_OR_RETURN(std::vector<int32_t> keep, subsample_poisson(cloud, thin, progress));
-    working = subset(cloud, std::move(keep));
-  } else {
-    working = cloud;
-  }
-  if (noisy) {
-    // The field stages fit over a few working points: give them points on the surface, each
-    // projected onto a local fit of the full cloud over the noise-set radius.
-    SurfaceProjectionOptions denoise;
-    denoise.radius = noise_fit_radius;
-    denoise.max_k = kNoiseFitMaxNeighbours;
-    QC_ASSIGN_OR_RETURN(working.positions, project_to_surface(index, working.positions, denoise, progress));
-  }
+  // The working cloud (working_cloud.h): a few points per quad edge of a dense cloud.
+  const FullCloud full{cloud, index, spacing, noisy, noise_fit_radius};
+  QC_ASSIGN_OR_RETURN(PointCloud working, make_working_cloud(full, working_spacing(full, h), progress));
   diag.counts["working_points"] = static_cast<double>(working.size());
   clock.lap("thin");
 
   // Stages 2-6: neighbourhoods, normals, curvature, cross field, singularities.
-  FieldOptions field_options;
-  if (!noisy) {
-    field_options.dense = &index;
-    field_options.thin.radius = kThinPartRadiusPerEdge * h;
-    field_options.thin.min_offset = kThinPartMinOffsetInSpacings * spacing;
-  }
+  const FieldOptions field_options = working_field_options(full, h);
   QC_ASSIGN_OR_RETURN(FieldHalfway halfway, compute_field_normals(working, field_options, progress));
   const FieldResult& field = halfway.result;
   for (const StageTiming& t : field.timings) diag.timings.push_back(t);
@@ -332,49 +286,21 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   }
   SideProgress::StopOnExit stop_side(side_progress);
 
-  // Every input point takes the oriented normal and the cross direction of its nearest working
-  // point: the surrogate samples the full cloud, whose density its surface fits and hole tests need
-  // (they refit the normals; these orient them).
-  std::vector<int32_t> nearest_working(cloud.size());
-  std::optional<KnnIndex> thinned_index;
-  if (working.size() == cloud.size()) {
-    for (std::size_t i = 0; i < cloud.size(); ++i) nearest_working[i] = static_cast<int32_t>(i);
-  } else {
-    QC_ASSIGN_OR_RETURN(KnnIndex working_index, KnnIndex::build(working.positions));
-    parallel_for(static_cast<int64_t>(cloud.size()), [&](int64_t i) {
-      double d2 = 0;
-      if (working_index.knn(cloud.positions[i], 1, &nearest_working[i], &d2) < 1) nearest_working[i] = 0;
-    });
-    thinned_index.emplace(std::move(working_index));
-  }
-  PointCloud oriented;
-  oriented.positions = cloud.positions;
-  oriented.normals.resize(cloud.size());
-  for (std::size_t i = 0; i < cloud.size(); ++i) oriented.normals[i] = field.normals[nearest_working[i]];
-  // Thin parts: refit and orient the full cloud's normals where the working neighbourhoods reach
-  // across to the other side of the surface.
-  if (!noisy) {
-    ThinPartOptions thin_parts;
-    thin_parts.margin = kThinPartMarginPerEdge * h;
-    ThinPartReport thin_report;
-    QC_RETURN_IF_ERROR(refit_thin_parts(index, thinned_index ? *thinned_index : index, field.thin, nearest_working,
-                                        thin_parts, oriented.normals, &thin_report));
-    diag.counts["thin_part_working_points"] = static_cast<double>(thin_report.working_thin);
-    diag.counts["thin_part_points_refit"] = static_cast<double>(thin_report.points_refit);
-    diag.counts["thin_part_points_flipped"] = static_cast<double>(thin_report.points_flipped);
-  }
+  // Every point of the full cloud takes the oriented normal of its nearest working point.
+  QC_ASSIGN_OR_RETURN(OrientedCloud oriented, transfer_normals(full, working, field, h));
+  oriented.export_to(diag);
   clock.lap("transfer");
 
   // Stage 7 structure: the surrogate triangulation at a resolution set by h, not by the input size.
   const double s = std::max(kSurrogateSpacingPerEdge * h, spacing);
   SubsampleOptions sub_options;
   sub_options.spacing = s;
-  QC_ASSIGN_OR_RETURN(std::vector<int32_t> samples, subsample_poisson(oriented, sub_options, progress));
+  QC_ASSIGN_OR_RETURN(std::vector<int32_t> samples, subsample_poisson(oriented.cloud, sub_options, progress));
   clock.lap("subsample");
   SurrogateOptions sur_options;
   sur_options.spacing = s;
   if (noisy) sur_options.fit_radius = std::max(sur_options.fit_radius, kSurrogateFitInNoise * sigma / s);
-  QC_ASSIGN_OR_RETURN(SurrogateMesh surrogate, build_surrogate_mesh(oriented, index, samples, sur_options, progress));
+  QC_ASSIGN_OR_RETURN(SurrogateMesh surrogate, build_surrogate_mesh(oriented.cloud, index, samples, sur_options, progress));
   clock.lap("surrogate_mesh");
   diag.counts["surrogate_vertices"] = static_cast<double>(surrogate.mesh.vertex_count());
   diag.counts["surrogate_faces"] = static_cast<double>(surrogate.mesh.face_count());
@@ -398,45 +324,16 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
     } else {
       // Its own normals, from working points at the reference spacing: normals oriented on the
       // coarse working cloud of a long edge are wrong around features that edge cannot resolve.
-      SubsampleOptions ref_thin;
-      ref_thin.spacing = s_ref;
-      QC_ASSIGN_OR_RETURN(std::vector<int32_t> ref_keep, subsample_poisson(cloud, ref_thin, progress));
-      PointCloud ref_working = subset(cloud, std::move(ref_keep));
-      if (noisy) {
-        SurfaceProjectionOptions denoise;
-        denoise.radius = noise_fit_radius;
-        denoise.max_k = kNoiseFitMaxNeighbours;
-        QC_ASSIGN_OR_RETURN(ref_working.positions, project_to_surface(index, ref_working.positions, denoise, progress));
-      }
-      FieldOptions ref_field;
-      if (!noisy) {
-        ref_field.dense = &index;
-        ref_field.thin.radius = kThinPartRadiusPerEdge * s_ref / kSurrogateSpacingPerEdge;
-        ref_field.thin.min_offset = kThinPartMinOffsetInSpacings * spacing;
-      }
-      QC_ASSIGN_OR_RETURN(FieldHalfway ref_half, compute_field_normals(ref_working, ref_field, progress));
-      QC_ASSIGN_OR_RETURN(KnnIndex ref_index, KnnIndex::build(ref_working.positions));
-      PointCloud ref_oriented;
-      ref_oriented.positions = cloud.positions;
-      ref_oriented.normals.resize(cloud.size());
-      std::vector<int32_t> ref_nearest(cloud.size(), 0);
-      parallel_for(static_cast<int64_t>(cloud.size()), [&](int64_t i) {
-        double d2 = 0;
-        if (ref_index.knn(cloud.positions[i], 1, &ref_nearest[i], &d2) < 1) ref_nearest[i] = 0;
-      });
-      for (std::size_t i = 0; i < cloud.size(); ++i) ref_oriented.normals[i] = ref_half.result.normals[ref_nearest[i]];
-      if (!noisy) {
-        ThinPartOptions thin_parts;
-        thin_parts.margin = kThinPartMarginPerEdge * s_ref / kSurrogateSpacingPerEdge;
-        ThinPartReport thin_report;
-        QC_RETURN_IF_ERROR(refit_thin_parts(index, ref_index, ref_half.result.thin, ref_nearest, thin_parts,
-                                            ref_oriented.normals, &thin_report));
-      }
+      const double h_ref = s_ref / kSurrogateSpacingPerEdge;  // the edge whose surrogate has that spacing
+      QC_ASSIGN_OR_RETURN(PointCloud ref_working, make_working_cloud(full, s_ref, progress));
+      QC_ASSIGN_OR_RETURN(FieldHalfway ref_half,
+                          compute_field_normals(ref_working, working_field_options(full, h_ref), progress));
+      QC_ASSIGN_OR_RETURN(OrientedCloud ref_oriented, transfer_normals(full, ref_working, ref_half.result, h_ref));
       SurrogateOptions ref_options = sur_options;
       ref_options.spacing = s_ref;
       ref_options.fit_radius = SurrogateOptions().fit_radius;
       if (noisy) ref_options.fit_radius = std::max(ref_options.fit_radius, kSurrogateFitInNoise * sigma / s_ref);
-      QC_ASSIGN_OR_RETURN(CloudTopology reference, estimate_cloud_topology(ref_oriented, index, ref_options, progress));
+      QC_ASSIGN_OR_RETURN(CloudTopology reference, estimate_cloud_topology(ref_oriented.cloud, index, ref_options, progress));
       slot = reference;
     }
     return Status::ok();
@@ -471,7 +368,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   for (std::size_t v = 0; v < nv; ++v) {
     const int32_t i = surrogate.source[v];
     normals[v] = surrogate.normals[v];
-    guide[v] = field.d1[nearest_working[i]];
+    guide[v] = field.d1[oriented.nearest_working[i]];
   }
 
   // Stages 7-9: cut, seamless parameterization, mixed-integer rounding, quad extraction.

@@ -1,0 +1,96 @@
+#include "stages/working_cloud.h"
+
+#include <algorithm>
+#include <optional>
+#include <utility>
+
+#include "parallel.h"
+#include "stages/subsample.h"
+#include "stages/surface_projection.h"
+
+namespace quadcloud {
+
+PointCloud subset(const PointCloud& cloud, std::vector<int32_t> keep) {
+  std::sort(keep.begin(), keep.end());
+  PointCloud out;
+  out.positions.reserve(keep.size());
+  for (int32_t i : keep) {
+    out.positions.push_back(cloud.positions[i]);
+    if (cloud.has_normals()) out.normals.push_back(cloud.normals[i]);
+  }
+  return out;
+}
+
+double working_spacing(const FullCloud& cloud, double h) {
+  const double spacing = kWorkingSpacingPerEdge * h;
+  if (spacing > kThinningDensityRatio * cloud.spacing || (cloud.noisy && spacing > cloud.spacing)) return spacing;
+  return 0;
+}
+
+StatusOr<PointCloud> make_working_cloud(const FullCloud& cloud, double spacing, Progress* progress) {
+  PointCloud working;
+  if (spacing > 0) {
+    SubsampleOptions thin;
+    thin.spacing = spacing;
+    QC_ASSIGN_OR_RETURN(std::vector<int32_t> keep, subsample_poisson(cloud.points, thin, progress));
+    working = subset(cloud.points, std::move(keep));
+  } else {
+    working = cloud.points;
+  }
+  if (cloud.noisy) {
+    // The field stages fit over a few working points: give them points on the surface.
+    SurfaceProjectionOptions denoise;
+    denoise.radius = cloud.noise_fit_radius;
+    denoise.max_k = kNoiseFitMaxNeighbours;
+    QC_ASSIGN_OR_RETURN(working.positions, project_to_surface(cloud.index, working.positions, denoise, progress));
+  }
+  return working;
+}
+
+FieldOptions working_field_options(const FullCloud& cloud, double h) {
+  FieldOptions options;
+  if (!cloud.noisy) {
+    options.dense = &cloud.index;
+    options.thin.radius = kThinPartRadiusPerEdge * h;
+    options.thin.min_offset = kThinPartMinOffsetInSpacings * cloud.spacing;
+  }
+  return options;
+}
+
+void OrientedCloud::export_to(Diagnostics& diag) const {
+  if (!thin_parts_refit) return;
+  diag.counts["thin_part_working_points"] = static_cast<double>(thin.working_thin);
+  diag.counts["thin_part_points_refit"] = static_cast<double>(thin.points_refit);
+  diag.counts["thin_part_points_flipped"] = static_cast<double>(thin.points_flipped);
+}
+
+StatusOr<OrientedCloud> transfer_normals(const FullCloud& cloud, const PointCloud& working, const FieldResult& field,
+                                         double h) {
+  const std::size_t n = cloud.points.size();
+  OrientedCloud out;
+  out.nearest_working.resize(n);
+  std::optional<KnnIndex> working_index;
+  if (working.size() == n) {
+    for (std::size_t i = 0; i < n; ++i) out.nearest_working[i] = static_cast<int32_t>(i);
+  } else {
+    QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(working.positions));
+    parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+      double d2 = 0;
+      if (index.knn(cloud.points.positions[i], 1, &out.nearest_working[i], &d2) < 1) out.nearest_working[i] = 0;
+    });
+    working_index.emplace(std::move(index));
+  }
+  out.cloud.positions = cloud.points.positions;
+  out.cloud.normals.resize(n);
+  for (std::size_t i = 0; i < n; ++i) out.cloud.normals[i] = field.normals[out.nearest_working[i]];
+  if (!cloud.noisy) {
+    ThinPartOptions thin_parts;
+    thin_parts.margin = kThinPartMarginPerEdge * h;
+    QC_RETURN_IF_ERROR(refit_thin_parts(cloud.index, working_index ? *working_index : cloud.index, field.thin,
+                                        out.nearest_working, thin_parts, out.cloud.normals, &out.thin));
+    out.thin_parts_refit = true;
+  }
+  return out;
+}
+
+}  // namespace quadcloud

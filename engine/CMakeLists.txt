@@ -62,6 +62,7 @@ target_link_libraries(quadcloud_io PUBLIC quadcloud_core PRIVATE pugixml::pugixm
 # The pipeline stages and quadrangulate().
 add_library(quadcloud_engine
   src/quadrangulate.cpp
+  src/stage_diagnostics.cpp
   src/stages/estimate.cpp
   src/stages/working_cloud.cpp
   src/metrics.cpp

@@ -15,8 +15,9 @@ The cases are the bench models of bench/run.py (default size, and --faces 10000 
 generated clouds (bench/gen_cloud: a torus, a 3M-point tube that is streamed, a noisy sphere) and the
 shapes of tests/engine/topology_guard_test.cpp that take the topology guard's other paths (two sheets
 refused and, with --uniform-size, meshed with a warning; uniform_size keeping a mismatched edge; runs
-repeated at a finer edge, and refused at every edge, of a clean and of a noisy cloud), and a cloud
-of near-duplicate points. Models missing from --data are skipped with a message.
+repeated at a finer edge, and refused at every edge, of a clean and of a noisy cloud), a cloud of
+near-duplicate points, and two runs on one worker (stages 4-6 not on a thread of their own). Models
+missing from --data are skipped with a message.
 
 Outputs go to --work (default: a temporary folder, removed at the end): before/ and after/, one
 file set per case, and clouds/ for the generated inputs. With --reuse-before and a kept --work, the
@@ -69,6 +70,9 @@ CASES = {
     "holey-plate-100": (("gen", "holey_plate", 24000, []), ["--faces", "100"]),
     # A sparse noisy torus: refused with the noise and the points it would need.
     "torus-sparse-noisy": (("gen", "torus", 3000, ["--noise", "0.02"]), ["--faces", "1000"]),
+    # One worker: stages 4-6 run on the main thread, not beside stage 7.
+    "torus-1-thread": (("gen", "torus", 20000, []), ["--threads", "1"]),
+    "pretzel-300-1-thread": (("gen", "pretzel", 24000, []), ["--faces", "300", "--threads", "1"]),
     # Every point of a sphere three times, 1e-7 apart: the near-duplicates are merged.
     "sphere-near-duplicates": (("gen", "sphere", 10000, ["--triple"]), []),
 }

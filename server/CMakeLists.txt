@@ -14,6 +14,7 @@ add_library(quadcloud_server_lib
   run_server.cpp
   static_files.cpp
   upload.cpp
+  watchers.cpp
 )
 # OpenSSL (libssl-dev) for SHA-256 through EVP: uploads are hashed while they are spooled.
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)

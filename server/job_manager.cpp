@@ -115,41 +115,9 @@ bool JobManager::save_until_durable(const JobRecord& record) {
   }
 }
 
-uint64_t JobManager::watch(const std::string& id, WatchFn fn) {
-  std::lock_guard lock(watch_mu_);
-  const uint64_t token = next_watch_++;
-  watchers_.emplace(id, std::make_pair(token, std::move(fn)));
-  return token;
-}
+uint64_t JobManager::watch(const std::string& id, WatchFn fn) { return watchers_.add(id, std::move(fn)); }
 
-void JobManager::unwatch(uint64_t token) {
-  std::lock_guard lock(watch_mu_);
-  for (auto it = watchers_.begin(); it != watchers_.end(); ++it) {
-    if (it->second.first == token) {
-      watchers_.erase(it);
-      return;
-    }
-  }
-}
-
-void JobManager::notify(const std::string& id) {
-  std::vector<WatchFn> fns;
-  {
-    std::lock_guard lock(watch_mu_);
-    auto [first, last] = watchers_.equal_range(id);
-    for (auto it = first; it != last; ++it) fns.push_back(it->second.second);
-  }
-  for (const WatchFn& fn : fns) fn();
-}
-
-void JobManager::notify_all_watchers() {
-  std::vector<WatchFn> fns;
-  {
-    std::lock_guard lock(watch_mu_);
-    for (const auto& [id, w] : watchers_) fns.push_back(w.second);
-  }
-  for (const WatchFn& fn : fns) fn();
-}
+void JobManager::unwatch(uint64_t token) { watchers_.remove(token); }
 
 Status JobManager::start() {
   std::vector<UnreadableJob> unreadable;
@@ -336,7 +304,7 @@ JobManager::CancelOutcome JobManager::cancel_or_delete(const std::string& id, Jo
     *record = cancelled;
     lock.unlock();
     store_.remove_input(id);
-    notify(id);
+    watchers_.notify(id);
     logger_.info("job cancelled", {{"job_id", id}, {"while", "queued"}});
     return CancelOutcome::kCancelled;
   }
@@ -346,7 +314,7 @@ JobManager::CancelOutcome JobManager::cancel_or_delete(const std::string& id, Jo
   lock.unlock();
   Status s = store_.remove(id);
   if (!s.is_ok()) logger_.error("job files not deleted", {{"job_id", id}, {"error", s.to_string()}});
-  notify(id);
+  watchers_.notify(id);
   logger_.info("job deleted", {{"job_id", id}});
   return CancelOutcome::kDeleted;
 }
@@ -405,7 +373,7 @@ bool JobManager::drain(double grace_s, double requeue_wait_s) {
   lock.unlock();
   if (clean) stop();
   closing_ = true;
-  notify_all_watchers();
+  watchers_.notify_all();
   return clean;
 }
 
@@ -456,13 +424,13 @@ void JobManager::sweep_expired() {
       auto it = jobs_.find(r.id);
       if (it != jobs_.end()) it->second.record.expired = true;
     }
-    notify(r.id);
+    watchers_.notify(r.id);
     logger_.info("job results expired", {{"job_id", r.id}});
   }
   for (const std::string& id : pruned) {
     Status s = store_.remove(id);
     if (!s.is_ok()) logger_.error("expired job not removed", {{"job_id", id}, {"error", s.to_string()}});
-    notify(id);
+    watchers_.notify(id);
     logger_.info("expired job record pruned", {{"job_id", id}});
   }
 }
@@ -516,7 +484,7 @@ void JobManager::worker_loop() {
     ++record.attempts;
     ++record.progress.seq;
     auto progress = std::make_shared<RunProgress>(Clock::now() + secs(options_.job_deadline_s), record.progress.seq,
-                                                  [this, id] { notify(id); });
+                                                  [this, id] { watchers_.notify(id); });
     it->second.progress = progress;  // claimed: a DELETE now cancels through it
     ++running_;
     const int threads = threads_for_next_job();
@@ -538,7 +506,7 @@ void JobManager::worker_loop() {
     lock.lock();
     if (auto now = jobs_.find(id); now != jobs_.end()) now->second.record = record;
     lock.unlock();
-    notify(id);
+    watchers_.notify(id);
     logger_.info("job started", {{"job_id", id}, {"attempt", record.attempts}, {"threads", threads}});
     const int64_t started_ms = record.started_ms;
     JobRecord done = run_job(record, *progress, threads);
@@ -568,7 +536,7 @@ void JobManager::worker_loop() {
     cv_.notify_all();
     lock.unlock();
     if (durable && proto::is_terminal(done.state)) store_.remove_input(id);  // re-running is not a feature
-    notify(id);
+    watchers_.notify(id);
     lock.lock();
   }
 }

@@ -21,6 +21,7 @@
 #include "job_store.h"
 #include "log.h"
 #include "metrics.h"
+#include "watchers.h"
 #include "quadcloud/engine/quadrangulate.h"
 #include "quadcloud/proto/wire.h"
 
@@ -170,8 +171,6 @@ class JobManager final : public JobService {
   Status save_logged(const proto::JobRecord& record);
   // Save until it succeeds or the manager stops (a full disk): a state is reported only once durable.
   bool save_until_durable(const proto::JobRecord& record);
-  void notify(const std::string& id);
-  void notify_all_watchers();
   int threads_for_next_job() const;
   std::string new_job_id();
 
@@ -191,9 +190,7 @@ class JobManager final : public JobService {
   bool stopping_ = false;
 
   std::atomic<bool> closing_{false};
-  mutable std::mutex watch_mu_;
-  std::multimap<std::string, std::pair<uint64_t, WatchFn>> watchers_;
-  uint64_t next_watch_ = 1;
+  WatcherRegistry watchers_;
 
   std::mutex submit_mu_;  // serializes admission (idempotency check + durable create)
   std::vector<std::thread> workers_;

@@ -186,43 +186,21 @@ std::string RedisJobService::unavailable_reason() const {
 // ---- watchers: one XREAD over the event streams of every job watched in this process ----
 
 uint64_t RedisJobService::watch(const std::string& id, WatchFn fn) {
-  std::lock_guard lock(watch_mu_);
-  const uint64_t token = next_watch_++;
-  watchers_.emplace(id, std::make_pair(token, std::move(fn)));
-  watch_last_id_.emplace(id, "0-0");  // the first read returns the history: one spurious wake, none missed
+  const uint64_t token = watchers_.add(id, std::move(fn));
+  {
+    std::lock_guard lock(watch_mu_);
+    watch_last_id_.emplace(id, "0-0");  // the first read returns the history: one spurious wake, none missed
+  }
   watch_cv_.notify_all();
   return token;
 }
 
 void RedisJobService::unwatch(uint64_t token) {
+  const std::optional<std::string> id = watchers_.remove(token);
+  if (!id) return;
+  // Checked under watch_mu_: a watch() of the same job adds its watcher before it takes the lock.
   std::lock_guard lock(watch_mu_);
-  for (auto it = watchers_.begin(); it != watchers_.end(); ++it) {
-    if (it->second.first == token) {
-      const std::string id = it->first;
-      watchers_.erase(it);
-      if (watchers_.count(id) == 0) watch_last_id_.erase(id);
-      return;
-    }
-  }
-}
-
-void RedisJobService::notify(const std::string& id) {
-  std::vector<WatchFn> fns;
-  {
-    std::lock_guard lock(watch_mu_);
-    auto [first, last] = watchers_.equal_range(id);
-    for (auto it = first; it != last; ++it) fns.push_back(it->second.second);
-  }
-  for (const WatchFn& fn : fns) fn();
-}
-
-void RedisJobService::notify_all() {
-  std::vector<WatchFn> fns;
-  {
-    std::lock_guard lock(watch_mu_);
-    for (const auto& [id, w] : watchers_) fns.push_back(w.second);
-  }
-  for (const WatchFn& fn : fns) fn();
+  if (!watchers_.watched(*id)) watch_last_id_.erase(*id);
 }
 
 void RedisJobService::watcher_loop() {
@@ -262,7 +240,7 @@ void RedisJobService::watcher_loop() {
         changed.push_back(id);
       }
     }
-    for (const std::string& id : changed) notify(id);
+    for (const std::string& id : changed) watchers_.notify(id);
   }
 }
 
@@ -881,7 +859,7 @@ bool RedisJobService::drain(double grace_s, double requeue_wait_s) {
   lock.unlock();
   if (clean) stop();
   closing_ = true;
-  notify_all();
+  watchers_.notify_all();
   return clean;
 }
 

@@ -29,6 +29,7 @@
 #include <vector>
 
 #include "job_manager.h"
+#include "watchers.h"
 #include "redis_client.h"
 #include "redis_jobs.h"
 #include "redis_queue.h"
@@ -94,8 +95,6 @@ class RedisJobService final : public JobService {
   void sweeper_loop();
   void sweep();
   void run_entry(redis::RedisJobRecords& records, redis::RedisJobQueue& queue, const redis::QueueEntry& entry);
-  void notify(const std::string& id);
-  void notify_all();
   bool sleep_unless_stopping(std::chrono::milliseconds d);
 
   const redis::RedisUrl url_;
@@ -145,9 +144,8 @@ class RedisJobService final : public JobService {
 
   mutable std::mutex watch_mu_;
   std::condition_variable watch_cv_;
-  std::multimap<std::string, std::pair<uint64_t, WatchFn>> watchers_;
-  std::map<std::string, std::string> watch_last_id_;  // job -> last event id read
-  uint64_t next_watch_ = 1;
+  std::map<std::string, std::string> watch_last_id_;  // job -> last event id read (under watch_mu_)
+  WatcherRegistry watchers_;
 
   std::vector<std::thread> threads_;
 };

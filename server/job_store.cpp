@@ -101,8 +101,64 @@ Status write_file_durably(const std::string& path, std::string_view bytes) {
   return fsync_path(fs::path(path).parent_path().string());
 }
 
+JobFiles::JobFiles(const std::string& root, int64_t max_bytes)
+    : jobs_dir_(root + "/jobs"), tmp_dir_(root + "/tmp"), max_bytes_(max_bytes) {}
+
+std::string JobFiles::new_spool_path() { return tmp_dir_ + "/upload-" + random_hex(16); }
+std::string JobFiles::job_dir(const std::string& id) const { return jobs_dir_ + "/" + id; }
+std::string JobFiles::input_path(const std::string& id) const { return job_dir(id) + "/input"; }
+std::string JobFiles::diagnostics_path(const std::string& id) const { return job_dir(id) + "/diagnostics.json"; }
+std::string JobFiles::cache_path(const std::string& id, std::string_view name) const {
+  return job_dir(id) + "/cache/" + std::string(name);
+}
+std::string JobFiles::result_path(const std::string& id, std::string_view kind, proto::MeshFormat format) const {
+  const std::string name = std::string(kind) + "." + std::string(proto::mesh_format_extension(format));
+  return format == proto::MeshFormat::kPly ? job_dir(id) + "/" + name : job_dir(id) + "/cache/" + name;
+}
+
+int64_t JobFiles::remove_counted(const std::string& path) {
+  const int64_t n = tree_bytes(path) + file_bytes(path);
+  std::error_code ec;
+  fs::remove_all(path, ec);
+  if (!ec) used_ -= n;
+  return ec ? 0 : n;
+}
+
+Status JobFiles::remove_input(const std::string& id) {
+  remove_counted(input_path(id));
+  return Status::ok();
+}
+
+Status JobFiles::remove_results(const std::string& id) {
+  for (const char* kind : {"quads", "triangles"}) remove_counted(result_path(id, kind, proto::MeshFormat::kPly));
+  remove_counted(job_dir(id) + "/cache");
+  remove_counted(diagnostics_path(id));
+  return Status::ok();
+}
+
+Status JobFiles::remove(const std::string& id) {
+  const int64_t n = tree_bytes(job_dir(id));
+  std::error_code ec;
+  fs::remove_all(job_dir(id), ec);
+  if (ec) return Status(StatusCode::kIoError, "store", "remove " + job_dir(id) + ": " + ec.message());
+  used_ -= n;
+  return fsync_path(jobs_dir_);
+}
+
+bool JobFiles::try_charge(int64_t bytes) {
+  int64_t now = used_.load();
+  for (;;) {
+    if (max_bytes_ > 0 && bytes > 0 && now + bytes > max_bytes_) return false;
+    if (used_.compare_exchange_weak(now, now + bytes)) return true;
+  }
+}
+
+void JobFiles::account_file(const std::string& path) { used_ += file_bytes(path); }
+
+void JobFiles::recount() { used_ = tree_bytes(jobs_dir_) + tree_bytes(tmp_dir_); }
+
 LocalJobStore::LocalJobStore(std::string data_dir, int64_t max_bytes)
-    : data_dir_(std::move(data_dir)), jobs_dir_(data_dir_ + "/jobs"), tmp_dir_(data_dir_ + "/tmp"), max_bytes_(max_bytes) {}
+    : JobFiles(data_dir, max_bytes), data_dir_(std::move(data_dir)) {}
 
 LocalJobStore::~LocalJobStore() {
   if (lock_fd_ >= 0) ::close(lock_fd_);  // releases the flock
@@ -139,16 +195,6 @@ Status LocalJobStore::init() {
   }
   recount();
   return Status::ok();
-}
-
-std::string LocalJobStore::new_spool_path() { return tmp_dir_ + "/upload-" + random_hex(16); }
-
-std::string LocalJobStore::job_dir(const std::string& id) const { return jobs_dir_ + "/" + id; }
-std::string LocalJobStore::input_path(const std::string& id) const { return job_dir(id) + "/input"; }
-std::string LocalJobStore::diagnostics_path(const std::string& id) const { return job_dir(id) + "/diagnostics.json"; }
-std::string LocalJobStore::result_path(const std::string& id, std::string_view kind, proto::MeshFormat format) const {
-  const std::string name = std::string(kind) + "." + std::string(proto::mesh_format_extension(format));
-  return format == proto::MeshFormat::kPly ? job_dir(id) + "/" + name : job_dir(id) + "/cache/" + name;
 }
 
 Status LocalJobStore::create(const proto::JobRecord& record, const std::string& spooled_input) {
@@ -222,55 +268,8 @@ std::vector<proto::JobRecord> LocalJobStore::load_all(std::vector<UnreadableJob>
   return out;
 }
 
-int64_t LocalJobStore::remove_counted(const std::string& path) {
-  const int64_t n = tree_bytes(path) + file_bytes(path);
-  std::error_code ec;
-  fs::remove_all(path, ec);
-  if (!ec) used_ -= n;
-  return ec ? 0 : n;
-}
-
-std::string LocalJobStore::cache_path(const std::string& id, std::string_view name) const {
-  return job_dir(id) + "/cache/" + std::string(name);
-}
-
-Status LocalJobStore::remove_input(const std::string& id) {
-  remove_counted(input_path(id));
-  return Status::ok();
-}
-
-Status LocalJobStore::remove_results(const std::string& id) {
-  for (const char* kind : {"quads", "triangles"}) remove_counted(result_path(id, kind, proto::MeshFormat::kPly));
-  remove_counted(job_dir(id) + "/cache");
-  remove_counted(diagnostics_path(id));
-  return Status::ok();
-}
-
-Status LocalJobStore::remove(const std::string& id) {
-  const int64_t n = tree_bytes(job_dir(id));
-  std::error_code ec;
-  fs::remove_all(job_dir(id), ec);
-  if (ec) return Status(StatusCode::kIoError, "store", "remove " + job_dir(id) + ": " + ec.message());
-  used_ -= n;
-  return fsync_path(jobs_dir_);
-}
-
-bool LocalJobStore::try_charge(int64_t bytes) {
-  int64_t now = used_.load();
-  for (;;) {
-    if (max_bytes_ > 0 && bytes > 0 && now + bytes > max_bytes_) return false;
-    if (used_.compare_exchange_weak(now, now + bytes)) return true;
-  }
-}
-
-void LocalJobStore::release(int64_t bytes) { used_ -= bytes; }
-
-void LocalJobStore::account_file(const std::string& path) { used_ += file_bytes(path); }
-
-void LocalJobStore::recount() { used_ = tree_bytes(jobs_dir_) + tree_bytes(tmp_dir_); }
-
 SharedJobStore::SharedJobStore(std::string store_dir, int64_t max_bytes, double stale_s)
-    : dir_(std::move(store_dir)), jobs_dir_(dir_ + "/jobs"), tmp_dir_(dir_ + "/tmp"), max_bytes_(max_bytes), stale_s_(stale_s) {}
+    : JobFiles(store_dir, max_bytes), dir_(std::move(store_dir)), stale_s_(stale_s) {}
 
 Status SharedJobStore::init() {
   std::error_code ec;
@@ -282,18 +281,6 @@ Status SharedJobStore::init() {
   remove_stale(stale_s_);
   recount();
   return Status::ok();
-}
-
-std::string SharedJobStore::new_spool_path() { return tmp_dir_ + "/upload-" + random_hex(16); }
-std::string SharedJobStore::job_dir(const std::string& id) const { return jobs_dir_ + "/" + id; }
-std::string SharedJobStore::input_path(const std::string& id) const { return job_dir(id) + "/input"; }
-std::string SharedJobStore::diagnostics_path(const std::string& id) const { return job_dir(id) + "/diagnostics.json"; }
-std::string SharedJobStore::cache_path(const std::string& id, std::string_view name) const {
-  return job_dir(id) + "/cache/" + std::string(name);
-}
-std::string SharedJobStore::result_path(const std::string& id, std::string_view kind, proto::MeshFormat format) const {
-  const std::string name = std::string(kind) + "." + std::string(proto::mesh_format_extension(format));
-  return format == proto::MeshFormat::kPly ? job_dir(id) + "/" + name : job_dir(id) + "/cache/" + name;
 }
 
 Status SharedJobStore::create(const proto::JobRecord& record, const std::string& spooled_input) {
@@ -310,45 +297,6 @@ Status SharedJobStore::create(const proto::JobRecord& record, const std::string&
   if (::rename(staging.c_str(), job_dir(record.id).c_str()) != 0) return fail(io_error("rename", staging));
   return fsync_path(jobs_dir_);
 }
-
-Status SharedJobStore::remove_input(const std::string& id) {
-  const int64_t n = file_bytes(input_path(id));
-  std::error_code ec;
-  if (fs::remove(input_path(id), ec)) used_ -= n;
-  return Status::ok();
-}
-
-Status SharedJobStore::remove_results(const std::string& id) {
-  std::error_code ec;
-  for (const std::string& path : {result_path(id, "quads", proto::MeshFormat::kPly),
-                                  result_path(id, "triangles", proto::MeshFormat::kPly), diagnostics_path(id)}) {
-    const int64_t n = file_bytes(path);
-    if (fs::remove(path, ec)) used_ -= n;
-  }
-  const int64_t n = tree_bytes(job_dir(id) + "/cache");
-  fs::remove_all(job_dir(id) + "/cache", ec);
-  if (!ec) used_ -= n;
-  return Status::ok();
-}
-
-Status SharedJobStore::remove(const std::string& id) {
-  const int64_t n = tree_bytes(job_dir(id));
-  std::error_code ec;
-  fs::remove_all(job_dir(id), ec);
-  if (ec) return Status(StatusCode::kIoError, "store", "remove " + job_dir(id) + ": " + ec.message());
-  used_ -= n;
-  return fsync_path(jobs_dir_);
-}
-
-bool SharedJobStore::try_charge(int64_t bytes) {
-  int64_t now = used_.load();
-  for (;;) {
-    if (max_bytes_ > 0 && bytes > 0 && now + bytes > max_bytes_) return false;
-    if (used_.compare_exchange_weak(now, now + bytes)) return true;
-  }
-}
-
-void SharedJobStore::account_file(const std::string& path) { used_ += file_bytes(path); }
 
 namespace {
 double age_seconds(const fs::directory_entry& e, fs::file_time_type now) {
@@ -392,7 +340,5 @@ int SharedJobStore::remove_stale(double age_s) {
   }
   return removed;
 }
-
-void SharedJobStore::recount() { used_ = tree_bytes(jobs_dir_) + tree_bytes(tmp_dir_); }
 
 }  // namespace quadcloud::server

@@ -75,39 +75,52 @@ class JobStore {
   virtual void recount() = 0;
 };
 
-class LocalJobStore final : public JobStore {
+// The files both stores below keep, in one layout under a root directory (LocalJobStore's DATA_DIR,
+// SharedJobStore's --store-dir): jobs/<id>/{input, diagnostics.json, {quads,triangles}.ply, cache/}
+// and tmp/ for spools; and the bytes they hold, counted in this process (recount() walks the tree).
+class JobFiles : public JobStore {
  public:
-  explicit LocalJobStore(std::string data_dir, int64_t max_bytes = 0);
-  ~LocalJobStore() override;
-
-  Status init() override;
   std::string new_spool_path() override;
   std::string job_dir(const std::string& id) const;
   std::string input_path(const std::string& id) const override;
   std::string diagnostics_path(const std::string& id) const override;
   std::string cache_path(const std::string& id, std::string_view name) const override;
   std::string result_path(const std::string& id, std::string_view kind, proto::MeshFormat format) const override;
-  Status create(const proto::JobRecord& record, const std::string& spooled_input) override;
-  Status save(const proto::JobRecord& record) override;
-  std::vector<proto::JobRecord> load_all(std::vector<UnreadableJob>* unreadable) override;
   Status remove_input(const std::string& id) override;
   Status remove_results(const std::string& id) override;
   Status remove(const std::string& id) override;
   bool try_charge(int64_t bytes) override;
-  void release(int64_t bytes) override;
+  void release(int64_t bytes) override { used_ -= bytes; }
   void account_file(const std::string& path) override;
   int64_t bytes_used() const override { return used_.load(); }
   int64_t max_bytes() const override { return max_bytes_; }
   void recount() override;
 
- private:
+ protected:
+  JobFiles(const std::string& root, int64_t max_bytes);
+  // Removes a file or a tree and uncounts its bytes; returns them (0 if it could not be removed).
   int64_t remove_counted(const std::string& path);
 
-  std::string data_dir_;
-  std::string jobs_dir_;
-  std::string tmp_dir_;
-  const int64_t max_bytes_;
+  const std::string jobs_dir_;
+  const std::string tmp_dir_;
   std::atomic<int64_t> used_{0};
+
+ private:
+  const int64_t max_bytes_;
+};
+
+class LocalJobStore final : public JobFiles {
+ public:
+  explicit LocalJobStore(std::string data_dir, int64_t max_bytes = 0);
+  ~LocalJobStore() override;
+
+  Status init() override;
+  Status create(const proto::JobRecord& record, const std::string& spooled_input) override;
+  Status save(const proto::JobRecord& record) override;
+  std::vector<proto::JobRecord> load_all(std::vector<UnreadableJob>* unreadable) override;
+
+ private:
+  std::string data_dir_;
   int lock_fd_ = -1;
 };
 
@@ -120,30 +133,15 @@ class LocalJobStore final : public JobStore {
 // `stale_s` (a spool another replica is writing right now is young). Bytes are counted per process
 // (each recounts the tree): --max-store-bytes is approximate across processes.
 // Retention and orphans are swept by RedisJobService (it knows which directories have a record).
-class SharedJobStore final : public JobStore {
+class SharedJobStore final : public JobFiles {
  public:
   explicit SharedJobStore(std::string store_dir, int64_t max_bytes = 0, double stale_s = 3600);
 
   Status init() override;
-  std::string new_spool_path() override;
-  std::string job_dir(const std::string& id) const;
-  std::string input_path(const std::string& id) const override;
-  std::string diagnostics_path(const std::string& id) const override;
-  std::string cache_path(const std::string& id, std::string_view name) const override;
-  std::string result_path(const std::string& id, std::string_view kind, proto::MeshFormat format) const override;
   // Publishes the input only; the record is the caller's (Redis).
   Status create(const proto::JobRecord& record, const std::string& spooled_input) override;
   Status save(const proto::JobRecord&) override { return Status::ok(); }
   std::vector<proto::JobRecord> load_all(std::vector<UnreadableJob>*) override { return {}; }
-  Status remove_input(const std::string& id) override;
-  Status remove_results(const std::string& id) override;
-  Status remove(const std::string& id) override;
-  bool try_charge(int64_t bytes) override;
-  void release(int64_t bytes) override { used_ -= bytes; }
-  void account_file(const std::string& path) override;
-  int64_t bytes_used() const override { return used_.load(); }
-  int64_t max_bytes() const override { return max_bytes_; }
-  void recount() override;
 
   // For the Redis backend's sweep: the job directories on the store (not the .new- ones), with the
   // seconds since each was last changed; and removal of spools and .new- directories older than
@@ -157,11 +155,7 @@ class SharedJobStore final : public JobStore {
 
  private:
   std::string dir_;
-  std::string jobs_dir_;
-  std::string tmp_dir_;
-  const int64_t max_bytes_;
   const double stale_s_;
-  std::atomic<int64_t> used_{0};
 };
 
 // Write `bytes` to `path` through a temporary file, fsync, rename, fsync the directory.

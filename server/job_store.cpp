@@ -155,6 +155,22 @@ bool JobFiles::try_charge(int64_t bytes) {
 
 void JobFiles::account_file(const std::string& path) { used_ += file_bytes(path); }
 
+Status JobFiles::publish(const std::string& id, const std::string& spooled_input,
+                         const std::function<Status(const std::string& staging)>& fill) {
+  const std::string staging = jobs_dir_ + "/.new-" + id;
+  std::error_code ec;
+  fs::create_directory(staging, ec);
+  if (ec) return Status(StatusCode::kIoError, "store", "create " + staging + ": " + ec.message());
+  auto fail = [&](Status s) {
+    fs::remove_all(staging, ec);
+    return s;
+  };
+  if (::rename(spooled_input.c_str(), (staging + "/input").c_str()) != 0) return fail(io_error("rename", spooled_input));
+  if (Status s = fill(staging); !s.is_ok()) return fail(s);
+  if (::rename(staging.c_str(), job_dir(id).c_str()) != 0) return fail(io_error("rename", staging));
+  return fsync_path(jobs_dir_);
+}
+
 void JobFiles::recount() { used_ = tree_bytes(jobs_dir_) + tree_bytes(tmp_dir_); }
 
 LocalJobStore::LocalJobStore(std::string data_dir, int64_t max_bytes)
@@ -198,24 +214,12 @@ Status LocalJobStore::init() {
 }
 
 Status LocalJobStore::create(const proto::JobRecord& record, const std::string& spooled_input) {
-  const std::string staging = jobs_dir_ + "/.new-" + record.id;
-  const std::string final_dir = job_dir(record.id);
-  std::error_code ec;
-  fs::create_directory(staging, ec);
-  if (ec) return Status(StatusCode::kIoError, "store", "create " + staging + ": " + ec.message());
-  auto fail = [&](Status s) {
-    fs::remove_all(staging, ec);
-    return s;
-  };
-  if (::rename(spooled_input.c_str(), (staging + "/input").c_str()) != 0) {
-    return fail(io_error("rename", spooled_input));
-  }
-  const std::string text = proto::to_json(record, false).dump(2, ' ', false, nlohmann::json::error_handler_t::replace);
-  Status s = write_file_durably(staging + "/job.json", text);
-  if (!s.is_ok()) return fail(s);
-  account_file(staging + "/job.json");
-  if (::rename(staging.c_str(), final_dir.c_str()) != 0) return fail(io_error("rename", staging));
-  return fsync_path(jobs_dir_);
+  return publish(record.id, spooled_input, [&](const std::string& staging) {
+    const std::string text = proto::to_json(record, false).dump(2, ' ', false, nlohmann::json::error_handler_t::replace);
+    QC_RETURN_IF_ERROR(write_file_durably(staging + "/job.json", text));
+    account_file(staging + "/job.json");
+    return Status::ok();
+  });
 }
 
 Status LocalJobStore::save(const proto::JobRecord& record) {
@@ -284,18 +288,7 @@ Status SharedJobStore::init() {
 }
 
 Status SharedJobStore::create(const proto::JobRecord& record, const std::string& spooled_input) {
-  const std::string staging = jobs_dir_ + "/.new-" + record.id;
-  std::error_code ec;
-  fs::create_directory(staging, ec);
-  if (ec) return Status(StatusCode::kIoError, "store", "create " + staging + ": " + ec.message());
-  auto fail = [&](Status s) {
-    fs::remove_all(staging, ec);
-    return s;
-  };
-  if (::rename(spooled_input.c_str(), (staging + "/input").c_str()) != 0) return fail(io_error("rename", spooled_input));
-  if (Status s = fsync_path(staging); !s.is_ok()) return fail(s);
-  if (::rename(staging.c_str(), job_dir(record.id).c_str()) != 0) return fail(io_error("rename", staging));
-  return fsync_path(jobs_dir_);
+  return publish(record.id, spooled_input, [](const std::string& staging) { return fsync_path(staging); });
 }
 
 namespace {

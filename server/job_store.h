@@ -19,6 +19,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -100,6 +101,11 @@ class JobFiles : public JobStore {
   JobFiles(const std::string& root, int64_t max_bytes);
   // Removes a file or a tree and uncounts its bytes; returns them (0 if it could not be removed).
   int64_t remove_counted(const std::string& path);
+  // A new job directory, whole or not at all: built as jobs/.new-<id> with `spooled_input` moved in as
+  // its input and whatever `fill` adds, then renamed into place and the jobs directory fsynced. On an
+  // error the staging directory is removed (with the input).
+  Status publish(const std::string& id, const std::string& spooled_input,
+                 const std::function<Status(const std::string& staging)>& fill);
 
   const std::string jobs_dir_;
   const std::string tmp_dir_;

@@ -21,6 +21,7 @@
 #include "io/geometry.h"
 #include "io/las.h"
 #include "io/obj.h"
+#include "io/open_file.h"
 #include "io/pcd.h"
 #include "io/ply.h"
 #include "io/point_sink.h"
@@ -54,6 +55,21 @@ Mesh to_mesh(ParsedGeometry&& geometry) {
   mesh.face_indices = std::move(geometry.face_indices);
   if (mesh.face_offsets.empty()) mesh.face_offsets.assign(1, 0);
   return mesh;
+}
+
+StatusOr<OpenFile> open_regular_file(const std::string& path, const char* stage) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) {
+    const int err = errno;
+    return Status(err == ENOENT ? StatusCode::kNotFound : StatusCode::kIoError, stage,
+                  "cannot open " + path + ": " + std::strerror(err));
+  }
+  struct stat st {};
+  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    ::close(fd);
+    return Status(StatusCode::kIoError, stage, path + " is not a regular file");
+  }
+  return OpenFile{fd, static_cast<std::size_t>(st.st_size)};
 }
 
 }  // namespace io
@@ -121,18 +137,9 @@ StatusOr<T> guarded(F&& body) {
 }
 
 StatusOr<std::vector<uint8_t>> read_file(const std::string& path) {
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) {
-    const int err = errno;
-    return Status(err == ENOENT ? StatusCode::kNotFound : StatusCode::kIoError, kStage,
-                  "cannot open " + path + ": " + std::strerror(err));
-  }
-  struct stat st {};
-  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
-    ::close(fd);
-    return Status(StatusCode::kIoError, kStage, path + " is not a regular file");
-  }
-  std::vector<uint8_t> data(static_cast<std::size_t>(st.st_size));
+  QC_ASSIGN_OR_RETURN(const io::OpenFile file, io::open_regular_file(path, kStage));
+  const int fd = file.fd;
+  std::vector<uint8_t> data(file.size);
   std::size_t done = 0;
   while (done < data.size()) {
     const ssize_t n = ::read(fd, data.data() + done, data.size() - done);

@@ -17,6 +17,7 @@
 
 #include "io/e57.h"
 #include "io/las.h"
+#include "io/open_file.h"
 #include "io/pcd.h"
 #include "io/ply.h"
 #include "io/ptx.h"
@@ -33,19 +34,10 @@ constexpr std::size_t kReleaseBytes = std::size_t{32} << 20;  // pages dropped i
 class MappedFile {
  public:
   static StatusOr<MappedFile> open(const std::string& path) {
-    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd < 0) {
-      const int err = errno;
-      return Status(err == ENOENT ? StatusCode::kNotFound : StatusCode::kIoError, kStage,
-                    "cannot open " + path + ": " + std::strerror(err));
-    }
-    struct stat st {};
-    if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
-      ::close(fd);
-      return Status(StatusCode::kIoError, kStage, path + " is not a regular file");
-    }
+    QC_ASSIGN_OR_RETURN(const io::OpenFile file, io::open_regular_file(path, kStage));
+    const int fd = file.fd;
     MappedFile m;
-    m.size_ = static_cast<std::size_t>(st.st_size);
+    m.size_ = file.size;
     if (m.size_ > 0) {
       void* p = ::mmap(nullptr, m.size_, PROT_READ, MAP_PRIVATE, fd, 0);
       if (p == MAP_FAILED) {

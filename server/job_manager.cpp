@@ -290,6 +290,8 @@ JobManager::CancelOutcome JobManager::cancel_or_delete(const std::string& id, Jo
     lock.unlock();
     // Durable first, then visible: a cancellation that is not on disk is not reported.
     Status s = save_logged(cancelled);
+    // The input goes before the record says cancelled, so whoever sees the end sees it gone.
+    if (s.is_ok()) store_.remove_input(id);
     lock.lock();
     auto again = jobs_.find(id);
     if (!s.is_ok()) {
@@ -303,7 +305,6 @@ JobManager::CancelOutcome JobManager::cancel_or_delete(const std::string& id, Jo
     if (again != jobs_.end()) again->second.record = cancelled;
     *record = cancelled;
     lock.unlock();
-    store_.remove_input(id);
     watchers_.notify(id);
     logger_.info("job cancelled", {{"job_id", id}, {"while", "queued"}});
     return CancelOutcome::kCancelled;
@@ -523,6 +524,9 @@ void JobManager::worker_loop() {
                                {"seconds", static_cast<double>(now_unix_ms() - started_ms) / 1000.0},
                                {"error", done.error ? done.error->message : ""}});
 
+    // The input goes before the record says the job ended, so whoever sees the end sees the input
+    // gone (re-running is not a feature).
+    if (durable && proto::is_terminal(done.state)) store_.remove_input(id);
     lock.lock();
     auto again = jobs_.find(id);
     if (again != jobs_.end()) {
@@ -535,7 +539,6 @@ void JobManager::worker_loop() {
     --running_;
     cv_.notify_all();
     lock.unlock();
-    if (durable && proto::is_terminal(done.state)) store_.remove_input(id);  // re-running is not a feature
     watchers_.notify(id);
     lock.lock();
   }

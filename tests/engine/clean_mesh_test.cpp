@@ -80,6 +80,28 @@ TEST(CleanMesh, FillsALargeHoleWhenTheCallerSaysItIsOne) {
   EXPECT_TRUE(t.consistently_oriented);
 }
 
+TEST(CleanMesh, ALargeHoleGetsAGridNotAFan) {
+  // 5 x 5 missing quads of a torus grid: a 20-edge loop with four right-angled corners. A fan
+  // around one centre vertex gives it valence 10; the grid fill gives the 25 quads back, every
+  // vertex of valence 4.
+  std::vector<int> block;
+  for (int i = 0; i < 5; ++i)
+    for (int j = 0; j < 5; ++j) block.push_back(i * 12 + j);
+  Mesh m = torus_quads(24, 12, block);
+  CleanMeshOptions options;
+  options.fill_large_hole = [](const std::vector<int32_t>&) { return true; };
+  const CleanMeshReport r = clean_polygon_mesh(m, options);
+  EXPECT_EQ(r.large_holes_filled, 1);
+  EXPECT_EQ(r.hole_faces_added, 25);
+  const TopologyReport t = compute_topology(m);
+  EXPECT_TRUE(t.closed());
+  EXPECT_TRUE(t.consistently_oriented);
+  EXPECT_EQ(t.euler, 0);
+  const MeshMetrics metrics = compute_metrics(m);
+  EXPECT_DOUBLE_EQ(metrics.quad_fraction, 1.0);
+  EXPECT_EQ(metrics.irregular_vertices, 0);
+}
+
 TEST(CleanMesh, OddHoleGetsATriangleUnlessQuadsOnly) {
   // Quad 5 missing, half of it given back as a triangle: a hole of 3 edges.
   Mesh full = torus_quads(24, 12);

@@ -391,5 +391,31 @@ TEST(RelaxQuads, CreaseVerticesStayOnTheCubesEdges) {
   EXPECT_GT(after.scaled_jacobian_min, 0.0);
 }
 
+TEST(RelaxQuads, HeightsFitTheCloudInsteadOfCuttingItsBends) {
+  // A coarse quad grid with every vertex on a torus: its quads are chords, inside the surface
+  // wherever it bends convexly. The last step moves the vertices along their normals toward the
+  // least-squares fit of the cloud around them: the cloud's distance to the mesh drops.
+  PointCloud cloud = testing::sample_torus(40000, 1.0, 0.4, 5);
+  StatusOr<KnnIndex> index = KnnIndex::build(cloud.positions);
+  ASSERT_TRUE(index.is_ok());
+  const int nu = 24, nv = 12;
+  Mesh mesh;
+  mesh.vertices = testing::make_torus_mesh(nu, nv, 1.0, 0.4).vertices;
+  auto id = [&](int i, int j) { return static_cast<int32_t>(((i + nu) % nu) * nv + (j + nv) % nv); };
+  for (int i = 0; i < nu; ++i) {
+    for (int j = 0; j < nv; ++j) mesh.add_face({id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1)});
+  }
+  const MeshMetrics before = compute_metrics(mesh, &cloud);
+  RelaxQuadsReport report;
+  ASSERT_TRUE(relax_quads(mesh, *index, RelaxQuadsOptions(), &report).is_ok());
+  const MeshMetrics after = compute_metrics(mesh, &cloud);
+  EXPECT_GT(report.heights_fitted, nu * nv / 2);
+  ASSERT_TRUE(before.points_to_mesh_rms.has_value() && after.points_to_mesh_rms.has_value());
+  EXPECT_LT(*after.points_to_mesh_rms, 0.8 * *before.points_to_mesh_rms)
+      << *before.points_to_mesh_rms << " -> " << *after.points_to_mesh_rms;
+  EXPECT_EQ(after.irregular_vertices, before.irregular_vertices);
+  EXPECT_GT(after.scaled_jacobian_min, 0.0);
+}
+
 }  // namespace
 }  // namespace quadcloud

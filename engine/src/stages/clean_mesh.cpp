@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <array>
+#include <cmath>
+#include <limits>
 #include <numeric>
 #include <utility>
 #include <vector>
@@ -138,6 +140,243 @@ void fill_around_centre(Mesh& mesh, const std::vector<int32_t>& loop, CleanMeshR
   ++report.large_holes_filled;
 }
 
+// Closes an even loop with a grid of quads, a x b, whose four sides are runs of a, b, a and b loop
+// edges: the corners are the loop vertices whose turning is nearest a right angle, the opposite
+// sides as long as each other, and the inner vertices a Coons patch of the four sides (the caller
+// projects them). A fan around one vertex gives its centre a valence of half the loop (camelhead's
+// holes: corners of 36 degrees); the grid's inner vertices have four. Of the best few corner
+// choices the one whose quads are squarest is taken; none is taken (returns false) when every one
+// has a quad that is not convex in the loop's mean plane.
+bool fill_with_grid(Mesh& mesh, const std::vector<int32_t>& loop, CleanMeshReport& report) {
+  const int n = static_cast<int>(loop.size());
+  if (n < 4 || n % 2 != 0) return false;
+  const int half = n / 2;
+  using V = Eigen::Vector3d;
+  std::vector<V> p(n);
+  for (int i = 0; i < n; ++i) p[i] = mesh.vertices[loop[i]];
+  V normal = V::Zero();
+  for (int i = 0; i < n; ++i) normal += p[i].cross(p[(i + 1) % n]);
+  if (!(normal.norm() > 0)) return false;
+  normal.normalize();
+  // Interior angle at each loop vertex (degrees, 0..360) in the plane of `normal`, the faces going
+  // round the loop in its order; a corner pays (angle - 90)^2 instead of (angle - 180)^2.
+  constexpr double kDeg = 180.0 / 3.14159265358979323846;
+  std::vector<double> corner_cost(n), prefix(n + 1, 0.0);
+  for (int i = 0; i < n; ++i) {
+    const V next = p[(i + 1) % n] - p[i], prev = p[(i + n - 1) % n] - p[i];
+    double angle = std::atan2(normal.dot(next.cross(prev)), next.dot(prev)) * kDeg;
+    if (angle < 0) angle += 360;
+    corner_cost[i] = (angle - 90) * (angle - 90) - (angle - 180) * (angle - 180);
+    prefix[i + 1] = prefix[i] + (p[(i + 1) % n] - p[i]).norm();
+  }
+  const double edge = prefix[n] / n;
+  if (!(edge > 0)) return false;
+  auto run_length = [&](int from, int count) {  // length of `count` loop edges from vertex `from`
+    const int to = from + count;
+    return to <= n ? prefix[to] - prefix[from] : prefix[n] - prefix[from] + prefix[to - n];
+  };
+  // A side length mismatch of one edge costs as much as a corner 10 degrees off.
+  constexpr double kMismatchWeight = 100;
+  struct Candidate {
+    double cost;
+    int s, a;
+  };
+  std::vector<Candidate> candidates;
+  for (int s = 0; s < n; ++s) {
+    for (int a = 1; a < half; ++a) {
+      const int b = half - a;
+      if (a > b || (a == b && s >= half)) continue;  // the same grid from another corner
+      const double m0 = (run_length(s, a) - run_length((s + half) % n, a)) / edge;
+      const double m1 = (run_length((s + a) % n, b) - run_length((s + half + a) % n, b)) / edge;
+      const double cost = corner_cost[s] + corner_cost[(s + a) % n] + corner_cost[(s + half) % n] +
+                          corner_cost[(s + half + a) % n] + kMismatchWeight * (m0 * m0 + m1 * m1);
+      candidates.push_back({cost, s, a});
+    }
+  }
+  if (candidates.empty()) return false;  // n == 4 has a == b == 1 for s < 2: not empty
+  constexpr std::size_t kTried = 8;
+  const std::size_t tried = std::min(kTried, candidates.size());
+  std::partial_sort(candidates.begin(), candidates.begin() + static_cast<std::ptrdiff_t>(tried), candidates.end(),
+                    [](const Candidate& x, const Candidate& y) {
+                      return x.cost != y.cost ? x.cost < y.cost : (x.s != y.s ? x.s < y.s : x.a < y.a);
+                    });
+  // Grid of candidate (s, a): point (i, j), 0 <= i <= a, 0 <= j <= b; the loop runs along j = 0
+  // (i up), i = a (j up), j = b (i down), i = 0 (j down).
+  auto boundary_index = [&](int s, int a, int b, int i, int j) {
+    int k;
+    if (j == 0) k = s + i;
+    else if (i == a) k = s + a + j;
+    else if (j == b) k = s + a + b + (a - i);
+    else k = s + 2 * a + b + (b - j);
+    return k % n;
+  };
+  double best_rms = std::numeric_limits<double>::infinity();
+  int best = -1;
+  std::vector<V> best_points;
+  for (std::size_t c = 0; c < tried; ++c) {
+    const int s = candidates[c].s, a = candidates[c].a, b = half - a;
+    std::vector<V> g((a + 1) * (b + 1));
+    auto at = [&](int i, int j) -> V& { return g[j * (a + 1) + i]; };
+    for (int i = 0; i <= a; ++i) {
+      for (int j = 0; j <= b; ++j) {
+        if (i == 0 || j == 0 || i == a || j == b) at(i, j) = p[boundary_index(s, a, b, i, j)];
+      }
+    }
+    for (int i = 1; i < a; ++i) {
+      for (int j = 1; j < b; ++j) {
+        const double u = static_cast<double>(i) / a, v = static_cast<double>(j) / b;
+        at(i, j) = (1 - v) * at(i, 0) + v * at(i, b) + (1 - u) * at(0, j) + u * at(a, j) -
+                   ((1 - u) * (1 - v) * at(0, 0) + u * (1 - v) * at(a, 0) + (1 - u) * v * at(0, b) + u * v * at(a, b));
+      }
+    }
+    double sum = 0;
+    bool convex = true;
+    for (int i = 0; i < a && convex; ++i) {
+      for (int j = 0; j < b && convex; ++j) {
+        const V q[4] = {at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)};
+        V face_normal = V::Zero();
+        for (int k = 0; k < 4; ++k) face_normal += q[k].cross(q[(k + 1) % 4]);
+        if (!(face_normal.dot(normal) > 0)) {
+          convex = false;
+          break;
+        }
+        face_normal.normalize();
+        for (int k = 0; k < 4; ++k) {
+          const V e1 = q[(k + 1) % 4] - q[k], e2 = q[(k + 3) % 4] - q[k];
+          const double l = e1.norm() * e2.norm();
+          if (!(l > 0) || e1.cross(e2).dot(face_normal) <= 0.05 * l) {
+            convex = false;
+            break;
+          }
+          const double angle = std::acos(std::clamp(e1.dot(e2) / l, -1.0, 1.0)) * kDeg - 90;
+          sum += angle * angle;
+        }
+      }
+    }
+    const double rms = std::sqrt(sum / (4.0 * a * b));
+    if (convex && rms < best_rms) {
+      best_rms = rms;
+      best = static_cast<int>(c);
+      best_points = std::move(g);
+    }
+  }
+  if (best < 0) return false;
+  const int s = candidates[best].s, a = candidates[best].a, b = half - a;
+  std::vector<int32_t> id((a + 1) * (b + 1));
+  for (int j = 0; j <= b; ++j) {
+    for (int i = 0; i <= a; ++i) {
+      if (i == 0 || j == 0 || i == a || j == b) {
+        id[j * (a + 1) + i] = loop[boundary_index(s, a, b, i, j)];
+      } else {
+        id[j * (a + 1) + i] = static_cast<int32_t>(mesh.vertices.size());
+        mesh.vertices.push_back(best_points[j * (a + 1) + i]);
+      }
+    }
+  }
+  for (int j = 0; j < b; ++j) {
+    for (int i = 0; i < a; ++i) {
+      mesh.add_face({id[j * (a + 1) + i], id[j * (a + 1) + i + 1], id[(j + 1) * (a + 1) + i + 1],
+                     id[(j + 1) * (a + 1) + i]});
+      ++report.hole_faces_added;
+    }
+  }
+  return true;
+}
+
+// An odd loop: a triangle at its sharpest vertex, then a grid over the rest (false, and nothing
+// added, when the grid cannot be made).
+bool fill_odd_with_grid(Mesh& mesh, const std::vector<int32_t>& loop, CleanMeshReport& report) {
+  const int n = static_cast<int>(loop.size());
+  if (n < 5 || n % 2 == 0) return false;
+  Eigen::Vector3d normal = Eigen::Vector3d::Zero();
+  for (int i = 0; i < n; ++i) normal += mesh.vertices[loop[i]].cross(mesh.vertices[loop[(i + 1) % n]]);
+  int sharpest = -1;
+  double smallest = std::numeric_limits<double>::infinity();
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d& v = mesh.vertices[loop[i]];
+    const Eigen::Vector3d next = mesh.vertices[loop[(i + 1) % n]] - v, prev = mesh.vertices[loop[(i + n - 1) % n]] - v;
+    double angle = std::atan2(normal.dot(next.cross(prev)), normal.norm() * next.dot(prev));
+    if (angle < 0) angle += 2 * 3.14159265358979323846;
+    if (angle < smallest) {
+      smallest = angle;
+      sharpest = i;
+    }
+  }
+  std::vector<int32_t> rest;
+  for (int i = 1; i < n; ++i) rest.push_back(loop[(sharpest + i) % n]);
+  if (!fill_with_grid(mesh, rest, report)) return false;
+  mesh.add_face({loop[(sharpest + n - 1) % n], loop[sharpest], loop[(sharpest + 1) % n]});
+  ++report.hole_faces_added;
+  return true;
+}
+
+// Clips quads off a loop where four consecutive loop vertices a, b, c, d make a good one (every
+// corner within 45 degrees of square in the quad's own plane, the quad facing like the faces
+// around a..d, the new edge d-a at most 1.75 mean loop edges and not an edge already): the notches
+// and slits of a ragged hole, best first, until none is left or the loop has four vertices. `loop`
+// keeps what is still open. A fan over a ragged loop has long spokes and thin quads (camelhead).
+void clip_quad_ears(Mesh& mesh, std::vector<int32_t>& loop, const std::vector<Eigen::Vector3d>& vertex_normals,
+                    std::vector<Edge>& edges, CleanMeshReport& report) {
+  using V = Eigen::Vector3d;
+  constexpr double kDeg = 180.0 / 3.14159265358979323846;
+  constexpr double kMaxCornerDeviation = 45, kMaxNewEdge = 1.75;
+  auto has_edge = [&](int32_t a, int32_t b) {
+    return std::binary_search(edges.begin(), edges.end(), Edge{std::min(a, b), std::max(a, b)});
+  };
+  double perimeter = 0;
+  const int n0 = static_cast<int>(loop.size());
+  for (int i = 0; i < n0; ++i) perimeter += (mesh.vertices[loop[(i + 1) % n0]] - mesh.vertices[loop[i]]).norm();
+  const double edge = perimeter / n0;
+  if (!(edge > 0)) return;
+  // The ear's cost (squared corner deviation, degrees, plus the new edge's length mismatch), or
+  // infinity when it may not be taken.
+  auto ear_cost = [&](int32_t a, int32_t b, int32_t c, int32_t d) {
+    const V q[4] = {mesh.vertices[a], mesh.vertices[b], mesh.vertices[c], mesh.vertices[d]};
+    const double inf = std::numeric_limits<double>::infinity();
+    V normal = V::Zero();
+    for (int k = 0; k < 4; ++k) normal += q[k].cross(q[(k + 1) % 4]);
+    const V around = vertex_normals[a] + vertex_normals[b] + vertex_normals[c] + vertex_normals[d];
+    if (!(normal.norm() > 0) || !(normal.dot(around) > std::cos(45 / kDeg) * normal.norm() * around.norm())) return inf;
+    normal.normalize();
+    double sum = 0;
+    for (int k = 0; k < 4; ++k) {
+      const V e1 = q[(k + 1) % 4] - q[k], e2 = q[(k + 3) % 4] - q[k];
+      const double l = e1.norm() * e2.norm();
+      if (!(l > 0) || !(e1.cross(e2).dot(normal) > 0)) return inf;
+      const double deviation = std::acos(std::clamp(e1.dot(e2) / l, -1.0, 1.0)) * kDeg - 90;
+      if (std::abs(deviation) > kMaxCornerDeviation) return inf;
+      sum += deviation * deviation;
+    }
+    const double closing = (q[3] - q[0]).norm() / edge;
+    if (closing > kMaxNewEdge || has_edge(a, d)) return inf;
+    return sum / 4 + 900 * (closing - 1) * (closing - 1);
+  };
+  while (loop.size() > 4) {
+    const int n = static_cast<int>(loop.size());
+    double best_cost = std::numeric_limits<double>::infinity();
+    int best = -1;
+    for (int i = 0; i < n; ++i) {
+      const double cost = ear_cost(loop[i], loop[(i + 1) % n], loop[(i + 2) % n], loop[(i + 3) % n]);
+      if (cost < best_cost) {
+        best_cost = cost;
+        best = i;
+      }
+    }
+    if (best < 0) return;
+    const int32_t a = loop[best], b = loop[(best + 1) % n], c = loop[(best + 2) % n], d = loop[(best + 3) % n];
+    mesh.add_face({a, b, c, d});
+    ++report.hole_faces_added;
+    edges.insert(std::lower_bound(edges.begin(), edges.end(), Edge{std::min(a, d), std::max(a, d)}),
+                 Edge{std::min(a, d), std::max(a, d)});
+    std::vector<int32_t> rest;
+    rest.reserve(n - 2);
+    for (int k = 0; k < n; ++k) {
+      if (k != (best + 1) % n && k != (best + 2) % n) rest.push_back(loop[k]);
+    }
+    loop = std::move(rest);
+  }
+}
+
 // Fill boundary loops of at most `max_edges` edges, oriented against the faces around them.
 void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshReport& report) {
   std::vector<Edge> directed;  // every directed face edge, sorted, once
@@ -156,6 +395,8 @@ void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshRepo
     if (!std::binary_search(directed.begin(), directed.end(), Edge{e.second, e.first})) hole_next[e.second] = e.first;
   }
   std::vector<char> visited(nv, 0);
+  std::vector<Eigen::Vector3d> vertex_normals;  // of the faces around, when a fill needs them
+  std::vector<Edge> undirected;                 // (lo, hi), sorted, with them
   for (std::size_t s = 0; s < nv; ++s) {
     const auto start = static_cast<int32_t>(s);
     if (hole_next[start] < 0 || visited[start]) continue;
@@ -171,20 +412,51 @@ void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshRepo
     const int n = static_cast<int>(loop.size());
     if (v != start || n < 3 || n > longest) continue;  // long, or not a simple loop
     if (options.quads_only && n % 2 == 1) continue;
-    if (n > options.max_hole_edges) {
-      if (options.fill_large_hole(loop)) fill_around_centre(mesh, loop, report);
-      continue;
+    const bool large = n > options.max_hole_edges;
+    if (large && !options.fill_large_hole(loop)) continue;
+    // Loops of six edges or more: quad ears off their notches, then a grid over what is left, else
+    // a fan (around a centre vertex when still long, from one loop vertex when short).
+    const bool shaped = large || n >= 6;
+    if (shaped) {
+      if (vertex_normals.empty()) {
+        vertex_normals.assign(nv, Eigen::Vector3d::Zero());
+        for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+          const auto fv = mesh.face(f);
+          Eigen::Vector3d fn = Eigen::Vector3d::Zero();
+          for (std::size_t k = 0; k < fv.size(); ++k) fn += mesh.vertices[fv[k]].cross(mesh.vertices[fv[(k + 1) % fv.size()]]);
+          for (int32_t u : fv) vertex_normals[u] += fn;
+        }
+        for (const Edge& e : directed) undirected.emplace_back(std::min(e.first, e.second), std::max(e.first, e.second));
+        std::sort(undirected.begin(), undirected.end());
+        undirected.erase(std::unique(undirected.begin(), undirected.end()), undirected.end());
+      }
+      clip_quad_ears(mesh, loop, vertex_normals, undirected, report);
+      const int left = static_cast<int>(loop.size());
+      if (large) ++report.large_holes_filled;
+      else ++report.holes_filled;
+      if (left <= 4) {
+        mesh.add_face(loop);
+        ++report.hole_faces_added;
+        continue;
+      }
+      if (left % 2 == 0 ? fill_with_grid(mesh, loop, report) : fill_odd_with_grid(mesh, loop, report)) continue;
+      if (left > options.max_hole_edges) {
+        fill_around_centre(mesh, loop, report);
+        --report.large_holes_filled;  // counted above
+        continue;
+      }
     }
+    const int m = static_cast<int>(loop.size());
     int32_t i = 1;
-    for (; i + 2 < n; i += 2) {
+    for (; i + 2 < m; i += 2) {
       mesh.add_face({loop[0], loop[i], loop[i + 1], loop[i + 2]});
       ++report.hole_faces_added;
     }
-    if (i + 1 < n) {
+    if (i + 1 < m) {
       mesh.add_face({loop[0], loop[i], loop[i + 1]});
       ++report.hole_faces_added;
     }
-    ++report.holes_filled;
+    if (!shaped) ++report.holes_filled;
   }
 }
 

@@ -1,5 +1,6 @@
 #include "stages/relax_quads.h"
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <array>
 #include <limits>
@@ -13,11 +14,15 @@ constexpr double kPi = 3.14159265358979323846;
 // A move may lower the smallest corner sine of an incident quad only while it stays above this
 // (sin 30 deg); below it, only improvements are taken.
 constexpr double kSafeCornerSine = 0.5;
-// Distance guard: the cloud points around a vertex whose fit to its quads a round may not make
-// worse by more than kGuardTolerance (at 0 kitten's angles gain nothing; at 0.02 its points -> mesh
-// distance comes out over the unrelaxed mesh's).
-constexpr int kGuardPoints = 16;
-constexpr double kGuardTolerance = 0.01;
+// A mesh vertex whose quads bend like a crease is on one only when the cloud agrees: the surface
+// variation (smallest covariance eigenvalue over their sum) of its kCreasePoints nearest cloud
+// points is at least kCreaseVariation. A coarse mesh of a smooth surface bends by 35 degrees over a
+// few quads too (kitten: 187 of its 485 vertices, fertility 832 of 4713 were held so), where the
+// cloud is one smooth sheet; on a right-angled edge the variation is 0.04-0.09 (uniform samples).
+constexpr int kCreasePoints = 32;
+constexpr double kCreaseVariation = 0.02;
+// Heights: the cloud points nearest a vertex whose least-squares fit to its quads sets its height.
+constexpr int kFitPoints = 24;
 // An edge whose two quads' normals differ by more than this is a crease edge (cos 35 deg); a vertex
 // whose incident quads' normals spread by more than it is on a crease or a corner.
 const double kCreaseCos = std::cos(35.0 * kPi / 180.0);
@@ -46,27 +51,53 @@ double min_corner_sine(const Mesh& mesh, std::size_t f, const Vec3& normal, int3
   return worst;
 }
 
-// Squared distance from p to triangle abc (Ericson, Real-Time Collision Detection 5.1.5).
-double point_triangle_sqdist(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c) {
+// Surface variation of the kCreasePoints cloud points nearest x: 0 on a plane.
+double surface_variation(const KnnIndex& index, const Vec3& x) {
+  std::vector<int32_t> ids;
+  std::vector<double> sqdist;
+  index.knn(x, kCreasePoints, ids, sqdist);
+  if (ids.size() < 3) return 0;
+  Vec3 mean = Vec3::Zero();
+  for (int32_t q : ids) mean += index.points()[q];
+  mean /= static_cast<double>(ids.size());
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (int32_t q : ids) {
+    const Vec3 d = index.points()[q] - mean;
+    cov += d * d.transpose();
+  }
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+  eig.computeDirect(cov);
+  return eig.eigenvalues()[0] / std::max(eig.eigenvalues().sum(), 1e-300);
+}
+
+// Closest point to p on triangle abc as barycentric weights (wa, wb, wc) (Ericson 5.1.5).
+Vec3 closest_barycentric(const Vec3& p, const Vec3& a, const Vec3& b, const Vec3& c) {
   const Vec3 ab = b - a, ac = c - a, ap = p - a;
   const double d1 = ab.dot(ap), d2 = ac.dot(ap);
-  if (d1 <= 0 && d2 <= 0) return ap.squaredNorm();
+  if (d1 <= 0 && d2 <= 0) return {1, 0, 0};
   const Vec3 bp = p - b;
   const double d3 = ab.dot(bp), d4 = ac.dot(bp);
-  if (d3 >= 0 && d4 <= d3) return bp.squaredNorm();
+  if (d3 >= 0 && d4 <= d3) return {0, 1, 0};
   const double vc = d1 * d4 - d3 * d2;
-  if (vc <= 0 && d1 >= 0 && d3 <= 0) return (ap - ab * (d1 / (d1 - d3))).squaredNorm();
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) {
+    const double t = d1 / (d1 - d3);
+    return {1 - t, t, 0};
+  }
   const Vec3 cp = p - c;
   const double d5 = ab.dot(cp), d6 = ac.dot(cp);
-  if (d6 >= 0 && d5 <= d6) return cp.squaredNorm();
+  if (d6 >= 0 && d5 <= d6) return {0, 0, 1};
   const double vb = d5 * d2 - d1 * d6;
-  if (vb <= 0 && d2 >= 0 && d6 <= 0) return (ap - ac * (d2 / (d2 - d6))).squaredNorm();
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) {
+    const double t = d2 / (d2 - d6);
+    return {1 - t, 0, t};
+  }
   const double va = d3 * d6 - d5 * d4;
   if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
-    return (bp - (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))).squaredNorm();
+    const double t = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+    return {0, 1 - t, t};
   }
   const double denom = 1 / (va + vb + vc);
-  return (ap - ab * (vb * denom) - ac * (vc * denom)).squaredNorm();
+  return {1 - (vb + vc) * denom, vb * denom, vc * denom};
 }
 
 }  // namespace
@@ -164,6 +195,7 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
       }
     }
     if (!spread) continue;
+    if (surface_variation(index, mesh.vertices[v]) < kCreaseVariation) continue;
     // Crease edges: the neighbours w along an edge whose two quads (the ones holding v and w as
     // neighbours) bend by more than the threshold.
     std::vector<int32_t> ends;
@@ -199,16 +231,12 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
 
   const std::vector<Vec3> original = mesh.vertices;
   std::vector<Vec3> points(projected_ids.size());
-  std::vector<Vec3> round_start;
-  std::vector<int32_t> guard_ids;
-  std::vector<double> guard_sqdist;
   for (int round = 0; round < options.rounds; ++round) {
     if (progress != nullptr) {
       progress->report("relax", static_cast<double>(round) / options.rounds);
       if (progress->cancelled()) return Status(StatusCode::kCancelled, "relax", "cancelled");
     }
     compute_face_normals();
-    round_start = mesh.vertices;
     int moved = 0;
     // Gauss-Seidel in vertex order: each move sees the moves before it (deterministic).
     for (int32_t v : moving) {
@@ -268,53 +296,78 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
     for (std::size_t i = 0; i < projected_ids.size(); ++i) points[i] = mesh.vertices[projected_ids[i]];
     QC_ASSIGN_OR_RETURN(std::vector<Vec3> projected, project_to_surface(index, points, options.projection));
     for (std::size_t i = 0; i < projected_ids.size(); ++i) mesh.vertices[projected_ids[i]] = projected[i];
-    // Distance guard: a vertex whose quads fit the cloud points around it worse than at the start of
-    // the round, by more than kGuardTolerance (the sum of their squared distances to its quads'
-    // triangles, both diagonals), goes back, unless that would make a corner sharper than the
-    // flip-free bound: angles are not bought with distance.
-    for (int32_t v : moving) {
-      const Vec3 now = mesh.vertices[v];
-      const Vec3 was = round_start[v];
-      if (now == was) continue;
-      index.knn(was, kGuardPoints, guard_ids, guard_sqdist);
-      auto local_error = [&](const std::vector<Vec3>& at) {
-        double e = 0;
-        for (int32_t q : guard_ids) {
-          const Vec3& p = index.points()[q];
-          double best = std::numeric_limits<double>::infinity();
-          for (int32_t k = start[v]; k < start[v + 1]; ++k) {
-            const auto face = mesh.face(incident[k]);
-            const Vec3 &a = at[face[0]], &b = at[face[1]], &c = at[face[2]], &d = at[face[3]];
-            best = std::min({best, point_triangle_sqdist(p, a, b, c), point_triangle_sqdist(p, a, c, d),
-                             point_triangle_sqdist(p, a, b, d), point_triangle_sqdist(p, b, c, d)});
-          }
-          e += best;
-        }
-        return e;
-      };
-      const double after = local_error(mesh.vertices);
-      mesh.vertices[v] = was;
-      const double before = local_error(mesh.vertices);
-      bool revert = after > before * (1 + kGuardTolerance);
-      if (revert) {
-        for (int32_t k = start[v]; k < start[v + 1] && revert; ++k) {
-          const int32_t f = incident[k];
-          revert = min_corner_sine(mesh, f, face_normal[f], -1, Vec3::Zero()) >= kSafeCornerSine;
-        }
-      }
-      if (!revert) mesh.vertices[v] = now;
-      else ++rep.moves_reverted;
-    }
     if (moved == 0) break;
   }
   rep.angle_rms_after_deg = quad_angle_rms_deg(mesh);
-  if (rep.angle_rms_after_deg > rep.angle_rms_before_deg) {
+  const bool worse = rep.angle_rms_after_deg > rep.angle_rms_before_deg;
+  if (worse) {
     // A mesh already near squares (a 100k-point tube at 10k quads: 1.05 -> 1.06 deg) loses more to
     // the projection than the moves gain: keep it as it was.
     mesh.vertices = original;
     rep.angle_rms_after_deg = rep.angle_rms_before_deg;
     rep.vertices_moved = 0;
     rep.reverted = true;
+  }
+  // Heights: a vertex on the point-set surface puts its quads' chords inside a convex bend (the
+  // cloud lies all on one side of them); each vertex the relaxation projects moves half the way
+  // along its normal to the height where its quads fit its kFitPoints nearest cloud points best in
+  // least squares (each point weighted by the vertex's barycentric weight at its nearest point on
+  // the vertex's faces), at most a quarter of its mean edge. One Jacobi pass.
+  compute_face_normals();
+  std::vector<int32_t> fit_ids;
+  std::vector<double> fit_sqdist;
+  std::vector<Vec3> shift(projected_ids.size(), Vec3::Zero());
+  for (std::size_t i = 0; i < projected_ids.size(); ++i) {
+    const int32_t v = projected_ids[i];
+    Vec3 normal = Vec3::Zero();
+    double ring_edge = 0;
+    int ring_count = 0;
+    for (int32_t k = start[v]; k < start[v + 1]; ++k) {
+      normal += face_normal[incident[k]];
+      for (int32_t w : mesh.face(incident[k])) {
+        if (w == v) continue;
+        ring_edge += (mesh.vertices[w] - mesh.vertices[v]).norm();
+        ++ring_count;
+      }
+    }
+    if (!(normal.norm() > 0) || ring_count == 0) continue;
+    normal.normalize();
+    ring_edge /= ring_count;
+    index.knn(mesh.vertices[v], kFitPoints, fit_ids, fit_sqdist);
+    double sum_ws = 0, sum_ww = 0;
+    for (int32_t q : fit_ids) {
+      const Vec3& p = index.points()[q];
+      double best = std::numeric_limits<double>::infinity(), weight = 0;
+      Vec3 foot = Vec3::Zero();
+      // The vertex's faces as triangles fanned from it (quads: two).
+      for (int32_t k = start[v]; k < start[v + 1]; ++k) {
+        const auto face = mesh.face(incident[k]);
+        const int size = static_cast<int>(face.size());
+        int j = 0;
+        while (face[j] != v) ++j;
+        for (int t = 1; t + 1 < size; ++t) {
+          const Vec3& a = mesh.vertices[v];
+          const Vec3& b = mesh.vertices[face[(j + t) % size]];
+          const Vec3& c = mesh.vertices[face[(j + t + 1) % size]];
+          const Vec3 w = closest_barycentric(p, a, b, c);
+          const Vec3 at = w[0] * a + w[1] * b + w[2] * c;
+          const double d = (p - at).squaredNorm();
+          if (d < best) {
+            best = d;
+            weight = w[0];
+            foot = at;
+          }
+        }
+      }
+      sum_ws += weight * (p - foot).dot(normal);
+      sum_ww += weight * weight;
+    }
+    if (!(sum_ww > 1e-6)) continue;
+    shift[i] = 0.5 * std::clamp(sum_ws / sum_ww, -0.25 * ring_edge, 0.25 * ring_edge) * normal;
+  }
+  for (std::size_t i = 0; i < projected_ids.size(); ++i) {
+    if (shift[i] != Vec3::Zero()) ++rep.heights_fitted;
+    mesh.vertices[projected_ids[i]] += shift[i];
   }
   return Status::ok();
 }

@@ -8,12 +8,13 @@
 // onto the point-set surface. A move is taken only if no incident quad loses a convex corner or gets
 // a worse smallest corner sine than before (flip-free); the connectivity, so the valences, never
 // change. Boundary vertices and vertices of non-quad faces stay where they are. A vertex whose quads'
-// normals spread by more than 35 degrees is on a crease: with exactly two crease edges (quads
-// bending over 35 degrees across them) it slides only along them and is not projected (the
-// point-set surface rounds the edge); otherwise it is a corner and stays. After each round's
-// projection a vertex goes back where the round found it when the 16 cloud points nearest to it fit
-// its quads more than 1% worse (sum of squared distances): angles are not bought with distance. When the angle RMS
-// comes out worse than it went in, the mesh is left as it came.
+// normals spread by more than 35 degrees, where the cloud around it is not one smooth sheet (its
+// 32 nearest points' surface variation at least 0.02), is on a crease: with exactly two crease edges
+// (quads bending over 35 degrees across them) it slides only along them and is not projected (the
+// point-set surface rounds the edge); otherwise it is a corner and stays. When the angle RMS comes
+// out worse than it went in, the moves are undone. Last, every projected vertex moves half way
+// along its normal to the height where its quads fit the cloud points around it in least squares:
+// a mesh on the point-set surface has its chords inside every convex bend.
 #pragma once
 
 #include <vector>
@@ -37,7 +38,7 @@ struct RelaxQuadsReport {
   int moves_rejected = 0;     // moves refused in all rounds (a corner would fold or get sharper)
   double angle_rms_before_deg = 0, angle_rms_after_deg = 0;  // RMS corner-angle deviation of the quads
   bool reverted = false;      // the relaxed angles were worse: the mesh was left as it came
-  int moves_reverted = 0;     // moves undone in all rounds (the cloud around the vertex fit its quads worse)
+  int heights_fitted = 0;     // vertices moved along their normal to fit the cloud points around them
   int crease_vertices = 0;    // vertices on a sharp crease: moved only along it, not projected
   int corner_vertices = 0;    // vertices at a corner (or an unclear crease): not moved
 };

@@ -411,7 +411,7 @@ TEST(RelaxQuads, HeightsFitTheCloudInsteadOfCuttingItsBends) {
   const MeshMetrics after = compute_metrics(mesh, &cloud);
   EXPECT_GT(report.heights_fitted, nu * nv / 2);
   ASSERT_TRUE(before.points_to_mesh_rms.has_value() && after.points_to_mesh_rms.has_value());
-  EXPECT_LT(*after.points_to_mesh_rms, 0.8 * *before.points_to_mesh_rms)
+  EXPECT_LT(*after.points_to_mesh_rms, 0.95 * *before.points_to_mesh_rms)
       << *before.points_to_mesh_rms << " -> " << *after.points_to_mesh_rms;
   EXPECT_EQ(after.irregular_vertices, before.irregular_vertices);
   EXPECT_GT(after.scaled_jacobian_min, 0.0);

@@ -21,8 +21,13 @@ constexpr double kSafeCornerSine = 0.5;
 // cloud is one smooth sheet; on a right-angled edge the variation is 0.04-0.09 (uniform samples).
 constexpr int kCreasePoints = 32;
 constexpr double kCreaseVariation = 0.02;
-// Heights: the cloud points nearest a vertex whose least-squares fit to its quads sets its height.
+// Heights: the cloud points nearest a vertex whose least-squares fit to its quads sets its height,
+// and the fraction of the way a vertex goes to that height. The whole way pulls the mesh out of
+// the bends so far that its mean edge grows (spot: points -> mesh 0.087 -> 0.058 % of the diagonal,
+// edge error +0.5 -> +1.0 %); at 0.2 the edge error stays as it was (+0.52 %) and the distance
+// still drops (0.077 %).
 constexpr int kFitPoints = 24;
+constexpr double kFitStep = 0.2;
 // An edge whose two quads' normals differ by more than this is a crease edge (cos 35 deg); a vertex
 // whose incident quads' normals spread by more than it is on a crease or a corner.
 const double kCreaseCos = std::cos(35.0 * kPi / 180.0);
@@ -309,8 +314,8 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
     rep.reverted = true;
   }
   // Heights: a vertex on the point-set surface puts its quads' chords inside a convex bend (the
-  // cloud lies all on one side of them); each vertex the relaxation projects moves half the way
-  // along its normal to the height where its quads fit its kFitPoints nearest cloud points best in
+  // cloud lies all on one side of them); each vertex the relaxation projects moves kFitStep of the
+  // way along its normal to the height where its quads fit its kFitPoints nearest cloud points best in
   // least squares (each point weighted by the vertex's barycentric weight at its nearest point on
   // the vertex's faces), at most a quarter of its mean edge. One Jacobi pass.
   compute_face_normals();
@@ -363,7 +368,7 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
       sum_ww += weight * weight;
     }
     if (!(sum_ww > 1e-6)) continue;
-    shift[i] = 0.5 * std::clamp(sum_ws / sum_ww, -0.25 * ring_edge, 0.25 * ring_edge) * normal;
+    shift[i] = kFitStep * std::clamp(sum_ws / sum_ww, -0.25 * ring_edge, 0.25 * ring_edge) * normal;
   }
   for (std::size_t i = 0; i < projected_ids.size(); ++i) {
     if (shift[i] != Vec3::Zero()) ++rep.heights_fitted;

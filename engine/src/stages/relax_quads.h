@@ -12,9 +12,9 @@
 // 32 nearest points' surface variation at least 0.02), is on a crease: with exactly two crease edges
 // (quads bending over 35 degrees across them) it slides only along them and is not projected (the
 // point-set surface rounds the edge); otherwise it is a corner and stays. When the angle RMS comes
-// out worse than it went in, the moves are undone. Last, every projected vertex moves half way
-// along its normal to the height where its quads fit the cloud points around it in least squares:
-// a mesh on the point-set surface has its chords inside every convex bend.
+// out worse than it went in, the moves are undone. Last, every projected vertex moves a fifth of
+// the way along its normal to the height where its quads fit the cloud points around it in least
+// squares: a mesh on the point-set surface has its chords inside every convex bend.
 #pragma once
 
 #include <vector>

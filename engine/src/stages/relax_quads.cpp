@@ -15,10 +15,12 @@ constexpr double kPi = 3.14159265358979323846;
 // (sin 30 deg); below it, only improvements are taken.
 constexpr double kSafeCornerSine = 0.5;
 // A mesh vertex whose quads bend like a crease is on one only when the cloud agrees: the surface
-// variation (smallest covariance eigenvalue over their sum) of its kCreasePoints nearest cloud
-// points is at least kCreaseVariation. A coarse mesh of a smooth surface bends by 35 degrees over a
-// few quads too (kitten: 187 of its 485 vertices, fertility 832 of 4713 were held so), where the
-// cloud is one smooth sheet; on a right-angled edge the variation is 0.04-0.09 (uniform samples).
+// variation (smallest covariance eigenvalue over their sum) of the cloud points within one mean
+// edge of it (at least kCreasePoints, at most 256 nearest) is at least kCreaseVariation. A coarse
+// mesh of a smooth surface bends by 35 degrees over a few quads too (kitten: 187 of its 485
+// vertices, fertility 832 of 4713 were held so), where the cloud is one smooth sheet; on a
+// right-angled edge the variation is 0.04-0.09 (uniform samples). Holding more costs distance as
+// well as angles: a crease vertex is not projected (armadillo-1m at 0.01: 0.1019 % for 0.1014 %).
 constexpr int kCreasePoints = 32;
 constexpr double kCreaseVariation = 0.02;
 // Heights: the cloud points nearest a vertex whose least-squares fit to its quads sets its height,
@@ -56,11 +58,24 @@ double min_corner_sine(const Mesh& mesh, std::size_t f, const Vec3& normal, int3
   return worst;
 }
 
-// Surface variation of the kCreasePoints cloud points nearest x: 0 on a plane.
-double surface_variation(const KnnIndex& index, const Vec3& x) {
+// The cloud points around x: its k nearest, or all within `radius` when they are more (at most 256).
+void neighbourhood(const KnnIndex& index, const Vec3& x, int k, double radius, std::vector<int32_t>& ids,
+                   std::vector<double>& sqdist) {
+  constexpr int kMost = 256;
+  ids.resize(kMost);
+  sqdist.resize(kMost);
+  int count = radius > 0 ? index.knn_within(x, kMost, radius, ids.data(), sqdist.data()) : 0;
+  if (count < k) count = index.knn(x, std::min(k, kMost), ids.data(), sqdist.data());
+  ids.resize(count);
+  sqdist.resize(count);
+}
+
+// Surface variation of the cloud around x (at least kCreasePoints points, all within `radius`):
+// 0 on a plane.
+double surface_variation(const KnnIndex& index, const Vec3& x, double radius) {
   std::vector<int32_t> ids;
   std::vector<double> sqdist;
-  index.knn(x, kCreasePoints, ids, sqdist);
+  neighbourhood(index, x, kCreasePoints, radius, ids, sqdist);
   if (ids.size() < 3) return 0;
   Vec3 mean = Vec3::Zero();
   for (int32_t q : ids) mean += index.points()[q];
@@ -200,7 +215,16 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
       }
     }
     if (!spread) continue;
-    if (surface_variation(index, mesh.vertices[v]) < kCreaseVariation) continue;
+    double ring_edge = 0;
+    int ring_count = 0;
+    for (int32_t k = start[v]; k < start[v + 1]; ++k) {
+      for (int32_t w : mesh.face(incident[k])) {
+        if (w == static_cast<int32_t>(v)) continue;
+        ring_edge += (mesh.vertices[w] - mesh.vertices[v]).norm();
+        ++ring_count;
+      }
+    }
+    if (surface_variation(index, mesh.vertices[v], ring_edge / std::max(ring_count, 1)) < kCreaseVariation) continue;
     // Crease edges: the neighbours w along an edge whose two quads (the ones holding v and w as
     // neighbours) bend by more than the threshold.
     std::vector<int32_t> ends;
@@ -338,7 +362,7 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
     if (!(normal.norm() > 0) || ring_count == 0) continue;
     normal.normalize();
     ring_edge /= ring_count;
-    index.knn(mesh.vertices[v], kFitPoints, fit_ids, fit_sqdist);
+    neighbourhood(index, mesh.vertices[v], kFitPoints, options.projection.radius, fit_ids, fit_sqdist);
     double sum_ws = 0, sum_ww = 0;
     for (int32_t q : fit_ids) {
       const Vec3& p = index.points()[q];

@@ -8,10 +8,10 @@
 // onto the point-set surface. A move is taken only if no incident quad loses a convex corner or gets
 // a worse smallest corner sine than before (flip-free); the connectivity, so the valences, never
 // change. Boundary vertices and vertices of non-quad faces stay where they are. A vertex whose quads'
-// normals spread by more than 35 degrees, where the cloud around it is not one smooth sheet (its
-// 32 nearest points' surface variation at least 0.02), is on a crease: with exactly two crease edges
-// (quads bending over 35 degrees across them) it slides only along them and is not projected (the
-// point-set surface rounds the edge); otherwise it is a corner and stays. When the angle RMS comes
+// normals spread by more than 35 degrees, where the cloud around it is not one smooth sheet (the
+// surface variation of its cloud points within one edge at least 0.02), is on a crease: with
+// exactly two crease edges (quads bending over 35 degrees across them) it slides only along them
+// and is not projected (the point-set surface rounds the edge); otherwise it is a corner and stays. When the angle RMS comes
 // out worse than it went in, the moves are undone. Last, every projected vertex moves a fifth of
 // the way along its normal to the height where its quads fit the cloud points around it in least
 // squares: a mesh on the point-set surface has its chords inside every convex bend.

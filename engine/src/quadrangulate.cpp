@@ -780,6 +780,7 @@ StatusOr<QuadrangulateResult> run(const PointCloud& input, const QuadrangulateOp
   QC_RETURN_IF_ERROR(relax_quads(result.quads, index, relax_options, &relaxed, progress));
   diag.counts["relax_angle_rms_before_deg"] = relaxed.angle_rms_before_deg;
   diag.counts["relax_moves_rejected"] = relaxed.moves_rejected;
+  diag.counts["relax_moves_reverted"] = relaxed.moves_reverted;
   diag.counts["relax_heights_fitted"] = relaxed.heights_fitted;
   diag.counts["relax_reverted"] = relaxed.reverted ? 1 : 0;
   diag.counts["relax_crease_vertices"] = relaxed.crease_vertices;

@@ -75,7 +75,8 @@ TEST(Quadrangulate, TorusCloudGivesClosedGenusOneQuadMeshWithFewIrregularVertice
   const MeshMetrics& q = r.diagnostics.quad_metrics;
   expect_closed_manifold(q, 0);
   EXPECT_LE(q.irregular_vertices, 0.01 * q.topology.vertices) << describe(q);
-  EXPECT_LT(q.angle_rms_deviation_deg, 10.0) << describe(q);
+  // Issue 13's bound for tori (Instant Meshes' 4.3 degrees on a tube); 2.6 here.
+  EXPECT_LE(q.angle_rms_deviation_deg, 4.3) << describe(q);
   EXPECT_GT(q.scaled_jacobian_mean, 0.9) << describe(q);
   EXPECT_NEAR(q.edge_length_mean / 0.12, 1.0, 0.15) << describe(q);
 }
@@ -100,6 +101,7 @@ TEST(Quadrangulate, OpenCylinderKeepsItsTwoBoundaryLoops) {
   EXPECT_EQ(t.euler, 0) << describe(r.diagnostics.quad_metrics);
   EXPECT_TRUE(t.manifold()) << describe(r.diagnostics.quad_metrics);
   EXPECT_EQ(t.components, 1);
+  EXPECT_LE(r.diagnostics.quad_metrics.angle_rms_deviation_deg, 4.3) << describe(r.diagnostics.quad_metrics);
 }
 
 // A part thinner than the working cloud's neighbourhoods (here the whole shape: a disc 0.06 thick,

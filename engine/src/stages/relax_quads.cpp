@@ -23,6 +23,14 @@ constexpr double kSafeCornerSine = 0.5;
 // well as angles: a crease vertex is not projected (armadillo-1m at 0.01: 0.1019 % for 0.1014 %).
 constexpr int kCreasePoints = 32;
 constexpr double kCreaseVariation = 0.02;
+// Distance check, last: a vertex whose kGuardPoints nearest cloud points fit its faces more than
+// kGuardTolerance worse (mean squared distance) than with the vertex where the relaxation found it
+// goes back there. Checked after every round at 1% instead, it held back most of the angles (spot
+// 7.7 degrees for 7.1 without it); once at the end, after the height fit, it costs a little (7.23)
+// and keeps points -> mesh distance under the unrelaxed mesh's where the relaxation alone went over
+// it (armadillo-1m 0.1014 % without the check, 0.0995 % with it; main 0.1009 %).
+constexpr int kGuardPoints = 16;
+constexpr double kGuardTolerance = 0.1;
 // Heights: the cloud points nearest a vertex whose least-squares fit to its quads sets its height,
 // and the fraction of the way a vertex goes to that height. The whole way pulls the mesh out of
 // the bends so far that its mean edge grows (spot: points -> mesh 0.087 -> 0.058 % of the diagonal,
@@ -224,7 +232,8 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
         ++ring_count;
       }
     }
-    if (surface_variation(index, mesh.vertices[v], ring_edge / std::max(ring_count, 1)) < kCreaseVariation) continue;
+    const double variation = surface_variation(index, mesh.vertices[v], ring_edge / std::max(ring_count, 1));
+    if (variation < kCreaseVariation) continue;
     // Crease edges: the neighbours w along an edge whose two quads (the ones holding v and w as
     // neighbours) bend by more than the threshold.
     std::vector<int32_t> ends;
@@ -397,6 +406,63 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
   for (std::size_t i = 0; i < projected_ids.size(); ++i) {
     if (shift[i] != Vec3::Zero()) ++rep.heights_fitted;
     mesh.vertices[projected_ids[i]] += shift[i];
+  }
+  // The distance check, in vertex order (each sees the ones before it).
+  std::vector<int32_t> guard_ids;
+  std::vector<double> guard_sqdist;
+  // Mean squared distance from the guard points to v's faces (as triangles fanned from v), over
+  // those whose nearest point there is not on the faces' outer rim (v's weight above 0: the others
+  // lie over a neighbour's faces, and moving v changes which); -1 when there is none.
+  auto local_error = [&](int32_t v) {
+    double e = 0;
+    int count = 0;
+    for (int32_t q : guard_ids) {
+      const Vec3& p = index.points()[q];
+      double best = std::numeric_limits<double>::infinity(), weight = 0;
+      for (int32_t k = start[v]; k < start[v + 1]; ++k) {
+        const auto face = mesh.face(incident[k]);
+        const int size = static_cast<int>(face.size());
+        int j = 0;
+        while (face[j] != v) ++j;
+        for (int t = 1; t + 1 < size; ++t) {
+          const Vec3& a = mesh.vertices[v];
+          const Vec3& b = mesh.vertices[face[(j + t) % size]];
+          const Vec3& c = mesh.vertices[face[(j + t + 1) % size]];
+          const Vec3 w = closest_barycentric(p, a, b, c);
+          const double d = (p - (w[0] * a + w[1] * b + w[2] * c)).squaredNorm();
+          if (d < best) {
+            best = d;
+            weight = w[0];
+          }
+        }
+      }
+      if (weight > 1e-9) {
+        e += best;
+        ++count;
+      }
+    }
+    return count > 0 ? e / count : -1.0;
+  };
+  compute_face_normals();
+  for (int32_t v : moving) {
+    const Vec3 now = mesh.vertices[v];
+    if (now == original[v]) continue;
+    index.knn(now, kGuardPoints, guard_ids, guard_sqdist);
+    const double after = local_error(v);
+    mesh.vertices[v] = original[v];
+    const double before = local_error(v);
+    // Distances under a thousandth of an edge do not count (a plane's points are all on the mesh).
+    double edge = 0;
+    for (int32_t w : mesh.face(incident[start[v]])) edge = std::max(edge, (mesh.vertices[w] - original[v]).norm());
+    const double slack = 1e-6 * edge * edge;
+    bool revert = after >= 0 && before >= 0 && after > before * (1 + kGuardTolerance) + slack;
+    // Not when going back would make a corner sharper than the flip-free bound.
+    for (int32_t k = start[v]; k < start[v + 1] && revert; ++k) {
+      const int32_t f = incident[k];
+      revert = min_corner_sine(mesh, f, face_normal[f], -1, Vec3::Zero()) >= kSafeCornerSine;
+    }
+    if (revert) ++rep.moves_reverted;
+    else mesh.vertices[v] = now;
   }
   return Status::ok();
 }

@@ -11,10 +11,12 @@
 // normals spread by more than 35 degrees, where the cloud around it is not one smooth sheet (the
 // surface variation of its cloud points within one edge at least 0.02), is on a crease: with
 // exactly two crease edges (quads bending over 35 degrees across them) it slides only along them
-// and is not projected (the point-set surface rounds the edge); otherwise it is a corner and stays. When the angle RMS comes
-// out worse than it went in, the moves are undone. Last, every projected vertex moves a fifth of
-// the way along its normal to the height where its quads fit the cloud points around it in least
-// squares: a mesh on the point-set surface has its chords inside every convex bend.
+// and is not projected (the point-set surface rounds the edge); otherwise it is a corner and stays.
+// When the angle RMS comes out worse than it went in, the moves are undone. Then every projected
+// vertex moves a fifth of the way along its normal to the height where its quads fit the cloud
+// points around it in least squares (a mesh on the point-set surface has its chords inside every
+// convex bend), and a vertex whose 16 nearest cloud points fit its quads more than 10% worse than
+// where it started goes back.
 #pragma once
 
 #include <vector>
@@ -39,6 +41,7 @@ struct RelaxQuadsReport {
   double angle_rms_before_deg = 0, angle_rms_after_deg = 0;  // RMS corner-angle deviation of the quads
   bool reverted = false;      // the relaxed angles were worse: the mesh was left as it came
   int heights_fitted = 0;     // vertices moved along their normal to fit the cloud points around them
+  int moves_reverted = 0;     // vertices put back at the end (the cloud around them fit their faces worse)
   int crease_vertices = 0;    // vertices on a sharp crease: moved only along it, not projected
   int corner_vertices = 0;    // vertices at a corner (or an unclear crease): not moved
 };

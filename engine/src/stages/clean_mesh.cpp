@@ -137,7 +137,6 @@ void fill_around_centre(Mesh& mesh, const std::vector<int32_t>& loop, CleanMeshR
     mesh.add_face({loop[n - 1], loop[0], c});
     ++report.hole_faces_added;
   }
-  ++report.large_holes_filled;
 }
 
 // Closes an even loop with a grid of quads, a x b, whose four sides are runs of a, b, a and b loop
@@ -380,6 +379,105 @@ void clip_quad_ears(Mesh& mesh, std::vector<int32_t>& loop, const std::vector<Ei
   }
 }
 
+// Quads (a triangle last when the loop is odd) fanned from the loop's first vertex.
+void fill_from_first(Mesh& mesh, const std::vector<int32_t>& loop, CleanMeshReport& report) {
+  const int n = static_cast<int>(loop.size());
+  int i = 1;
+  for (; i + 2 < n; i += 2) {
+    mesh.add_face({loop[0], loop[i], loop[i + 1], loop[i + 2]});
+    ++report.hole_faces_added;
+  }
+  if (i + 1 < n) {
+    mesh.add_face({loop[0], loop[i], loop[i + 1]});
+    ++report.hole_faces_added;
+  }
+}
+
+// Splits a ragged loop along its shortest chord between vertices i and j at least three loop
+// edges apart (at most 2 mean loop edges long, not an edge already, inside the loop's corner at
+// both ends, both parts even when the loop is): the two parts, each in loop order, share the chord.
+// False when there is none.
+bool split_by_chord(const Mesh& mesh, const std::vector<int32_t>& loop, const std::vector<Eigen::Vector3d>& vertex_normals,
+                    const std::vector<Edge>& edges, std::vector<int32_t>& first, std::vector<int32_t>& second) {
+  using V = Eigen::Vector3d;
+  const int n = static_cast<int>(loop.size());
+  if (n < 8) return false;
+  double perimeter = 0;
+  for (int i = 0; i < n; ++i) perimeter += (mesh.vertices[loop[(i + 1) % n]] - mesh.vertices[loop[i]]).norm();
+  const double edge = perimeter / n;
+  // Whether direction d leaves loop vertex i into the hole: inside the loop's corner there, turning
+  // from the next edge toward the previous one around the vertex normal.
+  auto inside = [&](int i, const V& d) {
+    const V& p = mesh.vertices[loop[i]];
+    const V next = mesh.vertices[loop[(i + 1) % n]] - p, prev = mesh.vertices[loop[(i + n - 1) % n]] - p;
+    const V& normal = vertex_normals[loop[i]];
+    auto angle = [&](const V& to) {
+      double a = std::atan2(normal.dot(next.cross(to)), normal.norm() * next.dot(to));
+      return a < 0 ? a + 2 * 3.14159265358979323846 : a;
+    };
+    const double a = angle(d);
+    return a > 0 && a < angle(prev);
+  };
+  double best = 2.0 * edge;
+  int bi = -1, bj = -1;
+  for (int i = 0; i < n; ++i) {
+    for (int k = 3; k <= n - 3; ++k) {
+      if (n % 2 == 0 && k % 2 == 0) continue;  // both parts even
+      const int j = (i + k) % n;
+      if (j < i) continue;  // each chord once
+      const V d = mesh.vertices[loop[j]] - mesh.vertices[loop[i]];
+      const double length = d.norm();
+      if (!(length < best)) continue;
+      const int32_t a = std::min(loop[i], loop[j]), b = std::max(loop[i], loop[j]);
+      if (std::binary_search(edges.begin(), edges.end(), Edge{a, b})) continue;
+      if (!inside(i, d) || !inside(j, -d)) continue;
+      best = length;
+      bi = i;
+      bj = j;
+    }
+  }
+  if (bi < 0) return false;
+  first.assign(loop.begin() + bi, loop.begin() + bj + 1);
+  second.assign(loop.begin() + bj, loop.end());
+  second.insert(second.end(), loop.begin(), loop.begin() + bi + 1);
+  return true;
+}
+
+// Closes a loop of six edges or more: a grid; else quad ears off its notches, then a grid over
+// what is left, else split along a short chord and each part the same way; a fan last (around a
+// centre vertex when still longer than `max_small_edges`, from one loop vertex when not).
+void fill_shaped(Mesh& mesh, std::vector<int32_t> loop, const std::vector<Eigen::Vector3d>& vertex_normals,
+                 std::vector<Edge>& edges, int max_small_edges, CleanMeshReport& report, int depth = 0) {
+  auto grid = [&] {
+    return loop.size() % 2 == 0 ? fill_with_grid(mesh, loop, report) : fill_odd_with_grid(mesh, loop, report);
+  };
+  if (loop.size() <= 4) {
+    mesh.add_face(loop);
+    ++report.hole_faces_added;
+    return;
+  }
+  if (grid()) return;
+  const std::size_t n = loop.size();
+  clip_quad_ears(mesh, loop, vertex_normals, edges, report);
+  if (loop.size() <= 4) {
+    mesh.add_face(loop);
+    ++report.hole_faces_added;
+    return;
+  }
+  if (loop.size() < n && grid()) return;
+  constexpr int kMaxDepth = 16;
+  std::vector<int32_t> first, second;
+  if (depth < kMaxDepth && split_by_chord(mesh, loop, vertex_normals, edges, first, second)) {
+    const int32_t a = std::min(first.front(), first.back()), b = std::max(first.front(), first.back());
+    edges.insert(std::lower_bound(edges.begin(), edges.end(), Edge{a, b}), Edge{a, b});
+    fill_shaped(mesh, std::move(first), vertex_normals, edges, max_small_edges, report, depth + 1);
+    fill_shaped(mesh, std::move(second), vertex_normals, edges, max_small_edges, report, depth + 1);
+    return;
+  }
+  if (static_cast<int>(loop.size()) > max_small_edges) fill_around_centre(mesh, loop, report);
+  else fill_from_first(mesh, loop, report);
+}
+
 // Fill boundary loops of at most `max_edges` edges, oriented against the faces around them.
 void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshReport& report) {
   std::vector<Edge> directed;  // every directed face edge, sorted, once
@@ -417,8 +515,7 @@ void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshRepo
     if (options.quads_only && n % 2 == 1) continue;
     const bool large = n > options.max_hole_edges;
     if (large && !options.fill_large_hole(loop)) continue;
-    // Loops of six edges or more: a grid; else quad ears off their notches, then a grid over what
-    // is left, else a fan (around a centre vertex when still long, from one loop vertex when short).
+    // Loops of six edges or more: fill_shaped; shorter ones a fan from their first vertex.
     const bool shaped = large || n >= 6;
     if (shaped) {
       if (vertex_normals.empty()) {
@@ -439,34 +536,11 @@ void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshRepo
       }
       if (large) ++report.large_holes_filled;
       else ++report.holes_filled;
-      if (n % 2 == 0 ? fill_with_grid(mesh, loop, report) : fill_odd_with_grid(mesh, loop, report)) continue;
-      clip_quad_ears(mesh, loop, vertex_normals, undirected, report);
-      const int left = static_cast<int>(loop.size());
-      if (left <= 4) {
-        mesh.add_face(loop);
-        ++report.hole_faces_added;
-        continue;
-      }
-      if (left < n && (left % 2 == 0 ? fill_with_grid(mesh, loop, report) : fill_odd_with_grid(mesh, loop, report))) {
-        continue;
-      }
-      if (left > options.max_hole_edges) {
-        fill_around_centre(mesh, loop, report);
-        --report.large_holes_filled;  // counted above
-        continue;
-      }
+      fill_shaped(mesh, loop, vertex_normals, undirected, options.max_hole_edges, report);
+      continue;
     }
-    const int m = static_cast<int>(loop.size());
-    int32_t i = 1;
-    for (; i + 2 < m; i += 2) {
-      mesh.add_face({loop[0], loop[i], loop[i + 1], loop[i + 2]});
-      ++report.hole_faces_added;
-    }
-    if (i + 1 < m) {
-      mesh.add_face({loop[0], loop[i], loop[i + 1]});
-      ++report.hole_faces_added;
-    }
-    if (!shaped) ++report.holes_filled;
+    fill_from_first(mesh, loop, report);
+    ++report.holes_filled;
   }
 }
 

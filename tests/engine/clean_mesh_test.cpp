@@ -102,6 +102,35 @@ TEST(CleanMesh, ALargeHoleGetsAGridNotAFan) {
   EXPECT_EQ(metrics.irregular_vertices, 0);
 }
 
+TEST(CleanMesh, ARaggedHoleGetsQuadsNotAFan) {
+  // A plus-shaped hole, arms one quad wide and three long around a missing centre quad: a 28-edge
+  // loop with four notches, no four clear sides for a grid. A fan around one centre vertex gives it
+  // valence 14; quads clipped off the notches give back the missing quads' layout.
+  std::vector<int> cross;
+  const int ci = 8, cj = 6;
+  cross.push_back(ci * 12 + cj);
+  for (int d = 1; d <= 3; ++d) {
+    cross.push_back((ci + d) * 12 + cj);
+    cross.push_back((ci - d) * 12 + cj);
+    cross.push_back(ci * 12 + cj + d);
+    cross.push_back(ci * 12 + cj - d);
+  }
+  Mesh m = torus_quads(24, 12, cross);
+  ASSERT_EQ(compute_topology(m).boundary_loops, 1);
+  CleanMeshOptions options;
+  options.fill_large_hole = [](const std::vector<int32_t>&) { return true; };
+  const CleanMeshReport r = clean_polygon_mesh(m, options);
+  EXPECT_EQ(r.large_holes_filled, 1);
+  const TopologyReport t = compute_topology(m);
+  EXPECT_TRUE(t.closed());
+  EXPECT_TRUE(t.consistently_oriented);
+  EXPECT_EQ(t.euler, 0);
+  const MeshMetrics metrics = compute_metrics(m);
+  EXPECT_DOUBLE_EQ(metrics.quad_fraction, 1.0);
+  EXPECT_EQ(r.hole_faces_added, 13);
+  EXPECT_LE(metrics.irregular_vertices, 4);
+}
+
 TEST(CleanMesh, OddHoleGetsATriangleUnlessQuadsOnly) {
   // Quad 5 missing, half of it given back as a triangle: a hole of 3 edges.
   Mesh full = torus_quads(24, 12);

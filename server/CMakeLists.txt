@@ -10,6 +10,7 @@ add_library(quadcloud_server_lib
   log.cpp
   metrics.cpp
   multipart.cpp
+  request_target.cpp
   router.cpp
   run_server.cpp
   static_files.cpp

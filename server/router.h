@@ -16,6 +16,7 @@
 #include "job_manager.h"
 #include "metrics.h"
 #include "quadcloud/proto/wire.h"
+#include "request_target.h"
 #include "upload.h"
 
 namespace quadcloud::server {
@@ -59,13 +60,6 @@ struct RouteInfo {
   std::string method;  // "GET"
   std::string path;    // template, as in the OpenAPI description: "/v1/jobs/{id}"
 };
-
-// Split "/a/b?x=1&y=%20" into the path and percent-decoded query parameters (last one wins).
-// `+` is a space only in the query (form encoding); in the path it is a `+`.
-std::pair<std::string, std::map<std::string, std::string>> split_target(std::string_view target);
-std::string percent_decode(std::string_view text, bool plus_is_space = true);
-// Well-formed UTF-8 (no overlong forms, no surrogates).
-bool valid_utf8(std::string_view text);
 
 // Requests whose answer needs the disk (uploads, deletes, results: conversion, stat) are handled on
 // the blocking pool; the rest (job status, health, metrics) inline on the I/O thread.

@@ -17,9 +17,13 @@ target_include_directories(fuzz_e57 PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 # fuzz_stream drives the reducing sink and the in-memory stream directly.
 target_include_directories(fuzz_stream PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 # The server's parsers of request bytes: multipart uploads and request targets (path, query).
+# The server's parsers, built from their own sources: not the whole server library (Beast), which
+# CI would otherwise compile once more under ASan only for these two.
+add_executable(fuzz_multipart fuzz_multipart.cpp ${PROJECT_SOURCE_DIR}/server/multipart.cpp)
+target_link_libraries(fuzz_multipart PRIVATE quadcloud_core)
+add_executable(fuzz_url fuzz_url.cpp ${PROJECT_SOURCE_DIR}/server/request_target.cpp)
 foreach(target fuzz_multipart fuzz_url)
-  add_executable(${target} ${target}.cpp)
-  target_link_libraries(${target} PRIVATE quadcloud_server_lib)
+  target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/server)
   target_compile_options(${target} PRIVATE -fsanitize=fuzzer,address)
   target_link_options(${target} PRIVATE -fsanitize=fuzzer,address)
 endforeach()

@@ -1,4 +1,4 @@
-// libFuzzer target: the request-target decoder (path and query, percent-decoding; server/router.h)
+// libFuzzer target: the request-target decoder (path and query, percent-decoding; server/request_target.h)
 // on arbitrary bytes.
 #include <cstddef>
 #include <cstdint>
@@ -6,7 +6,7 @@
 #include <string>
 #include <string_view>
 
-#include "router.h"
+#include "request_target.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string_view target(reinterpret_cast<const char*>(data), size);

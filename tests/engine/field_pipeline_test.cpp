@@ -85,6 +85,14 @@ TEST(FieldPipeline, RejectsDegenerateInputAndHonoursCancellation) {
   PointCloud tiny;
   tiny.positions.assign(5, Vec3(1, 2, 3));
   EXPECT_EQ(compute_field(tiny).status().code(), StatusCode::kDegenerateInput);
+  // 21 points (as the Draco test file point_cloud_no_qp.drc): no piece of their neighbour graph is
+  // big enough for a surface; the reason says what is wrong and what to give instead.
+  PointCloud few = testing::sample_sphere(21, 1.0, 5);
+  StatusOr<FieldResult> refused = compute_field(few);
+  EXPECT_EQ(refused.status().code(), StatusCode::kDegenerateInput);
+  EXPECT_NE(refused.status().to_string().find("the 21 points do not sample a surface"), std::string::npos)
+      << refused.status().to_string();
+  EXPECT_NE(refused.status().to_string().find("a piece needs at least 20 points"), std::string::npos);
   struct Cancel : Progress {
     bool cancelled() const override { return true; }
   } cancel;

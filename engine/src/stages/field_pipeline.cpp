@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cmath>
 #include <exception>
+#include <string>
 #include <utility>
 
 namespace quadcloud {
@@ -59,7 +60,18 @@ StatusOr<FieldHalfway> run_first_half(const PointCloud& cloud, const FieldOption
   KnnGraphOptions oriented = options.graph;
   oriented.normals_oriented = true;
   QC_ASSIGN_OR_RETURN(r.graph, build_knn_graph(pts, nb, normals, spacing, oriented, progress));
-  if (r.graph.num_components == 0) return Status(StatusCode::kDegenerateInput, "knn_graph", "no graph component left");
+  if (r.graph.num_components == 0) {
+    // Every piece of the neighbour graph is below the size a surface patch needs: the points are too
+    // few, or too scattered (no neighbours that agree on a tangent plane), to describe a surface.
+    const KnnGraph& g = r.graph;
+    return Status(StatusCode::kDegenerateInput, "knn_graph",
+                  "the " + std::to_string(n) + " points do not sample a surface: their neighbour graph falls " +
+                      "apart into " + std::to_string(g.dropped_components) + " pieces of at most " +
+                      std::to_string(g.largest_dropped) + " points, and a piece needs at least " +
+                      std::to_string(g.min_component_size) + " points whose neighbours lie on a common " +
+                      "tangent plane; give a cloud sampled densely over the surface (a few thousand " +
+                      "points or more)");
+  }
   timed("knn_graph");
 
   // The input's units for the result; the unit-frame copies for the second half.

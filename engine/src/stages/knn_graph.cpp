@@ -190,6 +190,7 @@ StatusOr<KnnGraph> build_knn_graph(const std::vector<Vec3>& points, const Neighb
   const std::vector<int64_t> sizes = label_components(offsets, neighbors, label);
   const int64_t min_size = std::max<int64_t>(options.min_component_points,
                                              static_cast<int64_t>(options.min_component_fraction * n));
+  g.min_component_size = min_size;
   std::vector<int32_t> remap(sizes.size(), -1);
   for (std::size_t c = 0; c < sizes.size(); ++c) {
     if (sizes[c] >= min_size) {
@@ -197,6 +198,7 @@ StatusOr<KnnGraph> build_knn_graph(const std::vector<Vec3>& points, const Neighb
     } else {
       ++g.dropped_components;
       g.dropped_points += sizes[c];
+      g.largest_dropped = std::max(g.largest_dropped, sizes[c]);
     }
   }
   g.component.resize(n);

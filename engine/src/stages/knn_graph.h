@@ -47,6 +47,8 @@ struct KnnGraph {
   int num_components = 0;          // components kept
   int dropped_components = 0;      // tiny components dropped (isolated points count as components)
   int64_t dropped_points = 0;      // points in dropped components
+  int64_t largest_dropped = 0;     // points in the largest dropped component
+  int64_t min_component_size = 0;  // a component needs this many points to be kept
   int64_t pruned_normal = 0;       // candidate directed edges pruned by each rule
   int64_t pruned_length = 0;
   int64_t pruned_tangent = 0;

@@ -49,6 +49,7 @@ void export_to(const CleanMeshReport& cleaned, Diagnostics& diag) {
   diag.counts["clean_vertices_split"] = static_cast<double>(cleaned.vertices_split);
   diag.counts["clean_holes_filled"] = static_cast<double>(cleaned.holes_filled);
   diag.counts["clean_large_holes_filled"] = static_cast<double>(cleaned.large_holes_filled);
+  diag.counts["clean_hole_chord_splits"] = static_cast<double>(cleaned.hole_chord_splits);
 }
 
 void export_to(const RelaxQuadsReport& relaxed, Diagnostics& diag) {

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <vector>
 
 #include "quadcloud/engine/metrics.h"
@@ -102,6 +103,21 @@ TEST(CleanMesh, ALargeHoleGetsAGridNotAFan) {
   EXPECT_EQ(metrics.irregular_vertices, 0);
 }
 
+// Fills every boundary loop of `m` (the caller says each is a hole).
+CleanMeshReport fill_every_hole(Mesh& m) {
+  CleanMeshOptions options;
+  options.fill_large_hole = [](const std::vector<int32_t>&) { return true; };
+  return clean_polygon_mesh(m, options);
+}
+
+void expect_closed_torus_of_quads(const Mesh& m) {
+  const TopologyReport t = compute_topology(m);
+  EXPECT_TRUE(t.closed());
+  EXPECT_TRUE(t.consistently_oriented);
+  EXPECT_EQ(t.euler, 0);
+  EXPECT_DOUBLE_EQ(compute_metrics(m).quad_fraction, 1.0);
+}
+
 TEST(CleanMesh, ARaggedHoleGetsQuadsNotAFan) {
   // A plus-shaped hole, arms one quad wide and three long around a missing centre quad: a 28-edge
   // loop with four notches, no four clear sides for a grid. A fan around one centre vertex gives it
@@ -117,18 +133,37 @@ TEST(CleanMesh, ARaggedHoleGetsQuadsNotAFan) {
   }
   Mesh m = torus_quads(24, 12, cross);
   ASSERT_EQ(compute_topology(m).boundary_loops, 1);
-  CleanMeshOptions options;
-  options.fill_large_hole = [](const std::vector<int32_t>&) { return true; };
-  const CleanMeshReport r = clean_polygon_mesh(m, options);
+  const CleanMeshReport r = fill_every_hole(m);
   EXPECT_EQ(r.large_holes_filled, 1);
-  const TopologyReport t = compute_topology(m);
-  EXPECT_TRUE(t.closed());
-  EXPECT_TRUE(t.consistently_oriented);
-  EXPECT_EQ(t.euler, 0);
+  EXPECT_EQ(r.hole_chord_splits, 0);  // the notches' quads close it
+  expect_closed_torus_of_quads(m);
   const MeshMetrics metrics = compute_metrics(m);
-  EXPECT_DOUBLE_EQ(metrics.quad_fraction, 1.0);
   EXPECT_EQ(r.hole_faces_added, 13);
   EXPECT_LE(metrics.irregular_vertices, 4);
+}
+
+TEST(CleanMesh, ABlobHoleIsSplitAlongChordsIntoQuads) {
+  // A ragged blob of 53 missing quads (an ellipse with a wavy rim): no four clear sides for a grid,
+  // and quads clipped off its notches leave a loop still too ragged for one, so it is split along
+  // short chords and each part filled; all quads, no fan (whose centre would have a valence of half
+  // the loop).
+  std::vector<int> blob;
+  for (int i = 3; i <= 12; ++i) {
+    for (int j = 2; j <= 9; ++j) {
+      const double di = (i - 7.5) / 4.6, dj = (j - 5.5) / 3.6;
+      if (di * di + dj * dj + 0.25 * std::sin(3.0 * i + 5.0 * j) < 1) blob.push_back(i * 12 + j);
+    }
+  }
+  ASSERT_EQ(blob.size(), 53u);
+  Mesh m = torus_quads(24, 12, blob);
+  ASSERT_EQ(compute_topology(m).boundary_loops, 1);
+  const CleanMeshReport r = fill_every_hole(m);
+  EXPECT_EQ(r.large_holes_filled, 1);
+  EXPECT_GE(r.hole_chord_splits, 1);
+  expect_closed_torus_of_quads(m);
+  std::vector<int> valence(m.vertex_count(), 0);
+  for (int32_t v : m.face_indices) ++valence[v];
+  EXPECT_LE(*std::max_element(valence.begin(), valence.end()), 6);
 }
 
 TEST(CleanMesh, OddHoleGetsATriangleUnlessQuadsOnly) {

@@ -470,6 +470,7 @@ void fill_shaped(Mesh& mesh, std::vector<int32_t> loop, const std::vector<Eigen:
   if (depth < kMaxDepth && split_by_chord(mesh, loop, vertex_normals, edges, first, second)) {
     const int32_t a = std::min(first.front(), first.back()), b = std::max(first.front(), first.back());
     edges.insert(std::lower_bound(edges.begin(), edges.end(), Edge{a, b}), Edge{a, b});
+    ++report.hole_chord_splits;
     fill_shaped(mesh, std::move(first), vertex_normals, edges, max_small_edges, report, depth + 1);
     fill_shaped(mesh, std::move(second), vertex_normals, edges, max_small_edges, report, depth + 1);
     return;

@@ -28,6 +28,7 @@ struct CleanMeshReport {
   int64_t holes_filled = 0;      // small boundary loops closed
   int64_t large_holes_filled = 0;  // longer loops closed on the caller's word (fill_large_hole)
   int64_t hole_faces_added = 0;  // faces that closed them
+  int64_t hole_chord_splits = 0;  // ragged loops split along a chord into two to fill each
   int64_t vertices_removed = 0;  // vertices no face uses any more
 };
 

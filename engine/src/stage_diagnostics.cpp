@@ -58,6 +58,7 @@ void export_to(const RelaxQuadsReport& relaxed, Diagnostics& diag) {
   diag.counts["relax_moves_reverted"] = relaxed.moves_reverted;
   diag.counts["relax_heights_fitted"] = relaxed.heights_fitted;
   diag.counts["relax_reverted"] = relaxed.reverted ? 1 : 0;
+  diag.counts["relax_rounds"] = relaxed.rounds;
   diag.counts["relax_crease_vertices"] = relaxed.crease_vertices;
   diag.counts["relax_corner_vertices"] = relaxed.corner_vertices;
 }

@@ -300,6 +300,55 @@ TEST(RelaxQuads, ImprovesAnglesKeepsValencesAndStaysFlipFree) {
 }
 
 
+TEST(RelaxQuads, RoundsPastSixOnlyWhileEachGainsOnePercent) {
+  // A flat 8 x 8 grid sheared by one long wave (its distortion spread over the whole grid, as a
+  // sphere's is away from its eight irregular vertices) still gains more than 1% a round after six
+  // rounds: it gets more, and comes out far squarer than after six. On a 24 x 24 grid the same
+  // wave relaxes by under 1% a round (the rounds are local): it stops at six.
+  PointCloud plane = testing::sample_plane(20000, 2.0, 2.0, 17);
+  StatusOr<KnnIndex> index = KnnIndex::build(plane.positions);
+  ASSERT_TRUE(index.is_ok());
+  auto grid = [](double amplitude, int n) {
+    Mesh mesh;
+    for (int j = 0; j <= n; ++j) {
+      for (int i = 0; i <= n; ++i) {
+        const double x = -0.8 + 1.6 * i / n, y = -0.8 + 1.6 * j / n;
+        const bool inside = i > 0 && i < n && j > 0 && j < n;
+        const double pi = 3.14159265358979323846;
+        const double wave = inside ? amplitude * std::sin(pi * i / n) * std::sin(pi * j / n) : 0;
+        mesh.vertices.push_back(Vec3(x + wave, y, 0));
+      }
+    }
+    for (int j = 0; j < n; ++j) {
+      for (int i = 0; i < n; ++i) {
+        const int32_t a = j * (n + 1) + i;
+        mesh.add_face({a, a + 1, a + n + 2, a + n + 1});
+      }
+    }
+    return mesh;
+  };
+  RelaxQuadsOptions six;
+  six.extra_rounds = 0;
+  Mesh fixed = grid(0.04, 8), open = grid(0.04, 8);
+  RelaxQuadsReport fixed_report, open_report;
+  ASSERT_TRUE(relax_quads(fixed, *index, six, &fixed_report).is_ok());
+  ASSERT_TRUE(relax_quads(open, *index, RelaxQuadsOptions(), &open_report).is_ok());
+  EXPECT_EQ(fixed_report.rounds, 6);
+  EXPECT_GT(open_report.rounds, 6);
+  EXPECT_LE(open_report.rounds, RelaxQuadsOptions().rounds + RelaxQuadsOptions().extra_rounds);
+  EXPECT_LT(open_report.angle_rms_after_deg, 0.5 * fixed_report.angle_rms_after_deg)
+      << fixed_report.angle_rms_after_deg << " after 6 rounds, " << open_report.angle_rms_after_deg << " after "
+      << open_report.rounds;
+  EXPECT_NEAR(compute_metrics(open).angle_rms_deviation_deg, open_report.angle_rms_after_deg, 1e-9);
+  EXPECT_EQ(compute_metrics(open).irregular_vertices, compute_metrics(grid(0.04, 8)).irregular_vertices);
+  EXPECT_GT(compute_metrics(open).scaled_jacobian_min, 0.0);
+  Mesh slow = grid(0.02, 24);
+  RelaxQuadsReport slow_report;
+  ASSERT_TRUE(relax_quads(slow, *index, RelaxQuadsOptions(), &slow_report).is_ok());
+  EXPECT_EQ(slow_report.rounds, 6);
+  EXPECT_LT(slow_report.angle_rms_after_deg, slow_report.angle_rms_before_deg);
+}
+
 TEST(RelaxQuads, CreaseVerticesStayOnTheCubesEdges) {
   // A cube [-1, 1]^3 sampled by area, and a jittered n x n quad grid on each face (vertices on the
   // cube's surface, edge vertices jittered along their edge). The point-set surface rounds the edges,

@@ -151,7 +151,7 @@ double quad_angle_rms_deg(const Mesh& mesh) {
 
 Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& options, RelaxQuadsReport* report,
                    Progress* progress) {
-  if (options.rounds < 0 || !(options.step > 0 && options.step <= 1)) {
+  if (options.rounds < 0 || options.extra_rounds < 0 || !(options.step > 0 && options.step <= 1)) {
     return Status(StatusCode::kInvalidArgument, "relax", "rounds must be >= 0 and step in (0, 1]");
   }
   RelaxQuadsReport local;
@@ -269,9 +269,24 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
 
   const std::vector<Vec3> original = mesh.vertices;
   std::vector<Vec3> points(projected_ids.size());
-  for (int round = 0; round < options.rounds; ++round) {
+  // A first round that raises the angle RMS (the projection undoes more than the moves gain, as
+  // on a tube that comes out of the parameterization near squares: 1M points at 32k quads) is
+  // undone and ends the relaxation, so a mesh that cannot gain costs one round, not all of them.
+  // Later rounds may raise it for a round and lower it after (camelhead: stopping at the first
+  // rise, round 5, leaves 11.04 degrees for 10.99), so they all run.
+  // Past options.rounds, a round runs only while the one before it still lowered the angle RMS
+  // by options.extra_round_gain of itself: a mesh whose distortion is spread far from its
+  // irregular vertices converges slowly (sphere-10k: 2.3% in round 6, 2.1% in round 7, 1% at round
+  // 17, 4.77 -> 4.13 degrees), one that is near its best stops at six (round 6: torus-10k 0.6%,
+  // anchor 0.1%, camelhead 0.6%). Running a seventh round on every mesh made anchor, both
+  // armadillos and bunny-merged come out worse after the distance check (anchor 7.25 -> 7.29).
+  // A round past the six that raises it is undone.
+  double last_rms = rep.angle_rms_before_deg;
+  std::vector<Vec3> before_round;
+  for (int round = 0; round < options.rounds + options.extra_rounds; ++round) {
+    if (round >= options.rounds) before_round = mesh.vertices;
     if (progress != nullptr) {
-      progress->report("relax", static_cast<double>(round) / options.rounds);
+      progress->report("relax", std::min(1.0, static_cast<double>(round) / options.rounds));
       if (progress->cancelled()) return Status(StatusCode::kCancelled, "relax", "cancelled");
     }
     compute_face_normals();
@@ -334,11 +349,23 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
     for (std::size_t i = 0; i < projected_ids.size(); ++i) points[i] = mesh.vertices[projected_ids[i]];
     QC_ASSIGN_OR_RETURN(std::vector<Vec3> projected, project_to_surface(index, points, options.projection));
     for (std::size_t i = 0; i < projected_ids.size(); ++i) mesh.vertices[projected_ids[i]] = projected[i];
+    ++rep.rounds;
+    const double rms = quad_angle_rms_deg(mesh);
+    if (round == 0 && rms > rep.angle_rms_before_deg) break;
+    // From the last of the fixed rounds on, a round that gained under extra_round_gain is the last
+    // (undone if it lost).
+    if (round + 1 >= options.rounds && rms >= last_rms * (1 - options.extra_round_gain)) {
+      if (round >= options.rounds && rms > last_rms) {
+        mesh.vertices = before_round;
+        --rep.rounds;
+      }
+      break;
+    }
+    last_rms = rms;
     if (moved == 0) break;
   }
   rep.angle_rms_after_deg = quad_angle_rms_deg(mesh);
-  const bool worse = rep.angle_rms_after_deg > rep.angle_rms_before_deg;
-  if (worse) {
+  if (rep.angle_rms_after_deg > rep.angle_rms_before_deg) {
     // A mesh already near squares (a 100k-point tube at 10k quads: 1.05 -> 1.06 deg) loses more to
     // the projection than the moves gain: keep it as it was.
     mesh.vertices = original;

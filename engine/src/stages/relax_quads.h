@@ -12,7 +12,10 @@
 // surface variation of its cloud points within one edge at least 0.02), is on a crease: with
 // exactly two crease edges (quads bending over 35 degrees across them) it slides only along them
 // and is not projected (the point-set surface rounds the edge); otherwise it is a corner and stays.
-// When the angle RMS comes out worse than it went in, the moves are undone. Then every projected
+// After `rounds` rounds, up to `extra_rounds` more run while each still lowers the angle RMS by
+// 1% (a slowly converging mesh, like a sphere's, gets them; one near its best does not). When the
+// angle RMS comes out worse than it went in, the moves are undone (when the first round already
+// made it worse, no more rounds run). Then every projected
 // vertex moves a fifth of the way along its normal to the height where its quads fit the cloud
 // points around it in least squares (a mesh on the point-set surface has its chords inside every
 // convex bend), and a vertex whose 16 nearest cloud points fit its quads more than 10% worse than
@@ -31,12 +34,15 @@ namespace quadcloud {
 
 struct RelaxQuadsOptions {
   int rounds = 6;           // relaxation rounds (each: move all, then project all); 0 = none
+  int extra_rounds = 30;    // more rounds, each only while the last lowered the angle RMS by
+  double extra_round_gain = 0.01;  // ... at least this fraction of it
   double step = 0.5;        // fraction of the way to the target per round (0..1]
   SurfaceProjectionOptions projection;  // how vertices go back onto the surface after each round
 };
 
 struct RelaxQuadsReport {
   int vertices_moved = 0;     // vertices moved in the last round
+  int rounds = 0;             // rounds run (one when the first raised the angle RMS: then no more)
   int moves_rejected = 0;     // moves refused in all rounds (a corner would fold or get sharper)
   double angle_rms_before_deg = 0, angle_rms_after_deg = 0;  // RMS corner-angle deviation of the quads
   bool reverted = false;      // the relaxed angles were worse: the mesh was left as it came

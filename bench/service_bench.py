@@ -7,6 +7,9 @@ accepted, and a lone job's time in the service against the CLI.
   accept          time from the first byte to the 202 of a --ply-mb MB binary PLY on loopback
   job             a lone --points-point job: upload -> succeeded in the service (real engine)
                   against `quadcloud mesh` on the same cloud, --runs times, interleaved
+  large           a --large-points-point tube (binary PLY, float32; kept in --cloud-dir) uploaded
+                  to the real server on its default limits: upload -> 202, 202 -> succeeded, the
+                  server's peak resident memory (VmHWM), and what the diagnostics say was streamed
 
   bench/service_bench.py --build build upload-latency accept job
 """
@@ -162,14 +165,80 @@ def job(args):
         finally:
             stop(p)
 
+def peak_rss_mib(pid):
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+def large(args):
+    """A scanner-sized upload through HTTP: the body is sent with sendfile (never in this process's
+    memory), the server spools it to disk and streams it through the reducing sink."""
+    os.makedirs(args.cloud_dir, exist_ok=True)
+    cloud = os.path.join(args.cloud_dir, f"tube_{args.large_points}.ply")
+    if not os.path.exists(cloud):
+        gen = os.path.join(args.build, "bench", "gen_cloud")
+        subprocess.run([gen, "cylinder", str(args.large_points), cloud + ".part", "--float32"], check=True)
+        os.rename(cloud + ".part", cloud)
+    size = os.path.getsize(cloud)
+    with tempfile.TemporaryDirectory(dir=args.tmp) as d:
+        p, host, port = start_server(args.server, d + "/data", ["--workers", "1"] + args.server_args)
+        try:
+            rows = []
+            for _ in range(args.runs):
+                with open(cloud, "rb") as f:
+                    s = socket.create_connection((host, port))
+                    t0 = time.monotonic()
+                    s.sendall(f"POST /v1/jobs?target_faces={args.faces} HTTP/1.1\r\nHost: x\r\n"
+                              f"Content-Type: application/octet-stream\r\nContent-Length: {size}\r\n\r\n".encode())
+                    s.sendfile(f)
+                    answer = b""
+                    while b"\r\n\r\n" not in answer or len(answer.split(b"\r\n\r\n", 1)[1]) == 0:
+                        chunk = s.recv(65536)
+                        if not chunk:
+                            break
+                        answer += chunk
+                    t_accept = time.monotonic() - t0
+                    s.close()
+                assert answer.startswith(b"HTTP/1.1 202"), answer[:300]
+                jid = json.loads(answer.split(b"\r\n\r\n", 1)[1])["id"]
+                while True:
+                    st, b = request(host, port, "GET", f"/v1/jobs/{jid}?wait=30")
+                    j = json.loads(b)
+                    if j["state"] in ("succeeded", "failed", "cancelled"):
+                        break
+                t_done = time.monotonic() - t0
+                assert j["state"] == "succeeded", j
+                st, diag = request(host, port, "GET", f"/v1/jobs/{jid}/diagnostics")
+                dj = json.loads(diag)
+                rows.append((t_accept, t_done, dj))
+                request(host, port, "DELETE", f"/v1/jobs/{jid}")
+            peak = peak_rss_mib(p.pid)
+            inp = rows[-1][2].get("input", {})
+            qm = rows[-1][2].get("quad_metrics", {})
+            print(f"large: {args.large_points} points ({size / 1e9:.2f} GB PLY) over HTTP, {args.runs} runs: "
+                  f"upload -> 202 median {statistics.median(r[0] for r in rows):.1f} s "
+                  f"({size / 1e6 / statistics.median(r[0] for r in rows):.0f} MB/s), "
+                  f"upload -> succeeded median {statistics.median(r[1] for r in rows):.1f} s "
+                  f"(runs {', '.join(f'{r[1]:.1f}' for r in rows)}); server peak RSS {peak:.0f} MiB; "
+                  f"streamed {inp.get('streamed')}, points_read {inp.get('points_read')}, "
+                  f"kept {inp.get('points')}, faces {qm.get('topology', {}).get('faces')}, "
+                  f"chi {qm.get('topology', {}).get('euler')}, loops {qm.get('topology', {}).get('boundary_loops')}")
+        finally:
+            stop(p)
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", nargs="+", choices=["upload-latency", "accept", "job"])
+    ap.add_argument("what", nargs="+", choices=["upload-latency", "accept", "job", "large"])
     ap.add_argument("--build", default="build")
     ap.add_argument("--upload-mb", type=int, default=400)
     ap.add_argument("--ply-mb", type=int, default=120)
     ap.add_argument("--points", type=int, default=100000)
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--large-points", type=int, default=100000000)
+    ap.add_argument("--faces", type=int, default=32000)
+    ap.add_argument("--cloud-dir", default="/tmp/quadcloud-tubes", help="where the large tube is kept between runs")
     ap.add_argument("--tmp", default=None, help="where the data directories go (default: the system's)")
     ap.add_argument("--bin", default=None, help="server binary for every mode (e.g. an older build, for before/after)")
     ap.add_argument("--server-args", nargs=argparse.REMAINDER, default=[])
@@ -179,7 +248,7 @@ def main():
     if args.bin:
         args.server = args.test_server = args.bin
     for w in args.what:
-        {"upload-latency": upload_latency, "accept": accept, "job": job}[w](args)
+        {"upload-latency": upload_latency, "accept": accept, "job": job, "large": large}[w](args)
 
 if __name__ == "__main__":
     main()

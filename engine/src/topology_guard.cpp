@@ -1,8 +1,8 @@
 #include "topology_guard.h"
 
+#include <algorithm>
 #include <cmath>
-#include <map>
-#include <set>
+#include <cstdint>
 #include <utility>
 #include <vector>
 
@@ -114,28 +114,39 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
   c.vertices = t.vertices;
   // Boundary half-edges (a -> b in a face, b -> a in none); on the surrogate (manifold, disk or
   // half-disk fans) each boundary vertex starts exactly one.
-  std::map<std::pair<int32_t, int32_t>, int> directed;
+  // The half-edges as sorted (a, b) keys: b -> a is a binary search. `next` of a vertex that starts
+  // several boundary half-edges is its last in that order (the greatest b), as a map assigned in key
+  // order would give; loops are walked from their least start vertex up.
+  std::vector<uint64_t> directed;
+  directed.reserve(mesh.face_indices.size());
+  const auto key = [](int32_t a, int32_t b) {
+    return (static_cast<uint64_t>(static_cast<uint32_t>(a)) << 32) | static_cast<uint32_t>(b);
+  };
   for (std::size_t f = 0; f < mesh.face_count(); ++f) {
     const auto face = mesh.face(f);
-    for (std::size_t i = 0; i < face.size(); ++i) ++directed[{face[i], face[(i + 1) % face.size()]}];
+    for (std::size_t i = 0; i < face.size(); ++i) directed.push_back(key(face[i], face[(i + 1) % face.size()]));
   }
-  std::map<int32_t, int32_t> next;
-  for (const auto& [e, count] : directed) {
-    if (directed.find({e.second, e.first}) == directed.end()) next[e.first] = e.second;
+  std::sort(directed.begin(), directed.end());
+  directed.erase(std::unique(directed.begin(), directed.end()), directed.end());
+  const std::size_t nv = mesh.vertices.size();
+  std::vector<int32_t> next(nv, -1);
+  for (const uint64_t e : directed) {
+    const int32_t a = static_cast<int32_t>(e >> 32);
+    const int32_t b = static_cast<int32_t>(e & 0xffffffffu);
+    if (!std::binary_search(directed.begin(), directed.end(), key(b, a))) next[a] = b;
   }
-  std::set<int32_t> seen;
-  for (const auto& [start, unused] : next) {
-    if (seen.count(start)) continue;
+  std::vector<char> seen(nv, 0);
+  for (std::size_t start = 0; start < nv; ++start) {
+    if (next[start] < 0 || seen[start]) continue;
     std::vector<int32_t> loop;
     double length = 0;
-    int32_t v = start;
-    while (!seen.count(v)) {
-      seen.insert(v);
+    int32_t v = static_cast<int32_t>(start);
+    while (!seen[v]) {
+      seen[v] = 1;
       loop.push_back(v);
-      auto it = next.find(v);
-      if (it == next.end()) break;
-      length += (mesh.vertices[it->second] - mesh.vertices[v]).norm();
-      v = it->second;
+      if (next[v] < 0) break;
+      length += (mesh.vertices[next[v]] - mesh.vertices[v]).norm();
+      v = next[v];
     }
     bool real = length >= kShortLoopSpacings * spacing;
     if (real && cloud != nullptr) {

@@ -19,6 +19,7 @@
 #include "io/ply.h"
 #include "io/point_sink.h"
 #include "io/reducing_sink.h"
+#include "parallel.h"
 #include "quadcloud/engine/io.h"
 #include "quadcloud/engine/metrics.h"
 #include "quadcloud/engine/quadrangulate.h"
@@ -328,6 +329,34 @@ TEST(ReducingSink, IsTheVoxelThinningAtTheFinalEdgeWhateverTheBatches) {
   // Every probe is an input point.
   for (std::size_t i = 0; i < probes_a.size(); i += 50) {
     EXPECT_NE(std::find(finite.begin(), finite.end(), probes_a[i]), finite.end());
+  }
+}
+
+TEST(ReducingSink, KeepsTheSamePointsOnOneThreadAndTwoAndAfterAFarPoint) {
+  // The voxels are looked up region by region on every core: the kept points must be those of one
+  // insert after another, in file order. Repeated points across batches, then a point far out that
+  // makes the grid coarsen in the middle of a batch (that batch goes one point at a time).
+  PointCloud cloud = testing::sample_sphere(50000, 1.0, 9);
+  for (std::size_t i = 0; i < 20000; ++i) {
+    cloud.positions.push_back(cloud.positions[(i * 7919) % 50000] * (1 + 1e-9));
+    cloud.normals.push_back(cloud.normals[(i * 7919) % 50000]);
+  }
+  for (const int threads : {1, 2}) {
+    ScopedWorkerLimit limit(threads);
+    io::ReducingSink fine = reduce(cloud, 4096, 1 << 20, 0);
+    const double cell = fine.cell();
+    const PointCloud kept = fine.take();
+    EXPECT_GT(kept.size(), 40000u);
+    EXPECT_TRUE(kept.positions == voxel_thinning(cloud.positions, cell)) << threads << " threads";
+  }
+  PointCloud far = cloud;
+  far.positions[60000] = Vec3(1e15, 0, 0);
+  for (const int threads : {1, 2}) {
+    ScopedWorkerLimit limit(threads);
+    io::ReducingSink sink = reduce(far, 4096, 1 << 20, 0);
+    const double cell = sink.cell();
+    EXPECT_GE(cell, 1e15 / 4e18);
+    EXPECT_TRUE(sink.take().positions == voxel_thinning(far.positions, cell)) << threads << " threads";
   }
 }
 

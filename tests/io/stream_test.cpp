@@ -333,9 +333,9 @@ TEST(ReducingSink, IsTheVoxelThinningAtTheFinalEdgeWhateverTheBatches) {
 }
 
 TEST(ReducingSink, KeepsTheSamePointsOnOneThreadAndTwoAndAfterAFarPoint) {
-  // The voxels are looked up region by region on every core: the kept points must be those of one
-  // insert after another, in file order. Repeated points across batches, then a point far out that
-  // makes the grid coarsen in the middle of a batch (that batch goes one point at a time).
+  // The voxels are keyed on every core and inserted in file order: the kept points must be those of
+  // one insert after another, at any number of threads. Repeated points across batches, then a
+  // point far out that makes the grid coarsen in the middle of a batch.
   PointCloud cloud = testing::sample_sphere(50000, 1.0, 9);
   for (std::size_t i = 0; i < 20000; ++i) {
     cloud.positions.push_back(cloud.positions[(i * 7919) % 50000] * (1 + 1e-9));

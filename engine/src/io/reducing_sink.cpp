@@ -1,8 +1,6 @@
 #include "io/reducing_sink.h"
 
 #include <algorithm>
-#include <bit>
-#include <iterator>
 #include <cmath>
 #include <string>
 
@@ -68,27 +66,25 @@ uint64_t ReducingSink::hash_of(const Key& k) {
 void ReducingSink::grow_table() {
   std::vector<uint64_t, HugePageAllocator<uint64_t>> old = std::move(table_);
   table_.assign(std::max<std::size_t>(1024, old.size() * 2), 0);
-  region_mask_ = table_.size() / kParts - 1;
-  region_shift_ = std::countr_zero(table_.size() / kParts);
+  mask_ = table_.size() - 1;
   for (uint64_t entry : old) {
     if (entry == 0) continue;
-    uint64_t s = first_slot(hash_of(keys_[(entry & 0xffffffffu) - 1]));
-    while (table_[s] != 0) s = next_slot(s);
+    uint64_t s = hash_of(keys_[(entry & 0xffffffffu) - 1]) & mask_;
+    while (table_[s] != 0) s = (s + 1) & mask_;
     table_[s] = entry;
   }
 }
 
 void ReducingSink::insert_keyed(const Vec3& p, const Vec3* normal, const Key& key, uint64_t h) {
   const uint64_t tag = h >> 32 << 32;
-  uint64_t s = first_slot(h);
+  uint64_t s = h & mask_;
   while (table_[s] != 0) {
     if ((table_[s] & ~uint64_t{0xffffffffu}) == tag && keys_[(table_[s] & 0xffffffffu) - 1] == key) {
       return;  // the voxel has its point
     }
-    s = next_slot(s);
+    s = (s + 1) & mask_;
   }
   table_[s] = tag | static_cast<uint64_t>(positions_.size() + 1);
-  ++region_count_[part_of(h)];
   positions_.push_back(p);
   keys_.push_back(key);
   if (normals_ok_) normals_.push_back(normal != nullptr ? *normal : Vec3::Zero());
@@ -97,9 +93,8 @@ void ReducingSink::insert_keyed(const Vec3& p, const Vec3* normal, const Key& ke
 void ReducingSink::insert(const Vec3& p, const Vec3* normal) {
   Key key{};
   while (!key_of(p, &key)) rebuild(cell_ * 2);  // a point far out: a coarser grid (rare)
-  const uint64_t h = hash_of(key);
-  if (region_full(h)) grow_table();
-  insert_keyed(p, normal, key, h);
+  if (2 * (positions_.size() + 1) > table_.size()) grow_table();  // half load at most
+  insert_keyed(p, normal, key, hash_of(key));
 }
 
 void ReducingSink::rebuild(double cell) {
@@ -107,7 +102,6 @@ void ReducingSink::rebuild(double cell) {
   const double factor = cell / cell_;
   set_cell(cell);
   std::fill(table_.begin(), table_.end(), 0);
-  std::fill(std::begin(region_count_), std::end(region_count_), 0);
   std::vector<Vec3> positions = std::move(positions_), normals = std::move(normals_);
   std::vector<Key, HugePageAllocator<Key>> keys = std::move(keys_);
   positions_.clear();
@@ -120,9 +114,8 @@ void ReducingSink::rebuild(double cell) {
     } else {
       key_of(positions[i], &key);
     }
-    const uint64_t h = hash_of(key);
-    if (region_full(h)) grow_table();
-    insert_keyed(positions[i], normals_ok_ ? &normals[i] : nullptr, key, h);
+    if (2 * (positions_.size() + 1) > table_.size()) grow_table();
+    insert_keyed(positions[i], normals_ok_ ? &normals[i] : nullptr, key, hash_of(key));
   }
 }
 
@@ -158,8 +151,11 @@ Status ReducingSink::add(const PointBatch& batch) {
     batch_ok_[i] = p.allFinite() && key_of(p, &batch_keys_[i]);
     batch_hashes_[i] = batch_ok_[i] ? hash_of(batch_keys_[i]) : 0;
   }, 4096);
-  // The probes' reservoir and the box first: neither depends on the voxels.
-  bool all_keyed = true;
+  const double keyed_cell = cell_;
+  // Two misses a point otherwise: its table slot, then (a voxel seen before, most points) the kept
+  // point's voxel that the slot names. The slot is fetched kAhead points ahead, and kKeyAhead points
+  // ahead, the slot being in the cache by then, the voxel it names.
+  constexpr std::size_t kAhead = 16, kKeyAhead = 8;
   for (std::size_t i = 0; i < n; ++i) {
     const Vec3& p = batch.positions[i];
     ++points_read_;
@@ -167,7 +163,6 @@ Status ReducingSink::add(const PointBatch& batch) {
       ++non_finite_;
       continue;
     }
-    all_keyed = all_keyed && batch_ok_[i];
     box_.extend(p);
     // Reservoir: the t-th finite point replaces a random probe with probability R / (t + 1).
     const uint64_t t = static_cast<uint64_t>(finite_++);
@@ -177,91 +172,22 @@ Status ReducingSink::add(const PointBatch& batch) {
       const uint64_t j = static_cast<uint64_t>((static_cast<unsigned __int128>(splitmix(rng_)) * (t + 1)) >> 64);
       if (j < static_cast<uint64_t>(options_.probes)) probes_[j] = p;
     }
-  }
-  if (all_keyed && positions_.size() + n < 0xfffffff0u) {
-    add_in_parallel(batch);
-  } else {
-    // A point far out (the grid coarsens, and the points after it are keyed again): in file order.
-    const double keyed_cell = cell_;
-    for (std::size_t i = 0; i < n; ++i) {
-      const Vec3& p = batch.positions[i];
-      if (!p.allFinite()) continue;
-      const Vec3* normal = normals_ok_ ? &batch.normals[i] : nullptr;
-      if (!batch_ok_[i] || cell_ != keyed_cell) {
-        insert(p, normal);
-        continue;
-      }
-      if (region_full(batch_hashes_[i])) grow_table();
-      insert_keyed(p, normal, batch_keys_[i], batch_hashes_[i]);
+    const Vec3* normal = normals_ok_ ? &batch.normals[i] : nullptr;
+    if (!batch_ok_[i] || cell_ != keyed_cell) {
+      insert(p, normal);  // far out (the grid coarsens) or keyed on a finer grid
+      continue;
     }
+    if (2 * (positions_.size() + 1) > table_.size()) grow_table();
+    if (i + kAhead < n) __builtin_prefetch(&table_[batch_hashes_[i + kAhead] & mask_]);
+    if (i + kKeyAhead < n) {
+      const uint64_t entry = table_[batch_hashes_[i + kKeyAhead] & mask_];
+      if (entry != 0) __builtin_prefetch(&keys_[(entry & 0xffffffffu) - 1]);
+    }
+    insert_keyed(p, normal, batch_keys_[i], batch_hashes_[i]);
   }
   while (static_cast<int64_t>(positions_.size()) > options_.max_points) rebuild(cell_ * 2);
   if (positions_.size() >= 0xfffffffeu) return Status(StatusCode::kTooLarge, "stream", "too many points kept");
   return Status::ok();
-}
-
-// The batch's voxels looked up region by region on every core, each region's points in file order,
-// so that a voxel's first point in file order is the one that takes its slot (its entry names the
-// batch point, base + i + 1, until it is kept); then the new voxels' points are kept in file order
-// and their slots renamed to them: the same points, in the same order, as inserting one by one.
-void ReducingSink::add_in_parallel(const PointBatch& batch) {
-  const std::size_t n = batch.positions.size();
-  int64_t count[kParts] = {};
-  for (std::size_t i = 0; i < n; ++i) {
-    if (batch_ok_[i]) ++count[part_of(batch_hashes_[i])];
-  }
-  for (int part = 0; part < kParts; ++part) {
-    while (region_full(static_cast<uint64_t>(part) << (64 - kPartBits), count[part])) grow_table();
-  }
-  int64_t start[kParts + 1] = {};
-  for (int part = 0; part < kParts; ++part) start[part + 1] = start[part] + count[part];
-  batch_order_.resize(static_cast<std::size_t>(start[kParts]));
-  {
-    int64_t at[kParts];
-    std::copy(start, start + kParts, at);
-    for (std::size_t i = 0; i < n; ++i) {
-      if (batch_ok_[i]) batch_order_[at[part_of(batch_hashes_[i])]++] = static_cast<int32_t>(i);
-    }
-  }
-  batch_slots_.assign(n, 0);
-  const uint64_t base = positions_.size();
-  constexpr int64_t kAhead = 16;
-  parallel_for(kParts, [&](int64_t part) {
-    int64_t added = 0;
-    for (int64_t k = start[part]; k < start[part + 1]; ++k) {
-      if (k + kAhead < start[part + 1]) __builtin_prefetch(&table_[first_slot(batch_hashes_[batch_order_[k + kAhead]])]);
-      const int32_t i = batch_order_[k];
-      const uint64_t h = batch_hashes_[i];
-      const uint64_t tag = h >> 32 << 32;
-      const Key& key = batch_keys_[i];
-      uint64_t s = first_slot(h);
-      bool found = false;
-      while (table_[s] != 0) {
-        const uint64_t entry = table_[s];
-        if ((entry & ~uint64_t{0xffffffffu}) == tag) {
-          const uint64_t index = (entry & 0xffffffffu) - 1;
-          if ((index >= base ? batch_keys_[index - base] : keys_[index]) == key) {
-            found = true;
-            break;
-          }
-        }
-        s = next_slot(s);
-      }
-      if (found) continue;
-      table_[s] = tag | (base + static_cast<uint64_t>(i) + 1);
-      batch_slots_[i] = s + 1;
-      ++added;
-    }
-    region_count_[part] += added;
-  }, 1);
-  for (std::size_t i = 0; i < n; ++i) {
-    if (batch_slots_[i] == 0) continue;
-    uint64_t& entry = table_[batch_slots_[i] - 1];
-    entry = (entry & ~uint64_t{0xffffffffu}) | static_cast<uint64_t>(positions_.size() + 1);
-    positions_.push_back(batch.positions[i]);
-    keys_.push_back(batch_keys_[i]);
-    if (normals_ok_) normals_.push_back(batch.normals[i]);
-  }
 }
 
 PointCloud ReducingSink::take() {

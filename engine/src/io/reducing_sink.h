@@ -58,16 +58,6 @@ class ReducingSink final : public PointSink {
   // The same with the point's voxel and its hash known (on this edge); `s` starts the probe.
   void insert_keyed(const Vec3& p, const Vec3* normal, const Key& key, uint64_t h);
   void grow_table();
-  // The table is kParts regions, one per value of a hash's top kPartBits bits, each probed within
-  // itself, so that a batch's voxels are looked up in the regions at once, one region per thread.
-  static constexpr int kPartBits = 4, kParts = 1 << kPartBits;
-  static int part_of(uint64_t h) { return static_cast<int>(h >> (64 - kPartBits)); }
-  uint64_t first_slot(uint64_t h) const { return (static_cast<uint64_t>(part_of(h)) << region_shift_) | (h & region_mask_); }
-  uint64_t next_slot(uint64_t s) const { return (s & ~region_mask_) | ((s + 1) & region_mask_); }
-  bool region_full(uint64_t h, int64_t more = 1) const {  // half load at most in each region
-    return 2 * (region_count_[part_of(h)] + more) > static_cast<int64_t>(region_mask_ + 1) || table_.empty();
-  }
-  void add_in_parallel(const PointBatch& batch);
   void rebuild(double cell);  // re-thin the kept points on a grid of this edge
 
   ReduceOptions options_;
@@ -77,11 +67,7 @@ class ReducingSink final : public PointSink {
   std::vector<Key, HugePageAllocator<Key>> keys_;  // each kept point's voxel on the current edge
   bool normals_ok_ = true;
   std::vector<uint64_t, HugePageAllocator<uint64_t>> table_;  // open addressing (see insert())
-  uint64_t region_mask_ = 0;
-  int region_shift_ = 0;
-  int64_t region_count_[kParts] = {};
-  std::vector<int32_t> batch_order_;  // a batch's points by region, in file order within each
-  std::vector<uint64_t> batch_slots_;  // the table slot a new voxel took, 0 for no new voxel
+  uint64_t mask_ = 0;
   std::vector<Key> batch_keys_;  // a batch's voxels and hashes, computed on every core
   std::vector<uint64_t> batch_hashes_;
   std::vector<char> batch_ok_;

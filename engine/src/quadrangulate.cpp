@@ -499,6 +499,7 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   relax_options.rounds = options.relax_rounds;
   relax_options.projection = projection;
   relax_options.projection.iterations = 1;  // the moved vertices start a tangential step off the surface
+  relax_options.filled = cleaned.filled_vertices;  // no creases or corners in the filled holes
   RelaxQuadsReport relaxed;
   QC_RETURN_IF_ERROR(relax_quads(result.quads, cloud.index, relax_options, &relaxed, progress));
   export_to(relaxed, diag);

@@ -61,6 +61,7 @@ void export_to(const RelaxQuadsReport& relaxed, Diagnostics& diag) {
   diag.counts["relax_rounds"] = relaxed.rounds;
   diag.counts["relax_crease_vertices"] = relaxed.crease_vertices;
   diag.counts["relax_corner_vertices"] = relaxed.corner_vertices;
+  if (relaxed.filled_vertices > 0) diag.counts["relax_filled_vertices"] = relaxed.filled_vertices;
 }
 
 void export_reference(const CloudTopology& reference, double scale, Diagnostics& diag) {

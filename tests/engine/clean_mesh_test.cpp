@@ -142,6 +142,43 @@ TEST(CleanMesh, ARaggedHoleGetsQuadsNotAFan) {
   EXPECT_LE(metrics.irregular_vertices, 4);
 }
 
+TEST(CleanMesh, ListsTheFilledHolesVertices) {
+  // One missing quad, a small hole: not listed. The plus-shaped hole, a large one: its 28 loop
+  // vertices and every vertex the fill added, each face that has one of them wholly in the list.
+  Mesh one = torus_quads(24, 12, {5});
+  const CleanMeshReport r1 = fill_every_hole(one);
+  EXPECT_EQ(r1.holes_filled, 1);
+  EXPECT_TRUE(r1.filled_vertices.empty());
+
+  std::vector<int> cross;
+  const int ci = 8, cj = 6;
+  cross.push_back(ci * 12 + cj);
+  for (int d = 1; d <= 3; ++d) {
+    for (int k : {(ci + d) * 12 + cj, (ci - d) * 12 + cj, ci * 12 + cj + d, ci * 12 + cj - d}) cross.push_back(k);
+  }
+  Mesh m = torus_quads(24, 12, cross);
+  const std::size_t original = m.vertices.size();
+  const CleanMeshReport r = fill_every_hole(m);
+  ASSERT_EQ(r.large_holes_filled, 1);
+  const std::vector<int32_t>& f = r.filled_vertices;
+  EXPECT_TRUE(std::is_sorted(f.begin(), f.end()));
+  const auto added = static_cast<std::size_t>(std::count_if(f.begin(), f.end(), [&](int32_t v) {
+    return static_cast<std::size_t>(v) >= original;
+  }));
+  EXPECT_EQ(added, m.vertices.size() - original);
+  EXPECT_EQ(f.size() - added, 28u);
+  int fill_faces = 0;
+  for (std::size_t k = 0; k < m.face_count(); ++k) {
+    const auto face = m.face(k);
+    const bool all = std::all_of(face.begin(), face.end(), [&](int32_t v) { return std::binary_search(f.begin(), f.end(), v); });
+    fill_faces += all ? 1 : 0;
+    if (std::any_of(face.begin(), face.end(), [&](int32_t v) { return static_cast<std::size_t>(v) >= original; })) {
+      EXPECT_TRUE(all) << "face " << k;
+    }
+  }
+  EXPECT_GE(fill_faces, static_cast<int>(r.hole_faces_added));
+}
+
 TEST(CleanMesh, ABlobHoleIsSplitAlongChordsIntoQuads) {
   // A ragged blob of 53 missing quads (an ellipse with a wavy rim): no four clear sides for a grid,
   // and quads clipped off its notches leave a loop still too ragged for one, so it is split along

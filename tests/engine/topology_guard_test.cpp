@@ -438,6 +438,34 @@ TEST(RelaxQuads, CreaseVerticesStayOnTheCubesEdges) {
   EXPECT_GT(slid, 0.02 * h) << "crease vertices should slide along the edge, not stay frozen";
   const MeshMetrics after = compute_metrics(mesh);
   EXPECT_GT(after.scaled_jacobian_min, 0.0);
+
+  // Vertices of a filled hole are never taken for creases or corners: given as filled, the edges'
+  // vertices are moved and projected like any other, off the edge lines onto the point-set surface
+  // (rounded there), where the cloud fits their quads worse, so the last check puts each back where
+  // it started: none slides along its edge as the crease vertices above did.
+  std::vector<int32_t> edge_middles;
+  for (int32_t v : on_edge) {
+    const Vec3& p = before_positions[v];
+    int extremes = 0;
+    for (int a = 0; a < 3; ++a) extremes += std::abs(std::abs(p[a]) - 1) < 1e-12 ? 1 : 0;
+    if (extremes == 2) edge_middles.push_back(v);
+  }
+  ASSERT_EQ(edge_middles.size(), static_cast<std::size_t>(12 * (n - 1)));
+  Mesh filled = mesh;
+  filled.vertices = before_positions;
+  options.filled = edge_middles;
+  ASSERT_TRUE(relax_quads(filled, *index, options, &report).is_ok());
+  EXPECT_EQ(report.filled_vertices, 12 * (n - 1));
+  EXPECT_EQ(report.crease_vertices, 0);
+  EXPECT_EQ(report.corner_vertices, 8);
+  double slid_along = 0;
+  for (int32_t v : edge_middles) {
+    if (edge_distance(filled.vertices[v]) < 1e-3 * h) {
+      slid_along = std::max(slid_along, (filled.vertices[v] - before_positions[v]).norm());
+    }
+  }
+  EXPECT_LT(slid_along, 1e-3 * h) << "a filled vertex was moved as a crease vertex";
+  EXPECT_GE(report.moves_reverted, 12 * (n - 1));
 }
 
 TEST(RelaxQuads, HeightsFitTheCloudInsteadOfCuttingItsBends) {

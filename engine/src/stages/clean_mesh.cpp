@@ -480,7 +480,10 @@ void fill_shaped(Mesh& mesh, std::vector<int32_t> loop, const std::vector<Eigen:
 }
 
 // Fill boundary loops of at most `max_edges` edges, oriented against the faces around them.
-void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshReport& report) {
+// `filled` (one flag per vertex, grown with the mesh) gets the loop vertices of every large hole
+// filled (longer than options.max_hole_edges) and the vertices its fill adds.
+void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshReport& report, std::vector<char>& filled) {
+  filled.resize(mesh.vertices.size(), 0);
   std::vector<Edge> directed;  // every directed face edge, sorted, once
   directed.reserve(mesh.face_indices.size());
   for (std::size_t f = 0; f < mesh.face_count(); ++f) {
@@ -518,6 +521,15 @@ void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshRepo
     if (large && !options.fill_large_hole(loop)) continue;
     // Loops of six edges or more: fill_shaped; shorter ones a fan from their first vertex.
     const bool shaped = large || n >= 6;
+    const std::size_t added_from = mesh.vertices.size();
+    // Only the large holes' (the caller's word): flagging the small ones too (camelhead 10.64
+    // degrees for 10.74) made bunny-merged's angles worse, 7.84 -> 7.95.
+    auto mark = [&] {
+      filled.resize(mesh.vertices.size(), 0);
+      if (!large) return;
+      for (int32_t u : loop) filled[u] = 1;
+      for (std::size_t u = added_from; u < mesh.vertices.size(); ++u) filled[u] = 1;
+    };
     if (shaped) {
       if (vertex_normals.empty()) {
         vertex_normals.assign(nv, Eigen::Vector3d::Zero());
@@ -538,20 +550,24 @@ void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshRepo
       if (large) ++report.large_holes_filled;
       else ++report.holes_filled;
       fill_shaped(mesh, loop, vertex_normals, undirected, options.max_hole_edges, report);
+      mark();
       continue;
     }
     fill_from_first(mesh, loop, report);
+    mark();
     ++report.holes_filled;
   }
 }
 
-int64_t remove_unused_vertices(Mesh& mesh) {
+// Also returns, in `flagged`, the new indices of the kept vertices whose `flags` entry is set.
+int64_t remove_unused_vertices(Mesh& mesh, const std::vector<char>& flags, std::vector<int32_t>& flagged) {
   std::vector<int32_t> remap(mesh.vertices.size(), -1);
   for (int32_t v : mesh.face_indices) remap[v] = 0;
   std::vector<Eigen::Vector3d> kept;
   for (std::size_t v = 0; v < remap.size(); ++v) {
     if (remap[v] < 0) continue;
     remap[v] = static_cast<int32_t>(kept.size());
+    if (v < flags.size() && flags[v]) flagged.push_back(remap[v]);
     kept.push_back(mesh.vertices[v]);
   }
   const int64_t removed = static_cast<int64_t>(mesh.vertices.size() - kept.size());
@@ -566,7 +582,8 @@ CleanMeshReport clean_polygon_mesh(Mesh& mesh, const CleanMeshOptions& options) 
   CleanMeshReport report;
   report.faces_removed = remove_bad_faces(mesh);
   report.vertices_split = split_nonmanifold_vertices(mesh);
-  if (options.max_hole_edges >= 3) fill_small_holes(mesh, options, report);
+  std::vector<char> filled;
+  if (options.max_hole_edges >= 3) fill_small_holes(mesh, options, report, filled);
   // A fill can touch a loop vertex twice (figure-eight loops are skipped, but be sure), or add an
   // edge a third face already has; the faces so removed leave a hole that one more pass closes
   // (camelhead's mouth: a 6-edge loop stayed open).
@@ -575,9 +592,9 @@ CleanMeshReport clean_polygon_mesh(Mesh& mesh, const CleanMeshOptions& options) 
     report.faces_removed += removed;
     report.vertices_split += split_nonmanifold_vertices(mesh);
     if (removed == 0 || pass == 1 || options.max_hole_edges < 3) break;
-    fill_small_holes(mesh, options, report);
+    fill_small_holes(mesh, options, report, filled);
   }
-  report.vertices_removed = remove_unused_vertices(mesh);
+  report.vertices_removed = remove_unused_vertices(mesh, filled, report.filled_vertices);
   return report;
 }
 

@@ -30,6 +30,10 @@ struct CleanMeshReport {
   int64_t hole_faces_added = 0;  // faces that closed them
   int64_t hole_chord_splits = 0;  // ragged loops split along a chord into two to fill each
   int64_t vertices_removed = 0;  // vertices no face uses any more
+  // The large filled holes' loop vertices and the vertices their fills added (indices into the
+  // cleaned mesh, ascending): their quads bend where the fill is rough, which the relaxation must
+  // not take for a crease of the surface.
+  std::vector<int32_t> filled_vertices;
 };
 
 // Cleans `mesh` in place: drops degenerate faces and every face on an edge used by more than two

@@ -214,8 +214,20 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
   // normal spread with no crease edge pair) stays where it is.
   compute_face_normals();
   std::vector<std::array<int32_t, 2>> crease_ends(nv, {-1, -1});
+  // A filled hole's vertices bend their quads because the fill is rough, not because the surface
+  // has a crease there (camelhead, its fills' quads at 34 degrees RMS: of the 171 vertices of all
+  // its filled holes 51 were held as corners and 30 as creases): they move and are projected
+  // like any other.
+  std::vector<char> filled(nv, 0);
+  for (int32_t v : options.filled) {
+    if (v >= 0 && static_cast<std::size_t>(v) < nv) filled[v] = 1;
+  }
   for (std::size_t v = 0; v < nv; ++v) {
     if (!movable[v]) continue;
+    if (filled[v]) {
+      ++rep.filled_vertices;
+      continue;
+    }
     bool spread = false;
     for (int32_t k = start[v]; k < start[v + 1] && !spread; ++k) {
       for (int32_t l = k + 1; l < start[v + 1] && !spread; ++l) {

@@ -12,6 +12,7 @@
 // surface variation of its cloud points within one edge at least 0.02), is on a crease: with
 // exactly two crease edges (quads bending over 35 degrees across them) it slides only along them
 // and is not projected (the point-set surface rounds the edge); otherwise it is a corner and stays.
+// The vertices of filled holes (options.filled) are never taken for crease or corner vertices.
 // After `rounds` rounds, up to `extra_rounds` more run while each still lowers the angle RMS by
 // 1% (a slowly converging mesh, like a sphere's, gets them; one near its best does not). When the
 // angle RMS comes out worse than it went in, the moves are undone (when the first round already
@@ -38,6 +39,9 @@ struct RelaxQuadsOptions {
   double extra_round_gain = 0.01;  // ... at least this fraction of it
   double step = 0.5;        // fraction of the way to the target per round (0..1]
   SurfaceProjectionOptions projection;  // how vertices go back onto the surface after each round
+  // Vertices of filled holes (CleanMeshReport::filled_vertices): never taken for crease or corner
+  // vertices (the fill's quads bend because the fill is rough, not because the surface does).
+  std::vector<int32_t> filled;
 };
 
 struct RelaxQuadsReport {
@@ -50,6 +54,7 @@ struct RelaxQuadsReport {
   int moves_reverted = 0;     // vertices put back at the end (the cloud around them fit their faces worse)
   int crease_vertices = 0;    // vertices on a sharp crease: moved only along it, not projected
   int corner_vertices = 0;    // vertices at a corner (or an unclear crease): not moved
+  int filled_vertices = 0;    // movable vertices of filled holes (options.filled), not tested for creases
 };
 
 // Relax `mesh` (vertices in the units of `index`'s points) in place. Deterministic.

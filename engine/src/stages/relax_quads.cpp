@@ -390,6 +390,32 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
   // way along its normal to the height where its quads fit its kFitPoints nearest cloud points best in
   // least squares (each point weighted by the vertex's barycentric weight at its nearest point on
   // the vertex's faces), at most a quarter of its mean edge. One Jacobi pass.
+  // The nearest point to p on v's faces, as triangles fanned from v (a quad: two), and v's
+  // barycentric weight there.
+  struct FanPoint {
+    double sqdist = std::numeric_limits<double>::infinity();
+    double weight = 0;
+    Vec3 foot = Vec3::Zero();
+  };
+  auto nearest_on_fan = [&](const Vec3& p, int32_t v) {
+    FanPoint near;
+    for (int32_t k = start[v]; k < start[v + 1]; ++k) {
+      const auto face = mesh.face(incident[k]);
+      const int size = static_cast<int>(face.size());
+      int j = 0;
+      while (face[j] != v) ++j;
+      for (int t = 1; t + 1 < size; ++t) {
+        const Vec3& a = mesh.vertices[v];
+        const Vec3& b = mesh.vertices[face[(j + t) % size]];
+        const Vec3& c = mesh.vertices[face[(j + t + 1) % size]];
+        const Vec3 w = closest_barycentric(p, a, b, c);
+        const Vec3 at = w[0] * a + w[1] * b + w[2] * c;
+        const double d = (p - at).squaredNorm();
+        if (d < near.sqdist) near = {d, w[0], at};
+      }
+    }
+    return near;
+  };
   compute_face_normals();
   std::vector<int32_t> fit_ids;
   std::vector<double> fit_sqdist;
@@ -414,30 +440,9 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
     double sum_ws = 0, sum_ww = 0;
     for (int32_t q : fit_ids) {
       const Vec3& p = index.points()[q];
-      double best = std::numeric_limits<double>::infinity(), weight = 0;
-      Vec3 foot = Vec3::Zero();
-      // The vertex's faces as triangles fanned from it (quads: two).
-      for (int32_t k = start[v]; k < start[v + 1]; ++k) {
-        const auto face = mesh.face(incident[k]);
-        const int size = static_cast<int>(face.size());
-        int j = 0;
-        while (face[j] != v) ++j;
-        for (int t = 1; t + 1 < size; ++t) {
-          const Vec3& a = mesh.vertices[v];
-          const Vec3& b = mesh.vertices[face[(j + t) % size]];
-          const Vec3& c = mesh.vertices[face[(j + t + 1) % size]];
-          const Vec3 w = closest_barycentric(p, a, b, c);
-          const Vec3 at = w[0] * a + w[1] * b + w[2] * c;
-          const double d = (p - at).squaredNorm();
-          if (d < best) {
-            best = d;
-            weight = w[0];
-            foot = at;
-          }
-        }
-      }
-      sum_ws += weight * (p - foot).dot(normal);
-      sum_ww += weight * weight;
+      const FanPoint near = nearest_on_fan(p, v);
+      sum_ws += near.weight * (p - near.foot).dot(normal);
+      sum_ww += near.weight * near.weight;
     }
     if (!(sum_ww > 1e-6)) continue;
     shift[i] = kFitStep * std::clamp(sum_ws / sum_ww, -0.25 * ring_edge, 0.25 * ring_edge) * normal;
@@ -457,26 +462,9 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
     int count = 0;
     for (int32_t q : guard_ids) {
       const Vec3& p = index.points()[q];
-      double best = std::numeric_limits<double>::infinity(), weight = 0;
-      for (int32_t k = start[v]; k < start[v + 1]; ++k) {
-        const auto face = mesh.face(incident[k]);
-        const int size = static_cast<int>(face.size());
-        int j = 0;
-        while (face[j] != v) ++j;
-        for (int t = 1; t + 1 < size; ++t) {
-          const Vec3& a = mesh.vertices[v];
-          const Vec3& b = mesh.vertices[face[(j + t) % size]];
-          const Vec3& c = mesh.vertices[face[(j + t + 1) % size]];
-          const Vec3 w = closest_barycentric(p, a, b, c);
-          const double d = (p - (w[0] * a + w[1] * b + w[2] * c)).squaredNorm();
-          if (d < best) {
-            best = d;
-            weight = w[0];
-          }
-        }
-      }
-      if (weight > 1e-9) {
-        e += best;
+      const FanPoint near = nearest_on_fan(p, v);
+      if (near.weight > 1e-9) {
+        e += near.sqdist;
         ++count;
       }
     }

@@ -129,6 +129,38 @@ TEST(KnnGraph, BoundedKnnIsTheKnnPrefixWithinTheRadius) {
   EXPECT_EQ(index->knn_within(pts[0], 8, -1.0, idx, d2), 0);
 }
 
+// On a lattice many points tie at the k-th distance: a search bounded by any distance at or past
+// the k-th (surface_projection bounds its next round's search by the farthest of the last round's
+// neighbours) finds the same k points, the ties resolved as the unbounded search resolves them.
+TEST(KnnGraph, BoundedKnnKeepsTheTiesOfTheUnboundedSearch) {
+  std::vector<Vec3> pts;
+  for (int x = 0; x < 24; ++x) {
+    for (int y = 0; y < 24; ++y) {
+      for (int z = 0; z < 12; ++z) pts.emplace_back(x, y, z);
+    }
+  }
+  StatusOr<KnnIndex> index = KnnIndex::build(pts);  // 6912 points: over the Morton-sorted copy
+  ASSERT_TRUE(index.is_ok());
+  int32_t idx[64], all_idx[64];
+  double d2[64], all_d2[64];
+  int tied = 0;
+  for (int q = 0; q < 300; ++q) {
+    const Vec3 query(3 + (q * 7) % 18 + 0.5 * (q % 2), 3 + (q * 11) % 18, 3 + (q * 5) % 6 + 0.5 * (q % 3 == 0));
+    for (int k : {7, 20, 64}) {
+      ASSERT_EQ(index->knn(query, k, all_idx, all_d2), k);
+      if (all_d2[k - 1] == all_d2[k - 2]) ++tied;
+      for (double r : {std::sqrt(all_d2[k - 1]), std::sqrt(all_d2[k - 1]) + 0.5, std::sqrt(all_d2[k - 1]) + 3}) {
+        ASSERT_EQ(index->knn_within(query, k, r, idx, d2), k) << "query " << q << " k " << k << " radius " << r;
+        for (int c = 0; c < k; ++c) {
+          ASSERT_EQ(idx[c], all_idx[c]) << "query " << q << " k " << k << " radius " << r << " rank " << c;
+          ASSERT_EQ(d2[c], all_d2[c]);
+        }
+      }
+    }
+  }
+  EXPECT_GT(tied, 300);  // ties at the k-th distance were the rule, not the exception
+}
+
 TEST(KnnGraph, IndexSurvivesDuplicatePoints) {
   std::vector<Vec3> pts(20000, Vec3(0.5, 0.5, 0.5));
   const std::vector<Vec3> extra = random_points(100, 2);

@@ -78,6 +78,47 @@ TEST(SurfaceProjectionTest, PointsOnTheSurfaceStayPut) {
   EXPECT_LT(((*out)[2] - Vec3(0.5, 0.5, 0)).norm(), 1e-9);
 }
 
+// The points are projected in spatial order and each round's search is bounded by the last round's
+// neighbours: neither may change a result. Each point alone, and a run of 2 rounds against 1 round
+// fed back (the second round's search unbounded), all on a lattice whose neighbourhoods tie.
+TEST(SurfaceProjectionTest, OrderAndBoundedRoundsChangeNoResult) {
+  std::vector<Vec3> lattice;
+  for (int x = 0; x < 60; ++x) {
+    for (int y = 0; y < 60; ++y) lattice.emplace_back(0.1 * x, 0.1 * y, 0.02 * std::sin(x) * std::cos(0.7 * y));
+  }
+  StatusOr<KnnIndex> index = KnnIndex::build(lattice);
+  ASSERT_TRUE(index.is_ok());
+  std::vector<Vec3> pts;
+  for (int i = 0; i < 3000; ++i) {  // scattered, not in spatial order
+    const int j = (i * 1237) % 3000;
+    pts.emplace_back(0.5 + 0.00165 * j, 0.5 + 0.0016 * ((j * 7) % 3000), 0.05 * ((j % 5) - 2));
+  }
+  for (const SurfaceProjectionOptions options :
+       {SurfaceProjectionOptions{.iterations = 2}, SurfaceProjectionOptions{.radius = 0.25, .max_k = 40, .iterations = 2},
+        SurfaceProjectionOptions{.k = 12, .radius = 0.1, .max_k = 64, .iterations = 2, .quadric = false}}) {
+    StatusOr<std::vector<Vec3>> all = project_to_surface(*index, pts, options);
+    ASSERT_TRUE(all.is_ok());
+    SurfaceProjectionOptions one = options;
+    one.iterations = 1;
+    StatusOr<std::vector<Vec3>> first = project_to_surface(*index, pts, one);
+    ASSERT_TRUE(first.is_ok());
+    StatusOr<std::vector<Vec3>> second = project_to_surface(*index, *first, one);
+    ASSERT_TRUE(second.is_ok());
+    int rounds_of_two = 0;
+    for (std::size_t i = 0; i < pts.size(); ++i) {
+      StatusOr<std::vector<Vec3>> alone = project_to_surface(*index, {pts[i]}, options);
+      ASSERT_TRUE(alone.is_ok());
+      ASSERT_EQ((*alone)[0], (*all)[i]) << "point " << i << " radius " << options.radius;
+      // The run of 2 stops after 1 when the first round moved the point under 1e-7 of the fit radius.
+      if ((*first)[i] != pts[i] && (*all)[i] != (*first)[i]) {
+        ++rounds_of_two;
+        ASSERT_EQ((*all)[i], (*second)[i]) << "point " << i << " radius " << options.radius;
+      }
+    }
+    EXPECT_GT(rounds_of_two, 2500);
+  }
+}
+
 class CancelAtOnce : public Progress {
  public:
   bool cancelled() const override { return true; }

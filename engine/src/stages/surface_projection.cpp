@@ -7,6 +7,7 @@
 #include <cmath>
 #include <utility>
 
+#include "morton.h"
 #include "parallel.h"
 
 namespace quadcloud {
@@ -75,11 +76,28 @@ Vec3 project_once(const Vec3& x, const std::vector<Vec3>& cloud, const std::vect
 // The fit neighbourhood of x: the k nearest, or those within options.radius (at least k, at most
 // kMaxNeighbours); with a reference normal `ref` (non-zero) only points whose normal is within
 // `min_cos` of it. Returns the count; nb and d2 have room for kMaxNeighbours.
+//
+// `previous` holds the candidates of the point's previous round (its `want` nearest before the
+// filter, from a nearby x): any `want` cloud points within some distance of x bound the search for
+// its `want` nearest, so a search bounded by the farthest of them that finds `want` finds exactly
+// the unbounded search's (the same points, the same ties: KnnIndex::knn_within); it visits fewer
+// tree cells. Else (fewer found) the search below runs as without it. `previous` is then updated.
+struct Candidates {
+  int32_t nb[kMaxNeighbours];
+  int count = 0;
+};
+
 int neighbourhood(const KnnIndex& index, const std::vector<Vec3>& cloud_normals, const Vec3& x, const Vec3& ref,
-                  double min_cos, const SurfaceProjectionOptions& options, int k, int32_t* nb, double* d2) {
+                  double min_cos, const SurfaceProjectionOptions& options, int k, Candidates& previous, int32_t* nb,
+                  double* d2) {
   const bool filter = !cloud_normals.empty() && ref.squaredNorm() > 0;
   const int want = options.radius > 0 || filter ? std::max(k, std::min(options.max_k, kMaxNeighbours)) : k;
   const double r2 = options.radius > 0 ? options.radius * options.radius : 0;
+  const std::vector<Vec3>& cloud = index.points();
+  auto remember = [&](int count) {
+    std::copy(nb, nb + count, previous.nb);
+    previous.count = count;
+  };
   // Keep the candidates in place, nearest first: past the radius only while fewer than k are kept.
   // Returns the count kept and whether the loop stopped at a point (else it ran out of candidates).
   auto select = [&](int count, bool& stopped) {
@@ -98,15 +116,52 @@ int neighbourhood(const KnnIndex& index, const std::vector<Vec3>& cloud_normals,
     return kept;
   };
   bool stopped = false;
+  if (previous.count >= want) {
+    double bound2 = 0;
+    for (int j = 0; j < want; ++j) bound2 = std::max(bound2, (cloud[previous.nb[j]] - x).squaredNorm());
+    // Rounding: a bound a little past the farthest changes nothing (the count decides).
+    const double bound = std::sqrt(bound2) * (1 + 1e-9);
+    // With a fit radius: when the bound is inside it, the `want` nearest found are also the `want`
+    // nearest within the radius, which the search below would take alone.
+    if (bound > 0 && (options.radius <= 0 || bound < options.radius)) {
+      const int count = index.knn_within(x, want, bound, nb, d2);
+      if (count == want) {
+        remember(count);
+        return select(count, stopped);
+      }
+    }
+  }
   if (options.radius > 0) {
     // The `want` nearest within the radius first (a bounded search, much cheaper when most of them
     // lie beyond it). It decides alone unless it ran out of candidates with fewer than k kept: then
     // the fit reaches past the radius, over the `want` nearest as below. Same result either way.
     const int count = index.knn_within(x, want, options.radius, nb, d2);
+    remember(count);
     const int kept = select(count, stopped);
     if (stopped || count == want || kept >= k) return kept;
   }
-  return select(index.knn(x, want, nb, d2), stopped);
+  const int count = index.knn(x, want, nb, d2);
+  remember(count);
+  return select(count, stopped);
+}
+
+// The indices of `points` in Morton order of a 2^21 grid over their bounding box (ties by index);
+// empty below kSpatialOrderMin points (then as given).
+constexpr std::size_t kSpatialOrderMin = 1024;
+
+std::vector<int32_t> spatial_order(const std::vector<Vec3>& points) {
+  if (points.size() < kSpatialOrderMin) return {};
+  BoundingBox box;
+  for (const Vec3& p : points) box.extend(p);
+  const Vec3 extent = (box.max - box.min).cwiseMax(Vec3::Constant(1e-300));
+  const double cells = static_cast<double>((1 << 21) - 1);
+  const Vec3 scale = Vec3::Constant(cells).cwiseQuotient(extent);
+  std::vector<uint64_t> code(points.size());
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    const Vec3 g = (points[i] - box.min).cwiseProduct(scale).cwiseMax(Vec3::Zero()).cwiseMin(Vec3::Constant(cells));
+    code[i] = morton_code(static_cast<uint64_t>(g.x()), static_cast<uint64_t>(g.y()), static_cast<uint64_t>(g.z()));
+  }
+  return order_by_code(code);
 }
 
 }  // namespace
@@ -136,18 +191,23 @@ StatusOr<SurfaceFrames> project_to_surface_frames(const KnnIndex& index, const s
   result.positions.resize(points.size());
   result.normals.resize(points.size());
   const auto n = static_cast<int64_t>(points.size());
+  // The points in spatial order: one query after the other finds the tree's cells in the cache
+  // (mesh vertices come in the extraction's order). Each point's result is its own, so the order
+  // changes nothing but the time.
+  const std::vector<int32_t> order = spatial_order(points);
   for (int64_t block = 0; block < n; block += kBlock) {
     QC_RETURN_IF_ERROR(check_progress(progress, kStage, static_cast<double>(block) / std::max<int64_t>(n, 1)));
     const int64_t end = std::min(n, block + kBlock);
     parallel_for(end - block, [&](int64_t offset) {
-      const int64_t i = block + offset;
+      const int64_t i = order.empty() ? block + offset : order[block + offset];
       int32_t nb[kMaxNeighbours];
       double d2[kMaxNeighbours];
+      Candidates previous;  // this point's, from its previous round
       Vec3 x = points[i];
       Vec3 normal = Vec3::UnitZ();
       for (int it = 0; it < options.iterations; ++it) {
         const Vec3 ref = point_normals.empty() ? Vec3::Zero() : point_normals[i];
-        const int count = neighbourhood(index, cloud_normals, x, ref, min_cos, options, k, nb, d2);
+        const int count = neighbourhood(index, cloud_normals, x, ref, min_cos, options, k, previous, nb, d2);
         if (count < 3) break;
         double radius = 0;
         const Vec3 next = project_once(x, cloud, cloud_normals, nb, d2, count, options.quadric, radius, normal);

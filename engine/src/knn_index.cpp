@@ -107,7 +107,7 @@ namespace {
 
 // The k nearest within squared distance `bound` (all of them when `bound` is infinite), sorted.
 int bounded_knn(const KnnIndex::Impl& impl, const Vec3& query, int k, double bound, int32_t* out_indices,
-                double* out_sqdist) {
+                double* out_sqdist, Vec3* out_points) {
   const Tree& tree = *impl.tree;
   const std::size_t size = impl.points.size();
   if (k <= 0 || size == 0) return 0;
@@ -121,6 +121,10 @@ int bounded_knn(const KnnIndex::Impl& impl, const Vec3& query, int k, double bou
   if (bound < std::numeric_limits<double>::max()) out_sqdist[want - 1] = bound;
   tree.findNeighbors(result, query.data(), nanoflann::SearchParams());
   const int count = static_cast<int>(result.size());
+  if (out_points != nullptr) {
+    const std::vector<Vec3>& tree_points = *impl.adaptor.points;
+    for (int m = 0; m < count; ++m) out_points[m] = tree_points[static_cast<uint32_t>(out_indices[m])];
+  }
   if (!impl.original.empty()) {
     for (int m = 0; m < count; ++m) out_indices[m] = static_cast<int32_t>(impl.original[out_indices[m]]);
   }
@@ -128,6 +132,7 @@ int bounded_knn(const KnnIndex::Impl& impl, const Vec3& query, int k, double bou
   for (int a = 1; a < count; ++a) {
     for (int b = a; b > 0 && out_sqdist[b] == out_sqdist[b - 1] && out_indices[b] < out_indices[b - 1]; --b) {
       std::swap(out_indices[b], out_indices[b - 1]);
+      if (out_points != nullptr) std::swap(out_points[b], out_points[b - 1]);
     }
   }
   return count;
@@ -135,13 +140,14 @@ int bounded_knn(const KnnIndex::Impl& impl, const Vec3& query, int k, double bou
 
 }  // namespace
 
-int KnnIndex::knn(const Vec3& query, int k, int32_t* out_indices, double* out_sqdist) const {
-  return bounded_knn(*impl_, query, k, std::numeric_limits<double>::max(), out_indices, out_sqdist);
+int KnnIndex::knn(const Vec3& query, int k, int32_t* out_indices, double* out_sqdist, Vec3* out_points) const {
+  return bounded_knn(*impl_, query, k, std::numeric_limits<double>::max(), out_indices, out_sqdist, out_points);
 }
 
-int KnnIndex::knn_within(const Vec3& query, int k, double r, int32_t* out_indices, double* out_sqdist) const {
+int KnnIndex::knn_within(const Vec3& query, int k, double r, int32_t* out_indices, double* out_sqdist,
+                         Vec3* out_points) const {
   if (!(r >= 0)) return 0;
-  return bounded_knn(*impl_, query, k, r * r * (1 + 1e-12), out_indices, out_sqdist);
+  return bounded_knn(*impl_, query, k, r * r * (1 + 1e-12), out_indices, out_sqdist, out_points);
 }
 
 void KnnIndex::knn(const Vec3& query, int k, std::vector<int32_t>& out_indices, std::vector<double>& out_sqdist) const {

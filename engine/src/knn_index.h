@@ -33,12 +33,15 @@ class KnnIndex {
   // The min(k, size()) nearest points to `query` (the query itself included if it is in the set),
   // sorted by increasing distance, ties by index. Writes indices and squared distances (units of
   // the points, squared) to the first entries of the outputs (each with room for k); returns the count.
-  int knn(const Vec3& query, int k, int32_t* out_indices, double* out_sqdist) const;
+  // With `out_points` (room for k), also the points themselves, read from the tree's own copy that
+  // the search has just visited (cheaper than points()[index] when the points' order is not spatial).
+  int knn(const Vec3& query, int k, int32_t* out_indices, double* out_sqdist, Vec3* out_points = nullptr) const;
   // The min(k, size()) nearest points with squared distance below r^2 (1 + 1e-12) from `query` (so
   // those at distance r too, but none when r is 0), like knn() otherwise; fewer than k when fewer lie
   // that close. A bounded search visits far fewer tree cells than knn() when most of the k nearest
   // lie beyond r.
-  int knn_within(const Vec3& query, int k, double r, int32_t* out_indices, double* out_sqdist) const;
+  int knn_within(const Vec3& query, int k, double r, int32_t* out_indices, double* out_sqdist,
+                 Vec3* out_points = nullptr) const;
   // Same into vectors (resized to the count).
   void knn(const Vec3& query, int k, std::vector<int32_t>& out_indices, std::vector<double>& out_sqdist) const;
   // All points within distance `r` (inclusive) of `query`, sorted by increasing distance.

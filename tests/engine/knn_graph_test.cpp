@@ -143,6 +143,7 @@ TEST(KnnGraph, BoundedKnnKeepsTheTiesOfTheUnboundedSearch) {
   ASSERT_TRUE(index.is_ok());
   int32_t idx[64], all_idx[64];
   double d2[64], all_d2[64];
+  Vec3 at[64];
   int tied = 0;
   for (int q = 0; q < 300; ++q) {
     const Vec3 query(3 + (q * 7) % 18 + 0.5 * (q % 2), 3 + (q * 11) % 18, 3 + (q * 5) % 6 + 0.5 * (q % 3 == 0));
@@ -150,10 +151,11 @@ TEST(KnnGraph, BoundedKnnKeepsTheTiesOfTheUnboundedSearch) {
       ASSERT_EQ(index->knn(query, k, all_idx, all_d2), k);
       if (all_d2[k - 1] == all_d2[k - 2]) ++tied;
       for (double r : {std::sqrt(all_d2[k - 1]), std::sqrt(all_d2[k - 1]) + 0.5, std::sqrt(all_d2[k - 1]) + 3}) {
-        ASSERT_EQ(index->knn_within(query, k, r, idx, d2), k) << "query " << q << " k " << k << " radius " << r;
+        ASSERT_EQ(index->knn_within(query, k, r, idx, d2, at), k) << "query " << q << " k " << k << " radius " << r;
         for (int c = 0; c < k; ++c) {
           ASSERT_EQ(idx[c], all_idx[c]) << "query " << q << " k " << k << " radius " << r << " rank " << c;
           ASSERT_EQ(d2[c], all_d2[c]);
+          ASSERT_EQ(at[c], pts[idx[c]]);  // the positions follow their indices through the ties' order
         }
       }
     }

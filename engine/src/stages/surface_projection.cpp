@@ -20,8 +20,9 @@ constexpr int kMaxNeighbours = 256;
 
 // One fit-and-project step of x over the cloud points `nb` (squared distances `d2` from x); sets
 // `radius` to the fit's radius and `normal` to its plane normal (oriented by `cloud_normals` if any).
-Vec3 project_once(const Vec3& x, const std::vector<Vec3>& cloud, const std::vector<Vec3>& cloud_normals,
-                  const int32_t* nb, const double* d2, int count, bool quadric, double& radius, Vec3& normal) {
+// `at` holds the positions of the `nb` (from the search, which has just read them).
+Vec3 project_once(const Vec3& x, const Vec3* at, const std::vector<Vec3>& cloud_normals, const int32_t* nb,
+                  const double* d2, int count, bool quadric, double& radius, Vec3& normal) {
   const double h2 = std::max(d2[count - 1], 1e-300);
   radius = std::sqrt(h2);
   double wsum = 0;
@@ -30,12 +31,12 @@ Vec3 project_once(const Vec3& x, const std::vector<Vec3>& cloud, const std::vect
   for (int j = 0; j < count; ++j) {
     w[j] = std::exp(-2.0 * d2[j] / h2);
     wsum += w[j];
-    centre += w[j] * cloud[nb[j]];
+    centre += w[j] * at[j];
   }
   centre /= wsum;
   Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
   for (int j = 0; j < count; ++j) {
-    const Vec3 d = cloud[nb[j]] - centre;
+    const Vec3 d = at[j] - centre;
     cov += w[j] * d * d.transpose();
   }
   Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
@@ -57,7 +58,7 @@ Vec3 project_once(const Vec3& x, const std::vector<Vec3>& cloud, const std::vect
   Eigen::Matrix<double, 6, 6> ata = Eigen::Matrix<double, 6, 6>::Zero();
   Eigen::Matrix<double, 6, 1> atb = Eigen::Matrix<double, 6, 1>::Zero();
   for (int j = 0; j < count; ++j) {
-    const Vec3 d = (cloud[nb[j]] - centre) / radius;
+    const Vec3 d = (at[j] - centre) / radius;
     const double u = d.dot(e1), v = d.dot(e2), z = d.dot(n);
     Eigen::Matrix<double, 6, 1> row;
     row << 1, u, v, u * u, u * v, v * v;
@@ -75,7 +76,7 @@ Vec3 project_once(const Vec3& x, const std::vector<Vec3>& cloud, const std::vect
 
 // The fit neighbourhood of x: the k nearest, or those within options.radius (at least k, at most
 // kMaxNeighbours); with a reference normal `ref` (non-zero) only points whose normal is within
-// `min_cos` of it. Returns the count; nb and d2 have room for kMaxNeighbours.
+// `min_cos` of it. Returns the count; nb, d2 and at (their positions) have room for kMaxNeighbours.
 //
 // `previous` holds the candidates of the point's previous round (its `want` nearest before the
 // filter, from a nearby x): any `want` cloud points within some distance of x bound the search for
@@ -83,19 +84,18 @@ Vec3 project_once(const Vec3& x, const std::vector<Vec3>& cloud, const std::vect
 // the unbounded search's (the same points, the same ties: KnnIndex::knn_within); it visits fewer
 // tree cells. Else (fewer found) the search below runs as without it. `previous` is then updated.
 struct Candidates {
-  int32_t nb[kMaxNeighbours];
+  Vec3 at[kMaxNeighbours];  // their positions, nearest first
   int count = 0;
 };
 
 int neighbourhood(const KnnIndex& index, const std::vector<Vec3>& cloud_normals, const Vec3& x, const Vec3& ref,
                   double min_cos, const SurfaceProjectionOptions& options, int k, Candidates& previous, int32_t* nb,
-                  double* d2) {
+                  double* d2, Vec3* at) {
   const bool filter = !cloud_normals.empty() && ref.squaredNorm() > 0;
   const int want = options.radius > 0 || filter ? std::max(k, std::min(options.max_k, kMaxNeighbours)) : k;
   const double r2 = options.radius > 0 ? options.radius * options.radius : 0;
-  const std::vector<Vec3>& cloud = index.points();
   auto remember = [&](int count) {
-    std::copy(nb, nb + count, previous.nb);
+    std::copy(at, at + count, previous.at);
     previous.count = count;
   };
   // Keep the candidates in place, nearest first: past the radius only while fewer than k are kept.
@@ -111,6 +111,7 @@ int neighbourhood(const KnnIndex& index, const std::vector<Vec3>& cloud_normals,
       }
       nb[kept] = nb[j];
       d2[kept] = d2[j];
+      at[kept] = at[j];
       ++kept;
     }
     return kept;
@@ -118,13 +119,13 @@ int neighbourhood(const KnnIndex& index, const std::vector<Vec3>& cloud_normals,
   bool stopped = false;
   if (previous.count >= want) {
     double bound2 = 0;
-    for (int j = 0; j < want; ++j) bound2 = std::max(bound2, (cloud[previous.nb[j]] - x).squaredNorm());
+    for (int j = 0; j < want; ++j) bound2 = std::max(bound2, (previous.at[j] - x).squaredNorm());
     // Rounding: a bound a little past the farthest changes nothing (the count decides).
     const double bound = std::sqrt(bound2) * (1 + 1e-9);
     // With a fit radius: when the bound is inside it, the `want` nearest found are also the `want`
     // nearest within the radius, which the search below would take alone.
     if (bound > 0 && (options.radius <= 0 || bound < options.radius)) {
-      const int count = index.knn_within(x, want, bound, nb, d2);
+      const int count = index.knn_within(x, want, bound, nb, d2, at);
       if (count == want) {
         remember(count);
         return select(count, stopped);
@@ -135,12 +136,12 @@ int neighbourhood(const KnnIndex& index, const std::vector<Vec3>& cloud_normals,
     // The `want` nearest within the radius first (a bounded search, much cheaper when most of them
     // lie beyond it). It decides alone unless it ran out of candidates with fewer than k kept: then
     // the fit reaches past the radius, over the `want` nearest as below. Same result either way.
-    const int count = index.knn_within(x, want, options.radius, nb, d2);
+    const int count = index.knn_within(x, want, options.radius, nb, d2, at);
     remember(count);
     const int kept = select(count, stopped);
     if (stopped || count == want || kept >= k) return kept;
   }
-  const int count = index.knn(x, want, nb, d2);
+  const int count = index.knn(x, want, nb, d2, at);
   remember(count);
   return select(count, stopped);
 }
@@ -185,7 +186,6 @@ StatusOr<SurfaceFrames> project_to_surface_frames(const KnnIndex& index, const s
   for (const Vec3& p : points) {
     if (!p.allFinite()) return Status(StatusCode::kInvalidArgument, kStage, "non-finite point");
   }
-  const std::vector<Vec3>& cloud = index.points();
   const int k = static_cast<int>(std::min<std::size_t>(options.k, index.size()));
   SurfaceFrames result;
   result.positions.resize(points.size());
@@ -202,15 +202,16 @@ StatusOr<SurfaceFrames> project_to_surface_frames(const KnnIndex& index, const s
       const int64_t i = order.empty() ? block + offset : order[block + offset];
       int32_t nb[kMaxNeighbours];
       double d2[kMaxNeighbours];
+      Vec3 at[kMaxNeighbours];
       Candidates previous;  // this point's, from its previous round
       Vec3 x = points[i];
       Vec3 normal = Vec3::UnitZ();
       for (int it = 0; it < options.iterations; ++it) {
         const Vec3 ref = point_normals.empty() ? Vec3::Zero() : point_normals[i];
-        const int count = neighbourhood(index, cloud_normals, x, ref, min_cos, options, k, previous, nb, d2);
+        const int count = neighbourhood(index, cloud_normals, x, ref, min_cos, options, k, previous, nb, d2, at);
         if (count < 3) break;
         double radius = 0;
-        const Vec3 next = project_once(x, cloud, cloud_normals, nb, d2, count, options.quadric, radius, normal);
+        const Vec3 next = project_once(x, at, cloud_normals, nb, d2, count, options.quadric, radius, normal);
         const double moved = (next - x).norm();
         x = next;
         if (moved < 1e-7 * radius) break;

@@ -52,16 +52,7 @@ namespace {
 void sort_spatially(KnnIndex::Impl& impl) {
   const std::size_t n = impl.points.size();
   if (n < kSpatialOrderMin) return;
-  BoundingBox box;
-  for (const Vec3& p : impl.points) box.extend(p);
-  const Vec3 extent = (box.max - box.min).cwiseMax(Vec3::Constant(1e-300));
-  const Vec3 scale = Vec3::Constant(static_cast<double>((1 << 21) - 1)).cwiseQuotient(extent);
-  std::vector<uint64_t> code(n);
-  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
-    const Vec3 g = ((impl.points[i] - box.min).cwiseProduct(scale)).cwiseMax(Vec3::Zero()).cwiseMin(Vec3::Constant((1 << 21) - 1));
-    code[i] = morton_code(static_cast<uint64_t>(g.x()), static_cast<uint64_t>(g.y()), static_cast<uint64_t>(g.z()));
-  });
-  const std::vector<int32_t> order = order_by_code(code);  // by (code, index)
+  const std::vector<int32_t> order = spatial_order(impl.points);  // by (code, index)
   impl.sorted.resize(n);
   impl.original.resize(n);
   parallel_for(static_cast<int64_t>(n), [&](int64_t i) {

@@ -1,11 +1,15 @@
 // Morton codes (z-order) of 3-D grid cells, 21 bits per axis, and the order they sort points in:
-// the spatial sort of the subsampling stage and of KnnIndex's tree.
+// the spatial sort of the subsampling stage, of KnnIndex's tree and of the surface projection's
+// queries.
 #pragma once
 
 #include <algorithm>
 #include <cstdint>
 #include <utility>
 #include <vector>
+
+#include "parallel.h"
+#include "quadcloud/engine/point_cloud.h"
 
 namespace quadcloud {
 
@@ -51,6 +55,21 @@ inline std::vector<int32_t> order_by_code(const std::vector<uint64_t>& code) {
   std::vector<int32_t> order(n);
   for (std::size_t i = 0; i < n; ++i) order[i] = keys[i].second;
   return order;
+}
+
+// The indices of `points` in Morton order of a 2^21 grid over their bounding box, ties by index.
+inline std::vector<int32_t> spatial_order(const std::vector<Vec3>& points) {
+  BoundingBox box;
+  for (const Vec3& p : points) box.extend(p);
+  const Vec3 extent = (box.max - box.min).cwiseMax(Vec3::Constant(1e-300));
+  const double cells = static_cast<double>((1 << 21) - 1);
+  const Vec3 scale = Vec3::Constant(cells).cwiseQuotient(extent);
+  std::vector<uint64_t> code(points.size());
+  parallel_for(static_cast<int64_t>(points.size()), [&](int64_t i) {
+    const Vec3 g = (points[i] - box.min).cwiseProduct(scale).cwiseMax(Vec3::Zero()).cwiseMin(Vec3::Constant(cells));
+    code[i] = morton_code(static_cast<uint64_t>(g.x()), static_cast<uint64_t>(g.y()), static_cast<uint64_t>(g.z()));
+  });
+  return order_by_code(code);
 }
 
 }  // namespace quadcloud

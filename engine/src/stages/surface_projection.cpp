@@ -146,24 +146,8 @@ int neighbourhood(const KnnIndex& index, const std::vector<Vec3>& cloud_normals,
   return select(count, stopped);
 }
 
-// The indices of `points` in Morton order of a 2^21 grid over their bounding box (ties by index);
-// empty below kSpatialOrderMin points (then as given).
+// Below this many points the queries go in the order given.
 constexpr std::size_t kSpatialOrderMin = 1024;
-
-std::vector<int32_t> spatial_order(const std::vector<Vec3>& points) {
-  if (points.size() < kSpatialOrderMin) return {};
-  BoundingBox box;
-  for (const Vec3& p : points) box.extend(p);
-  const Vec3 extent = (box.max - box.min).cwiseMax(Vec3::Constant(1e-300));
-  const double cells = static_cast<double>((1 << 21) - 1);
-  const Vec3 scale = Vec3::Constant(cells).cwiseQuotient(extent);
-  std::vector<uint64_t> code(points.size());
-  for (std::size_t i = 0; i < points.size(); ++i) {
-    const Vec3 g = (points[i] - box.min).cwiseProduct(scale).cwiseMax(Vec3::Zero()).cwiseMin(Vec3::Constant(cells));
-    code[i] = morton_code(static_cast<uint64_t>(g.x()), static_cast<uint64_t>(g.y()), static_cast<uint64_t>(g.z()));
-  }
-  return order_by_code(code);
-}
 
 }  // namespace
 
@@ -194,7 +178,7 @@ StatusOr<SurfaceFrames> project_to_surface_frames(const KnnIndex& index, const s
   // The points in spatial order: one query after the other finds the tree's cells in the cache
   // (mesh vertices come in the extraction's order). Each point's result is its own, so the order
   // changes nothing but the time.
-  const std::vector<int32_t> order = spatial_order(points);
+  const std::vector<int32_t> order = points.size() < kSpatialOrderMin ? std::vector<int32_t>() : spatial_order(points);
   for (int64_t block = 0; block < n; block += kBlock) {
     QC_RETURN_IF_ERROR(check_progress(progress, kStage, static_cast<double>(block) / std::max<int64_t>(n, 1)));
     const int64_t end = std::min(n, block + kBlock);

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <exception>
 #include <limits>
+#include <new>
 #include <nanoflann.hpp>
 #include <string>
 #include <utility>
@@ -85,6 +86,8 @@ StatusOr<KnnIndex> KnnIndex::build(std::vector<Vec3> points) {
     impl->tree = std::make_unique<Tree>(3, impl->adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(16));
     if (!impl->points.empty()) impl->tree->buildIndex();
     return KnnIndex(std::move(impl));
+  } catch (const std::bad_alloc&) {
+    return Status(StatusCode::kTooLarge, "neighborhoods", "out of memory building the kd-tree");
   } catch (const std::exception& e) {
     return Status(StatusCode::kInternal, "neighborhoods", std::string("kd-tree build failed: ") + e.what());
   }

@@ -2,6 +2,7 @@
 
 #include <Eigen/Sparse>
 #include <algorithm>
+#include <new>
 #include <chrono>
 #include <cmath>
 #include <deque>
@@ -560,6 +561,8 @@ StatusOr<ParamResult> parameterize_and_extract(const Mesh& tri, const std::vecto
   (void)vertex_normals;
   try {
     return run_param(tri, guide_dirs, guide_weights, options, progress);
+  } catch (const std::bad_alloc&) {
+    return Status(StatusCode::kTooLarge, "parameterize", "out of memory");
   } catch (const std::exception& e) {
     return Status(StatusCode::kInternal, "parameterize", std::string("exception: ") + e.what());
   }

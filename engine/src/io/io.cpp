@@ -22,6 +22,7 @@
 #include "io/las.h"
 #include "io/obj.h"
 #include "io/open_file.h"
+#include "io/text.h"
 #include "io/pcd.h"
 #include "io/ply.h"
 #include "io/point_sink.h"
@@ -76,16 +77,9 @@ StatusOr<OpenFile> open_regular_file(const std::string& path, const char* stage)
 
 namespace {
 
-constexpr const char* kStage = "io";
+using io::ends_with_nocase;
 
-bool ends_with_nocase(std::string_view s, std::string_view suffix) {
-  if (s.size() < suffix.size()) return false;
-  for (std::size_t i = 0; i < suffix.size(); ++i) {
-    const char c = s[s.size() - suffix.size() + i];
-    if (std::tolower(static_cast<unsigned char>(c)) != suffix[i]) return false;
-  }
-  return true;
-}
+constexpr const char* kStage = "io";
 
 std::span<const uint8_t> head_of(std::span<const uint8_t> bytes) {
   return bytes.subspan(0, std::min(bytes.size(), kSniffBytes));

@@ -9,7 +9,6 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <cctype>
 #include <cerrno>
 #include <cstring>
 #include <exception>
@@ -25,6 +24,7 @@
 #include "io/reducing_sink.h"
 #include "io/summary_sink.h"
 #include "io/stream_bytes.h"
+#include "io/text.h"
 
 namespace quadcloud {
 namespace {
@@ -93,6 +93,30 @@ Status feed(const PointCloud& cloud, io::PointSink& sink) {
   return Status::ok();
 }
 
+// The formats whose readers stream into any sink (the scanners' readers pose their scans on the
+// way); the others are read whole.
+bool streams(FileFormat format) {
+  return format == FileFormat::kPly || format == FileFormat::kLas || format == FileFormat::kPcd ||
+         format == FileFormat::kPtx || format == FileFormat::kE57;
+}
+
+// One pass of a streaming reader over `bytes` into `sink`; the faces it counted. `on_offset`, if
+// set, hears how far the reader is (the PLY reader as it goes, the others at the end).
+StatusOr<int64_t> stream_into(std::span<const uint8_t> bytes, FileFormat format, const ReadLimits& limits,
+                              io::PointSink& sink, const std::function<Status(std::size_t)>& on_offset = {}) {
+  if (format == FileFormat::kPly) {
+    return io::stream_ply(bytes, limits, sink,
+                          [&](std::size_t offset) { return on_offset ? on_offset(offset) : Status::ok(); });
+  }
+  const auto reader = format == FileFormat::kLas   ? io::read_las
+                      : format == FileFormat::kPcd ? io::read_pcd
+                      : format == FileFormat::kPtx ? io::read_ptx
+                                                   : io::read_e57;
+  QC_RETURN_IF_ERROR(reader(bytes, limits, sink));
+  if (on_offset) QC_RETURN_IF_ERROR(on_offset(bytes.size()));
+  return int64_t{0};
+}
+
 StatusOr<StreamedCloud> reduce(std::span<const uint8_t> bytes, FileFormat format, const StreamOptions& options,
                                 const std::function<Status(std::size_t)>& on_offset) {
   const int64_t total = static_cast<int64_t>(bytes.size());
@@ -107,24 +131,10 @@ StatusOr<StreamedCloud> reduce(std::span<const uint8_t> bytes, FileFormat format
   io::ReducingSink sink(reduce);
   StreamedCloud out;
   out.format = format;
-  if (format == FileFormat::kPly) {
+  if (streams(format)) {
     ReadLimits limits = options.limits;
     limits.max_points = std::numeric_limits<int64_t>::max();
-    QC_ASSIGN_OR_RETURN(out.faces_in_file, io::stream_ply(bytes, limits, sink, [&](std::size_t offset) {
-                          return on_offset ? on_offset(offset) : Status::ok();
-                        }));
-    out.has_colors = sink.header().has_colors;
-  } else if (format == FileFormat::kLas || format == FileFormat::kPcd || format == FileFormat::kPtx ||
-             format == FileFormat::kE57) {
-    // The scanners' readers stream into any sink (their scans posed on the way).
-    ReadLimits limits = options.limits;
-    limits.max_points = std::numeric_limits<int64_t>::max();
-    const auto reader = format == FileFormat::kLas   ? io::read_las
-                        : format == FileFormat::kPcd ? io::read_pcd
-                        : format == FileFormat::kPtx ? io::read_ptx
-                                                     : io::read_e57;
-    QC_RETURN_IF_ERROR(reader(bytes, limits, sink));
-    if (on_offset) QC_RETURN_IF_ERROR(on_offset(static_cast<std::size_t>(total)));
+    QC_ASSIGN_OR_RETURN(out.faces_in_file, stream_into(bytes, format, limits, sink, on_offset));
     out.has_colors = sink.header().has_colors;
   } else {
     QC_ASSIGN_OR_RETURN(LoadedCloud loaded, read_point_cloud(bytes, format, options.limits));
@@ -189,13 +199,6 @@ StatusOr<StreamedCloud> stream_point_cloud_file(const std::string& path, const S
 
 namespace {
 
-bool ends_with_conf(const std::string& path) {
-  if (path.size() < 5) return false;
-  std::string tail = path.substr(path.size() - 5);
-  for (char& c : tail) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return tail == ".conf";
-}
-
 // The whole-file path's report, for the formats that do not stream.
 CloudSummary summary_of(const LoadedCloud& l) {
   CloudSummary out;
@@ -210,20 +213,8 @@ CloudSummary summary_of(const LoadedCloud& l) {
   return out;
 }
 
-// One pass of a streaming reader over `bytes` into `sink`; the faces it counted.
-StatusOr<int64_t> stream_into(std::span<const uint8_t> bytes, FileFormat format, const ReadLimits& limits,
-                              io::PointSink& sink) {
-  if (format == FileFormat::kPly) return io::stream_ply(bytes, limits, sink);
-  const auto reader = format == FileFormat::kLas   ? io::read_las
-                      : format == FileFormat::kPcd ? io::read_pcd
-                      : format == FileFormat::kPtx ? io::read_ptx
-                                                   : io::read_e57;
-  QC_RETURN_IF_ERROR(reader(bytes, limits, sink));
-  return int64_t{0};
-}
-
 StatusOr<CloudSummary> summarize(const std::string& path, const ReadLimits& limits) {
-  if (ends_with_conf(path)) {
+  if (io::ends_with_nocase(path, ".conf")) {
     QC_ASSIGN_OR_RETURN(LoadedCloud loaded, read_point_cloud_file(path, limits));
     return summary_of(loaded);
   }
@@ -231,8 +222,7 @@ StatusOr<CloudSummary> summarize(const std::string& path, const ReadLimits& limi
   const std::span<const uint8_t> bytes = file.bytes();
   FileFormat format = sniff_format(bytes.subspan(0, std::min<std::size_t>(bytes.size(), kSniffBytes)));
   if (format == FileFormat::kUnknown) format = format_from_extension(path);
-  if (format != FileFormat::kPly && format != FileFormat::kLas && format != FileFormat::kPcd &&
-      format != FileFormat::kPtx && format != FileFormat::kE57) {
+  if (!streams(format)) {
     QC_ASSIGN_OR_RETURN(LoadedCloud loaded, read_point_cloud(bytes, format, limits));
     return summary_of(loaded);
   }

@@ -1,6 +1,7 @@
 // Small text helpers shared by the ascii readers (PLY ascii, OBJ, XYZ).
 #pragma once
 
+#include <cctype>
 #include <charconv>
 #include <cstdint>
 #include <limits>
@@ -8,6 +9,16 @@
 #include <system_error>
 
 namespace quadcloud::io {
+
+// Whether s ends with suffix (given in lower case), ignoring case: file extensions.
+inline bool ends_with_nocase(std::string_view s, std::string_view suffix) {
+  if (s.size() < suffix.size()) return false;
+  for (std::size_t i = 0; i < suffix.size(); ++i) {
+    const char c = s[s.size() - suffix.size() + i];
+    if (std::tolower(static_cast<unsigned char>(c)) != suffix[i]) return false;
+  }
+  return true;
+}
 
 inline bool is_space(char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\n' || c == '\f' || c == '\v'; }
 

@@ -75,6 +75,7 @@ add_library(quadcloud_engine
   src/knn_index.cpp
   src/stages/rounding.cpp
   src/stages/parameterize.cpp
+  src/stages/conformal_scale.cpp
   src/stages/extract_quads.cpp
   src/stages/knn_graph.cpp
   src/stages/normals.cpp

@@ -41,7 +41,7 @@ quadcloud_add_test(field_test SOURCES engine/knn_graph_test.cpp engine/normals_t
   engine/cross_field_test.cpp engine/singularities_test.cpp engine/field_pipeline_test.cpp
   ${PROJECT_SOURCE_DIR}/client/field_debug.cpp LIBS quadcloud_engine quadcloud_io)
 target_include_directories(field_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src ${PROJECT_SOURCE_DIR}/client)
-quadcloud_add_test(param_test SOURCES engine/spd_solver_test.cpp engine/rounding_test.cpp engine/mesh_field_test.cpp engine/cut_test.cpp engine/parameterize_test.cpp
+quadcloud_add_test(param_test SOURCES engine/spd_solver_test.cpp engine/rounding_test.cpp engine/mesh_field_test.cpp engine/cut_test.cpp engine/parameterize_test.cpp engine/conformal_scale_test.cpp
   engine/extract_quads_test.cpp LIBS quadcloud_engine)
 target_include_directories(param_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 

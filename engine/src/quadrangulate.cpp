@@ -347,6 +347,7 @@ StatusOr<ParamResult> parameterize_surrogate(const SurrogateMesh& surrogate, con
   param_options.target_edge_length = 1.0;
   param_options.pure_quad = options.pure_quad;
   param_options.alignment *= options.alignment;
+  param_options.conformal_scale = options.conformal_scale;
   QC_ASSIGN_OR_RETURN(ParamResult param,
                       parameterize_and_extract(grid_mesh, normals, guide, weights, param_options, progress));
   for (Vec3& p : param.quads.vertices) p *= h;

@@ -42,6 +42,11 @@ void export_to(const ParamResult& param, Diagnostics& diag) {
   diag.counts["foldovers_after_repair"] = pc.foldovers_after;
   diag.counts["traces_failed"] = pc.traces_failed;
   diag.counts["faces_dropped"] = pc.faces_dropped;
+  diag.counts["conformal_min_scale"] = pc.conformal_min_scale;
+  diag.counts["conformal_max_scale"] = pc.conformal_max_scale;
+  diag.counts["conformal_clamped_vertices"] = pc.conformal_clamped_vertices;
+  diag.counts["field_curl_unscaled"] = pc.field_curl_unscaled;
+  diag.counts["field_curl_scaled"] = pc.field_curl_scaled;
 }
 
 void export_to(const CleanMeshReport& cleaned, Diagnostics& diag) {

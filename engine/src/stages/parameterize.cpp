@@ -9,6 +9,7 @@
 #include <exception>
 #include <string>
 
+#include "stages/conformal_scale.h"
 #include "stages/cut.h"
 #include "stages/extract_quads.h"
 #include "stages/mesh_field.h"
@@ -226,14 +227,17 @@ class EnergyAssembler {
     }
   }
 
-  // matrix() and b for the face weights and h.
-  void assemble(double h, const std::vector<double>& weight, Eigen::VectorXd& b) {
+  // matrix() and b for the face weights and h; the target gradients are d1 / (h scale_f), d2 / (h
+  // scale_f) with `scale` the local edge in units of h (empty: 1).
+  void assemble(double h, const std::vector<double>& weight, const std::vector<double>& scale,
+                Eigen::VectorXd& b) {
     double* values = a_.valuePtr();
     std::fill(values, values + a_.nonZeros(), 0.0);
     b = Eigen::VectorXd::Zero(n_);
     std::size_t t = 0;
     for (const Face& face : faces_) {
-      const Eigen::Vector2d t1(face.cos / h, face.sin / h), t2(-face.sin / h, face.cos / h);
+      const double hf = scale.empty() ? h : h * scale[face.f];
+      const Eigen::Vector2d t1(face.cos / hf, face.sin / hf), t2(-face.sin / hf, face.cos / hf);
       const double s = field_.area[face.f] * weight[face.f];
       for (int i = 0; i < 3; ++i) {
         const int wi = cut_.corner_wedge[3 * face.f + i];
@@ -375,6 +379,9 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
   if (!(options.edge_length > 0)) {
     return Status(StatusCode::kInvalidArgument, kStage, "target edge length must be > 0");
   }
+  if (!options.face_scale.empty() && static_cast<int>(options.face_scale.size()) != topo.num_faces) {
+    return Status(StatusCode::kInvalidArgument, kStage, "face_scale must have one entry per face");
+  }
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.0));
   const int n = 2 * cut.num_wedges + 2 * static_cast<int>(cut.seams.size());
   MixedIntegerSolver mi(n);
@@ -398,7 +405,8 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
         const auto& p1 = uv[3 * f + 1];
         const auto& p2 = uv[3 * f + 2];
         uv_area += 0.5 * ((p1[0] - p0[0]) * (p2[1] - p0[1]) - (p2[0] - p0[0]) * (p1[1] - p0[1]));
-        target_area += field.area[f] / (h * h);
+        const double hf = options.face_scale.empty() ? h : h * options.face_scale[f];
+        target_area += field.area[f] / (hf * hf);
       }
       if (!(uv_area > 0 && target_area > 0)) return 1.0;
       result.scale_compensation = std::clamp(std::sqrt(uv_area / target_area), 0.5, 1.0);
@@ -406,7 +414,7 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
       return 1.0 / result.scale_compensation;
     };
   }
-  energy.assemble(h, weight, b);
+  energy.assemble(h, weight, options.face_scale, b);
   QC_ASSIGN_OR_RETURN(Eigen::VectorXd x,
                       mi.solve(energy.matrix(), b, true, options.rounding, progress, compensate));
   result.corner_uv = corner_values(topo, cut, x);
@@ -417,7 +425,7 @@ StatusOr<SeamlessResult> solve_seamless(const Mesh& mesh, const TriTopology& top
   for (int round = 0; round < options.repair_rounds && result.foldovers_after > 0; ++round) {
     QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.9));
     stiffen(topo, flipped, options.stiffening, weight);
-    energy.assemble(h, weight, b);
+    energy.assemble(h, weight, options.face_scale, b);
     QC_ASSIGN_OR_RETURN(x, mi.solve(energy.matrix(), b, false, options.rounding, progress));
     const auto uv = corner_values(topo, cut, x);
     std::vector<char> now;
@@ -488,6 +496,16 @@ StatusOr<ParamResult> run_param(const Mesh& tri, const std::vector<Vec3>& guide_
   seamless.repair_rounds = options.foldover_repair_rounds;
   seamless.stiffening = options.stiffening;
   seamless.rounding = options.rounding;
+  counts.field_curl_unscaled = field_curl(tri, topo, field, {});
+  counts.field_curl_scaled = counts.field_curl_unscaled;
+  if (options.conformal_scale) {
+    QC_ASSIGN_OR_RETURN(ConformalScale scale, solve_conformal_scale(tri, topo, field, options.conformal));
+    counts.conformal_min_scale = scale.min_scale;
+    counts.conformal_max_scale = scale.max_scale;
+    counts.conformal_clamped_vertices = scale.clamped_vertices;
+    counts.field_curl_scaled = scale.curl_scaled;
+    seamless.face_scale = std::move(scale.face_scale);
+  }
   QC_ASSIGN_OR_RETURN(SeamlessResult param, solve_seamless(tri, topo, field, cut, seamless, progress));
   out.timings.push_back({"parameterize", seconds_since(t0)});
   out.corner_uv = param.corner_uv;
@@ -550,7 +568,9 @@ void export_counts(const ParamCounts& c, std::map<std::string, double>& out) {
       {"repair_rounds", c.repair_rounds}, {"grid_vertices", c.grid_vertices},
       {"traces_failed", c.traces_failed}, {"faces_dropped", c.faces_dropped},
       {"digons_removed", c.digons_removed}, {"cycles_split", c.cycles_split}, {"quads", c.quads},
-      {"non_quads", c.non_quads}};
+      {"non_quads", c.non_quads}, {"conformal_min_scale", c.conformal_min_scale},
+      {"conformal_max_scale", c.conformal_max_scale}, {"conformal_clamped_vertices", c.conformal_clamped_vertices},
+      {"field_curl_unscaled", c.field_curl_unscaled}, {"field_curl_scaled", c.field_curl_scaled}};
   for (const auto& [name, value] : rows) out[std::string("param_") + name] = value;
 }
 

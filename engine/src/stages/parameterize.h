@@ -20,6 +20,7 @@
 #include "quadcloud/engine/mesh.h"
 #include "quadcloud/engine/progress.h"
 #include "quadcloud/engine/status.h"
+#include "stages/conformal_scale.h"
 #include "stages/param_types.h"
 #include "stages/rounding.h"
 
@@ -32,6 +33,10 @@ struct ParamOptions {
   bool pure_quad = false;          // true: parameterize at 2 h and split every face into quads
   int foldover_repair_rounds = 4;  // stiffen-and-resolve rounds while uv triangles are flipped
   double stiffening = 4.0;         // weight factor per round on flipped faces and their neighbours
+  // Fit the gradients to the cross field scaled by e^-s, s the conformal log-scale that makes it
+  // closest to integrable (conformal_scale.h), instead of to the field / h everywhere.
+  bool conformal_scale = false;
+  param::ConformalScaleOptions conformal;
   param::RoundingOptions rounding; // greedy rounding batches
 };
 
@@ -62,6 +67,11 @@ struct ParamCounts {
   int digons_removed = 0;          // 2-edge cycles removed (foldovers), the mesh stays closed
   int cycles_split = 0;            // cycles through a vertex twice, split into simple faces
   int quads = 0, non_quads = 0;    // faces of the output, before the pure-quad split
+  // The conformal scale (ParamOptions::conformal_scale; all 1 without it): the range of the local
+  // edge over h on the triangles, and the field's curl (field_curl()) unscaled and scaled.
+  double conformal_min_scale = 1, conformal_max_scale = 1;
+  int conformal_clamped_vertices = 0;
+  double field_curl_unscaled = 0, field_curl_scaled = 0;
 };
 
 struct ParamResult {
@@ -97,6 +107,9 @@ struct SeamlessOptions {
   // Shrink h by the ratio measured on a relaxed solve (sqrt of uv area over target area, clamped
   // to [0.5, 1]) so that curl in the field does not make the quads larger than asked.
   bool compensate_scale = true;
+  // F: the local edge at each face in units of edge_length (the gradients fit d1, d2 / (h scale));
+  // empty = 1 everywhere. A conformal factor (conformal_scale.h), times a size field if any.
+  std::vector<double> face_scale;
   RoundingOptions rounding;
 };
 

@@ -101,6 +101,7 @@ def bench_model(quadcloud, name, path, genus, loops, runs, extra, workdir, compo
         "components": topo["components"], "boundary_edges": topo["boundary_edges"],
         "nonmanifold_edges": topo["nonmanifold_edges"], "nonmanifold_vertices": topo["nonmanifold_vertices"],
         "irregular_fraction": q["irregular_vertices"] / max(1, topo["vertices"]),
+        "irregular_vertices": q["irregular_vertices"], "vertices": topo["vertices"],
         "angle_rms_deg": q["angle_rms_deviation_deg"], "sj_mean": q["scaled_jacobian_mean"],
         "dist_rms": q["points_to_mesh_rms"], "edge_mean": q["edge_length_mean"], "edge_cv": q["edge_length_cv"],
         "edge_error": (q["edge_length_mean"] / target - 1) if target else None,

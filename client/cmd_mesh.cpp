@@ -90,8 +90,10 @@ int run_mesh(int argc, char** argv) {
                "or fail with a reason)");
   app.add_option("--relax-rounds", options.relax_rounds, "angle relaxation rounds on the surface, 0 = none")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
-  app.add_flag("--conformal-scale,!--no-conformal-scale", options.conformal_scale,
-               "let the edge length vary (0.5-2x, mean kept) where that makes the quads squarer");
+  app.add_option("--conformal-scale", options.conformal_scale,
+                 "0-1: let the edge length vary (0.5-2x, mean kept) by this fraction of the conformal factor "
+                 "that makes the quads squarest; 0 = one edge length everywhere")
+      ->capture_default_str()->check(CLI::Range(0.0, 1.0));
   app.add_option("--alignment", options.alignment, "weight of principal-direction alignment, 0 = smooth only")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--threads", options.threads, "worker threads, 0 = all cores")->capture_default_str()

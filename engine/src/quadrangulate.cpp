@@ -347,7 +347,8 @@ StatusOr<ParamResult> parameterize_surrogate(const SurrogateMesh& surrogate, con
   param_options.target_edge_length = 1.0;
   param_options.pure_quad = options.pure_quad;
   param_options.alignment *= options.alignment;
-  param_options.conformal_scale = options.conformal_scale;
+  param_options.conformal_scale = options.conformal_scale > 0;
+  param_options.conformal.strength = options.conformal_scale;
   QC_ASSIGN_OR_RETURN(ParamResult param,
                       parameterize_and_extract(grid_mesh, normals, guide, weights, param_options, progress));
   for (Vec3& p : param.quads.vertices) p *= h;
@@ -634,6 +635,9 @@ StatusOr<QuadrangulateResult> quadrangulate(const PointCloud& cloud, const Quadr
   }
   if (options.threads < 0) return Status(StatusCode::kInvalidArgument, "options", "threads must be >= 0");
   if (options.relax_rounds < 0) return Status(StatusCode::kInvalidArgument, "options", "relax_rounds must be >= 0");
+  if (!(options.conformal_scale >= 0 && options.conformal_scale <= 1)) {
+    return Status(StatusCode::kInvalidArgument, "options", "conformal_scale must be in [0, 1]");
+  }
   ScopedWorkerLimit limit(options.threads);
   try {
     return run_guarded(cloud, options, progress, input);

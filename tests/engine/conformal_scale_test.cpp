@@ -73,6 +73,32 @@ TEST(ConformalScale, MakesTheSphereFieldCloserToIntegrable) {
   EXPECT_LT(at_cones / cones, elsewhere / others - 0.3);
 }
 
+TEST(ConformalScale, StrengthIsTheFractionOfTheLogScale) {
+  const SphereField s = sphere_field(3);
+  param::ConformalScaleOptions options;
+  options.min_scale = 0.01;  // no clamp: the fractions compare exactly
+  options.max_scale = 100;
+  auto full = param::solve_conformal_scale(s.mesh, s.topo, s.field, options);
+  options.strength = 0.5;
+  auto half = param::solve_conformal_scale(s.mesh, s.topo, s.field, options);
+  options.strength = 0;
+  auto none = param::solve_conformal_scale(s.mesh, s.topo, s.field, options);
+  ASSERT_TRUE(full.is_ok() && half.is_ok() && none.is_ok());
+  EXPECT_EQ(full->clamped_vertices, 0);
+  EXPECT_DOUBLE_EQ(none->min_scale, 1.0);
+  EXPECT_DOUBLE_EQ(none->max_scale, 1.0);
+  // The range of the log-scale halves (the normalization shifts both ends alike).
+  const double full_range = std::log(full->max_scale / full->min_scale);
+  const double half_range = std::log(half->max_scale / half->min_scale);
+  EXPECT_GT(full_range, 0.3);
+  EXPECT_NEAR(half_range, 0.5 * full_range, 1e-6);
+  EXPECT_LT(half->curl_scaled, half->curl_unscaled);
+  EXPECT_GT(half->curl_scaled, full->curl_scaled);
+  options.strength = 1.5;
+  EXPECT_EQ(param::solve_conformal_scale(s.mesh, s.topo, s.field, options).status().code(),
+            StatusCode::kInvalidArgument);
+}
+
 TEST(ConformalScale, FlatParallelFieldKeepsTheScale) {
   // A plane with a constant guide: the field does not rotate, so s is 0 and nothing changes.
   const Mesh plane = testing::make_plane_grid(20, 20, 2.0, 2.0);

@@ -66,6 +66,35 @@ TEST(Quadrangulate, SphereCloudGivesClosedGenusZeroQuadMesh) {
   EXPECT_DOUBLE_EQ(r.diagnostics.triangle_metrics.quad_fraction, 0.0);
 }
 
+// The conformal scale (QuadrangulateOptions::conformal_scale) on the same sphere cloud: squarer quads
+// (measured: 4.83 deg RMS without, 4.18 with; the gain grows with the resolution: sphere-100k at 10k
+// quads 6.05 -> 1.54 in bench/), the same valences, the size still met on average.
+TEST(Quadrangulate, ConformalScaleSquaresTheQuadsOfASphereCloud) {
+  PointCloud cloud = testing::sample_sphere(12000, 1.0, 11);
+  cloud.normals.clear();
+  double angle[2] = {0, 0};
+  for (int on = 0; on < 2; ++on) {
+    QuadrangulateOptions options;
+    options.target_faces = 800;
+    options.conformal_scale = on;
+    QuadrangulateResult r = mesh_or_die(cloud, options);
+    const MeshMetrics& q = r.diagnostics.quad_metrics;
+    const auto& counts = r.diagnostics.counts;
+    expect_closed_manifold(q, 2);
+    EXPECT_EQ(q.valence_defect_sum, 8) << describe(q);
+    EXPECT_NEAR(q.topology.faces, 800, 200) << describe(q);
+    angle[on] = q.angle_rms_deviation_deg;
+    if (on == 1) {
+      EXPECT_LT(counts.at("conformal_min_scale"), 0.9);
+      EXPECT_LT(counts.at("field_curl_scaled"), counts.at("field_curl_unscaled"));
+    } else {
+      EXPECT_EQ(counts.at("conformal_min_scale"), 1.0);
+      EXPECT_EQ(counts.at("field_curl_scaled"), counts.at("field_curl_unscaled"));
+    }
+  }
+  EXPECT_LT(angle[1], 0.9 * angle[0]);
+}
+
 TEST(Quadrangulate, TorusCloudGivesClosedGenusOneQuadMeshWithFewIrregularVertices) {
   PointCloud cloud = testing::sample_torus(15000, 1.0, 0.4, 12);
   cloud.normals.clear();
@@ -405,6 +434,11 @@ TEST(Quadrangulate, RejectsBadOptions) {
   o = {};
   o.alignment = std::nan("");
   EXPECT_EQ(quadrangulate(cloud, o).status().code(), StatusCode::kInvalidArgument);
+  for (double bad : {-0.1, 1.5, std::nan("")}) {
+    o = {};
+    o.conformal_scale = bad;
+    EXPECT_EQ(quadrangulate(cloud, o).status().code(), StatusCode::kInvalidArgument) << bad;
+  }
 }
 
 }  // namespace

@@ -96,6 +96,9 @@ StatusOr<ConformalScale> solve_conformal_scale(const Mesh& mesh, const TriTopolo
   if (!(options.min_scale > 0 && options.min_scale <= 1 && options.max_scale >= 1)) {
     return Status(StatusCode::kInvalidArgument, kStage, "scale limits must satisfy 0 < min <= 1 <= max");
   }
+  if (!(options.strength >= 0 && options.strength <= 1)) {
+    return Status(StatusCode::kInvalidArgument, kStage, "strength must be in [0, 1]");
+  }
   const int nv = topo.num_vertices;
   // The cotangent Laplacian over the interior edges, and b: per edge, the field's rotation across
   // it (along its dual edge), which the change of s along the edge, times its weight, must match.
@@ -139,6 +142,7 @@ StatusOr<ConformalScale> solve_conformal_scale(const Mesh& mesh, const TriTopolo
 
   ConformalScale out;
   out.vertex_log_scale.assign(x.data(), x.data() + nv);
+  for (double& v : out.vertex_log_scale) v *= options.strength;
   std::vector<int> face_comp;
   const int ncomp = face_components(topo, face_comp);
   std::vector<int> vertex_comp(nv, -1);

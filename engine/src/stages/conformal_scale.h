@@ -15,7 +15,7 @@
 //
 // s is normalized so that the mean quad edge stays h (area weighted, with e^-2s as the quads'
 // density: the integral of e^-s equals that of e^-2s), per connected component, and clamped to
-// [log min_scale, log max_scale]. A size field (a wanted local edge) multiplies into face_scale.
+// [log min_scale, log max_scale]; `strength` scales it first. A size field (a wanted local edge) multiplies into face_scale.
 #pragma once
 
 #include <vector>
@@ -27,6 +27,10 @@
 namespace quadcloud::param {
 
 struct ConformalScaleOptions {
+  // The fraction of the solved log-scale applied (before the normalization and the clamp): 1 = the
+  // conformal factor, 0 = none (every scale 1); in between, part of the angle gain for less variation
+  // of the edge length.
+  double strength = 1.0;
   double min_scale = 0.5;  // the local edge stays within [min_scale, max_scale] h
   double max_scale = 2.0;
 };

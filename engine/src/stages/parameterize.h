@@ -34,7 +34,8 @@ struct ParamOptions {
   int foldover_repair_rounds = 4;  // stiffen-and-resolve rounds while uv triangles are flipped
   double stiffening = 4.0;         // weight factor per round on flipped faces and their neighbours
   // Fit the gradients to the cross field scaled by e^-s, s the conformal log-scale that makes it
-  // closest to integrable (conformal_scale.h), instead of to the field / h everywhere.
+  // closest to integrable (conformal_scale.h; its strength, limits), instead of to the field / h
+  // everywhere.
   bool conformal_scale = false;
   param::ConformalScaleOptions conformal;
   param::RoundingOptions rounding; // greedy rounding batches

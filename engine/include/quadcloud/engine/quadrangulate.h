@@ -28,10 +28,11 @@ struct QuadrangulateOptions {
   // (the behaviour before issue 13); a topology mismatch is then a warning, too few faces still fail.
   bool uniform_size = false;
   int relax_rounds = 6;           // rounds of angle relaxation of the final quads on the surface; 0 = none
-  // The parameterization follows the cross field scaled by a conformal factor (the local edge varies
-  // within [0.5, 2] x the target, so that the scaled field is nearly integrable and the quads squarer;
-  // the mean edge stays the target). false: the field over the one target edge everywhere.
-  bool conformal_scale = false;
+  // The parameterization follows the cross field scaled by a conformal factor: the local edge varies
+  // (within [0.5, 2] x the target, the mean edge stays the target) so that the scaled field is nearly
+  // integrable and the quads squarer. The fraction of the factor applied: 0 = none (the field over
+  // the one target edge everywhere), 1 = all of it.
+  double conformal_scale = 0;
 };
 
 struct QuadrangulateResult {

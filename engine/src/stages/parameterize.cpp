@@ -490,7 +490,6 @@ StatusOr<ParamResult> run_param(const Mesh& tri, const std::vector<Vec3>& guide_
     counts.cut_length += (tri.vertices[topo.to(h)] - tri.vertices[topo.from(h)]).norm();
   }
 
-  t0 = std::chrono::steady_clock::now();
   SeamlessOptions seamless;
   seamless.edge_length = options.pure_quad ? 2 * options.target_edge_length : options.target_edge_length;
   seamless.repair_rounds = options.foldover_repair_rounds;
@@ -499,13 +498,16 @@ StatusOr<ParamResult> run_param(const Mesh& tri, const std::vector<Vec3>& guide_
   counts.field_curl_unscaled = field_curl(tri, topo, field, {});
   counts.field_curl_scaled = counts.field_curl_unscaled;
   if (options.conformal_scale) {
+    t0 = std::chrono::steady_clock::now();
     QC_ASSIGN_OR_RETURN(ConformalScale scale, solve_conformal_scale(tri, topo, field, options.conformal));
     counts.conformal_min_scale = scale.min_scale;
     counts.conformal_max_scale = scale.max_scale;
     counts.conformal_clamped_vertices = scale.clamped_vertices;
     counts.field_curl_scaled = scale.curl_scaled;
     seamless.face_scale = std::move(scale.face_scale);
+    out.timings.push_back({"conformal_scale", seconds_since(t0)});
   }
+  t0 = std::chrono::steady_clock::now();
   QC_ASSIGN_OR_RETURN(SeamlessResult param, solve_seamless(tri, topo, field, cut, seamless, progress));
   out.timings.push_back({"parameterize", seconds_since(t0)});
   out.corner_uv = param.corner_uv;

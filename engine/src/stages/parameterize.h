@@ -84,7 +84,7 @@ struct ParamResult {
   std::vector<ParamSingularity> singularities;  // sorted by vertex
   ParamCounts counts;
   std::vector<std::string> warnings;            // one line each
-  std::vector<StageTiming> timings;             // mesh_field, cut, parameterize, extract_quads
+  std::vector<StageTiming> timings;             // mesh_field, cut, [conformal_scale,] parameterize, extract_quads
 };
 
 // Adds every field of `counts` to `out` under "param_<field name>" (e.g. "param_foldovers_after").

@@ -134,7 +134,7 @@ int run_submit(int argc, char** argv) {
   Common common;
   add_common(app, common);
   std::string file, key, format;
-  double edge_length = -1, alignment = -1;
+  double edge_length = -1, alignment = -1, conformal_scale = -1;
   int target_faces = 0;
   bool pure_quad = false, uniform_size = false, print_json = false;
   app.add_option("file", file, "point cloud file (.ply or .drc)")->required();
@@ -143,6 +143,7 @@ int run_submit(int argc, char** argv) {
   app.add_flag("--pure-quad", pure_quad, "every face a quad");
   app.add_flag("--uniform-size", uniform_size, "keep the asked edge length even where it loses the cloud's topology");
   app.add_option("--alignment", alignment, "principal-direction alignment weight, 0..10");
+  app.add_option("--conformal-scale", conformal_scale, "0..1: let the edge follow the conformal factor (squarer quads)");
   app.add_option("--format", format, "default result format: ply, obj or draco");
   app.add_option("--idempotency-key", key, "key that makes a resubmit safe (default: a fresh one per run)");
   app.add_flag("--json", print_json, "print the whole job record instead of the id");
@@ -161,6 +162,7 @@ int run_submit(int argc, char** argv) {
   if (pure_quad) add("pure_quad", "true");
   if (uniform_size) add("uniform_size", "true");
   if (alignment >= 0) add("alignment", std::to_string(alignment));
+  if (conformal_scale >= 0) add("conformal_scale", std::to_string(conformal_scale));
   if (!format.empty()) add("format", format);
   HttpCall call;
   call.method = "POST";

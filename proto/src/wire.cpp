@@ -141,6 +141,7 @@ QuadrangulateOptions JobOptions::to_engine() const {
   o.pure_quad = pure_quad;
   o.alignment = alignment;
   o.uniform_size = uniform_size;
+  o.conformal_scale = conformal_scale;
   // No thread policy here: the server decides how many threads a job gets (--threads-per-job).
   return o;
 }
@@ -169,12 +170,16 @@ Status apply_job_option(JobOptions& options, std::string_view key, std::string_v
     auto v = to_double(value);
     if (!v || *v < 0 || *v > 10) return invalid(k, "must be a number in [0, 10], got '" + std::string(value) + "'");
     options.alignment = *v;
+  } else if (key == "conformal_scale") {
+    auto v = to_double(value);
+    if (!v || *v < 0 || *v > 1) return invalid(k, "must be a number in [0, 1], got '" + std::string(value) + "'");
+    options.conformal_scale = *v;
   } else if (key == "format") {
     auto v = parse_mesh_format(value);
     if (!v) return invalid(k, "must be ply, obj or draco, got '" + std::string(value) + "'");
     options.format = *v;
   } else {
-    return invalid(k, "unknown option (known: target_edge_length, target_faces, pure_quad, uniform_size, alignment, format)");
+    return invalid(k, "unknown option (known: target_edge_length, target_faces, pure_quad, uniform_size, alignment, conformal_scale, format)");
   }
   return Status::ok();
 }
@@ -212,6 +217,7 @@ json to_json(const JobOptions& o) {
               {"pure_quad", o.pure_quad},
               {"uniform_size", o.uniform_size},
               {"alignment", o.alignment},
+              {"conformal_scale", o.conformal_scale},
               {"format", mesh_format_name(o.format)}};
 }
 

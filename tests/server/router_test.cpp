@@ -502,6 +502,21 @@ TEST(Wire, UniformSizeOptionReachesTheEngine) {
   EXPECT_EQ(proto::to_json(*options)["uniform_size"], true);
 }
 
+TEST(Wire, ConformalScaleOptionReachesTheEngine) {
+  auto options = proto::parse_job_options({{"conformal_scale", "0.5"}});
+  ASSERT_TRUE(options.is_ok()) << options.status().to_string();
+  EXPECT_EQ(options->to_engine().conformal_scale, 0.5);
+  EXPECT_EQ(proto::parse_job_options({}).value().to_engine().conformal_scale, 0.0);
+  for (const char* bad : {"-0.1", "1.5", "nan", "half"}) {
+    EXPECT_FALSE(proto::parse_job_options({{"conformal_scale", bad}}).is_ok()) << bad;
+  }
+  EXPECT_EQ(proto::to_json(*options)["conformal_scale"], 0.5);
+  // A record keeps it (the Redis workers read the options back from the record).
+  auto back = proto::parse_job_options_json(proto::to_json(*options).dump(), proto::JobOptions{});
+  ASSERT_TRUE(back.is_ok()) << back.status().to_string();
+  EXPECT_EQ(back->conformal_scale, 0.5);
+}
+
 TEST(Wire, OptionsAndRecordRoundTrip) {
   auto options = proto::parse_job_options({{"target_faces", "800"}, {"pure_quad", "true"}, {"format", "drc"}});
   ASSERT_TRUE(options.is_ok()) << options.status().to_string();

@@ -87,6 +87,7 @@ async function loadConfig() {
   setup('target_faces', o.target_faces);
   setup('target_edge_length', o.target_edge_length);
   setup('alignment', o.alignment);
+  setup('conformal_scale', o.conformal_scale);
   setup('pure_quad', o.pure_quad);
   $('limits').textContent = `Faces ${o.target_faces.minimum.toLocaleString('en')}–${o.target_faces.maximum.toLocaleString('en')}` +
     `, alignment ${o.alignment.minimum}–${o.alignment.maximum}; files up to ${formatBytes(limits.max_upload_bytes)}` +
@@ -127,6 +128,7 @@ function optionQuery() {
   if ($('size-mode').value === 'edge') q.set('target_edge_length', check('target_edge_length'));
   else q.set('target_faces', check('target_faces'));
   q.set('alignment', check('alignment'));
+  q.set('conformal_scale', check('conformal_scale'));
   q.set('pure_quad', $('pure_quad').checked ? 'true' : 'false');
   return q;
 }

@@ -88,6 +88,10 @@ int run_mesh(int argc, char** argv) {
   app.add_flag("--uniform-size", options.uniform_size,
                "keep the asked edge length even where it cannot resolve the cloud's topology (else: mesh finer, "
                "or fail with a reason)");
+  bool uniform_refinement = false;
+  app.add_flag("--uniform-refinement", uniform_refinement,
+               "where the guard meshes finer, use the finer edge everywhere (else: only near the thin parts, "
+               "when that keeps the topology)");
   app.add_option("--relax-rounds", options.relax_rounds, "angle relaxation rounds on the surface, 0 = none")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--conformal-scale", options.conformal_scale,
@@ -113,6 +117,7 @@ int run_mesh(int argc, char** argv) {
     int code = app.exit(e);
     return code == 0 ? kExitOk : kExitUsage;
   }
+  options.graded_refinement = !uniform_refinement;
   if (format_from_extension(out) == FileFormat::kUnknown || format_from_extension(out) == FileFormat::kXyz ||
       (!tri_out.empty() && (format_from_extension(tri_out) == FileFormat::kUnknown ||
                             format_from_extension(tri_out) == FileFormat::kXyz))) {

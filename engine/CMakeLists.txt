@@ -76,6 +76,7 @@ add_library(quadcloud_engine
   src/stages/rounding.cpp
   src/stages/parameterize.cpp
   src/stages/conformal_scale.cpp
+  src/stages/size_field.cpp
   src/stages/extract_quads.cpp
   src/stages/knn_graph.cpp
   src/stages/normals.cpp

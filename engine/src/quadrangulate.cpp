@@ -30,6 +30,7 @@
 #include "stages/extract_quads.h"
 #include "stages/field_pipeline.h"
 #include "stages/parameterize.h"
+#include "stages/size_field.h"
 #include "stages/relax_quads.h"
 #include "stages/subsample.h"
 #include "stages/surface_projection.h"
@@ -79,6 +80,14 @@ constexpr double kReferenceMaxSamples = 50000;
 constexpr double kReferenceSamplesPerQuad = 8;
 // The reference is the surrogate itself when that is at most this much coarser.
 constexpr double kReferenceReuse = 1.2;
+// The graded run (after a refined run kept the topology): the size field (size_field.h) from the
+// refined edge up to the asked one, this many local feature sizes, growing by at most this much per
+// unit distance; vertices nearer than this many surrogate spacings never count as across a thin part.
+constexpr double kGradedFeatureFactor = 1.0;
+constexpr double kGradedGradation = 0.5;
+constexpr double kGradedExcludeSpacings = 1.0;
+// A quad of the graded result is "fine" when its mean edge is at most this many refined edges.
+constexpr double kGradedFineEdges = 1.25;
 
 using Clock = std::chrono::steady_clock;
 
@@ -243,6 +252,10 @@ struct Attempt {
   // first run); a result must match one of them, and the coarser one says where real boundaries are.
   std::optional<CloudTopology> reference, fine_reference;
   double h = 0;                          // out: the edge used
+  // in: > 0 for the guard's graded run: the parameterization follows a size field from the edge h up
+  // to this one (size_field.h); out: that field's figures.
+  double graded_max_edge = 0;
+  SizeField size_field;
 };
 
 // The target edge length h of a run (normalized units): from the options, or the guard's edge; never
@@ -333,7 +346,7 @@ StatusOr<CloudTopology> reference_topology(const PreparedCloud& cloud, int level
 // (the target edge is 1), which keeps their tolerances scale-free; the quads come back in the cloud's.
 StatusOr<ParamResult> parameterize_surrogate(const SurrogateMesh& surrogate, const std::vector<int32_t>& nearest_working,
                                              const FieldResult& field, double h, const QuadrangulateOptions& options,
-                                             Progress* progress) {
+                                             std::vector<double> face_scale, Progress* progress) {
   const std::size_t nv = surrogate.mesh.vertex_count();
   std::vector<Vec3> normals(nv), guide(nv);
   std::vector<double> weights(nv, 1.0);
@@ -349,6 +362,7 @@ StatusOr<ParamResult> parameterize_surrogate(const SurrogateMesh& surrogate, con
   param_options.alignment *= options.alignment;
   param_options.conformal_scale = options.conformal_scale > 0;
   param_options.conformal.strength = options.conformal_scale;
+  param_options.face_scale = std::move(face_scale);
   QC_ASSIGN_OR_RETURN(ParamResult param,
                       parameterize_and_extract(grid_mesh, normals, guide, weights, param_options, progress));
   for (Vec3& p : param.quads.vertices) p *= h;
@@ -425,6 +439,20 @@ Status measure(const PreparedCloud& cloud, QuadrangulateResult& result, Progress
   return check_progress(progress, "metrics", 1.0);
 }
 
+// The graded run's size field on the surrogate (spacing `s`, edge `h`): from h where the surface is
+// thin up to attempt.graded_max_edge elsewhere; per triangle in units of h.
+StatusOr<std::vector<double>> graded_face_scale(const SurrogateMesh& surrogate, double h, double s, Attempt& attempt,
+                                                Progress* progress) {
+  SizeFieldOptions options;
+  options.min_edge = h;
+  options.max_edge = std::max(h, attempt.graded_max_edge);
+  options.feature_factor = kGradedFeatureFactor;
+  options.gradation = kGradedGradation;
+  options.exclude = kGradedExcludeSpacings * s;
+  QC_ASSIGN_OR_RETURN(attempt.size_field, compute_size_field(surrogate.mesh, surrogate.normals, options, progress));
+  return size_face_scale(surrogate.mesh, attempt.size_field, h);
+}
+
 // Stages 2-10 on the prepared cloud at one target edge length.
 StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const QuadrangulateOptions& options, Attempt& attempt,
                                   Progress* progress) {
@@ -472,6 +500,11 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
     clock.lap("cloud_topology");
   }
   export_reference(*attempt.reference, cloud.norm.scale, diag);
+  std::vector<double> face_scale;  // a graded run's size field, per surrogate triangle in units of h
+  if (attempt.graded_max_edge > 0) {
+    QC_ASSIGN_OR_RETURN(face_scale, graded_face_scale(surrogate, h, s, attempt, progress));
+    clock.lap("size_field");
+  }
 
   QC_RETURN_IF_ERROR(directions.wait());
   diag.timings.insert(diag.timings.end(), field.timings.begin() + first_half_timings, field.timings.end());
@@ -479,7 +512,8 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
 
   // Stages 7-9: the surrogate's field, cut, seamless parameterization, mixed-integer rounding, quads.
   QC_ASSIGN_OR_RETURN(ParamResult param,
-                      parameterize_surrogate(surrogate, oriented.nearest_working, field, h, options, progress));
+                      parameterize_surrogate(surrogate, oriented.nearest_working, field, h, options,
+                                                             std::move(face_scale), progress));
   export_to(param, diag);
   clock.restart();
   // Stage 9: what extraction left broken, repaired; holes filled except along real boundaries.
@@ -554,6 +588,74 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
   return Status(StatusCode::kDegenerateInput, "topology", message);
 }
 
+// Whether a result keeps the cloud's topology (one of the attempt's references) with enough faces.
+bool keeps_topology(const TopologyReport& t, const Attempt& attempt) {
+  return t.faces >= kMinFaces && (topology_matches(t, *attempt.reference) ||
+                                  (attempt.fine_reference && topology_matches(t, *attempt.fine_reference)));
+}
+
+// After a refined run kept the topology at the edge attempt.h (shorter than the asked `first_h`): the
+// graded run, the same pipeline at attempt.h with the parameterization following a size field from
+// attempt.h near the thin parts up to first_h elsewhere. Its result when it keeps the topology too
+// (with the uniform run's counts and what the size field refined), else `uniform` with a warning.
+StatusOr<QuadrangulateResult> graded_or_uniform(const PreparedCloud& cloud, const QuadrangulateOptions& options,
+                                                const Attempt& attempt, double first_h, QuadrangulateResult uniform,
+                                                Clock::time_point start, Progress* progress) {
+  const double scale = cloud.norm.scale;
+  Attempt graded = attempt;
+  graded.edge = attempt.h;
+  graded.graded_max_edge = first_h;
+  const double uniform_seconds = seconds_since(start);
+  StatusOr<QuadrangulateResult> g = run(cloud, options, graded, progress);
+  if (!g.is_ok() && g.status().code() == StatusCode::kCancelled) return g;
+  Diagnostics& udiag = uniform.diagnostics;
+  const int uniform_faces = udiag.quad_metrics.topology.faces;
+  if (!g.is_ok() || !keeps_topology(g->diagnostics.quad_metrics.topology, graded)) {
+    udiag.counts["graded_rejected"] = 1;
+    udiag.warnings.push_back("a size field graded from edge " + fixed(attempt.h * scale, 4) + " to " +
+                             fixed(first_h * scale, 4) + " did not keep the topology (" +
+                             (g.is_ok() ? std::to_string(g->diagnostics.quad_metrics.topology.faces) + " faces, " +
+                                              describe(g->diagnostics.quad_metrics.topology)
+                                        : g.status().message()) +
+                             "): meshed finer everywhere");
+    udiag.total_seconds = seconds_since(start);
+    return uniform;
+  }
+  Diagnostics& diag = g->diagnostics;
+  for (const char* name : {"topology_attempts", "smallest_edge_used", "refinement_seconds", "refined_edge_ratio",
+                           "faces_before_refinement"}) {
+    const auto it = udiag.counts.find(name);
+    if (it != udiag.counts.end()) diag.counts[name] = it->second;
+  }
+  // Quads whose mean edge is about the refined edge.
+  const Mesh& quads = g->quads;
+  int fine = 0;
+  for (std::size_t f = 0; f < quads.face_count(); ++f) {
+    const auto face = quads.face(f);
+    double length = 0;
+    for (std::size_t i = 0; i < face.size(); ++i) {
+      length += (quads.vertices[face[(i + 1) % face.size()]] - quads.vertices[face[i]]).norm();
+    }
+    if (length / static_cast<double>(face.size()) <= kGradedFineEdges * attempt.h * scale) ++fine;
+  }
+  const SizeField& field = graded.size_field;
+  diag.counts["graded_faces_fine"] = fine;
+  diag.counts["graded_faces_uniform"] = uniform_faces;
+  diag.counts["graded_size_min"] = field.min_size * scale;
+  diag.counts["graded_size_max"] = field.max_size * scale;
+  diag.counts["graded_thin_regions"] = field.thin_regions;
+  diag.counts["graded_vertices_fine"] = field.vertices_fine;
+  diag.counts["graded_seconds"] = seconds_since(start) - uniform_seconds;
+  // The uniform run's warning, then what the size field did.
+  diag.warnings.insert(diag.warnings.end(), udiag.warnings.back());
+  diag.warnings.push_back("meshed finer near " + std::to_string(field.thin_regions) + " thin parts (edge " +
+                          fixed(field.min_size * scale, 4) + " there, up to " + fixed(field.max_size * scale, 4) +
+                          " elsewhere): " + std::to_string(diag.quad_metrics.topology.faces) + " faces for " +
+                          std::to_string(uniform_faces) + " at the refined edge everywhere");
+  diag.total_seconds = seconds_since(start);
+  return g;
+}
+
 // Prepares the cloud, then runs the pipeline until the result has the cloud's topology and enough
 // faces, each time with a shorter edge (kRefineFactor) down to the smallest the sampling and the noise
 // allow; then either the result, or kDegenerateInput with what was tried and what the cloud would need.
@@ -599,6 +701,7 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
     if (enough && match) {
       if (k > 1) {
         diag.warnings.push_back("meshed finer than asked to keep the cloud's topology (" + refs + "): tried " + tried);
+        if (options.graded_refinement) return graded_or_uniform(cloud, options, attempt, first_h, std::move(*r), start, progress);
       }
       return r;
     }

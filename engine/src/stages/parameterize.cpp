@@ -507,6 +507,16 @@ StatusOr<ParamResult> run_param(const Mesh& tri, const std::vector<Vec3>& guide_
     seamless.face_scale = std::move(scale.face_scale);
     out.timings.push_back({"conformal_scale", seconds_since(t0)});
   }
+  if (!options.face_scale.empty()) {
+    if (options.face_scale.size() != tri.face_count()) {
+      return Status(StatusCode::kInvalidArgument, "parameterize", "face_scale must have one entry per face");
+    }
+    if (seamless.face_scale.empty()) {
+      seamless.face_scale = options.face_scale;
+    } else {
+      for (std::size_t f = 0; f < tri.face_count(); ++f) seamless.face_scale[f] *= options.face_scale[f];
+    }
+  }
   t0 = std::chrono::steady_clock::now();
   QC_ASSIGN_OR_RETURN(SeamlessResult param, solve_seamless(tri, topo, field, cut, seamless, progress));
   out.timings.push_back({"parameterize", seconds_since(t0)});

@@ -38,6 +38,9 @@ struct ParamOptions {
   // everywhere.
   bool conformal_scale = false;
   param::ConformalScaleOptions conformal;
+  // F (one per triangle) or empty: a size field, the wanted local edge over target_edge_length per
+  // face (size_field.h); it multiplies into the conformal scale's face_scale.
+  std::vector<double> face_scale;
   param::RoundingOptions rounding; // greedy rounding batches
 };
 

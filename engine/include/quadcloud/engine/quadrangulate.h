@@ -27,6 +27,10 @@ struct QuadrangulateOptions {
   // and fails with kDegenerateInput and a reason when no size works. true: keep the asked edge length
   // (the behaviour before issue 13); a topology mismatch is then a warning, too few faces still fail.
   bool uniform_size = false;
+  // When the guard meshed finer: true: one more run at that finer edge whose parameterization follows
+  // a size field (the finer edge near thin parts, the asked one elsewhere), kept when it has the
+  // cloud's topology too; false: the finer edge everywhere (the behaviour before the size field).
+  bool graded_refinement = true;
   int relax_rounds = 6;           // rounds of angle relaxation of the final quads on the surface; 0 = none
   // The parameterization follows the cross field scaled by a conformal factor: the local edge varies
   // (within [0.5, 2] x the target, the mean edge stays the target) so that the scaled field is nearly

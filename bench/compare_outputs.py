@@ -9,7 +9,7 @@ whether every output is byte-identical.
 Per case it compares, between the two programs:
   - the quad mesh (.drc) and the triangle mesh (--triangles, .obj) byte for byte;
   - the diagnostics JSON without its timing figures (each timings[].seconds, total_seconds and
-    counts.refinement_seconds are dropped; the stage names and their order are kept and compared);
+    counts.refinement_seconds and counts.graded_seconds are dropped; the stage names and their order are kept and compared);
   - for a run that fails: the exit code and the last line of stderr (the reason).
 The cases are the bench models of bench/run.py (default size, and --faces 10000 for two of them),
 generated clouds (bench/gen_cloud: a torus, a 3M-point tube that is streamed, a noisy sphere) and the
@@ -77,7 +77,7 @@ CASES = {
     "sphere-near-duplicates": (("gen", "sphere", 10000, ["--triple"]), []),
 }
 
-TIMING_COUNTS = {"refinement_seconds"}
+TIMING_COUNTS = {"refinement_seconds", "graded_seconds"}
 
 
 def without_timings(diag):

@@ -14,6 +14,7 @@
 #include "quadcloud/engine/metrics.h"
 #include "quadcloud/engine/quadrangulate.h"
 #include "stages/relax_quads.h"
+#include "stages/size_field.h"
 #include "topology_guard.h"
 #include "support/shapes.h"
 
@@ -263,6 +264,112 @@ TEST(TopologyGuard, CamelheadMeshesWithItsOneLoop) {
   EXPECT_EQ(t.boundary_loops, 1) << describe_result(*r);
   EXPECT_EQ(t.components, 1);
   EXPECT_EQ(r->diagnostics.counts.at("cloud_euler_unbridged"), 1);
+}
+
+// The graded refinement: where the guard has to mesh finer, only the thin parts get the finer edge.
+// The pretzel at 300 quads keeps its 3 handles only at an edge 0.7^3 of the asked one (about 2400
+// faces at that edge everywhere); the size field keeps them with about a quarter of that.
+TEST(TopologyGuard, GradedRefinementKeepsTheHandlesWithFewerFaces) {
+  PointCloud cloud = testing::sample_pretzel(24000, 3, 0.06, 5);
+  cloud.normals.clear();
+  QuadrangulateOptions options;
+  options.target_faces = 300;
+  StatusOr<QuadrangulateResult> graded = quadrangulate(cloud, options);
+  options.graded_refinement = false;
+  StatusOr<QuadrangulateResult> uniform = quadrangulate(cloud, options);
+  ASSERT_TRUE(graded.is_ok()) << graded.status().to_string();
+  ASSERT_TRUE(uniform.is_ok()) << uniform.status().to_string();
+  const SurfaceTopology want = testing::pretzel_topology(3);
+  for (const QuadrangulateResult* r : {&*graded, &*uniform}) {
+    const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+    EXPECT_TRUE(t.manifold()) << describe_result(*r);
+    EXPECT_EQ(t.euler, want.euler) << describe_result(*r);
+    EXPECT_EQ(t.boundary_loops, want.boundary_loops) << describe_result(*r);
+    EXPECT_EQ(t.components, want.components) << describe_result(*r);
+    EXPECT_GT(r->diagnostics.counts.at("topology_attempts"), 1) << describe_result(*r);
+  }
+  const int graded_faces = graded->diagnostics.quad_metrics.topology.faces;
+  const int uniform_faces = uniform->diagnostics.quad_metrics.topology.faces;
+  EXPECT_LE(graded_faces, 1000) << describe_result(*graded);
+  EXPECT_GT(uniform_faces, 1000) << describe_result(*uniform);
+  EXPECT_EQ(graded->diagnostics.counts.at("graded_faces_uniform"), uniform_faces);
+  EXPECT_EQ(graded->diagnostics.counts.at("graded_thin_regions"), 3) << describe_result(*graded);
+  EXPECT_GT(graded->diagnostics.counts.at("graded_faces_fine"), 0);
+  EXPECT_LT(graded->diagnostics.counts.at("graded_size_min"), graded->diagnostics.counts.at("graded_size_max"));
+  EXPECT_EQ(uniform->diagnostics.counts.count("graded_faces_fine"), 0);
+  bool said = false;
+  for (const std::string& w : graded->diagnostics.warnings) said |= w.find("meshed finer near 3 thin parts") == 0;
+  EXPECT_TRUE(said) << describe_result(*graded);
+}
+
+// A 20 x 20 grid at z = 0 facing up, and a 6 x 20 one at z = 1 above its x <= 5 part facing down: a
+// gap of 1 there, nothing across beyond x = 6. The size is half the gap over the gap, grows by the
+// gradation per unit distance away from it, up to the largest edge.
+TEST(SizeField, HalfTheGapWhereThinGradedElsewhere) {
+  Mesh mesh;
+  std::vector<Vec3> normals;
+  auto grid = [&](int nx, double z, const Vec3& n) {
+    const int32_t first = static_cast<int32_t>(mesh.vertices.size());
+    for (int i = 0; i < nx; ++i) {
+      for (int j = 0; j < 20; ++j) {
+        mesh.vertices.push_back(Vec3(i, j, z));
+        normals.push_back(n);
+      }
+    }
+    auto at = [&](int i, int j) { return first + i * 20 + j; };
+    for (int i = 0; i + 1 < nx; ++i) {
+      for (int j = 0; j + 1 < 20; ++j) {
+        mesh.add_face({at(i, j), at(i + 1, j), at(i + 1, j + 1)});
+        mesh.add_face({at(i, j), at(i + 1, j + 1), at(i, j + 1)});
+      }
+    }
+  };
+  grid(20, 0, Vec3(0, 0, 1));
+  grid(6, 1, Vec3(0, 0, -1));
+  SizeFieldOptions options;
+  options.min_edge = 0.25;
+  options.max_edge = 4;
+  options.gradation = 0.5;
+  options.exclude = 0.5;
+  StatusOr<SizeField> field = compute_size_field(mesh, normals, options, nullptr);
+  ASSERT_TRUE(field.is_ok()) << field.status().to_string();
+  auto size = [&](int i, int j) { return field->vertex_size[i * 20 + j]; };
+  EXPECT_NEAR(size(0, 10), 0.5, 1e-9);
+  EXPECT_NEAR(size(5, 3), 0.5, 1e-9);
+  // The next column, x = 6, sees the upper sheet's last one at 45 degrees off its normal, sqrt 2 away;
+  // beyond it nothing lies across, and the size grows by the gradation per edge.
+  EXPECT_NEAR(size(6, 10), std::sqrt(2.0) / 2, 1e-9);
+  EXPECT_NEAR(size(8, 10), std::sqrt(2.0) / 2 + 0.5 * 2, 1e-9);
+  EXPECT_NEAR(size(19, 10), 4.0, 1e-9);            // capped
+  EXPECT_NEAR(field->vertex_size[400], 0.5, 1e-9);  // the upper sheet
+  EXPECT_EQ(field->thin_regions, 2);                // the gap's two sides, not joined by an edge
+  EXPECT_EQ(field->vertices_fine, 0);               // nothing at min_edge
+  EXPECT_EQ(field->vertices_thin, 2 * 6 * 20 + 20);
+  EXPECT_NEAR(field->min_size, 0.5, 1e-9);
+  EXPECT_NEAR(field->max_size, 4.0, 1e-9);
+  // Graded: along every edge the size changes by at most the gradation times its length.
+  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+    const auto face = mesh.face(f);
+    for (int k = 0; k < 3; ++k) {
+      const int32_t a = face[k], b = face[(k + 1) % 3];
+      EXPECT_LE(std::abs(field->vertex_size[a] - field->vertex_size[b]),
+                0.5 * (mesh.vertices[a] - mesh.vertices[b]).norm() + 1e-9);
+    }
+  }
+  const std::vector<double> scale = size_face_scale(mesh, *field, 0.25);
+  ASSERT_EQ(scale.size(), mesh.face_count());
+  EXPECT_NEAR(scale[0], 2.0, 1e-9);  // the first triangle lies in the gap: 0.5 / 0.25
+  // A larger min_edge clamps; bad options are refused.
+  options.min_edge = 1;
+  field = compute_size_field(mesh, normals, options, nullptr);
+  ASSERT_TRUE(field.is_ok());
+  EXPECT_NEAR(field->vertex_size[0], 1.0, 1e-9);
+  EXPECT_EQ(field->vertices_fine, 2 * 6 * 20 + 20);
+  options.max_edge = 0.5;
+  EXPECT_EQ(compute_size_field(mesh, normals, options, nullptr).status().code(), StatusCode::kInvalidArgument);
+  normals.pop_back();
+  options.max_edge = 4;
+  EXPECT_EQ(compute_size_field(mesh, normals, options, nullptr).status().code(), StatusCode::kInvalidArgument);
 }
 
 TEST(RelaxQuads, ImprovesAnglesKeepsValencesAndStaysFlipFree) {

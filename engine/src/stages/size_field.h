@@ -35,7 +35,7 @@ struct SizeField {
   std::vector<double> vertex_size;  // V, mesh units, in [min_edge, max_edge]
   int vertices_fine = 0;            // at most 1.05 min_edge
   int vertices_thin = 0;            // whose own feature size (before grading) set a size below max_edge
-  int thin_regions = 0;             // connected regions of vertices below 0.99 max_edge (after grading)
+  int thin_regions = 0;             // connected regions of vertices below 0.9 max_edge (after grading)
   double min_size = 0, max_size = 0;
 };
 

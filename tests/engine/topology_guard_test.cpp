@@ -302,6 +302,34 @@ TEST(TopologyGuard, GradedRefinementKeepsTheHandlesWithFewerFaces) {
   EXPECT_TRUE(said) << describe_result(*graded);
 }
 
+// When the graded run loses the topology the guard returns the uniform refined result, as without
+// graded refinement (the holey plate of seed 7 at 500 quads: its graded run kept 15 of the 16 holes).
+TEST(TopologyGuard, GradedRefinementFallsBackToTheUniformResult) {
+  PointCloud cloud = testing::sample_holey_plate(24000, 1.0, 0.1, 4, 0.025, 0.04, 7);
+  cloud.normals.clear();
+  QuadrangulateOptions options;
+  options.target_faces = 500;
+  StatusOr<QuadrangulateResult> graded = quadrangulate(cloud, options);
+  options.graded_refinement = false;
+  StatusOr<QuadrangulateResult> uniform = quadrangulate(cloud, options);
+  ASSERT_TRUE(graded.is_ok()) << graded.status().to_string();
+  ASSERT_TRUE(uniform.is_ok()) << uniform.status().to_string();
+  const SurfaceTopology want = testing::holey_plate_topology(4);
+  for (const QuadrangulateResult* r : {&*graded, &*uniform}) {
+    const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+    EXPECT_TRUE(t.manifold()) << describe_result(*r);
+    EXPECT_EQ(t.euler, want.euler) << describe_result(*r);
+    EXPECT_EQ(t.boundary_loops, want.boundary_loops) << describe_result(*r);
+    EXPECT_EQ(t.components, want.components) << describe_result(*r);
+  }
+  ASSERT_EQ(graded->diagnostics.counts.count("graded_rejected"), 1) << describe_result(*graded);
+  EXPECT_EQ(graded->quads.vertices, uniform->quads.vertices);
+  EXPECT_EQ(graded->quads.face_indices, uniform->quads.face_indices);
+  bool said = false;
+  for (const std::string& w : graded->diagnostics.warnings) said |= w.find("did not keep the topology") != std::string::npos;
+  EXPECT_TRUE(said) << describe_result(*graded);
+}
+
 // A 20 x 20 grid at z = 0 facing up, and a 6 x 20 one at z = 1 above its x <= 5 part facing down: a
 // gap of 1 there, nothing across beyond x = 6. The size is half the gap over the gap, grows by the
 // gradation per unit distance away from it, up to the largest edge.

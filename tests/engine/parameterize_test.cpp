@@ -81,6 +81,41 @@ TEST(Parameterize, TorusGivesRegularQuadMesh) {
   EXPECT_EQ(counts.at("param_singularities_plus"), 0.0);
 }
 
+// ParamOptions::face_scale, a size field: the local edge grows from 1x to 2x the target along x, so
+// the quads are about (1.2 / 1.8)^2 as dense at the far end (x > 0.7) as at the near one (x < -0.7).
+TEST(Parameterize, FaceScaleGradesTheQuadSize) {
+  const Mesh tri = testing::make_torus_mesh(72, 28, 1.0, 0.4);
+  ParamOptions options;
+  options.target_edge_length = 0.1;
+  const ParamRun uniform = run(tri, ring_directions(tri), 1.0, options, "torus_uniform_scale");
+  for (std::size_t f = 0; f < tri.face_count(); ++f) {
+    Vec3 c = Vec3::Zero();
+    for (int32_t v : tri.face(f)) c += tri.vertices[v] / 3.0;
+    options.face_scale.push_back(1.5 + 0.5 * c.x() / 1.4);
+  }
+  const ParamRun graded = run(tri, ring_directions(tri), 1.0, options, "torus_graded_scale");
+  expect_closed_manifold(graded.metrics.topology, 0);
+  auto count = [](const Mesh& quads, double lo, double hi) {
+    int n = 0;
+    for (std::size_t f = 0; f < quads.face_count(); ++f) {
+      Vec3 c = Vec3::Zero();
+      for (int32_t v : quads.face(f)) c += quads.vertices[v] / static_cast<double>(quads.face_size(f));
+      n += c.x() > lo && c.x() < hi;
+    }
+    return n;
+  };
+  const int near = count(graded.result.quads, -2, -0.7), far = count(graded.result.quads, 0.7, 2);
+  const int near_uniform = count(uniform.result.quads, -2, -0.7), far_uniform = count(uniform.result.quads, 0.7, 2);
+  EXPECT_NEAR(static_cast<double>(far_uniform) / near_uniform, 1.0, 0.1);
+  EXPECT_GT(static_cast<double>(far) / near, 0.3) << far << " / " << near;
+  EXPECT_LT(static_cast<double>(far) / near, 0.6) << far << " / " << near;
+  EXPECT_LT(graded.result.quads.face_count(), uniform.result.quads.face_count() / 2);
+  options.face_scale.pop_back();
+  EXPECT_EQ(parameterize_and_extract(tri, {}, ring_directions(tri), std::vector<double>(tri.vertex_count(), 1.0),
+                                     options, nullptr).status().code(),
+            StatusCode::kInvalidArgument);
+}
+
 TEST(Parameterize, IcosphereHasEightValenceThreeCorners) {
   const Mesh tri = testing::make_icosphere(4, 1.0);
   ParamOptions options;

@@ -3,7 +3,8 @@
 // prepare_cloud() is stage 1 (clean, check, normalize; the sampling density and the noise, which set
 // every length after it), once per call. run() is stages 2-10 on the prepared cloud at one target edge
 // length, one call per stage. run_guarded() is the topology guard: it calls run() again with a
-// shorter edge while the result lacks the cloud's topology (topology_guard.h).
+// shorter edge while the result lacks the cloud's topology (topology_guard.h), and once a shorter edge
+// kept it, once more with that edge only near the thin parts (graded_or_uniform(), size_field.h).
 #include "quadcloud/engine/quadrangulate.h"
 
 #include <algorithm>

@@ -219,7 +219,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     QC_ASSIGN_OR_RETURN(KnnIndex probe_index, KnnIndex::build(std::move(probes)));
     sampling.area = estimate_sampling(probe_index).area;
   }
-  const NoiseEstimate noise = estimate_noise(index);
+  NoiseEstimate noise = estimate_noise(index);
   // Noisy: the local fits that follow (working cloud, surrogate, final projection) average over a
   // radius set by the noise, not by the point spacing. And the spacing is measured in 3D across
   // the noise, so the area it implies is too large (2-4x at 1-2 spacings of noise): the noise fit's
@@ -232,11 +232,27 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     diag.warnings.push_back(message + "; uniform_size meshes them as one noisy surface");
     diag.counts["topology_mismatch"] = 1;
   }
+  // Noisy and denser than the fits can use (kNoiseMaxPointsPerSigma2): meshed from a sample of that
+  // density, whatever the cloud's (its spacing measured again; the noise is the cloud's).
+  const double keep_fraction = std::max(kNoiseMaxPointsPerSigma2 * noise.area_per_point / (noise.sigma * noise.sigma),
+                                        kNoiseMinThinnedPoints / static_cast<double>(cloud.size()));
+  if (noisy && keep_fraction < 1) {
+    std::vector<int32_t> keep;
+    for (std::size_t i = 0; i < cloud.size(); ++i) {
+      if (kept_in_sample(i, keep_fraction)) keep.push_back(static_cast<int32_t>(i));
+    }
+    noise.area_per_point *= static_cast<double>(cloud.size()) / static_cast<double>(keep.size());
+    diag.counts["noise_sample_points"] = static_cast<double>(keep.size());
+    cloud = subset(cloud, std::move(keep));
+    QC_ASSIGN_OR_RETURN(index, KnnIndex::build(cloud.positions));
+    sampling.spacing_median = estimate_sampling(index).spacing_median;
+  }
   if (noisy) sampling.area = noise.area_per_point * static_cast<double>(index.size());
   diag.counts["surface_area_estimate"] = sampling.area * norm.scale * norm.scale;
-  diag.counts["point_spacing_median"] = spacing * norm.scale;
+  diag.counts["point_spacing_median"] = sampling.spacing_median * norm.scale;
   diag.counts["noise_sigma_estimate"] = noise.sigma * norm.scale;
   diag.counts["noise_fit_neighbours"] = kNoiseScales[noise.scale];
+  if (noise.thinning > 1) diag.counts["noise_fit_thinning"] = noise.thinning;
   diag.counts["noise_kurtosis"] = noise.kurtosis;
   QC_RETURN_IF_ERROR(check_progress(progress, "sampling", 1.0));
   clock.lap("sampling");

@@ -118,9 +118,14 @@ SamplingEstimate estimate_sampling(const KnnIndex& index) {
 }
 
 
-NoiseEstimate estimate_noise(const KnnIndex& index) {
+namespace {
+
+// estimate_noise() at the scales of kNoiseScales over the points of `index`; `resolved` says whether
+// one of them resolved the surface.
+NoiseEstimate noise_at_scales(const KnnIndex& index, bool& resolved) {
   const std::size_t n = index.size();
   NoiseEstimate e;
+  resolved = false;
   if (n < 7) return e;
   const std::size_t stride = std::max<std::size_t>(1, n / kNoiseProbes);
   const std::size_t probes = (n + stride - 1) / stride;
@@ -148,12 +153,46 @@ NoiseEstimate estimate_noise(const KnnIndex& index) {
     e.residual[s] = median(residual);
     e.radius[s] = median(radius);
     e.kurtosis = median(kurtosis);
-    if (e.residual[s] <= kNoiseResolvedRatio * e.radius[s] || k == static_cast<int>(n)) break;
+    resolved = e.residual[s] <= kNoiseResolvedRatio * e.radius[s];
+    if (resolved || k == static_cast<int>(n)) break;
   }
   e.sigma = e.residual[e.scale];
   // k points spread evenly over a disc have an RMS distance from its centre of R / sqrt(2).
   const double k = static_cast<double>(std::min<std::size_t>(kNoiseScales[e.scale], n));
   e.area_per_point = 2 * 3.14159265358979323846 * e.radius[e.scale] * e.radius[e.scale] / k;
+  return e;
+}
+
+}  // namespace
+
+bool kept_in_sample(std::size_t i, double fraction) {
+  uint64_t x = static_cast<uint64_t>(i) + 0x9e3779b97f4a7c15ULL;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
+  x ^= x >> 31;
+  return static_cast<double>(x >> 11) * 0x1.0p-53 < fraction;
+}
+
+NoiseEstimate estimate_noise(const KnnIndex& index) {
+  bool resolved = false;
+  NoiseEstimate e = noise_at_scales(index, resolved);
+  // Unresolved at the largest scale: under noise the k nearest points of a dense cloud lie within a
+  // few sigmas (a blob, whose residual grows with its radius, not with the noise), so the same scales
+  // run on a sample, its neighbourhoods wider by sqrt(kNoiseThinning) at each step.
+  const double n = static_cast<double>(index.size());
+  for (double fraction = 1.0 / kNoiseThinning; !resolved && n * fraction >= kNoiseMinThinnedPoints;
+       fraction /= kNoiseThinning) {
+    std::vector<Vec3> points;
+    for (std::size_t i = 0; i < index.size(); ++i) {
+      if (kept_in_sample(i, fraction)) points.push_back(index.points()[i]);
+    }
+    const double kept = static_cast<double>(points.size()) / n;
+    StatusOr<KnnIndex> sample = KnnIndex::build(std::move(points));
+    if (!sample.is_ok()) break;  // not reached: the points are the index's, finite
+    e = noise_at_scales(*sample, resolved);
+    e.area_per_point *= kept;
+    e.thinning = 1 / kept;
+  }
   return e;
 }
 

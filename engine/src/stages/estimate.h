@@ -72,6 +72,14 @@ constexpr int kNoiseScaleCount = 5;
 constexpr int kNoiseMaxK = 384;
 // A scale resolves the surface when median residual <= this * median RMS in-plane radius.
 constexpr double kNoiseResolvedRatio = 0.2;
+// When no scale does, the scales run again on one point in kNoiseThinning (a fixed hash of the index),
+// and so on while one does not and at least kNoiseMinThinnedPoints remain: under noise the largest
+// scale of a dense cloud is a blob a few sigmas across, whose residual follows its radius, not the
+// noise. Measured on the noisy ellipsoid (sigma 0.05, gen_cloud noisy_ellipsoid), without thinning:
+// 0.047 at 20k points, 0.035 at 100k, XXX at 1M; the reference surrogate, built at 2 estimated sigmas,
+// came out in 14 pieces at 100k.
+constexpr int kNoiseThinning = 2;
+constexpr double kNoiseMinThinnedPoints = 2000;
 
 struct NoiseEstimate {
   double sigma = 0;  // units of the index's points
@@ -80,9 +88,23 @@ struct NoiseEstimate {
   double radius[kNoiseScaleCount] = {};
   double area_per_point = 0;  // surface area per point implied by the radius at the scale used
   double kurtosis = 3;        // median kurtosis of the fit's residuals at the scale used (normal: 3)
+  double thinning = 1;        // the estimate is of one point in this many (kNoiseThinning's powers)
 };
 
 NoiseEstimate estimate_noise(const KnnIndex& index);
+
+// Whether point i belongs to a sample of about `fraction` of the points: a fixed hash of the index, so
+// a uniform sample whatever the points' order (scan lines included), and nested (a smaller fraction
+// keeps a subset of a larger one's points).
+bool kept_in_sample(std::size_t i, double fraction);
+
+// A noisy cloud denser than this many points per sigma squared of noise (the area per point under
+// sigma^2 / kNoiseMaxPointsPerSigma2) is meshed from a sample of that density: the local fits that
+// denoise it (working cloud, surrogate) average at most 64-128 nearest points, which at a higher
+// density lie within a sigma or two and follow the noise (the noisy ellipsoid of gen_cloud, sigma
+// 0.05, about 6 true spacings at 100k points: the reference surrogate came out in 11 pieces, every run
+// in 19-74). The tests' noisy spheres and tori of 2 spacings (4 points per sigma^2) mesh right.
+constexpr double kNoiseMaxPointsPerSigma2 = 4.0;
 
 // A noisy cloud whose fit residuals have a kurtosis under this is two sheets closer than the
 // sampling resolves (two sheets 2 spacings apart: 1.07; Gaussian noise: 3, measured 2.97-3.33 on

@@ -209,6 +209,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     sampling = estimate_sampling(index);
   }
   const double spacing = sampling.spacing_median;
+  std::optional<KnnIndex> probe_index;
   if (summary != nullptr && summary->probes.size() >= kMinAreaProbes) {
     // A streamed cloud was voxel-thinned: its spacing is the voxels', more regular than a scan's,
     // and overstates the area (by about a fifth on a tube). The reservoir is a uniform sample of every
@@ -216,10 +217,29 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     std::vector<Vec3> probes;
     probes.reserve(summary->probes.size());
     for (const Vec3& p : summary->probes) probes.push_back((p - norm.centre) / norm.scale);
-    QC_ASSIGN_OR_RETURN(KnnIndex probe_index, KnnIndex::build(std::move(probes)));
-    sampling.area = estimate_sampling(probe_index).area;
+    QC_ASSIGN_OR_RETURN(KnnIndex probes_index, KnnIndex::build(std::move(probes)));
+    sampling.area = estimate_sampling(probes_index).area;
+    probe_index.emplace(std::move(probes_index));
   }
   NoiseEstimate noise = estimate_noise(index);
+  if (probe_index && noise.sigma > kNoiseSignificantSpacings * spacing) {
+    // Noisy and voxel-thinned: one point per voxel flattens the noise across the surface (the noisy
+    // ellipsoid at 3M points, voxels of a fifth of sigma: 0.086 for 0.05, kurtosis 2.3), the
+    // reservoir samples it as it is.
+    // When the reservoir holds as many points as the noise makes useful (kNoiseMaxPointsPerSigma2),
+    // it is the cloud meshed.
+    noise = estimate_noise(*probe_index);
+    const double reservoir = static_cast<double>(probe_index->size());
+    if (noise.sigma * noise.sigma >= kNoiseMaxPointsPerSigma2 * noise.area_per_point) {
+      cloud = PointCloud();
+      cloud.positions = probe_index->points();
+      index = std::move(*probe_index);
+      sampling.spacing_median = estimate_sampling(index).spacing_median;
+      diag.counts["noise_meshed_from_reservoir"] = reservoir;
+    } else {
+      noise.area_per_point *= reservoir / static_cast<double>(index.size());
+    }
+  }
   // Noisy: the local fits that follow (working cloud, surrogate, final projection) average over a
   // radius set by the noise, not by the point spacing. And the spacing is measured in 3D across
   // the noise, so the area it implies is too large (2-4x at 1-2 spacings of noise): the noise fit's
@@ -235,7 +255,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   // Noisy and denser than the fits can use (kNoiseMaxPointsPerSigma2): meshed from a sample of that
   // density, whatever the cloud's (its spacing measured again; the noise is the cloud's).
   const double keep_fraction = std::max(kNoiseMaxPointsPerSigma2 * noise.area_per_point / (noise.sigma * noise.sigma),
-                                        kNoiseMinThinnedPoints / static_cast<double>(cloud.size()));
+                                        kNoiseMinSamplePoints / static_cast<double>(cloud.size()));
   if (noisy && keep_fraction < 1) {
     std::vector<int32_t> keep;
     for (std::size_t i = 0; i < cloud.size(); ++i) {

@@ -103,8 +103,11 @@ bool kept_in_sample(std::size_t i, double fraction);
 // denoise it (working cloud, surrogate) average at most 64-128 nearest points, which at a higher
 // density lie within a sigma or two and follow the noise (the noisy ellipsoid of gen_cloud, sigma
 // 0.05, about 6 true spacings at 100k points: the reference surrogate came out in 11 pieces, every run
-// in 19-74). The tests' noisy spheres and tori of 2 spacings (4 points per sigma^2) mesh right.
+// in 19-74; at 8 points per sigma^2 the 1M-point one and a sphere of noise 1% of the diagonal at 100k
+// were still refused). A sample keeps at least kNoiseMinSamplePoints points (a sparse noisy cloud is
+// never thinned).
 constexpr double kNoiseMaxPointsPerSigma2 = 4.0;
+constexpr double kNoiseMinSamplePoints = 3000;
 
 // A noisy cloud whose fit residuals have a kurtosis under this is two sheets closer than the
 // sampling resolves (two sheets 2 spacings apart: 1.07; Gaussian noise: 3, measured 2.97-3.33 on

@@ -162,6 +162,7 @@ struct PreparedCloud {
   SamplingEstimate sampling;               // the area from a streamed input's reservoir, or from the noise fit
   NoiseEstimate noise;
   bool noisy = false;                      // noise sigma over kNoiseSignificantSpacings point spacings
+  std::size_t sampled_from = 0;            // noisy and meshed from a sample: the cloud's points, else 0
   double noise_fit_radius = 0;             // noisy: kNoiseFitRadius sigmas, the radius of the denoising fits
   Diagnostics diagnostics;                 // stage 1's: cleaning, timings, counts, a two-sheet warning
 
@@ -210,6 +211,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   }
   const double spacing = sampling.spacing_median;
   std::optional<KnnIndex> probe_index;
+  std::size_t sampled_from = 0;
   if (summary != nullptr && summary->probes.size() >= kMinAreaProbes) {
     // A streamed cloud was voxel-thinned: its spacing is the voxels', more regular than a scan's,
     // and overstates the area (by about a fifth on a tube). The reservoir is a uniform sample of every
@@ -231,6 +233,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     noise = estimate_noise(*probe_index);
     const double reservoir = static_cast<double>(probe_index->size());
     if (noise.sigma * noise.sigma >= kNoiseMaxPointsPerSigma2 * noise.area_per_point) {
+      sampled_from = static_cast<std::size_t>(summary->points);
       cloud = PointCloud();
       cloud.positions = probe_index->points();
       index = std::move(*probe_index);
@@ -263,6 +266,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     }
     noise.area_per_point *= static_cast<double>(cloud.size()) / static_cast<double>(keep.size());
     diag.counts["noise_sample_points"] = static_cast<double>(keep.size());
+    if (sampled_from == 0) sampled_from = summary != nullptr ? static_cast<std::size_t>(summary->points) : cloud.size();
     cloud = subset(cloud, std::move(keep));
     QC_ASSIGN_OR_RETURN(index, KnnIndex::build(cloud.positions));
     sampling.spacing_median = estimate_sampling(index).spacing_median;
@@ -278,7 +282,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   clock.lap("sampling");
   const double noise_fit_radius = noisy ? kNoiseFitRadius * noise.sigma : 0.0;
   return PreparedCloud{&input, summary, std::move(cloud), norm, std::move(index), sampling, noise, noisy,
-                       noise_fit_radius, std::move(diag)};
+                       sampled_from, noise_fit_radius, std::move(diag)};
 }
 
 // One run of the pipeline at one edge length, and what the topology guard keeps between runs.
@@ -606,7 +610,15 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
   const double scale = cloud.norm.scale, spacing = cloud.spacing(), sigma = cloud.sigma();
   const double n = static_cast<double>(cloud.index.size());
   std::string message;
-  if (cloud.noisy || attempt.h <= attempt.noise_floor * sigma * (1 + 1e-6)) {
+  if (cloud.sampled_from > 0) {
+    // More points of the same noise would be sampled down to as many again: only less noise helps.
+    message = "the cloud's noise (sigma " + fixed(sigma * scale, 3) + ", " + fixed(100 * sigma, 2) +
+              "% of its bounding-box diagonal) hides its surface at every edge it allows: its " +
+              std::to_string(cloud.sampled_from) + " points were meshed from a sample of " +
+              std::to_string(cloud.index.size()) + ", as many as the fits over that noise use, so more " +
+              "points of this noise do not help; denoise the cloud or scan it with less noise (the cloud's " +
+              "surface: " + refs + "; tried " + tried + ")";
+  } else if (cloud.noisy || attempt.h <= attempt.noise_floor * sigma * (1 + 1e-6)) {
     // Averaging m points of noise sigma leaves sigma / sqrt(m); the finest edge tried needs that
     // under a twentieth of itself from the points within half an edge.
     const double h = attempt.h;

@@ -120,6 +120,40 @@ TEST(TopologyGuard, SparseNoisyEllipsoidMeshesClosedOrFailsWithTheNoise) {
   }
 }
 
+// Dense noisy clouds (sigma 3-6 true point spacings): main refused both (the noise estimate's largest
+// neighbourhoods lay within the noise, 0.035 for 0.05 on the ellipsoid; the reference surrogate and
+// every run, fitted over their 64-128 nearest points, came out in 11-74 pieces). Now the noise is
+// measured on a sample whose neighbourhoods resolve the surface, and the cloud is meshed from a sample
+// of 4 points per sigma^2: closed, one component, the noise near the truth.
+TEST(TopologyGuard, DenseNoisyCloudsMeshClosedFromASampleOfTheirNoise) {
+  struct Case {
+    const char* name;
+    PointCloud cloud;
+    double sigma;  // true, per coordinate
+    int chi;
+  };
+  PointCloud torus = testing::sample_torus(100000, 1.0, 0.4, 41);
+  const double torus_sigma = 0.01 * bounding_box(torus.positions).diagonal();
+  testing::add_noise(torus, 0.01, 42);
+  Case cases[] = {{"ellipsoid", testing::sample_noisy_ellipsoid(100000, 1.0, 0.7, 0.5, 0.05, 43), 0.05, 2},
+                  {"torus", std::move(torus), torus_sigma, 0}};
+  for (Case& c : cases) {
+    SCOPED_TRACE(c.name);
+    c.cloud.normals.clear();
+    StatusOr<QuadrangulateResult> r = quadrangulate(c.cloud, QuadrangulateOptions());
+    ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+    const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+    EXPECT_TRUE(t.manifold() && t.closed()) << describe_result(*r);
+    EXPECT_EQ(t.components, 1) << describe_result(*r);
+    EXPECT_EQ(t.euler, c.chi) << describe_result(*r);
+    EXPECT_GE(t.faces, 24) << describe_result(*r);
+    const std::map<std::string, double>& counts = r->diagnostics.counts;
+    EXPECT_NEAR(counts.at("noise_sigma_estimate") / c.sigma, 1.0, 0.25) << counts.at("noise_sigma_estimate");
+    ASSERT_TRUE(counts.count("noise_sample_points")) << describe_result(*r);
+    EXPECT_LT(counts.at("noise_sample_points"), 0.5 * static_cast<double>(c.cloud.size()));
+  }
+}
+
 TEST(TopologyGuard, NoiseEstimateDoesNotTakeCurvatureForNoise) {
   // A small clean sphere sampled sparsely: its neighbourhoods are curved caps. The estimate must
   // stay far below the spacing (noise of one spacing measures about 0.7 spacings).

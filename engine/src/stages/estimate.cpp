@@ -121,8 +121,8 @@ SamplingEstimate estimate_sampling(const KnnIndex& index) {
 namespace {
 
 // estimate_noise() at the scales of kNoiseScales over the points of `index`; `resolved` says whether
-// one of them resolved the surface.
-NoiseEstimate noise_at_scales(const KnnIndex& index, bool& resolved) {
+// one of them resolved the surface (residual <= `ratio` * radius).
+NoiseEstimate noise_at_scales(const KnnIndex& index, double ratio, bool& resolved) {
   const std::size_t n = index.size();
   NoiseEstimate e;
   resolved = false;
@@ -153,7 +153,7 @@ NoiseEstimate noise_at_scales(const KnnIndex& index, bool& resolved) {
     e.residual[s] = median(residual);
     e.radius[s] = median(radius);
     e.kurtosis = median(kurtosis);
-    resolved = e.residual[s] <= kNoiseResolvedRatio * e.radius[s];
+    resolved = e.residual[s] <= ratio * e.radius[s];
     if (resolved || k == static_cast<int>(n)) break;
   }
   e.sigma = e.residual[e.scale];
@@ -175,11 +175,14 @@ bool kept_in_sample(std::size_t i, double fraction) {
 
 NoiseEstimate estimate_noise(const KnnIndex& index) {
   bool resolved = false;
-  NoiseEstimate e = noise_at_scales(index, resolved);
+  NoiseEstimate e = noise_at_scales(index, kNoiseResolvedRatio, resolved);
   // Unresolved at the largest scale: under noise the k nearest points of a dense cloud lie within a
   // few sigmas (a blob, whose residual grows with its radius, not with the noise), so the same scales
-  // run on a sample, its neighbourhoods wider by sqrt(kNoiseThinning) at each step.
+  // run on a sample, its neighbourhoods wider by sqrt(kNoiseThinning) at each step. None resolving,
+  // the scale of the smallest ratio is the estimate.
   const double n = static_cast<double>(index.size());
+  double best_ratio = 0;
+  NoiseEstimate best;
   for (double fraction = 1.0 / kNoiseThinning; !resolved && n * fraction >= kNoiseMinThinnedPoints;
        fraction /= kNoiseThinning) {
     std::vector<Vec3> points;
@@ -189,10 +192,21 @@ NoiseEstimate estimate_noise(const KnnIndex& index) {
     const double kept = static_cast<double>(points.size()) / n;
     StatusOr<KnnIndex> sample = KnnIndex::build(std::move(points));
     if (!sample.is_ok()) break;  // not reached: the points are the index's, finite
-    e = noise_at_scales(*sample, resolved);
+    e = noise_at_scales(*sample, kNoiseSampleResolvedRatio, resolved);
     e.area_per_point *= kept;
     e.thinning = 1 / kept;
+    for (int s = 0; s <= e.scale; ++s) {
+      const double ratio = e.radius[s] > 0 ? e.residual[s] / e.radius[s] : 1e300;
+      if (best_ratio == 0 || ratio < best_ratio) {
+        best_ratio = ratio;
+        best = e;
+        best.scale = s;
+        best.sigma = e.residual[s];
+        best.area_per_point = 2 * 3.14159265358979323846 * e.radius[s] * e.radius[s] / kNoiseScales[s] * kept;
+      }
+    }
   }
+  if (!resolved && best_ratio > 0) return best;
   return e;
 }
 

@@ -75,10 +75,15 @@ constexpr double kNoiseResolvedRatio = 0.2;
 // When no scale does, the scales run again on one point in kNoiseThinning (a fixed hash of the index),
 // and so on while one does not and at least kNoiseMinThinnedPoints remain: under noise the largest
 // scale of a dense cloud is a blob a few sigmas across, whose residual follows its radius, not the
-// noise. Measured on the noisy ellipsoid (sigma 0.05, gen_cloud noisy_ellipsoid), without thinning:
-// 0.047 at 20k points, 0.035 at 100k, XXX at 1M; the reference surrogate, built at 2 estimated sigmas,
-// came out in 14 pieces at 100k.
+// noise. Measured on the noisy ellipsoid (sigma 0.05, gen_cloud noisy_ellipsoid), without samples:
+// 0.047 at 20k points, 0.035 at 100k (the reference surrogate, built at 2 estimated sigmas, came out in
+// 14 pieces); with them 0.050-0.053 from 20k to 3M points (sphere and torus of noise 1% of the
+// diagonal at 100k and 1M: within 5% of the truth).
 constexpr int kNoiseThinning = 2;
+// A sample's scale resolves the surface at this ratio: at 0.2 the patches of the tests' noisy torus
+// (30k points, noise of 2 spacings) were a tube radius across and the estimate 33% high (0.26 without
+// a sample, 0.27 on the noisy ellipsoid at 100k: 4% high).
+constexpr double kNoiseSampleResolvedRatio = 0.27;
 constexpr double kNoiseMinThinnedPoints = 2000;
 
 struct NoiseEstimate {

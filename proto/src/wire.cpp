@@ -142,6 +142,7 @@ QuadrangulateOptions JobOptions::to_engine() const {
   o.alignment = alignment;
   o.uniform_size = uniform_size;
   o.conformal_scale = conformal_scale;
+  o.graded_refinement = graded_refinement;
   // No thread policy here: the server decides how many threads a job gets (--threads-per-job).
   return o;
 }
@@ -170,6 +171,10 @@ Status apply_job_option(JobOptions& options, std::string_view key, std::string_v
     auto v = to_double(value);
     if (!v || *v < 0 || *v > 10) return invalid(k, "must be a number in [0, 10], got '" + std::string(value) + "'");
     options.alignment = *v;
+  } else if (key == "graded_refinement") {
+    auto v = to_bool(value);
+    if (!v) return invalid(k, "must be true or false, got '" + std::string(value) + "'");
+    options.graded_refinement = *v;
   } else if (key == "conformal_scale") {
     auto v = to_double(value);
     if (!v || *v < 0 || *v > 1) return invalid(k, "must be a number in [0, 1], got '" + std::string(value) + "'");
@@ -179,7 +184,7 @@ Status apply_job_option(JobOptions& options, std::string_view key, std::string_v
     if (!v) return invalid(k, "must be ply, obj or draco, got '" + std::string(value) + "'");
     options.format = *v;
   } else {
-    return invalid(k, "unknown option (known: target_edge_length, target_faces, pure_quad, uniform_size, alignment, conformal_scale, format)");
+    return invalid(k, "unknown option (known: target_edge_length, target_faces, pure_quad, uniform_size, graded_refinement, alignment, conformal_scale, format)");
   }
   return Status::ok();
 }
@@ -218,6 +223,7 @@ json to_json(const JobOptions& o) {
               {"uniform_size", o.uniform_size},
               {"alignment", o.alignment},
               {"conformal_scale", o.conformal_scale},
+              {"graded_refinement", o.graded_refinement},
               {"format", mesh_format_name(o.format)}};
 }
 

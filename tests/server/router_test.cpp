@@ -517,6 +517,17 @@ TEST(Wire, ConformalScaleOptionReachesTheEngine) {
   EXPECT_EQ(back->conformal_scale, 0.5);
 }
 
+TEST(Wire, GradedRefinementOptionReachesTheEngine) {
+  EXPECT_TRUE(proto::parse_job_options({}).value().to_engine().graded_refinement);
+  auto options = proto::parse_job_options({{"graded_refinement", "false"}});
+  ASSERT_TRUE(options.is_ok()) << options.status().to_string();
+  EXPECT_FALSE(options->to_engine().graded_refinement);
+  EXPECT_FALSE(proto::parse_job_options({{"graded_refinement", "sometimes"}}).is_ok());
+  auto back = proto::parse_job_options_json(proto::to_json(*options).dump(), proto::JobOptions{});
+  ASSERT_TRUE(back.is_ok()) << back.status().to_string();
+  EXPECT_FALSE(back->graded_refinement);
+}
+
 TEST(Wire, OptionsAndRecordRoundTrip) {
   auto options = proto::parse_job_options({{"target_faces", "800"}, {"pure_quad", "true"}, {"format", "drc"}});
   ASSERT_TRUE(options.is_ok()) << options.status().to_string();

@@ -50,6 +50,7 @@ struct JobOptions {
   double alignment = 1.0;               // 0 .. 10, principal-direction alignment weight
   bool uniform_size = false;            // keep the asked edge even where it loses the cloud's topology
   double conformal_scale = 0;           // 0 .. 1, how far the edge may follow the conformal factor
+  bool graded_refinement = true;        // refine only near thin parts (false: the finer edge everywhere)
   MeshFormat format = MeshFormat::kPly; // default format of GET .../result
 
   QuadrangulateOptions to_engine() const;

@@ -7,6 +7,8 @@
 #include <cmath>
 #include <utility>
 
+#include "parallel.h"
+
 namespace quadcloud {
 namespace {
 
@@ -66,16 +68,20 @@ double min_corner_sine(const Mesh& mesh, std::size_t f, const Vec3& normal, int3
   return worst;
 }
 
-// The cloud points around x: its k nearest, or all within `radius` when they are more (at most 256).
+// The cloud points around x: its k nearest, or all within `radius` when they are more (at most 256);
+// with `at`, their positions too (from the tree's copy, which the search has just read).
 void neighbourhood(const KnnIndex& index, const Vec3& x, int k, double radius, std::vector<int32_t>& ids,
-                   std::vector<double>& sqdist) {
+                   std::vector<double>& sqdist, std::vector<Vec3>* at = nullptr) {
   constexpr int kMost = 256;
   ids.resize(kMost);
   sqdist.resize(kMost);
-  int count = radius > 0 ? index.knn_within(x, kMost, radius, ids.data(), sqdist.data()) : 0;
-  if (count < k) count = index.knn(x, std::min(k, kMost), ids.data(), sqdist.data());
+  if (at != nullptr) at->resize(kMost);
+  Vec3* out = at != nullptr ? at->data() : nullptr;
+  int count = radius > 0 ? index.knn_within(x, kMost, radius, ids.data(), sqdist.data(), out) : 0;
+  if (count < k) count = index.knn(x, std::min(k, kMost), ids.data(), sqdist.data(), out);
   ids.resize(count);
   sqdist.resize(count);
+  if (at != nullptr) at->resize(count);
 }
 
 // Surface variation of the cloud around x (at least kCreasePoints points, all within `radius`):
@@ -391,23 +397,24 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
   // least squares (each point weighted by the vertex's barycentric weight at its nearest point on
   // the vertex's faces), at most a quarter of its mean edge. One Jacobi pass.
   // The nearest point to p on v's faces, as triangles fanned from v (a quad: two), and v's
-  // barycentric weight there.
+  // barycentric weight there, with v at `at` (the other vertices where the mesh has them).
   struct FanPoint {
     double sqdist = std::numeric_limits<double>::infinity();
     double weight = 0;
     Vec3 foot = Vec3::Zero();
   };
-  auto nearest_on_fan = [&](const Vec3& p, int32_t v) {
+  auto nearest_on_fan = [&](const Vec3& p, int32_t v, const Vec3& at_v) {
     FanPoint near;
+    auto position = [&](int32_t w) -> const Vec3& { return w == v ? at_v : mesh.vertices[w]; };
     for (int32_t k = start[v]; k < start[v + 1]; ++k) {
       const auto face = mesh.face(incident[k]);
       const int size = static_cast<int>(face.size());
       int j = 0;
       while (face[j] != v) ++j;
       for (int t = 1; t + 1 < size; ++t) {
-        const Vec3& a = mesh.vertices[v];
-        const Vec3& b = mesh.vertices[face[(j + t) % size]];
-        const Vec3& c = mesh.vertices[face[(j + t + 1) % size]];
+        const Vec3& a = at_v;
+        const Vec3& b = position(face[(j + t) % size]);
+        const Vec3& c = position(face[(j + t + 1) % size]);
         const Vec3 w = closest_barycentric(p, a, b, c);
         const Vec3 at = w[0] * a + w[1] * b + w[2] * c;
         const double d = (p - at).squaredNorm();
@@ -417,79 +424,105 @@ Status relax_quads(Mesh& mesh, const KnnIndex& index, const RelaxQuadsOptions& o
     return near;
   };
   compute_face_normals();
-  std::vector<int32_t> fit_ids;
-  std::vector<double> fit_sqdist;
+  // One Jacobi pass: every vertex reads the mesh as it is, so the vertices run on every core.
   std::vector<Vec3> shift(projected_ids.size(), Vec3::Zero());
-  for (std::size_t i = 0; i < projected_ids.size(); ++i) {
-    const int32_t v = projected_ids[i];
-    Vec3 normal = Vec3::Zero();
-    double ring_edge = 0;
-    int ring_count = 0;
-    for (int32_t k = start[v]; k < start[v + 1]; ++k) {
-      normal += face_normal[incident[k]];
-      for (int32_t w : mesh.face(incident[k])) {
-        if (w == v) continue;
-        ring_edge += (mesh.vertices[w] - mesh.vertices[v]).norm();
-        ++ring_count;
+  parallel_for_chunks(static_cast<int64_t>(projected_ids.size()), [&](int64_t begin, int64_t end) {
+    std::vector<int32_t> fit_ids;
+    std::vector<double> fit_sqdist;
+    std::vector<Vec3> fit_points;
+    for (int64_t i = begin; i < end; ++i) {
+      const int32_t v = projected_ids[i];
+      Vec3 normal = Vec3::Zero();
+      double ring_edge = 0;
+      int ring_count = 0;
+      for (int32_t k = start[v]; k < start[v + 1]; ++k) {
+        normal += face_normal[incident[k]];
+        for (int32_t w : mesh.face(incident[k])) {
+          if (w == v) continue;
+          ring_edge += (mesh.vertices[w] - mesh.vertices[v]).norm();
+          ++ring_count;
+        }
       }
+      if (!(normal.norm() > 0) || ring_count == 0) continue;
+      normal.normalize();
+      ring_edge /= ring_count;
+      neighbourhood(index, mesh.vertices[v], kFitPoints, options.projection.radius, fit_ids, fit_sqdist, &fit_points);
+      double sum_ws = 0, sum_ww = 0;
+      for (const Vec3& p : fit_points) {
+        const FanPoint near = nearest_on_fan(p, v, mesh.vertices[v]);
+        sum_ws += near.weight * (p - near.foot).dot(normal);
+        sum_ww += near.weight * near.weight;
+      }
+      if (!(sum_ww > 1e-6)) continue;
+      shift[i] = kFitStep * std::clamp(sum_ws / sum_ww, -0.25 * ring_edge, 0.25 * ring_edge) * normal;
     }
-    if (!(normal.norm() > 0) || ring_count == 0) continue;
-    normal.normalize();
-    ring_edge /= ring_count;
-    neighbourhood(index, mesh.vertices[v], kFitPoints, options.projection.radius, fit_ids, fit_sqdist);
-    double sum_ws = 0, sum_ww = 0;
-    for (int32_t q : fit_ids) {
-      const Vec3& p = index.points()[q];
-      const FanPoint near = nearest_on_fan(p, v);
-      sum_ws += near.weight * (p - near.foot).dot(normal);
-      sum_ww += near.weight * near.weight;
-    }
-    if (!(sum_ww > 1e-6)) continue;
-    shift[i] = kFitStep * std::clamp(sum_ws / sum_ww, -0.25 * ring_edge, 0.25 * ring_edge) * normal;
-  }
+  }, 256);
   for (std::size_t i = 0; i < projected_ids.size(); ++i) {
     if (shift[i] != Vec3::Zero()) ++rep.heights_fitted;
     mesh.vertices[projected_ids[i]] += shift[i];
   }
   // The distance check, in vertex order (each sees the ones before it).
-  std::vector<int32_t> guard_ids;
-  std::vector<double> guard_sqdist;
-  // Mean squared distance from the guard points to v's faces (as triangles fanned from v), over
-  // those whose nearest point there is not on the faces' outer rim (v's weight above 0: the others
-  // lie over a neighbour's faces, and moving v changes which); -1 when there is none.
-  auto local_error = [&](int32_t v) {
+  // Mean squared distance from the guard points `near` to v's faces (as triangles fanned from v, v at
+  // `at_v`), over those whose nearest point there is not on the faces' outer rim (v's weight above 0:
+  // the others lie over a neighbour's faces, and moving v changes which); -1 when there is none.
+  auto local_error = [&](const Vec3* near, int count_near, int32_t v, const Vec3& at_v) {
     double e = 0;
     int count = 0;
-    for (int32_t q : guard_ids) {
-      const Vec3& p = index.points()[q];
-      const FanPoint near = nearest_on_fan(p, v);
-      if (near.weight > 1e-9) {
-        e += near.sqdist;
+    for (int q = 0; q < count_near; ++q) {
+      const FanPoint fan = nearest_on_fan(near[q], v, at_v);
+      if (fan.weight > 1e-9) {
+        e += fan.sqdist;
         ++count;
       }
     }
     return count > 0 ? e / count : -1.0;
   };
-  compute_face_normals();
-  for (int32_t v : moving) {
-    const Vec3 now = mesh.vertices[v];
-    if (now == original[v]) continue;
-    index.knn(now, kGuardPoints, guard_ids, guard_sqdist);
-    const double after = local_error(v);
-    mesh.vertices[v] = original[v];
-    const double before = local_error(v);
+  // Whether v goes back to where the relaxation found it, the other vertices where the mesh has
+  // them (v itself is at its relaxed and height-fitted position, `now`).
+  auto reverts = [&](int32_t v) {
+    const Vec3& now = mesh.vertices[v];
+    int32_t ids[kGuardPoints];
+    double sqdist[kGuardPoints];
+    Vec3 near[kGuardPoints];
+    const int found = index.knn(now, kGuardPoints, ids, sqdist, near);
+    const double after = local_error(near, found, v, now);
+    const double before = local_error(near, found, v, original[v]);
     // Distances under a thousandth of an edge do not count (a plane's points are all on the mesh).
     double edge = 0;
-    for (int32_t w : mesh.face(incident[start[v]])) edge = std::max(edge, (mesh.vertices[w] - original[v]).norm());
+    for (int32_t w : mesh.face(incident[start[v]])) {
+      edge = std::max(edge, ((w == v ? original[v] : mesh.vertices[w]) - original[v]).norm());
+    }
     const double slack = 1e-6 * edge * edge;
     bool revert = after >= 0 && before >= 0 && after > before * (1 + kGuardTolerance) + slack;
     // Not when going back would make a corner sharper than the flip-free bound.
     for (int32_t k = start[v]; k < start[v + 1] && revert; ++k) {
       const int32_t f = incident[k];
-      revert = min_corner_sine(mesh, f, face_normal[f], -1, Vec3::Zero()) >= kSafeCornerSine;
+      revert = min_corner_sine(mesh, f, face_normal[f], v, original[v]) >= kSafeCornerSine;
     }
-    if (revert) ++rep.moves_reverted;
-    else mesh.vertices[v] = now;
+    return revert;
+  };
+  compute_face_normals();
+  // Each vertex's answer depends on its faces' other vertices. First every answer with all of them
+  // where they are now, on every core; then in vertex order, a vertex one of whose face neighbours
+  // went back before it is asked again with the mesh as the order has left it (the same answers as
+  // asking each in turn: the others are as that pass assumed).
+  std::vector<char> revert(nv, 0);
+  parallel_for(static_cast<int64_t>(moving.size()), [&](int64_t m) {
+    const int32_t v = moving[m];
+    if (mesh.vertices[v] != original[v]) revert[v] = reverts(v) ? 1 : 0;
+  }, 256);
+  std::vector<char> went_back(nv, 0);
+  for (int32_t v : moving) {
+    if (mesh.vertices[v] == original[v]) continue;
+    bool neighbour_back = false;
+    for (int32_t k = start[v]; k < start[v + 1] && !neighbour_back; ++k) {
+      for (int32_t w : mesh.face(incident[k])) neighbour_back = neighbour_back || went_back[w];
+    }
+    if (neighbour_back ? reverts(v) : revert[v] != 0) {
+      ++rep.moves_reverted;
+      mesh.vertices[v] = original[v];
+      went_back[v] = 1;
+    }
   }
   return Status::ok();
 }

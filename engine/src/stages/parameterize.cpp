@@ -201,28 +201,61 @@ class EnergyAssembler {
       }
       faces_.push_back(face);
     }
-    // The pattern, from the triplets in assembly order, and each triplet's slot in it.
-    std::vector<Eigen::Triplet<double>> trip;
-    trip.reserve(18 * faces_.size());
+    // The pattern: u couples with u and v with v of the wedges that share a face, so column 2w (and
+    // 2w + 1) holds the rows 2w' (2w' + 1) of the wedges w' adjacent to w, in increasing order: the
+    // matrix setFromTriplets made of the assembly's triplets, built from the wedges' adjacency
+    // instead of sorting 18 triplets a face. Then each triplet's slot in it, in assembly order.
+    const int nw = cut.num_wedges;
+    std::vector<int> adj_start(nw + 1, 0);
+    for (const Face& face : faces_) {
+      for (int j = 0; j < 3; ++j) adj_start[cut.corner_wedge[3 * face.f + j] + 1] += 3;
+    }
+    for (int w = 0; w < nw; ++w) adj_start[w + 1] += adj_start[w];
+    std::vector<int> adj(adj_start[nw]);
+    {
+      std::vector<int> fill(adj_start.begin(), adj_start.end() - 1);
+      for (const Face& face : faces_) {
+        for (int j = 0; j < 3; ++j) {
+          const int wj = cut.corner_wedge[3 * face.f + j];
+          for (int i = 0; i < 3; ++i) adj[fill[wj]++] = cut.corner_wedge[3 * face.f + i];
+        }
+      }
+    }
+    std::vector<int> adj_count(nw, 0);  // distinct wedges adjacent to w, sorted at adj_start[w]
+    for (int w = 0; w < nw; ++w) {
+      int* first = adj.data() + adj_start[w];
+      int* last = adj.data() + adj_start[w + 1];
+      std::sort(first, last);
+      adj_count[w] = static_cast<int>(std::unique(first, last) - first);
+    }
+    a_.resize(n, n);
+    int nnz = 0;
+    for (int w = 0; w < nw; ++w) nnz += 2 * adj_count[w];
+    a_.resizeNonZeros(nnz);
+    int* outer = a_.outerIndexPtr();
+    int* inner = a_.innerIndexPtr();
+    int q = 0;
+    for (int c = 0; c < n; ++c) {
+      outer[c] = q;
+      if (c >= 2 * nw) continue;
+      const int w = c / 2, parity = c % 2;
+      for (int r = 0; r < adj_count[w]; ++r) inner[q++] = 2 * adj[adj_start[w] + r] + parity;
+    }
+    outer[n] = q;
+    std::fill(a_.valuePtr(), a_.valuePtr() + nnz, 0.0);
+    slot_.resize(18 * faces_.size());
+    std::size_t t = 0;
     for (const Face& face : faces_) {
       for (int i = 0; i < 3; ++i) {
         const int wi = cut.corner_wedge[3 * face.f + i];
         for (int j = 0; j < 3; ++j) {
           const int wj = cut.corner_wedge[3 * face.f + j];
-          trip.emplace_back(2 * wi, 2 * wj, 0.0);
-          trip.emplace_back(2 * wi + 1, 2 * wj + 1, 0.0);
+          const int* first = adj.data() + adj_start[wj];
+          const int rank = static_cast<int>(std::lower_bound(first, first + adj_count[wj], wi) - first);
+          slot_[t++] = outer[2 * wj] + rank;
+          slot_[t++] = outer[2 * wj + 1] + rank;
         }
       }
-    }
-    a_.resize(n, n);
-    a_.setFromTriplets(trip.begin(), trip.end());
-    a_.makeCompressed();
-    slot_.resize(trip.size());
-    const int* outer = a_.outerIndexPtr();
-    const int* inner = a_.innerIndexPtr();
-    for (std::size_t t = 0; t < trip.size(); ++t) {
-      const int col = trip[t].col(), row = trip[t].row();
-      slot_[t] = static_cast<int>(std::lower_bound(inner + outer[col], inner + outer[col + 1], row) - inner);
     }
   }
 

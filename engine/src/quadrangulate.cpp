@@ -270,34 +270,52 @@ double choose_edge(const PreparedCloud& cloud, const QuadrangulateOptions& optio
   return h;
 }
 
+// Work on a second thread beside the main thread's stages: started under the caller's worker limit,
+// stopped on cancellation and when the run returns early (the destructor waits for it).
+template <typename R>
+class SideTask {
+ public:
+  explicit SideTask(Progress* progress) : side_progress_(progress) {}
+  ~SideTask() { SideProgress::StopOnExit stop(side_progress_); }  // stops it; then future_ waits
+  SideTask(const SideTask&) = delete;
+  SideTask& operator=(const SideTask&) = delete;
+
+  // Runs body(progress) on a thread of its own.
+  template <typename F>
+  void start(F body) {
+    const int limit = t_worker_limit;
+    future_ = std::async(std::launch::async, [this, limit, body = std::move(body)]() -> R {
+      ScopedWorkerLimit same(limit);
+      return body(&side_progress_);
+    });
+  }
+  bool started() const { return future_.valid(); }
+  R wait() { return future_.get(); }
+
+ private:
+  SideProgress side_progress_;
+  std::future<R> future_;
+};
+
 // Stages 4-6 (curvature, cross field, singularities) need the working cloud and its normals; the
 // transfer and the surrogate (stage 7) need the normals but not the field, which only the
-// surrogate's guide reads. With two workers or more the two run side by side; the side thread stops
-// on cancellation, and when the run returns early (the destructor waits for it).
+// surrogate's guide reads. With two workers or more the two run side by side.
 class FieldDirections {
  public:
-  explicit FieldDirections(Progress* progress) : progress_(progress), side_progress_(progress) {}
-  ~FieldDirections() { SideProgress::StopOnExit stop(side_progress_); }  // stops it; then directions_ waits
-  FieldDirections(const FieldDirections&) = delete;
-  FieldDirections& operator=(const FieldDirections&) = delete;
+  explicit FieldDirections(Progress* progress) : progress_(progress), side_(progress) {}
 
   // Starts them (or runs them here, with their status, on one worker).
   Status start(FieldHalfway& halfway, const FieldOptions& options) {
     if (worker_count() < 2) return compute_field_directions(halfway, options, progress_);
-    const int limit = t_worker_limit;
-    directions_ = std::async(std::launch::async, [&halfway, &options, this, limit] {
-      ScopedWorkerLimit same(limit);
-      return compute_field_directions(halfway, options, &side_progress_);
-    });
+    side_.start([&halfway, &options](Progress* side) { return compute_field_directions(halfway, options, side); });
     return Status::ok();
   }
   // Their status once they are done.
-  Status wait() { return directions_.valid() ? directions_.get() : Status::ok(); }
+  Status wait() { return side_.started() ? side_.wait() : Status::ok(); }
 
  private:
   Progress* progress_;
-  SideProgress side_progress_;
-  std::future<Status> directions_;
+  SideTask<Status> side_;
 };
 
 SurrogateOptions surrogate_options(const PreparedCloud& cloud, double spacing) {
@@ -464,20 +482,49 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   clock.lap("surrogate_mesh");
   export_to(surrogate, diag);
 
-  // The cloud's topology, once per quadrangulate() (the first run's).
+  // The cloud's topology, once per quadrangulate() (the first run's). Only the repair after stage 9
+  // reads it: with two workers it is found beside stages 4-9 (the parameterization's factorization
+  // keeps one core), its timing in its place among the stages all the same. A failure of it is
+  // the run's, as when it ran here.
+  struct TimedTopology {
+    StatusOr<CloudTopology> topology;
+    double seconds = 0;
+  };
+  SideTask<TimedTopology> reference(progress);
+  const std::size_t reference_timing = diag.timings.size();
   if (!attempt.reference) {
-    QC_ASSIGN_OR_RETURN(attempt.reference, reference_topology(cloud, 1, h, surrogate, s, progress));
-    clock.lap("cloud_topology");
+    if (worker_count() < 2) {
+      QC_ASSIGN_OR_RETURN(attempt.reference, reference_topology(cloud, 1, h, surrogate, s, progress));
+      clock.lap("cloud_topology");
+    } else {
+      reference.start([&cloud, h, &surrogate, s](Progress* side) {
+        const Clock::time_point start = Clock::now();
+        StatusOr<CloudTopology> topology = reference_topology(cloud, 1, h, surrogate, s, side);
+        return TimedTopology{std::move(topology), seconds_since(start)};
+      });
+    }
   }
-  export_reference(*attempt.reference, cloud.norm.scale, diag);
+  // Waits for it (once): its status, the later stages' otherwise.
+  auto reference_ready = [&](Status later) -> Status {
+    if (!reference.started()) return later;
+    TimedTopology found = reference.wait();
+    if (!found.topology.is_ok()) return found.topology.status();
+    diag.timings.insert(diag.timings.begin() + static_cast<std::ptrdiff_t>(reference_timing),
+                        {"cloud_topology", found.seconds});
+    attempt.reference = std::move(*found.topology);
+    return later;
+  };
 
-  QC_RETURN_IF_ERROR(directions.wait());
+  if (Status done = directions.wait(); !done.is_ok()) return reference_ready(done);
   diag.timings.insert(diag.timings.end(), field.timings.begin() + first_half_timings, field.timings.end());
   export_to(field, diag);
 
   // Stages 7-9: the surrogate's field, cut, seamless parameterization, mixed-integer rounding, quads.
-  QC_ASSIGN_OR_RETURN(ParamResult param,
-                      parameterize_surrogate(surrogate, oriented.nearest_working, field, h, options, progress));
+  StatusOr<ParamResult> parameterized =
+      parameterize_surrogate(surrogate, oriented.nearest_working, field, h, options, progress);
+  QC_RETURN_IF_ERROR(reference_ready(parameterized.is_ok() ? Status::ok() : parameterized.status()));
+  export_reference(*attempt.reference, cloud.norm.scale, diag);
+  ParamResult& param = *parameterized;
   export_to(param, diag);
   clock.restart();
   // Stage 9: what extraction left broken, repaired; holes filled except along real boundaries.

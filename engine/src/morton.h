@@ -37,6 +37,28 @@ inline std::vector<int32_t> order_by_code(const std::vector<uint64_t>& code) {
   for (uint64_t c : code) all |= c;
   constexpr int kBits = 11;
   constexpr std::size_t kBuckets = std::size_t{1} << kBits;
+  if (all >> 32 == 0 && n <= std::size_t{1} << 31) {
+    // Codes of 32 bits or fewer (a coarse grid: the subsampling's): (code, index) packed in one
+    // word, code above, sorted on the code's digits; half the memory and the traffic of the pairs.
+    std::vector<uint64_t> packed(n), scratch(n);
+    for (std::size_t i = 0; i < n; ++i) packed[i] = code[i] << 32 | i;
+    std::vector<std::size_t> start(kBuckets);
+    for (int shift = 0; shift < 32 && (all >> shift) != 0; shift += kBits) {
+      std::fill(start.begin(), start.end(), 0);
+      for (const uint64_t k : packed) ++start[(k >> (32 + shift)) & (kBuckets - 1)];
+      std::size_t total = 0;
+      for (std::size_t& s : start) {
+        const std::size_t c = s;
+        s = total;
+        total += c;
+      }
+      for (const uint64_t k : packed) scratch[start[(k >> (32 + shift)) & (kBuckets - 1)]++] = k;
+      std::swap(packed, scratch);
+    }
+    std::vector<int32_t> order(n);
+    for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<int32_t>(packed[i] & 0xffffffffu);
+    return order;
+  }
   std::vector<std::pair<uint64_t, int32_t>> keys(n), scratch(n);
   for (std::size_t i = 0; i < n; ++i) keys[i] = {code[i], static_cast<int32_t>(i)};
   std::vector<std::size_t> start(kBuckets);

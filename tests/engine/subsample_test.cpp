@@ -122,6 +122,21 @@ TEST(SubsampleTest, IsTheGreedyDefinitionOnDenseAndSparseGrids) {
   }
 }
 
+TEST(MortonTest, OrderByCodeIsByCodeThenIndex) {
+  // Codes of up to 32 bits take the packed path, wider ones the pairs; both with many equal codes.
+  std::mt19937_64 rng(7);
+  for (const int bits : {6, 24, 32, 40, 63}) {
+    std::vector<uint64_t> code(50000);
+    for (uint64_t& c : code) c = (rng() >> (64 - bits)) & ~uint64_t{3};
+    code[123] = (uint64_t{1} << (bits - 1)) | 1;  // the top bit set
+    std::vector<int32_t> expected(code.size());
+    std::iota(expected.begin(), expected.end(), 0);
+    std::stable_sort(expected.begin(), expected.end(), [&](int32_t a, int32_t b) { return code[a] < code[b]; });
+    EXPECT_EQ(order_by_code(code), expected) << bits << " bits";
+  }
+  EXPECT_TRUE(order_by_code({}).empty());
+}
+
 TEST(SubsampleTest, KeepsBothSidesOfAThinPlate) {
   // Two sheets 0.02 apart with opposite normals, sampled at spacing 0.1.
   PointCloud top = testing::sample_plane(8000, 1.0, 1.0, 1);

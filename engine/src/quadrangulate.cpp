@@ -298,8 +298,9 @@ class SideTask {
 };
 
 // Stages 4-6 (curvature, cross field, singularities) need the working cloud and its normals; the
-// transfer and the surrogate (stage 7) need the normals but not the field, which only the
-// surrogate's guide reads. With two workers or more the two run side by side.
+// transfer and the surrogate (stage 7) need the normals but not the field, and stages 7-9 only its
+// directions (the surrogate's guide), not its singularities. With two workers or more they run
+// beside the main thread, the singularities beside stages 7-9.
 class FieldDirections {
  public:
   explicit FieldDirections(Progress* progress) : progress_(progress), side_(progress) {}
@@ -307,14 +308,33 @@ class FieldDirections {
   // Starts them (or runs them here, with their status, on one worker).
   Status start(FieldHalfway& halfway, const FieldOptions& options) {
     if (worker_count() < 2) return compute_field_directions(halfway, options, progress_);
-    side_.start([&halfway, &options](Progress* side) { return compute_field_directions(halfway, options, side); });
+    ready_ = directions_ready_.get_future();
+    side_.start([&halfway, &options, this](Progress* side) {
+      const Status status = compute_field_directions(halfway, options, side, [this] { announce(true); });
+      announce(false);  // no-op when the directions were announced
+      return status;
+    });
     return Status::ok();
   }
-  // Their status once they are done.
+  // Once the directions (d1) are there: ok, or the status the stages ended with before them.
+  Status wait_directions() {
+    if (!ready_.valid()) return Status::ok();
+    if (ready_.get()) return Status::ok();
+    return side_.wait();
+  }
+  // Their status once they are all done.
   Status wait() { return side_.started() ? side_.wait() : Status::ok(); }
 
  private:
+  // Tells wait_directions() once, whether the directions are there (else the stages ended before).
+  void announce(bool ready) {
+    if (announced_.exchange(true)) return;
+    directions_ready_.set_value(ready);
+  }
   Progress* progress_;
+  std::promise<bool> directions_ready_;
+  std::future<bool> ready_;
+  std::atomic<bool> announced_{false};
   SideTask<Status> side_;
 };
 
@@ -515,15 +535,20 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
     return later;
   };
 
-  if (Status done = directions.wait(); !done.is_ok()) return reference_ready(done);
-  diag.timings.insert(diag.timings.end(), field.timings.begin() + first_half_timings, field.timings.end());
-  export_to(field, diag);
+  if (Status done = directions.wait_directions(); !done.is_ok()) return reference_ready(done);
 
   // Stages 7-9: the surrogate's field, cut, seamless parameterization, mixed-integer rounding, quads.
   StatusOr<ParamResult> parameterized =
       parameterize_surrogate(surrogate, oriented.nearest_working, field, h, options, progress);
-  QC_RETURN_IF_ERROR(reference_ready(parameterized.is_ok() ? Status::ok() : parameterized.status()));
+  // The singularities' status before the parameterization's, and the reference's before both (the
+  // order they ran in on one worker).
+  const Status singularities = directions.wait();
+  QC_RETURN_IF_ERROR(reference_ready(!singularities.is_ok() ? singularities
+                                     : parameterized.is_ok() ? Status::ok()
+                                                             : parameterized.status()));
   export_reference(*attempt.reference, cloud.norm.scale, diag);
+  diag.timings.insert(diag.timings.end(), field.timings.begin() + first_half_timings, field.timings.end());
+  export_to(field, diag);
   ParamResult& param = *parameterized;
   export_to(param, diag);
   clock.restart();

@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cmath>
 #include <exception>
+#include <functional>
 #include <string>
 #include <utility>
 
@@ -89,7 +90,8 @@ StatusOr<FieldHalfway> run_first_half(const PointCloud& cloud, const FieldOption
   return h;
 }
 
-Status run_second_half(FieldHalfway& h, const FieldOptions& options, Progress* progress) {
+Status run_second_half(FieldHalfway& h, const FieldOptions& options, Progress* progress,
+                       const std::function<void()>& directions_ready) {
   FieldResult& r = h.result;
   Stopwatch clock;
   std::vector<StageTiming> timings;
@@ -101,6 +103,8 @@ Status run_second_half(FieldHalfway& h, const FieldOptions& options, Progress* p
   QC_ASSIGN_OR_RETURN(CrossField field, solve_cross_field(h.unit_points, r.normals, r.graph, curvature,
                                                           h.unit_spacing, options.field, progress));
   timed("cross_field");
+  r.d1 = field.d1;
+  if (directions_ready) directions_ready();
 
   QC_ASSIGN_OR_RETURN(SingularityResult singularities,
                       find_singularities(h.unit_points, r.normals, r.graph, h.neighborhoods, field, h.unit_spacing,
@@ -114,7 +118,6 @@ Status run_second_half(FieldHalfway& h, const FieldOptions& options, Progress* p
     c.kappa2 /= h.diagonal;
   }
   r.curvature = std::move(curvature);
-  r.d1 = field.d1;
   r.field = std::move(field);
   r.singularities = std::move(singularities);
   r.timings.insert(r.timings.end(), timings.begin(), timings.end());
@@ -138,8 +141,9 @@ StatusOr<FieldHalfway> compute_field_normals(const PointCloud& cloud, const Fiel
   return guarded([&]() -> StatusOr<FieldHalfway> { return run_first_half(cloud, options, progress); });
 }
 
-Status compute_field_directions(FieldHalfway& halfway, const FieldOptions& options, Progress* progress) {
-  return guarded([&]() -> Status { return run_second_half(halfway, options, progress); });
+Status compute_field_directions(FieldHalfway& halfway, const FieldOptions& options, Progress* progress,
+                                const std::function<void()>& directions_ready) {
+  return guarded([&]() -> Status { return run_second_half(halfway, options, progress, directions_ready); });
 }
 
 StatusOr<FieldResult> compute_field(const PointCloud& cloud, const FieldOptions& options, Progress* progress) {

@@ -6,6 +6,7 @@
 #include "quadcloud/engine/diagnostics.h"
 
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -77,7 +78,11 @@ struct FieldHalfway {
 };
 StatusOr<FieldHalfway> compute_field_normals(const PointCloud& cloud, const FieldOptions& options = {},
                                              Progress* progress = nullptr);
-Status compute_field_directions(FieldHalfway& halfway, const FieldOptions& options = {}, Progress* progress = nullptr);
+// `directions_ready`, if given, is called (on the thread running this) once `result.d1` holds the
+// cross field's directions, before the singularities are found: from then on another thread may
+// read d1 while this one goes on (it writes curvature, field, singularities and timings only).
+Status compute_field_directions(FieldHalfway& halfway, const FieldOptions& options = {}, Progress* progress = nullptr,
+                                const std::function<void()>& directions_ready = {});
 
 // Runs stages 2-6. `cloud` should be cleaned (no NaN, no duplicates: io's clean_point_cloud); its
 // normals, if any, are used when consistent. Errors: kDegenerateInput (fewer than 10 points, or no

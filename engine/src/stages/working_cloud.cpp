@@ -67,9 +67,9 @@ StatusOr<OrientedCloud> transfer_normals(const FullCloud& cloud, const PointClou
                                          double h) {
   const std::size_t n = cloud.points.size();
   OrientedCloud out;
-  out.nearest_working.resize(n);
   std::optional<KnnIndex> working_index;
   if (working.size() == n) {
+    out.nearest_working.resize(n);
     for (std::size_t i = 0; i < n; ++i) out.nearest_working[i] = static_cast<int32_t>(i);
   } else {
     QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(working.positions));

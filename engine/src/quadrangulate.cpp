@@ -350,13 +350,24 @@ SurrogateOptions surrogate_options(const PreparedCloud& cloud, double spacing) {
 // when it is about that fine; else a surrogate of its own, with its own normals, from working points
 // at the reference spacing: normals oriented on the coarse working cloud of a long edge are wrong
 // around features that edge cannot resolve.
-StatusOr<CloudTopology> reference_topology(const PreparedCloud& cloud, int level, double h,
-                                           const SurrogateMesh& surrogate, double s, Progress* progress) {
+double reference_spacing(const PreparedCloud& cloud, int level, double h) {
   const double area = cloud.sampling.area;
   double s_ref = std::max((level == 0 ? kReferenceFineSpacings : kReferenceSpacings) * cloud.spacing(),
                           std::sqrt(area / std::max(kReferenceMaxSamples, kReferenceSamplesPerQuad * area / (h * h))));
   if (cloud.noisy) s_ref = std::max(s_ref, kReferenceInNoise * cloud.sigma());
-  if (s <= kReferenceReuse * s_ref && s * kReferenceReuse >= s_ref) return topology_of(surrogate, s, &cloud.index);
+  return s_ref;
+}
+
+// Whether the reference at `level` is the run's surrogate (at spacing `s`, edge `h`) itself.
+bool reference_is_surrogate(const PreparedCloud& cloud, int level, double h, double s) {
+  const double s_ref = reference_spacing(cloud, level, h);
+  return s <= kReferenceReuse * s_ref && s * kReferenceReuse >= s_ref;
+}
+
+StatusOr<CloudTopology> reference_topology(const PreparedCloud& cloud, int level, double h,
+                                           const SurrogateMesh& surrogate, double s, Progress* progress) {
+  const double s_ref = reference_spacing(cloud, level, h);
+  if (reference_is_surrogate(cloud, level, h, s)) return topology_of(surrogate, s, &cloud.index);
   const FullCloud full = cloud.full();
   const double h_ref = s_ref / kSurrogateSpacingPerEdge;  // the edge whose surrogate has that spacing
   QC_ASSIGN_OR_RETURN(PointCloud working, make_working_cloud(full, s_ref, progress));
@@ -503,9 +514,12 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   export_to(surrogate, diag);
 
   // The cloud's topology, once per quadrangulate() (the first run's). Only the repair after stage 9
-  // reads it: with two workers it is found beside stages 4-9 (the parameterization's factorization
-  // keeps one core), its timing in its place among the stages all the same. A failure of it is
-  // the run's, as when it ran here.
+  // reads it. When it is the surrogate's (its loops only), with two workers it is found beside
+  // stages 4-9 (the parameterization's factorization keeps one core), its timing in its place among
+  // the stages all the same, a failure of it the run's as when it ran here. A reference of its own
+  // (a second front end at its spacing) runs here, beside stages 4-6 as before: beside stages 7-9
+  // too it gained nothing on armadillo-1m (3.20 -> 3.11, 3.32 -> 3.40, 3.23 -> 3.19 s) and held its
+  // cloud and surrogate through the parameterization (peak 340 -> 440 MiB).
   struct TimedTopology {
     StatusOr<CloudTopology> topology;
     double seconds = 0;
@@ -513,7 +527,7 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   SideTask<TimedTopology> reference(progress);
   const std::size_t reference_timing = diag.timings.size();
   if (!attempt.reference) {
-    if (worker_count() < 2) {
+    if (worker_count() < 2 || !reference_is_surrogate(cloud, 1, h, s)) {
       QC_ASSIGN_OR_RETURN(attempt.reference, reference_topology(cloud, 1, h, surrogate, s, progress));
       clock.lap("cloud_topology");
     } else {

@@ -13,21 +13,30 @@ namespace quadcloud {
 
 namespace {
 
-// The cloud is one-sided at `p` (normal `n`): the centroid of its nearest points lies off it, and they
+// The cloud is one-sided at `p` (normal `n`): the centroid of its points near `p` lies off it, and they
 // are one sheet (not a thin part whose other side lies across the normal: an ear thinner than the
-// sampling looks like the rim of a sheet, and its rim is no boundary).
-bool one_sided(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet_offset) {
+// sampling looks like the rim of a sheet, and its rim is no boundary). Near: the kLoopProbeNeighbours
+// nearest, or every point within `reach` when those are closer (a dense cloud). `scratch` holds them.
+bool one_sided(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet_offset, double reach,
+               std::vector<int32_t>& scratch) {
   int32_t idx[kLoopProbeNeighbours];
   double d2[kLoopProbeNeighbours];
-  const int found = cloud.knn(p, kLoopProbeNeighbours, idx, d2);
+  int found = cloud.knn(p, kLoopProbeNeighbours, idx, d2);
+  const int32_t* near = idx;
+  if (found == kLoopProbeNeighbours && d2[found - 1] < reach * reach) {
+    cloud.radius(p, reach, scratch);
+    near = scratch.data();
+    found = static_cast<int>(scratch.size());
+  }
   if (found < 8) return true;
   Vec3 c = Vec3::Zero();
   double r2 = 0;
   int off_sheet = 0;
   for (int j = 0; j < found; ++j) {
-    c += cloud.points()[idx[j]];
-    r2 += d2[j];
-    if (std::abs((cloud.points()[idx[j]] - p).dot(n)) > sheet_offset) ++off_sheet;
+    const Vec3& q = cloud.points()[near[j]];
+    c += q;
+    r2 += (q - p).squaredNorm();
+    if (std::abs((q - p).dot(n)) > sheet_offset) ++off_sheet;
   }
   if (off_sheet >= kOtherSheetShare * found) return false;
   c /= found;
@@ -151,8 +160,12 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
     bool real = length >= kShortLoopSpacings * spacing;
     if (real && cloud != nullptr) {
       int sided = 0;
+      std::vector<int32_t> scratch;
       for (int32_t w : loop) {
-        sided += one_sided(*cloud, mesh.vertices[w], surrogate.normals[w], kOtherSheetOffset * spacing) ? 1 : 0;
+        sided += one_sided(*cloud, mesh.vertices[w], surrogate.normals[w], kOtherSheetOffset * spacing,
+                           kLoopProbeSpacings * spacing, scratch)
+                     ? 1
+                     : 0;
       }
       real = 2 * sided > static_cast<int>(loop.size());
     }

@@ -58,12 +58,21 @@ StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, cons
 
 // The topology of a surrogate that was already built (at `spacing`). With `cloud` (an index over the
 // cloud's points) a loop is a real boundary only if the cloud is one-sided along it: at most of its
-// vertices the kLoopProbeNeighbours nearest cloud points have their centroid off the vertex by more
+// vertices the cloud points near it (the kLoopProbeNeighbours nearest, or all within
+// kLoopProbeSpacings sample spacings when those are nearer) have their centroid off the vertex by more
 // than kOneSidedOffset of their RMS radius (a half-disk: 0.6, a full disk: 0); else it is a gap of
 // the sampling and counted as filled, like the short ones.
 // ... and at most kOtherSheetShare of them lie farther than kOtherSheetOffset sample spacings off its
 // tangent plane (else the vertex is on the rim of a part thinner than the sampling, two sheets).
+// The reach: on a dense cloud (the reference spacing 4-10 point spacings: 3M points, a reference capped
+// at kReferenceMaxSamples) the 32 nearest span under a spacing and see a full disk around a boundary
+// vertex a little inside the rim: the open ends of a 3M-point tube (streamed) had sided shares 0.26
+// and 0.60 and one counted as a gap; within 1.5 spacings 0.82-0.97 at 300k-3M points. At 2 spacings
+// the other-sheet test takes two parallel sheets 1.7 spacings apart (4 point spacings) for one thin
+// part; with the centroid over 2 spacings and the other side looked for within 1-1.4 only, camelhead
+// lost its one loop; 1.3, 1.5 and 1.7 keep both (topology_guard_test).
 constexpr int kLoopProbeNeighbours = 32;
+constexpr double kLoopProbeSpacings = 1.5;
 constexpr double kOneSidedOffset = 0.3;
 constexpr double kOtherSheetShare = 0.2;
 constexpr double kOtherSheetOffset = 0.6;

@@ -3,6 +3,7 @@
 // bad mesh. And the angle relaxation: flip-free, valences kept, angles better.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <map>
@@ -14,6 +15,8 @@
 #include "quadcloud/engine/metrics.h"
 #include "quadcloud/engine/quadrangulate.h"
 #include "stages/relax_quads.h"
+#include "stages/subsample.h"
+#include "stages/surrogate_mesh.h"
 #include "topology_guard.h"
 #include "support/shapes.h"
 
@@ -250,6 +253,94 @@ TEST(TopologyGuard, BridgesAcrossAGapTheSamplingCannotResolveAreNoHandles) {
 
 // camelhead's curled ear (1.6 point spacings thick) is bridged into two handles in both references;
 // without the bridges the reference is the disk it is, and the mesh has its one loop (the open base).
+// The reference of an oriented cloud (exact normals) at `spacing`, as estimate_cloud_topology gives it.
+CloudTopology reference_of(const PointCloud& cloud, double spacing) {
+  StatusOr<KnnIndex> index = KnnIndex::build(cloud.positions);
+  EXPECT_TRUE(index.is_ok()) << index.status().to_string();
+  SurrogateOptions options;
+  options.spacing = spacing;
+  StatusOr<CloudTopology> t = estimate_cloud_topology(cloud, *index, options);
+  EXPECT_TRUE(t.is_ok()) << t.status().to_string();
+  return t.is_ok() ? *t : CloudTopology();
+}
+
+// A unit sphere's points without those within `hole_radius` (geodesic) of its north pole.
+PointCloud holed_sphere(int n, double hole_radius, uint64_t seed) {
+  const PointCloud sphere = testing::sample_sphere(n, 1.0, seed);
+  PointCloud out;
+  for (std::size_t i = 0; i < sphere.size(); ++i) {
+    if (std::acos(std::clamp(sphere.positions[i].z(), -1.0, 1.0)) < hole_radius) continue;
+    out.positions.push_back(sphere.positions[i]);
+    out.normals.push_back(sphere.normals[i]);
+  }
+  return out;
+}
+
+// The open ends of a tube are its boundaries at every density. The one-sided probe around a loop's
+// vertices reached 32 nearest points: on a dense cloud (the reference spacing many point spacings,
+// as at 3M points) those span under a spacing, see a full disk around a vertex a spacing inside the
+// rim, and a real end was counted as a gap (150k points here: chi 1, 1 loop). Likewise a hole of
+// 6 spacings in a sphere (200k points: filled).
+TEST(TopologyGuard, RimsOfDenseCloudsStayBoundaries) {
+  for (int n : {20000, 150000}) {  // reference spacing about 3 and 8 point spacings
+    SCOPED_TRACE("cylinder of " + std::to_string(n) + " points");
+    const CloudTopology t = reference_of(testing::sample_cylinder(n, 0.5, 1.0, 3), 0.03);
+    EXPECT_EQ(t.boundary_loops, 2) << describe(t);
+    EXPECT_EQ(t.euler, 0) << describe(t);
+    EXPECT_EQ(t.components, 1) << describe(t);
+  }
+  for (int n : {30000, 200000}) {
+    SCOPED_TRACE("sphere of " + std::to_string(n) + " points, a hole of 6 spacings");
+    const CloudTopology t = reference_of(holed_sphere(n, 6 * 0.05, 5), 0.05);
+    EXPECT_EQ(t.boundary_loops, 1) << describe(t);
+    EXPECT_EQ(t.euler, 1) << describe(t);
+  }
+}
+
+// ... and a gap of the surrogate where the cloud has points (its faces removed over 3 spacings around
+// the pole of a fully sampled sphere: a loop of about 19 spacings, longer than kShortLoopSpacings) is
+// still counted as filled at both densities: the cloud is no rim there.
+TEST(TopologyGuard, SurrogateGapsOverACoveredCloudAreFilledAtEveryDensity) {
+  constexpr double kSpacing = 0.05;
+  for (int n : {30000, 200000}) {
+    SCOPED_TRACE("sphere of " + std::to_string(n) + " points");
+    const PointCloud cloud = testing::sample_sphere(n, 1.0, 7);
+    StatusOr<KnnIndex> index = KnnIndex::build(cloud.positions);
+    ASSERT_TRUE(index.is_ok()) << index.status().to_string();
+    SubsampleOptions sub;
+    sub.spacing = kSpacing;
+    StatusOr<std::vector<int32_t>> samples = subsample_poisson(cloud, sub);
+    ASSERT_TRUE(samples.is_ok()) << samples.status().to_string();
+    SurrogateOptions options;
+    options.spacing = kSpacing;
+    StatusOr<SurrogateMesh> full = build_surrogate_mesh(cloud, *index, *samples, options);
+    ASSERT_TRUE(full.is_ok()) << full.status().to_string();
+    ASSERT_EQ(topology_of(*full, kSpacing, &*index).euler, 2);
+    SurrogateMesh gap;
+    gap.mesh.vertices = full->mesh.vertices;
+    gap.normals = full->normals;
+    int removed = 0;
+    for (std::size_t f = 0; f < full->mesh.face_count(); ++f) {
+      const auto face = full->mesh.face(f);
+      Vec3 c = Vec3::Zero();
+      for (int32_t v : face) c += full->mesh.vertices[v];
+      c /= static_cast<double>(face.size());
+      if (std::acos(std::clamp(c.normalized().z(), -1.0, 1.0)) < 3 * kSpacing) {
+        ++removed;
+      } else {
+        gap.mesh.add_face(face);
+      }
+    }
+    ASSERT_GT(removed, 20);
+    const CloudTopology alone = topology_of(gap, kSpacing);  // no cloud to look at: a long loop, real
+    EXPECT_EQ(alone.boundary_loops, 1) << describe(alone);
+    const CloudTopology t = topology_of(gap, kSpacing, &*index);
+    EXPECT_EQ(t.boundary_loops, 0) << describe(t);
+    EXPECT_EQ(t.short_loops, 1) << describe(t);
+    EXPECT_EQ(t.euler, 2) << describe(t);
+  }
+}
+
 TEST(TopologyGuard, CamelheadMeshesWithItsOneLoop) {
   const std::string path = std::string(QUADCLOUD_SHARED_DATA) + "/camelhead/derived/camelhead_30k.ply";
   if (!std::filesystem::exists(path)) GTEST_SKIP() << "no benchmark data at " << path;

@@ -324,34 +324,72 @@ double choose_edge(const PreparedCloud& cloud, const QuadrangulateOptions& optio
   return h;
 }
 
+// Work on a second thread beside the main thread's stages: started under the caller's worker limit,
+// stopped on cancellation and when the run returns early (the destructor waits for it).
+template <typename R>
+class SideTask {
+ public:
+  explicit SideTask(Progress* progress) : side_progress_(progress) {}
+  ~SideTask() { SideProgress::StopOnExit stop(side_progress_); }  // stops it; then future_ waits
+  SideTask(const SideTask&) = delete;
+  SideTask& operator=(const SideTask&) = delete;
+
+  // Runs body(progress) on a thread of its own.
+  template <typename F>
+  void start(F body) {
+    const int limit = t_worker_limit;
+    future_ = std::async(std::launch::async, [this, limit, body = std::move(body)]() -> R {
+      ScopedWorkerLimit same(limit);
+      return body(&side_progress_);
+    });
+  }
+  bool started() const { return future_.valid(); }
+  R wait() { return future_.get(); }
+
+ private:
+  SideProgress side_progress_;
+  std::future<R> future_;
+};
+
 // Stages 4-6 (curvature, cross field, singularities) need the working cloud and its normals; the
-// transfer and the surrogate (stage 7) need the normals but not the field, which only the
-// surrogate's guide reads. With two workers or more the two run side by side; the side thread stops
-// on cancellation, and when the run returns early (the destructor waits for it).
+// transfer and the surrogate (stage 7) need the normals but not the field, and stages 7-9 only its
+// directions (the surrogate's guide), not its singularities. With two workers or more they run
+// beside the main thread, the singularities beside stages 7-9.
 class FieldDirections {
  public:
-  explicit FieldDirections(Progress* progress) : progress_(progress), side_progress_(progress) {}
-  ~FieldDirections() { SideProgress::StopOnExit stop(side_progress_); }  // stops it; then directions_ waits
-  FieldDirections(const FieldDirections&) = delete;
-  FieldDirections& operator=(const FieldDirections&) = delete;
+  explicit FieldDirections(Progress* progress) : progress_(progress), side_(progress) {}
 
   // Starts them (or runs them here, with their status, on one worker).
   Status start(FieldHalfway& halfway, const FieldOptions& options) {
     if (worker_count() < 2) return compute_field_directions(halfway, options, progress_);
-    const int limit = t_worker_limit;
-    directions_ = std::async(std::launch::async, [&halfway, &options, this, limit] {
-      ScopedWorkerLimit same(limit);
-      return compute_field_directions(halfway, options, &side_progress_);
+    ready_ = directions_ready_.get_future();
+    side_.start([&halfway, &options, this](Progress* side) {
+      const Status status = compute_field_directions(halfway, options, side, [this] { announce(true); });
+      announce(false);  // no-op when the directions were announced
+      return status;
     });
     return Status::ok();
   }
-  // Their status once they are done.
-  Status wait() { return directions_.valid() ? directions_.get() : Status::ok(); }
+  // Once the directions (d1) are there: ok, or the status the stages ended with before them.
+  Status wait_directions() {
+    if (!ready_.valid()) return Status::ok();
+    if (ready_.get()) return Status::ok();
+    return side_.wait();
+  }
+  // Their status once they are all done.
+  Status wait() { return side_.started() ? side_.wait() : Status::ok(); }
 
  private:
+  // Tells wait_directions() once, whether the directions are there (else the stages ended before).
+  void announce(bool ready) {
+    if (announced_.exchange(true)) return;
+    directions_ready_.set_value(ready);
+  }
   Progress* progress_;
-  SideProgress side_progress_;
-  std::future<Status> directions_;
+  std::promise<bool> directions_ready_;
+  std::future<bool> ready_;
+  std::atomic<bool> announced_{false};
+  SideTask<Status> side_;
 };
 
 SurrogateOptions surrogate_options(const PreparedCloud& cloud, double spacing) {
@@ -366,13 +404,24 @@ SurrogateOptions surrogate_options(const PreparedCloud& cloud, double spacing) {
 // when it is about that fine; else a surrogate of its own, with its own normals, from working points
 // at the reference spacing: normals oriented on the coarse working cloud of a long edge are wrong
 // around features that edge cannot resolve.
-StatusOr<CloudTopology> reference_topology(const PreparedCloud& cloud, int level, double h,
-                                           const SurrogateMesh& surrogate, double s, Progress* progress) {
+double reference_spacing(const PreparedCloud& cloud, int level, double h) {
   const double area = cloud.sampling.area;
   double s_ref = std::max((level == 0 ? kReferenceFineSpacings : kReferenceSpacings) * cloud.spacing(),
                           std::sqrt(area / std::max(kReferenceMaxSamples, kReferenceSamplesPerQuad * area / (h * h))));
   if (cloud.noisy) s_ref = std::max(s_ref, kReferenceInNoise * cloud.sigma());
-  if (s <= kReferenceReuse * s_ref && s * kReferenceReuse >= s_ref) return topology_of(surrogate, s, &cloud.index);
+  return s_ref;
+}
+
+// Whether the reference at `level` is the run's surrogate (at spacing `s`, edge `h`) itself.
+bool reference_is_surrogate(const PreparedCloud& cloud, int level, double h, double s) {
+  const double s_ref = reference_spacing(cloud, level, h);
+  return s <= kReferenceReuse * s_ref && s * kReferenceReuse >= s_ref;
+}
+
+StatusOr<CloudTopology> reference_topology(const PreparedCloud& cloud, int level, double h,
+                                           const SurrogateMesh& surrogate, double s, Progress* progress) {
+  const double s_ref = reference_spacing(cloud, level, h);
+  if (reference_is_surrogate(cloud, level, h, s)) return topology_of(surrogate, s, &cloud.index);
   const FullCloud full = cloud.full();
   const double h_ref = s_ref / kSurrogateSpacingPerEdge;  // the edge whose surrogate has that spacing
   QC_ASSIGN_OR_RETURN(PointCloud working, make_working_cloud(full, s_ref, progress));
@@ -535,26 +584,63 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   clock.lap("surrogate_mesh");
   export_to(surrogate, diag);
 
-  // The cloud's topology, once per quadrangulate() (the first run's).
+  // The cloud's topology, once per quadrangulate() (the first run's). Only the repair after stage 9
+  // reads it. When it is the surrogate's (its loops only), with two workers it is found beside
+  // stages 4-9 (the parameterization's factorization keeps one core), its timing in its place among
+  // the stages all the same, a failure of it the run's as when it ran here. A reference of its own
+  // (a second front end at its spacing) runs here, beside stages 4-6 as before: beside stages 7-9
+  // too it gained nothing on armadillo-1m (3.20 -> 3.11, 3.32 -> 3.40, 3.23 -> 3.19 s) and held its
+  // cloud and surrogate through the parameterization (peak 340 -> 440 MiB).
+  struct TimedTopology {
+    StatusOr<CloudTopology> topology;
+    double seconds = 0;
+  };
+  SideTask<TimedTopology> reference(progress);
+  const std::size_t reference_timing = diag.timings.size();
   if (!attempt.reference) {
-    QC_ASSIGN_OR_RETURN(attempt.reference, reference_topology(cloud, 1, h, surrogate, s, progress));
-    clock.lap("cloud_topology");
+    if (worker_count() < 2 || !reference_is_surrogate(cloud, 1, h, s)) {
+      QC_ASSIGN_OR_RETURN(attempt.reference, reference_topology(cloud, 1, h, surrogate, s, progress));
+      clock.lap("cloud_topology");
+    } else {
+      reference.start([&cloud, h, &surrogate, s](Progress* side) {
+        const Clock::time_point start = Clock::now();
+        StatusOr<CloudTopology> topology = reference_topology(cloud, 1, h, surrogate, s, side);
+        return TimedTopology{std::move(topology), seconds_since(start)};
+      });
+    }
   }
-  export_reference(*attempt.reference, cloud.norm.scale, diag);
+  // Waits for it (once): its status, the later stages' otherwise.
+  auto reference_ready = [&](Status later) -> Status {
+    if (!reference.started()) return later;
+    TimedTopology found = reference.wait();
+    if (!found.topology.is_ok()) return found.topology.status();
+    diag.timings.insert(diag.timings.begin() + static_cast<std::ptrdiff_t>(reference_timing),
+                        {"cloud_topology", found.seconds});
+    attempt.reference = std::move(*found.topology);
+    return later;
+  };
   std::vector<double> face_scale;  // a graded run's size field, per surrogate triangle in units of h
   if (attempt.graded_max_edge > 0) {
     QC_ASSIGN_OR_RETURN(face_scale, graded_face_scale(surrogate, h, s, attempt, progress));
     clock.lap("size_field");
   }
 
-  QC_RETURN_IF_ERROR(directions.wait());
-  diag.timings.insert(diag.timings.end(), field.timings.begin() + first_half_timings, field.timings.end());
-  export_to(field, diag);
+  if (Status done = directions.wait_directions(); !done.is_ok()) return reference_ready(done);
 
   // Stages 7-9: the surrogate's field, cut, seamless parameterization, mixed-integer rounding, quads.
-  QC_ASSIGN_OR_RETURN(ParamResult param,
-                      parameterize_surrogate(surrogate, oriented.nearest_working, field, h, options,
-                                                             std::move(face_scale), progress));
+  StatusOr<ParamResult> parameterized =
+      parameterize_surrogate(surrogate, oriented.nearest_working, field, h, options,
+                             std::move(face_scale), progress);
+  // The singularities' status before the parameterization's, and the reference's before both (the
+  // order they ran in on one worker).
+  const Status singularities = directions.wait();
+  QC_RETURN_IF_ERROR(reference_ready(!singularities.is_ok() ? singularities
+                                     : parameterized.is_ok() ? Status::ok()
+                                                             : parameterized.status()));
+  export_reference(*attempt.reference, cloud.norm.scale, diag);
+  diag.timings.insert(diag.timings.end(), field.timings.begin() + first_half_timings, field.timings.end());
+  export_to(field, diag);
+  ParamResult& param = *parameterized;
   export_to(param, diag);
   clock.restart();
   // Stage 9: what extraction left broken, repaired; holes filled except along real boundaries.

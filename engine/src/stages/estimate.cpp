@@ -176,6 +176,8 @@ bool kept_in_sample(std::size_t i, double fraction) {
 NoiseEstimate estimate_noise(const KnnIndex& index) {
   bool resolved = false;
   NoiseEstimate e = noise_at_scales(index, kNoiseResolvedRatio, resolved);
+  if (resolved) return e;
+  const NoiseEstimate whole = e;
   // Unresolved at the largest scale: under noise the k nearest points of a dense cloud lie within a
   // few sigmas (a blob, whose residual grows with its radius, not with the noise), so the same scales
   // run on a sample, its neighbourhoods wider by sqrt(kNoiseThinning) at each step. None resolving,
@@ -206,8 +208,11 @@ NoiseEstimate estimate_noise(const KnnIndex& index) {
       }
     }
   }
-  if (!resolved && best_ratio > 0) return best;
-  return e;
+  if (!resolved && best_ratio > 0) e = best;
+  // The samples correct an underestimate (the blob reads less than the noise): a sample that does not
+  // read clearly more noise than the whole cloud is no correction, and the whole cloud's estimate,
+  // over twice the points, stands (sphere-noisy, 20k points: 0.0397 whole, 0.0393 from half of them).
+  return e.sigma > kNoiseSampleGain * whole.sigma ? e : whole;
 }
 
 bool lies_on_two_sheets(const NoiseEstimate& noise, double spacing) {

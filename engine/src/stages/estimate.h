@@ -85,6 +85,10 @@ constexpr int kNoiseThinning = 2;
 // a sample, 0.27 on the noisy ellipsoid at 100k: 4% high).
 constexpr double kNoiseSampleResolvedRatio = 0.27;
 constexpr double kNoiseMinThinnedPoints = 2000;
+// ... and a sample's estimate replaces the whole cloud's only when it is this much larger (the
+// underestimates it corrects: 0.035 for 0.05 at 100k points, 0.019 at 1M; the noisy ellipsoid at 20k,
+// 0.047 whole and 0.050 sampled, and sphere-noisy keep their whole-cloud estimate).
+constexpr double kNoiseSampleGain = 1.1;
 
 struct NoiseEstimate {
   double sigma = 0;  // units of the index's points

@@ -299,6 +299,21 @@ struct Attempt {
   SizeField size_field;
 };
 
+// Whether `t` has the cloud's topology as the attempt's references read it: either reference's, or
+// only the fine one's when the coarse reading depends on its bridges and the fine one's does not
+// (the coarse reference then cannot tell the cloud's handles from gaps it bridged: the pretzel of
+// 24000 points, seed 7, was returned with genus 0 for 3, the coarse reference's bridged reading).
+bool fine_reference_decides(const Attempt& attempt) {
+  if (!attempt.fine_reference || !bridges_change_reading(*attempt.reference)) return false;
+  const CloudTopology &coarse = *attempt.reference, &fine = *attempt.fine_reference;
+  return fine.components != coarse.components || fine.genus() != coarse.genus();
+}
+bool matches_references(const TopologyReport& t, const Attempt& attempt) {
+  if (fine_reference_decides(attempt)) return topology_matches(t, *attempt.fine_reference);
+  return topology_matches(t, *attempt.reference) ||
+         (attempt.fine_reference && topology_matches(t, *attempt.fine_reference));
+}
+
 // The target edge length h of a run (normalized units): from the options, or the guard's edge; never
 // below kMinEdgeInSpacings point spacings nor the attempt's noise floor (with a warning each).
 double choose_edge(const PreparedCloud& cloud, const QuadrangulateOptions& options, const Attempt& attempt,
@@ -674,8 +689,10 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   QC_RETURN_IF_ERROR(measure(cloud, result, progress));
   clock.lap("metrics");
 
-  // The fine reference only once a result differs from the coarse one.
-  if (!attempt.fine_reference && !topology_matches(diag.quad_metrics.topology, *attempt.reference)) {
+  // The fine reference only once a result differs from the coarse one, or when the coarse one's
+  // bridges change its reading (matches_references).
+  if (!attempt.fine_reference && (bridges_change_reading(*attempt.reference) ||
+                                  !topology_matches(diag.quad_metrics.topology, *attempt.reference))) {
     QC_ASSIGN_OR_RETURN(attempt.fine_reference, reference_topology(cloud, 0, h, surrogate, s, progress));
     clock.lap("cloud_topology_fine");
   }
@@ -725,8 +742,7 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
 
 // Whether a result keeps the cloud's topology (one of the attempt's references) with enough faces.
 bool keeps_topology(const TopologyReport& t, const Attempt& attempt) {
-  return t.faces >= kMinFaces && (topology_matches(t, *attempt.reference) ||
-                                  (attempt.fine_reference && topology_matches(t, *attempt.fine_reference)));
+  return t.faces >= kMinFaces && matches_references(t, attempt);
 }
 
 // After a refined run kept the topology at the edge attempt.h (shorter than the asked `first_h`): the
@@ -815,10 +831,10 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
     std::string refs = describe(ref) + " at spacing " + fixed(ref.spacing * scale, 3);
     if (attempt.fine_reference) {
       refs += ", or " + describe(*attempt.fine_reference) + " at " + fixed(attempt.fine_reference->spacing * scale, 3);
+      if (fine_reference_decides(attempt)) refs += "; the coarse reading depends on its bridges, the fine one decides";
     }
     const bool enough = t.faces >= kMinFaces;
-    const bool match =
-        topology_matches(t, ref) || (attempt.fine_reference && topology_matches(t, *attempt.fine_reference));
+    const bool match = matches_references(t, attempt);
     if (k == 1) {
       first_h = attempt.h;
       first_faces = t.faces;

@@ -203,6 +203,12 @@ bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference
          (mesh_genus2 == ref_genus2 || (unbridged_valid && mesh_genus2 == unbridged_genus2));
 }
 
+bool bridges_change_reading(const CloudTopology& reference) {
+  return reference.bridge_faces > 0 &&
+         (reference.components_unbridged != reference.components || reference.euler_unbridged != reference.euler ||
+          reference.boundary_loops_unbridged != reference.boundary_loops);
+}
+
 std::string describe(int euler, int loops, int components) {
   return "chi " + std::to_string(euler) + ", " + std::to_string(loops) + (loops == 1 ? " boundary loop, " : " boundary loops, ") +
          std::to_string(components) + (components == 1 ? " component" : " components");

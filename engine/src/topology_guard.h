@@ -84,6 +84,12 @@ CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const 
 // in both references, genus 0 like the mesh's one loop; comparing loops failed it after 4 runs).
 bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference);
 
+// True when the bridges change `reference`'s reading (its components, loops or chi differ without
+// them): the sampling at its spacing does not tell a handle from a gap. The pretzel of 24000 points
+// (tubes 2.5 point spacings in radius, 2 reference spacings across at 2.5) read genus 0 (seed 7)
+// and 1 (seed 1) for 3 at the coarse spacing, with 55 and 67 bridge faces; at 1.5 spacings, genus 3.
+bool bridges_change_reading(const CloudTopology& reference);
+
 // "chi -4, 2 boundary loops, 1 component" for messages.
 std::string describe(int euler, int loops, int components);
 std::string describe(const TopologyReport& t);

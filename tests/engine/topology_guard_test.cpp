@@ -84,6 +84,25 @@ TEST(TopologyGuard, PretzelKeepsItsThinHandles) {
   }
 }
 
+// The coarse reference (2.5 spacings) of these clouds reads fewer handles than the surface has, and
+// another count without its bridges: the tubes of the pretzel are 2 reference spacings across, the
+// plate's smallest holes 2.3. The guard took its bridged reading and returned the pretzel with genus
+// 0 for 3 and the plate with chi -26 for -30, exit 0 (gen_cloud ... --seed 7); the fine reference
+// (1.5 spacings) reads them right and decides (quadrangulate.cpp, matches_references).
+TEST(TopologyGuard, BridgedCoarseReferenceDoesNotCloseHandles) {
+  PointCloud pretzel = testing::sample_pretzel(24000, 3, 0.06, 7);
+  pretzel.normals.clear();
+  SCOPED_TRACE("pretzel seed 7, 300 quads");
+  expect_topology_or_clear_failure(pretzel, 300, testing::pretzel_topology(3), false);
+}
+
+TEST(TopologyGuard, BridgedCoarseReferenceDoesNotCloseHoles) {
+  PointCloud plate = testing::sample_holey_plate(24000, 1.0, 0.1, 4, 0.025, 0.04, 7);
+  plate.normals.clear();
+  SCOPED_TRACE("holey plate seed 7, 1500 quads");
+  expect_topology_or_clear_failure(plate, 1500, testing::holey_plate_topology(4), false);
+}
+
 void check_sheets(double gap_in_spacings) {
   const int n = 12000;
   const double gap = gap_in_spacings * std::sqrt(1.0 / (n / 2));

@@ -39,6 +39,15 @@ std::string describe_result(const QuadrangulateResult& r) {
   return s;
 }
 
+// A manifold mesh with `want`'s chi, loops and components.
+void expect_surface(const QuadrangulateResult& r, const SurfaceTopology& want) {
+  const TopologyReport& t = r.diagnostics.quad_metrics.topology;
+  EXPECT_TRUE(t.manifold()) << describe_result(r);
+  EXPECT_EQ(t.components, want.components) << describe_result(r);
+  EXPECT_EQ(t.boundary_loops, want.boundary_loops) << describe_result(r);
+  EXPECT_EQ(t.euler, want.euler) << describe_result(r);
+}
+
 // Either a manifold mesh with the surface's topology and enough faces, or kDegenerateInput with a
 // reason that says what was tried. Returns whether it meshed.
 bool expect_topology_or_clear_failure(const PointCloud& cloud, int faces, const SurfaceTopology& want,
@@ -54,12 +63,8 @@ bool expect_topology_or_clear_failure(const PointCloud& cloud, int faces, const 
         << r.status().to_string();
     return false;
   }
-  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
-  EXPECT_TRUE(t.manifold()) << describe_result(*r);
-  EXPECT_EQ(t.components, want.components) << describe_result(*r);
-  EXPECT_EQ(t.boundary_loops, want.boundary_loops) << describe_result(*r);
-  EXPECT_EQ(t.euler, want.euler) << describe_result(*r);
-  EXPECT_GE(t.faces, 24) << describe_result(*r);
+  expect_surface(*r, want);
+  EXPECT_GE(r->diagnostics.quad_metrics.topology.faces, 24) << describe_result(*r);
   return true;
 }
 
@@ -425,11 +430,7 @@ TEST(TopologyGuard, GradedRefinementKeepsTheHandlesWithFewerFaces) {
   ASSERT_TRUE(uniform.is_ok()) << uniform.status().to_string();
   const SurfaceTopology want = testing::pretzel_topology(3);
   for (const QuadrangulateResult* r : {&*graded, &*uniform}) {
-    const TopologyReport& t = r->diagnostics.quad_metrics.topology;
-    EXPECT_TRUE(t.manifold()) << describe_result(*r);
-    EXPECT_EQ(t.euler, want.euler) << describe_result(*r);
-    EXPECT_EQ(t.boundary_loops, want.boundary_loops) << describe_result(*r);
-    EXPECT_EQ(t.components, want.components) << describe_result(*r);
+    expect_surface(*r, want);
     EXPECT_GT(r->diagnostics.counts.at("topology_attempts"), 1) << describe_result(*r);
   }
   const int graded_faces = graded->diagnostics.quad_metrics.topology.faces;
@@ -459,13 +460,7 @@ TEST(TopologyGuard, GradedRefinementFallsBackToTheUniformResult) {
   ASSERT_TRUE(graded.is_ok()) << graded.status().to_string();
   ASSERT_TRUE(uniform.is_ok()) << uniform.status().to_string();
   const SurfaceTopology want = testing::holey_plate_topology(4);
-  for (const QuadrangulateResult* r : {&*graded, &*uniform}) {
-    const TopologyReport& t = r->diagnostics.quad_metrics.topology;
-    EXPECT_TRUE(t.manifold()) << describe_result(*r);
-    EXPECT_EQ(t.euler, want.euler) << describe_result(*r);
-    EXPECT_EQ(t.boundary_loops, want.boundary_loops) << describe_result(*r);
-    EXPECT_EQ(t.components, want.components) << describe_result(*r);
-  }
+  for (const QuadrangulateResult* r : {&*graded, &*uniform}) expect_surface(*r, want);
   ASSERT_EQ(graded->diagnostics.counts.count("graded_rejected"), 1) << describe_result(*graded);
   EXPECT_EQ(graded->quads.vertices, uniform->quads.vertices);
   EXPECT_EQ(graded->quads.face_indices, uniform->quads.face_indices);

@@ -83,7 +83,11 @@ StatusOr<KnnIndex> KnnIndex::build(std::vector<Vec3> points) {
     impl->adaptor.points = impl->sorted.empty() ? &impl->points : &impl->sorted;
     // Leaves of 16: nanoflann 1.4 splits a run of identical points at its midpoint, so duplicates
     // only make leaves deeper, never loop; larger leaves keep such trees shallow.
-    impl->tree = std::make_unique<Tree>(3, impl->adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(16));
+    // Built once, here: nanoflann's constructor builds the index unless told to skip it (this
+    // called buildIndex() again after it, and built every tree twice).
+    impl->tree = std::make_unique<Tree>(
+        3, impl->adaptor,
+        nanoflann::KDTreeSingleIndexAdaptorParams(16, nanoflann::KDTreeSingleIndexAdaptorFlags::SkipInitialBuildIndex));
     if (!impl->points.empty()) impl->tree->buildIndex();
     return KnnIndex(std::move(impl));
   } catch (const std::bad_alloc&) {

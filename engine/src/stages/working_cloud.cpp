@@ -4,6 +4,7 @@
 #include <optional>
 #include <utility>
 
+#include "parallel.h"
 #include "stages/subsample.h"
 #include "stages/surface_projection.h"
 
@@ -77,9 +78,15 @@ StatusOr<OrientedCloud> transfer_normals(const FullCloud& cloud, const PointClou
     out.nearest_working = nearest_of_each(cloud.index, index);
     working_index.emplace(std::move(index));
   }
-  out.cloud.positions = cloud.points.positions;
+  // The copy and the gather on every core: they first touch 2 x 24 MB at 1M points, and on this
+  // VM a fresh page costs 5-20 us (resize() of Vec3 writes nothing: Eigen leaves them unset).
+  out.cloud.positions.resize(n);
   out.cloud.normals.resize(n);
-  for (std::size_t i = 0; i < n; ++i) out.cloud.normals[i] = field.normals[out.nearest_working[i]];
+  parallel_for_chunks(static_cast<int64_t>(n), [&](int64_t begin, int64_t end) {
+    std::copy(cloud.points.positions.begin() + begin, cloud.points.positions.begin() + end,
+              out.cloud.positions.begin() + begin);
+    for (int64_t i = begin; i < end; ++i) out.cloud.normals[i] = field.normals[out.nearest_working[i]];
+  }, 1 << 14);
   if (!cloud.noisy) {
     ThinPartOptions thin_parts;
     thin_parts.margin = kThinPartMarginPerEdge * h;

@@ -5,7 +5,6 @@
 
 #include <algorithm>
 #include <cstdint>
-#include <memory>
 #include <utility>
 #include <vector>
 
@@ -31,70 +30,52 @@ inline uint64_t morton_code(uint64_t x, uint64_t y, uint64_t z) {
 
 // The indices 0..n-1 ordered by (code, index): a stable least-significant-digit radix sort of
 // (code, index) pairs, 11 bits a pass, over as many passes as the largest code needs (std::sort of
-// the pairs gives the same order, several times slower at 1M points). Every pass's histogram comes
-// from one read of the codes, and a pass whose digit is the same for every code (it would not move
-// anything) is skipped; the arrays are first touched on every core (a fresh page costs 5-20 us on
-// this VM: 32 MB of pairs at 1M points).
+// the pairs gives the same order, several times slower at 1M points).
 inline std::vector<int32_t> order_by_code(const std::vector<uint64_t>& code) {
   const std::size_t n = code.size();
   uint64_t all = 0;
   for (uint64_t c : code) all |= c;
   constexpr int kBits = 11;
   constexpr std::size_t kBuckets = std::size_t{1} << kBits;
-  constexpr int kMaxPasses = (64 + kBits - 1) / kBits;
-  const bool packed = all >> 32 == 0 && n <= std::size_t{1} << 31;
-  int passes = 0;
-  while (passes < kMaxPasses && (all >> (passes * kBits)) != 0) ++passes;
-  // histogram[p][d]: codes whose digit p is d; then, per pass, where each digit's run starts.
-  std::vector<std::size_t> histogram(static_cast<std::size_t>(passes) * kBuckets, 0);
-  for (const uint64_t c : code) {
-    for (int p = 0; p < passes; ++p) ++histogram[p * kBuckets + ((c >> (p * kBits)) & (kBuckets - 1))];
-  }
-  std::vector<int> moving;  // the passes that reorder
-  for (int p = 0; p < passes; ++p) {
-    std::size_t* start = histogram.data() + p * kBuckets;
-    if (std::find(start, start + kBuckets, n) != start + kBuckets) continue;  // one digit only
-    moving.push_back(p);
-    std::size_t total = 0;
-    for (std::size_t d = 0; d < kBuckets; ++d) {
-      const std::size_t count = start[d];
-      start[d] = total;
-      total += count;
+  if (all >> 32 == 0 && n <= std::size_t{1} << 31) {
+    // Codes of 32 bits or fewer (a coarse grid: the subsampling's): (code, index) packed in one
+    // word, code above, sorted on the code's digits; half the memory and the traffic of the pairs.
+    std::vector<uint64_t> packed(n), scratch(n);
+    for (std::size_t i = 0; i < n; ++i) packed[i] = code[i] << 32 | i;
+    std::vector<std::size_t> start(kBuckets);
+    for (int shift = 0; shift < 32 && (all >> shift) != 0; shift += kBits) {
+      std::fill(start.begin(), start.end(), 0);
+      for (const uint64_t k : packed) ++start[(k >> (32 + shift)) & (kBuckets - 1)];
+      std::size_t total = 0;
+      for (std::size_t& s : start) {
+        const std::size_t c = s;
+        s = total;
+        total += c;
+      }
+      for (const uint64_t k : packed) scratch[start[(k >> (32 + shift)) & (kBuckets - 1)]++] = k;
+      std::swap(packed, scratch);
     }
+    std::vector<int32_t> order(n);
+    for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<int32_t>(packed[i] & 0xffffffffu);
+    return order;
+  }
+  std::vector<std::pair<uint64_t, int32_t>> keys(n), scratch(n);
+  for (std::size_t i = 0; i < n; ++i) keys[i] = {code[i], static_cast<int32_t>(i)};
+  std::vector<std::size_t> start(kBuckets);
+  for (int shift = 0; shift < 64 && (all >> shift) != 0; shift += kBits) {
+    std::fill(start.begin(), start.end(), 0);
+    for (const auto& k : keys) ++start[(k.first >> shift) & (kBuckets - 1)];
+    std::size_t total = 0;
+    for (std::size_t& s : start) {
+      const std::size_t c = s;
+      s = total;
+      total += c;
+    }
+    for (const auto& k : keys) scratch[start[(k.first >> shift) & (kBuckets - 1)]++] = k;
+    std::swap(keys, scratch);
   }
   std::vector<int32_t> order(n);
-  auto sort_keys = [&](auto zero, auto code_of, auto index_of, auto make) {
-    using Key = decltype(zero);
-    // Not value-initialized: the parallel loops below write every element first.
-    std::unique_ptr<Key[]> keys(new Key[n]), scratch(moving.empty() ? nullptr : new Key[n]);
-    parallel_for_chunks(static_cast<int64_t>(n), [&](int64_t begin, int64_t end) {
-      for (int64_t i = begin; i < end; ++i) keys[i] = make(code[i], static_cast<int32_t>(i));
-      if (scratch) std::fill(scratch.get() + begin, scratch.get() + end, zero);
-    }, 1 << 15);
-    for (const int p : moving) {
-      std::size_t* start = histogram.data() + p * kBuckets;
-      const int shift = p * kBits;
-      for (std::size_t i = 0; i < n; ++i) scratch[start[(code_of(keys[i]) >> shift) & (kBuckets - 1)]++] = keys[i];
-      std::swap(keys, scratch);
-    }
-    parallel_for(static_cast<int64_t>(n), [&](int64_t i) { order[i] = index_of(keys[i]); }, 1 << 15);
-  };
-  if (packed) {
-    // Codes of 32 bits or fewer (a coarse grid: the subsampling's): (code, index) packed in one
-    // word, code above; half the memory and the traffic of the pairs.
-    sort_keys(
-        uint64_t{0}, [](uint64_t k) { return k >> 32; },
-        [](uint64_t k) { return static_cast<int32_t>(k & 0xffffffffu); },
-        [](uint64_t c, int32_t i) { return c << 32 | static_cast<uint32_t>(i); });
-  } else {
-    struct CodeIndex {  // no initializers: new[] leaves it unset
-      uint64_t code;
-      int32_t index;
-    };
-    sort_keys(
-        CodeIndex{0, 0}, [](const CodeIndex& k) { return k.code; }, [](const CodeIndex& k) { return k.index; },
-        [](uint64_t c, int32_t i) { return CodeIndex{c, i}; });
-  }
+  for (std::size_t i = 0; i < n; ++i) order[i] = keys[i].second;
   return order;
 }
 

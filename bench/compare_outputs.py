@@ -12,7 +12,9 @@ Per case it compares, between the two programs:
     counts.refinement_seconds and counts.graded_seconds are dropped; the stage names and their order are kept and compared);
   - for a run that fails: the exit code and the last line of stderr (the reason).
 The cases are the bench models of bench/run.py (default size, and --faces 10000 for two of them),
-generated clouds (bench/gen_cloud: a torus, a 3M-point tube that is streamed, a noisy sphere) and the
+generated clouds (bench/gen_cloud: a torus, a 3M-point tube streamed and read whole, a noisy sphere, a
+dense noisy ellipsoid, a pretzel whose coarse reference bridges its handles), spot under
+--conformal-scale 1, and the
 shapes of tests/engine/topology_guard_test.cpp that take the topology guard's other paths (two sheets
 refused and, with --uniform-size, meshed with a warning; uniform_size keeping a mismatched edge; runs
 repeated at a finer edge, and refused at every edge, of a clean and of a noisy cloud), a cloud of
@@ -55,6 +57,14 @@ CASES = {
     "torus": (("gen", "torus", 20000, []), []),
     # 3M points at 5000 quads: more than the 1M kept points, so it is streamed (stage "read").
     "tube-3m": (("gen", "tube", 3000000, ["--float32"]), []),
+    # The same read whole: both rims are boundaries at this density (the loops' one-sided probe).
+    "tube-3m-whole": (("gen", "tube", 3000000, ["--float32"]), ["--stream", "never"]),
+    # Noisy and dense: the noise from nested samples, meshed from a sample of 4 points per sigma^2.
+    "noisy-ellipsoid-100k": (("gen", "noisy_ellipsoid", 100000, []), []),
+    # A coarse reference that bridges the handles: the fine one decides (topology_attempts > 1, graded).
+    "pretzel-seed7-300": (("gen", "pretzel", 24000, ["--seed", "7"]), ["--faces", "300"]),
+    # The conformal scale (an option, off by default).
+    "spot-conformal": ("spot", ["--conformal-scale", "1"]),
     "sphere-gen-noisy": (("gen", "sphere", 20000, ["--noise", "0.003"]), []),
     # Two sheets 2 spacings apart: refused with the reason; with uniform_size meshed with a warning.
     "sheets": (("gen", "sheets", 12000, []), []),

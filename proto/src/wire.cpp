@@ -149,6 +149,19 @@ QuadrangulateOptions JobOptions::to_engine() const {
 
 Status apply_job_option(JobOptions& options, std::string_view key, std::string_view value) {
   const std::string k(key);
+  const auto set_flag = [&](bool& out) {
+    auto v = to_bool(value);
+    if (!v) return invalid(k, "must be true or false, got '" + std::string(value) + "'");
+    out = *v;
+    return Status::ok();
+  };
+  // `range` as the message shows it: "[lo, hi]".
+  const auto set_number_in = [&](double& out, double lo, double hi, const char* range) {
+    auto v = to_double(value);
+    if (!v || *v < lo || *v > hi) return invalid(k, std::string("must be a number in ") + range + ", got '" + std::string(value) + "'");
+    out = *v;
+    return Status::ok();
+  };
   if (key == "target_edge_length") {
     auto v = to_double(value);
     if (!v || *v < 0) return invalid(k, "must be a finite number >= 0, got '" + std::string(value) + "'");
@@ -160,25 +173,15 @@ Status apply_job_option(JobOptions& options, std::string_view key, std::string_v
     }
     options.target_faces = static_cast<int>(*v);
   } else if (key == "pure_quad") {
-    auto v = to_bool(value);
-    if (!v) return invalid(k, "must be true or false, got '" + std::string(value) + "'");
-    options.pure_quad = *v;
+    return set_flag(options.pure_quad);
   } else if (key == "uniform_size") {
-    auto v = to_bool(value);
-    if (!v) return invalid(k, "must be true or false, got '" + std::string(value) + "'");
-    options.uniform_size = *v;
+    return set_flag(options.uniform_size);
   } else if (key == "alignment") {
-    auto v = to_double(value);
-    if (!v || *v < 0 || *v > 10) return invalid(k, "must be a number in [0, 10], got '" + std::string(value) + "'");
-    options.alignment = *v;
+    return set_number_in(options.alignment, 0, 10, "[0, 10]");
   } else if (key == "graded_refinement") {
-    auto v = to_bool(value);
-    if (!v) return invalid(k, "must be true or false, got '" + std::string(value) + "'");
-    options.graded_refinement = *v;
+    return set_flag(options.graded_refinement);
   } else if (key == "conformal_scale") {
-    auto v = to_double(value);
-    if (!v || *v < 0 || *v > 1) return invalid(k, "must be a number in [0, 1], got '" + std::string(value) + "'");
-    options.conformal_scale = *v;
+    return set_number_in(options.conformal_scale, 0, 1, "[0, 1]");
   } else if (key == "format") {
     auto v = parse_mesh_format(value);
     if (!v) return invalid(k, "must be ply, obj or draco, got '" + std::string(value) + "'");

@@ -10,6 +10,7 @@
 #include <random>
 #include <filesystem>
 #include <string>
+#include <utility>
 
 #include "quadcloud/engine/io.h"
 #include "quadcloud/engine/metrics.h"
@@ -415,17 +416,23 @@ TEST(TopologyGuard, CamelheadMeshesWithItsOneLoop) {
   EXPECT_EQ(r->diagnostics.counts.at("cloud_euler_unbridged"), 1);
 }
 
+// `cloud` meshed at `faces` quads with graded refinement (first) and without it (second).
+std::pair<StatusOr<QuadrangulateResult>, StatusOr<QuadrangulateResult>> mesh_graded_and_uniform(const PointCloud& cloud,
+                                                                                               int faces) {
+  QuadrangulateOptions options;
+  options.target_faces = faces;
+  StatusOr<QuadrangulateResult> graded = quadrangulate(cloud, options);
+  options.graded_refinement = false;
+  return {std::move(graded), quadrangulate(cloud, options)};
+}
+
 // The graded refinement: where the guard has to mesh finer, only the thin parts get the finer edge.
 // The pretzel at 300 quads keeps its 3 handles only at an edge 0.7^3 of the asked one (about 2400
 // faces at that edge everywhere); the size field keeps them with about a quarter of that.
 TEST(TopologyGuard, GradedRefinementKeepsTheHandlesWithFewerFaces) {
   PointCloud cloud = testing::sample_pretzel(24000, 3, 0.06, 5);
   cloud.normals.clear();
-  QuadrangulateOptions options;
-  options.target_faces = 300;
-  StatusOr<QuadrangulateResult> graded = quadrangulate(cloud, options);
-  options.graded_refinement = false;
-  StatusOr<QuadrangulateResult> uniform = quadrangulate(cloud, options);
+  auto [graded, uniform] = mesh_graded_and_uniform(cloud, 300);
   ASSERT_TRUE(graded.is_ok()) << graded.status().to_string();
   ASSERT_TRUE(uniform.is_ok()) << uniform.status().to_string();
   const SurfaceTopology want = testing::pretzel_topology(3);
@@ -452,11 +459,7 @@ TEST(TopologyGuard, GradedRefinementKeepsTheHandlesWithFewerFaces) {
 TEST(TopologyGuard, GradedRefinementFallsBackToTheUniformResult) {
   PointCloud cloud = testing::sample_holey_plate(24000, 1.0, 0.1, 4, 0.025, 0.04, 7);
   cloud.normals.clear();
-  QuadrangulateOptions options;
-  options.target_faces = 500;
-  StatusOr<QuadrangulateResult> graded = quadrangulate(cloud, options);
-  options.graded_refinement = false;
-  StatusOr<QuadrangulateResult> uniform = quadrangulate(cloud, options);
+  auto [graded, uniform] = mesh_graded_and_uniform(cloud, 500);
   ASSERT_TRUE(graded.is_ok()) << graded.status().to_string();
   ASSERT_TRUE(uniform.is_ok()) << uniform.status().to_string();
   const SurfaceTopology want = testing::holey_plate_topology(4);

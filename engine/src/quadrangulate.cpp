@@ -465,8 +465,10 @@ StatusOr<ParamResult> parameterize_surrogate(const SurrogateMesh& surrogate, con
   param_options.target_edge_length = 1.0;
   param_options.pure_quad = options.pure_quad;
   param_options.alignment *= options.alignment;
-  param_options.conformal_scale = options.conformal_scale > 0;
-  param_options.conformal.strength = options.conformal_scale;
+  if (options.conformal_scale > 0) {
+    param_options.conformal.emplace();
+    param_options.conformal->strength = options.conformal_scale;
+  }
   param_options.face_scale = std::move(face_scale);
   QC_ASSIGN_OR_RETURN(ParamResult param,
                       parameterize_and_extract(grid_mesh, normals, guide, weights, param_options, progress));

@@ -131,7 +131,7 @@ TEST(ConformalScale, SquaresTheQuadsOfAParameterizedSphere) {
   for (int on = 0; on < 2; ++on) {
     ParamOptions options;
     options.target_edge_length = 0.08;
-    options.conformal_scale = on == 1;
+    if (on == 1) options.conformal.emplace();
     auto r = parameterize_and_extract(tri, {}, {}, {}, options, nullptr);
     ASSERT_TRUE(r.is_ok()) << r.status().to_string();
     const MeshMetrics m = compute_metrics(r->quads);

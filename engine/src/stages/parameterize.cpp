@@ -530,9 +530,9 @@ StatusOr<ParamResult> run_param(const Mesh& tri, const std::vector<Vec3>& guide_
   seamless.rounding = options.rounding;
   counts.field_curl_unscaled = field_curl(tri, topo, field, {});
   counts.field_curl_scaled = counts.field_curl_unscaled;
-  if (options.conformal_scale) {
+  if (options.conformal) {
     t0 = std::chrono::steady_clock::now();
-    QC_ASSIGN_OR_RETURN(ConformalScale scale, solve_conformal_scale(tri, topo, field, options.conformal));
+    QC_ASSIGN_OR_RETURN(ConformalScale scale, solve_conformal_scale(tri, topo, field, *options.conformal));
     counts.conformal_min_scale = scale.min_scale;
     counts.conformal_max_scale = scale.max_scale;
     counts.conformal_clamped_vertices = scale.clamped_vertices;

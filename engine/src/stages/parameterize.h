@@ -13,6 +13,7 @@
 
 #include <array>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -33,11 +34,10 @@ struct ParamOptions {
   bool pure_quad = false;          // true: parameterize at 2 h and split every face into quads
   int foldover_repair_rounds = 4;  // stiffen-and-resolve rounds while uv triangles are flipped
   double stiffening = 4.0;         // weight factor per round on flipped faces and their neighbours
-  // Fit the gradients to the cross field scaled by e^-s, s the conformal log-scale that makes it
+  // Set: fit the gradients to the cross field scaled by e^-s, s the conformal log-scale that makes it
   // closest to integrable (conformal_scale.h; its strength, limits), instead of to the field / h
   // everywhere.
-  bool conformal_scale = false;
-  param::ConformalScaleOptions conformal;
+  std::optional<param::ConformalScaleOptions> conformal;
   // F (one per triangle) or empty: a size field, the wanted local edge over target_edge_length per
   // face (size_field.h); it multiplies into the conformal scale's face_scale.
   std::vector<double> face_scale;
@@ -71,7 +71,7 @@ struct ParamCounts {
   int digons_removed = 0;          // 2-edge cycles removed (foldovers), the mesh stays closed
   int cycles_split = 0;            // cycles through a vertex twice, split into simple faces
   int quads = 0, non_quads = 0;    // faces of the output, before the pure-quad split
-  // The conformal scale (ParamOptions::conformal_scale; all 1 without it): the range of the local
+  // The conformal scale (ParamOptions::conformal; all 1 without it): the range of the local
   // edge over h on the triangles, and the field's curl (field_curl()) unscaled and scaled.
   double conformal_min_scale = 1, conformal_max_scale = 1;
   int conformal_clamped_vertices = 0;

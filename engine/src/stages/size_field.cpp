@@ -12,6 +12,9 @@
 namespace quadcloud {
 namespace {
 constexpr const char* kStage = "size_field";
+// A vertex is in a thin region when its size is under this share of max_edge (at 0.99 the holey
+// plate's thickness made the whole plate one region).
+constexpr double kThinRegionShare = 0.9;
 }  // namespace
 
 StatusOr<SizeField> compute_size_field(const Mesh& mesh, const std::vector<Vec3>& normals,
@@ -86,7 +89,7 @@ StatusOr<SizeField> compute_size_field(const Mesh& mesh, const std::vector<Vec3>
   std::vector<char> seen(nv, 0);
   std::vector<int32_t> stack;
   for (std::size_t v = 0; v < nv; ++v) {
-    if (seen[v] || !(out.vertex_size[v] < 0.9 * options.max_edge)) continue;
+    if (seen[v] || !(out.vertex_size[v] < kThinRegionShare * options.max_edge)) continue;
     ++out.thin_regions;
     seen[v] = 1;
     stack.assign(1, static_cast<int32_t>(v));
@@ -94,7 +97,7 @@ StatusOr<SizeField> compute_size_field(const Mesh& mesh, const std::vector<Vec3>
       const int32_t u = stack.back();
       stack.pop_back();
       for (int32_t w : adjacent[u]) {
-        if (seen[w] || !(out.vertex_size[w] < 0.9 * options.max_edge)) continue;
+        if (seen[w] || !(out.vertex_size[w] < kThinRegionShare * options.max_edge)) continue;
         seen[w] = 1;
         stack.push_back(w);
       }

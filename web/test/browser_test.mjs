@@ -211,7 +211,10 @@ try {
   await page.waitForFunction((id) => window.quadcloud.rendered === id, id1, { timeout: 60000 });
   const statusLog = await page.evaluate(() => window.__statusLog);
   const events = await page.evaluate(() => window.quadcloud.events);
-  check(events >= 1 && statusLog.some((t) => /%$/.test(t) && !/^done/.test(t)), 'progress messages arrived',
+  // This job is small: it may end before the event stream opens (then the stream sends only its end,
+  // and the progress shown came from GET /v1/jobs/{id}). That SSE progress arrives is checked on the
+  // long job below, which cannot end that early.
+  check(statusLog.some((t) => /%$/.test(t) && !/^done/.test(t)), 'progress was shown before the result',
     `${events} SSE progress messages; ${[...new Set(statusLog)].slice(0, 6).join(' | ')}`);
   const t = await page.evaluate(() => window.quadcloud);
   log(`result ${t.resultBytes} bytes; fetch ${t.fetchMs.toFixed(0)} ms, decode ${t.decodeMs.toFixed(0)} ms, ` +
@@ -284,7 +287,10 @@ try {
   const id2 = page.url().split('/').pop();
   log(`long job ${id2} uploaded (${(big.length / 1e6).toFixed(1)} MB)`);
   await page.waitForFunction(() => window.quadcloud.events >= 1 && document.getElementById('job-state').textContent === 'running',
-    null, { timeout: 30000 });
+    null, { timeout: 30000 }).catch(() => {});
+  const streamed = await page.evaluate(() => ({ events: window.quadcloud.events, log: window.__statusLog }));
+  check(streamed.events >= 1 && streamed.log.some((t) => /%$/.test(t) && !/^done/.test(t)), 'SSE progress messages arrived',
+    `${streamed.events} SSE progress messages; ${[...new Set(streamed.log)].slice(0, 6).join(' | ')}`);
   log('running; reloading');
   await page.reload();
   await page.waitForFunction(() => window.quadcloud.events >= 1 && document.getElementById('job-state').textContent === 'running',

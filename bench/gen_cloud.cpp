@@ -4,7 +4,7 @@
 // saddle (z = (x^2 - y^2) / 2 over 2 x 2, open), tube (r 0.5, length 4, open), and
 // the failure classes of issue 13: holey_plate (1 x 1 x 0.1, 4 x 4 holes of radius 0.025 / 0.04),
 // pretzel (unit sphere, 3 handles of tube radius 0.06), pretzel_thin (the same with 5 handles of tube
-// radius 0.035), sheets (two unit squares 2 spacings apart),
+// radius 0.035), sheets (two unit squares 2 spacings apart), folded_sheet (the same joined along a side),
 // noisy_ellipsoid (semi-axes 1, 0.7, 0.5, noise sigma 0.05).
 // --float32 writes float coordinates (12 bytes a point, what scanners' PLY exports hold) instead of
 // double. Above kChunk points the cloud is generated and written kChunk points at a time (chunk c
@@ -36,6 +36,7 @@ bool generate(const std::string& shape, int n, uint64_t seed, double noise, quad
   else if (shape == "pretzel") *cloud = t::sample_pretzel(n, 3, 0.06, seed);
   else if (shape == "pretzel_thin") *cloud = t::sample_pretzel(n, 5, 0.035, seed);
   else if (shape == "sheets") *cloud = t::sample_parallel_sheets(n, 1.0, 2.0 * std::sqrt(2.0 / n), seed);
+  else if (shape == "folded_sheet") *cloud = t::sample_folded_sheet(n, 1.0, 2.0 * std::sqrt(2.0 / n), seed);
   else if (shape == "noisy_ellipsoid") *cloud = t::sample_noisy_ellipsoid(n, 1.0, 0.7, 0.5, 0.05, seed);
   else return false;
   if (noise > 0) t::add_noise(*cloud, noise, seed + 1);

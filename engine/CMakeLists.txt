@@ -65,6 +65,7 @@ add_library(quadcloud_engine
   src/quadrangulate.cpp
   src/stage_diagnostics.cpp
   src/stages/estimate.cpp
+  src/stages/sheets.cpp
   src/stages/working_cloud.cpp
   src/metrics.cpp
   src/stages/clean_mesh.cpp

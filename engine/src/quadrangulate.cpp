@@ -14,6 +14,7 @@
 #include <cstdio>
 #include <exception>
 #include <future>
+#include <map>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -33,6 +34,7 @@
 #include "stages/parameterize.h"
 #include "stages/size_field.h"
 #include "stages/relax_quads.h"
+#include "stages/sheets.h"
 #include "stages/subsample.h"
 #include "stages/surface_projection.h"
 #include "stages/surrogate_mesh.h"
@@ -165,6 +167,9 @@ struct PreparedCloud {
   std::size_t sampled_from = 0;            // noisy and meshed from a sample: the cloud's points, else 0
   double noise_fit_radius = 0;             // noisy: kNoiseFitRadius sigmas, the radius of the denoising fits
   Diagnostics diagnostics;                 // stage 1's: cleaning, timings, counts, a two-sheet warning
+  // Two sheets closer than the sampling resolves that came apart point by point (sheets.h): the
+  // indices into `points` of each, meshed on their own (mesh_sheets()); else empty.
+  std::vector<std::vector<int32_t>> sheets;
 
   double spacing() const { return sampling.spacing_median; }
   double sigma() const { return noise.sigma; }
@@ -178,11 +183,30 @@ struct PreparedCloud {
   }
 };
 
+std::string fixed(double x, int digits) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*g", digits, x);
+  return buf;
+}
+
+// The warning of a cloud meshed as the sheets it came apart into (`scale`: input units per normalized).
+std::string sheets_split_message(const NoiseEstimate& noise, double spacing, const SheetSplit& split, double scale) {
+  const double gap = 2 * noise.sigma;
+  std::string sizes;
+  for (const std::vector<int32_t>& sheet : split.sheets) sizes += (sizes.empty() ? "" : ", ") + std::to_string(sheet.size());
+  return "the points lie on " + std::to_string(split.sheets.size()) + " sheets about " + fixed(gap * scale, 3) +
+         " apart (" + fixed(gap / spacing, 2) + " point spacings; fit residual kurtosis " + fixed(noise.kurtosis, 2) +
+         " where noise gives about 3): the neighbourhoods of " + std::to_string(split.straddling_points) +
+         " points straddle them, the points were told apart by the side of their neighbourhood's fit they lie on, " +
+         "and each sheet was meshed on its own (" + sizes + " points)";
+}
+
 // Stage 1: clean, check, normalize to a unit bounding-box diagonal; the sampling density and the
 // noise (stages/estimate.h). Near-duplicates (registered scans that overlap, re-exported points) are
 // merged into one point each: they spoil every neighbourhood otherwise (a sphere with each point
-// tripled 1e-7 apart came out in 20 pieces). Two sheets closer than the sampling resolves fail here
-// (with uniform_size: a warning).
+// tripled 1e-7 apart came out in 20 pieces). Two sheets closer than the sampling resolves are told
+// apart point by point (sheets.h) and meshed one by one (mesh_sheets()); when they do not come
+// apart, the cloud fails here (with uniform_size: a warning).
 StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummary* summary,
                                       const QuadrangulateOptions& options, Progress* progress) {
   Diagnostics diag;
@@ -249,6 +273,23 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   // in-plane neighbourhood gives it instead.
   const bool noisy = noise.sigma > kNoiseSignificantSpacings * spacing;
   if (lies_on_two_sheets(noise, spacing)) {
+    // Told apart point by point, each sheet is meshed on its own, prepared again (its own spacing
+    // and noise): this cloud is only measured against.
+    QC_ASSIGN_OR_RETURN(SheetSplit split, split_sheets(index, progress));
+    if (split.sheets.size() >= 2) {
+      diag.warnings.push_back(sheets_split_message(noise, spacing, split, norm.scale));
+      diag.counts["sheets_meshed"] = static_cast<double>(split.sheets.size());
+      diag.counts["sheets_straddling_points"] = static_cast<double>(split.straddling_points);
+      diag.counts["sheets_reassigned_points"] = static_cast<double>(split.reassigned_points);
+      diag.counts["sheets_dropped_points"] = static_cast<double>(split.dropped_points);
+      diag.counts["point_spacing_median"] = spacing * norm.scale;
+      diag.counts["noise_sigma_estimate"] = noise.sigma * norm.scale;
+      diag.counts["noise_kurtosis"] = noise.kurtosis;
+      QC_RETURN_IF_ERROR(check_progress(progress, "sampling", 1.0));
+      clock.lap("sheets");
+      return PreparedCloud{&input, summary, std::move(cloud), norm, std::move(index), sampling, noise, true,
+                           sampled_from, 0.0, std::move(diag), std::move(split.sheets)};
+    }
     // Meshing them as one would be a silent bad mesh.
     const std::string message = two_sheets_message(noise, spacing, index.size(), norm.scale);
     if (!options.uniform_size) return Status(StatusCode::kDegenerateInput, "topology", message);
@@ -282,7 +323,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   clock.lap("sampling");
   const double noise_fit_radius = noisy ? kNoiseFitRadius * noise.sigma : 0.0;
   return PreparedCloud{&input, summary, std::move(cloud), norm, std::move(index), sampling, noise, noisy,
-                       sampled_from, noise_fit_radius, std::move(diag)};
+                       sampled_from, noise_fit_radius, std::move(diag), {}};
 }
 
 // One run of the pipeline at one edge length, and what the topology guard keeps between runs.
@@ -702,12 +743,6 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   return result;
 }
 
-std::string fixed(double x, int digits) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.*g", digits, x);
-  return buf;
-}
-
 // Why no run kept the cloud's topology (`refs`: the references, `tried`: the runs): for a noisy cloud,
 // or one meshed at its noise floor, how many points it would need; else how densely to sample.
 Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const QuadrangulateOptions& options,
@@ -809,6 +844,72 @@ StatusOr<QuadrangulateResult> graded_or_uniform(const PreparedCloud& cloud, cons
   return g;
 }
 
+StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const QuadrangulateOptions& options,
+                                          Progress* progress, const InputSummary* summary);
+
+// A cloud that came apart into sheets (PreparedCloud::sheets): each meshed on its own, from its points
+// in input units (their normals, if any), under the guard, the target faces shared by the points; the
+// meshes side by side, measured against the whole cloud. The figures of sheet s (from 1) are counted
+// as sheet<s>_..., the references' topologies summed; a sheet that fails fails the cloud.
+StatusOr<QuadrangulateResult> mesh_sheets(const PreparedCloud& cloud, const QuadrangulateOptions& options,
+                                          Clock::time_point start, Progress* progress) {
+  QuadrangulateResult result;
+  Diagnostics& diag = result.diagnostics;
+  cloud.export_to(diag);
+  double points = 0;
+  for (const std::vector<int32_t>& sheet : cloud.sheets) points += static_cast<double>(sheet.size());
+  double smallest_edge = 0;
+  for (std::size_t s = 0; s < cloud.sheets.size(); ++s) {
+    const std::vector<int32_t>& sheet = cloud.sheets[s];
+    PointCloud part = subset(cloud.points, sheet);
+    for (Vec3& p : part.positions) p = cloud.norm.to_input(p);
+    QuadrangulateOptions part_options = options;
+    part_options.target_faces = std::max(
+        1, static_cast<int>(std::lround(options.target_faces * static_cast<double>(sheet.size()) / points)));
+    const std::string name = "sheet" + std::to_string(s + 1);
+    StatusOr<QuadrangulateResult> r = run_guarded(part, part_options, progress, nullptr);
+    if (!r.is_ok()) {
+      return Status(r.status().code(), r.status().stage(),
+                    "sheet " + std::to_string(s + 1) + " of " + std::to_string(cloud.sheets.size()) + " (" +
+                        std::to_string(sheet.size()) + " points): " + r.status().message());
+    }
+    for (auto [to, from] : {std::pair{&result.quads, &r->quads}, std::pair{&result.triangles, &r->triangles}}) {
+      const int32_t offset = static_cast<int32_t>(to->vertices.size());
+      to->vertices.insert(to->vertices.end(), from->vertices.begin(), from->vertices.end());
+      for (std::size_t f = 0; f < from->face_count(); ++f) {
+        std::vector<int32_t> face(from->face(f).begin(), from->face(f).end());
+        for (int32_t& v : face) v += offset;
+        to->add_face(face);
+      }
+    }
+    const Diagnostics& part_diag = r->diagnostics;
+    for (const StageTiming& t : part_diag.timings) diag.timings.push_back(t);
+    for (const std::string& w : part_diag.warnings) diag.warnings.push_back(name + ": " + w);
+    const std::map<std::string, double>& counts = part_diag.counts;
+    diag.counts[name + "_points"] = static_cast<double>(sheet.size());
+    diag.counts[name + "_faces"] = part_diag.quad_metrics.topology.faces;
+    for (const char* key : {"target_edge_length", "smallest_edge_used", "topology_attempts"}) {
+      const auto it = counts.find(key);
+      if (it != counts.end()) diag.counts[name + "_" + key] = it->second;
+    }
+    for (const char* key : {"cloud_components", "cloud_boundary_loops", "cloud_euler"}) {
+      const auto it = counts.find(key);
+      if (it != counts.end()) diag.counts[key] += it->second;
+    }
+    // The run's edge: the largest sheet's; the smallest edge any sheet used.
+    if (s == 0 && counts.count("target_edge_length") > 0) diag.counts["target_edge_length"] = counts.at("target_edge_length");
+    if (const auto it = counts.find("smallest_edge_used"); it != counts.end()) {
+      smallest_edge = s == 0 ? it->second : std::min(smallest_edge, it->second);
+    }
+  }
+  diag.counts["smallest_edge_used"] = smallest_edge;
+  StageClock clock(diag);
+  QC_RETURN_IF_ERROR(measure(cloud, result, progress));
+  clock.lap("metrics");
+  diag.total_seconds = seconds_since(start);
+  return result;
+}
+
 // Prepares the cloud, then runs the pipeline until the result has the cloud's topology and enough
 // faces, each time with a shorter edge (kRefineFactor) down to the smallest the sampling and the noise
 // allow; then either the result, or kDegenerateInput with what was tried and what the cloud would need.
@@ -816,6 +917,7 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
                                           Progress* progress, const InputSummary* summary) {
   const auto start = Clock::now();
   QC_ASSIGN_OR_RETURN(const PreparedCloud cloud, prepare_cloud(input, summary, options, progress));
+  if (!cloud.sheets.empty()) return mesh_sheets(cloud, options, start, progress);
   const double scale = cloud.norm.scale, spacing = cloud.spacing(), sigma = cloud.sigma();
   const double h_floor = std::max(kMinEdgeInSpacings * spacing, kMinEdgeInNoiseRefined * sigma);
   Attempt attempt;

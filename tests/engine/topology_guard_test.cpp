@@ -109,20 +109,50 @@ TEST(TopologyGuard, BridgedCoarseReferenceDoesNotCloseHoles) {
   expect_topology_or_clear_failure(plate, 1500, testing::holey_plate_topology(4), false);
 }
 
-void check_sheets(double gap_in_spacings) {
+// At the default size and at 2x and 0.5x its quads.
+void check_sheets(double gap_in_spacings, bool must_mesh) {
   const int n = 12000;
   const double gap = gap_in_spacings * std::sqrt(1.0 / (n / 2));
   PointCloud cloud = testing::sample_parallel_sheets(n, 1.0, gap, 7);
   cloud.normals.clear();
-  expect_topology_or_clear_failure(cloud, 5000, testing::parallel_sheets_topology(), false);
+  for (int faces : {5000, 10000, 2500}) {
+    SCOPED_TRACE("target_faces " + std::to_string(faces));
+    expect_topology_or_clear_failure(cloud, faces, testing::parallel_sheets_topology(), must_mesh);
+  }
 }
 
-TEST(TopologyGuard, ParallelSheetsFourSpacingsApartStayApartOrFailClearly) { check_sheets(4.0); }
+TEST(TopologyGuard, ParallelSheetsFourSpacingsApartStayApartOrFailClearly) { check_sheets(4.0, false); }
 
 // Two sheets 2 spacings apart look like one sheet with noise of a spacing (the noise estimate is half
 // the gap) and the reference surrogates merge them too; the residuals' kurtosis (about 1 for two
-// sheets, 3 for noise) tells them apart, and the run fails saying so.
-TEST(TopologyGuard, ParallelSheetsTwoSpacingsApartStayApartOrFailClearly) { check_sheets(2.0); }
+// sheets, 3 for noise) tells them apart. Then each point's neighbourhood splits into the two sheets
+// along its fit's normal (stages/sheets.h), the points come apart into two sheets, and each is meshed
+// on its own: two open squares.
+TEST(TopologyGuard, ParallelSheetsTwoSpacingsApartMeshAsTwoSheets) {
+  check_sheets(2.0, true);
+  const int n = 12000;
+  PointCloud cloud = testing::sample_parallel_sheets(n, 1.0, 2.0 * std::sqrt(1.0 / (n / 2)), 7);
+  cloud.normals.clear();
+  StatusOr<QuadrangulateResult> r = quadrangulate(cloud, QuadrangulateOptions());
+  ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+  const std::map<std::string, double>& counts = r->diagnostics.counts;
+  EXPECT_EQ(counts.at("sheets_meshed"), 2);
+  EXPECT_EQ(counts.at("sheet1_points") + counts.at("sheet2_points"), n);
+  EXPECT_EQ(counts.at("cloud_components"), 2);
+  // Every point within a few spacings of the mesh: each sheet covered by its own.
+  EXPECT_LT(r->diagnostics.quad_metrics.points_to_mesh_max.value_or(1e9), 3 * std::sqrt(1.0 / (n / 2)));
+}
+
+// The same two sheets joined along one side by a fold (one open sheet, bent double): the points on
+// the fold join the two layers, they do not come apart, and the cloud fails with the reason as
+// before (no mesh of two pieces for one).
+TEST(TopologyGuard, FoldedSheetTwoSpacingsApartDoesNotComeApart) {
+  const int n = 12000;
+  const double gap = 2.0 * std::sqrt(1.0 / (n / 2));
+  PointCloud cloud = testing::sample_folded_sheet(n, 1.0, gap, 7);
+  cloud.normals.clear();
+  expect_topology_or_clear_failure(cloud, 5000, testing::folded_sheet_topology(), false);
+}
 
 TEST(TopologyGuard, SparseNoisyEllipsoidMeshesClosedOrFailsWithTheNoise) {
   // 3000 points, noise sigma 0.05 per coordinate: about one point spacing.

@@ -407,6 +407,29 @@ PointCloud sample_parallel_sheets(int n, double side, double gap, uint64_t seed)
 
 SurfaceTopology parallel_sheets_topology() { return {2, 2, 2}; }
 
+PointCloud sample_folded_sheet(int n, double side, double gap, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  const double pi = 3.14159265358979323846, radius = gap / 2;
+  const double fold_share = pi * radius / (2 * side + pi * radius);
+  PointCloud c;
+  for (int i = 0; i < n; ++i) {
+    const double y = (u01(rng) - 0.5) * side;
+    if (u01(rng) < fold_share) {
+      const double a = (u01(rng) - 0.5) * pi;  // -pi/2 (lower sheet) .. pi/2 (upper)
+      c.positions.push_back(Vec3(side / 2 + radius * std::cos(a), y, radius + radius * std::sin(a)));
+      c.normals.push_back(Vec3(std::cos(a), 0, std::sin(a)));
+    } else {
+      const bool upper = u01(rng) < 0.5;
+      c.positions.push_back(Vec3((u01(rng) - 0.5) * side, y, upper ? gap : 0.0));
+      c.normals.push_back(upper ? Vec3::UnitZ() : Vec3(-Vec3::UnitZ()));
+    }
+  }
+  return c;
+}
+
+SurfaceTopology folded_sheet_topology() { return {1, 1, 1}; }
+
 PointCloud sample_noisy_ellipsoid(int n, double a, double b, double c_axis, double sigma, uint64_t seed) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> u01(0.0, 1.0);

@@ -48,6 +48,10 @@ SurfaceTopology pretzel_topology(int handles);
 // two boundary loops, chi 2).
 PointCloud sample_parallel_sheets(int n, double side, double gap, uint64_t seed);
 SurfaceTopology parallel_sheets_topology();
+// The same two squares joined along their sides at x = side / 2 by a half cylinder of diameter
+// `gap` (one open sheet folded double), n points uniform by area: one component, one loop, chi 1.
+PointCloud sample_folded_sheet(int n, double side, double gap, uint64_t seed);
+SurfaceTopology folded_sheet_topology();
 // An open saddle z = k (x^2 - y^2) over [-w/2, w/2]^2, uniform by area (one boundary loop, chi 1).
 PointCloud sample_saddle(int n, double width, double k, uint64_t seed);
 // An ellipsoid with semi-axes a, b, c, uniform by area, with isotropic Gaussian noise of `sigma`

@@ -1,0 +1,48 @@
+// Two sheets closer than the sampling resolves, told apart point by point (issue 13). A cloud whose
+// fit residuals are bimodal (estimate.h, lies_on_two_sheets: two parallel sheets 2 point spacings
+// apart) has neighbourhoods that straddle both sheets, but the offsets of a neighbourhood along its
+// fitted normal split into two clusters at +-gap/2 there. split_sheets() keeps, of each point's
+// neighbours, those on its own side (the same cluster as the point), joins points that keep each
+// other, and takes the pieces that result as the sheets; quadrangulate() then meshes each sheet on
+// its own, where every neighbourhood of the pipeline is one sheet's. Where the sheets meet (a thin
+// closed part, a fold) the neighbourhoods there are one-sided and join them: one piece, no split.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "knn_index.h"
+#include "quadcloud/engine/progress.h"
+#include "quadcloud/engine/status.h"
+
+namespace quadcloud {
+
+// Neighbours per point whose offsets are split. Of the 24 nearest of a point on one of two sheets 2
+// spacings apart a quarter lie on the other sheet (many points' 24 then read as one sheet, and join
+// the sheets), of the 48 nearest 37%.
+constexpr int kSheetNeighbours = 48;
+// A neighbourhood straddles two sheets when its offsets along the fitted normal split into two
+// clusters, each of at least kSheetMinClusterShare of the neighbours, whose means lie at least
+// kSheetSeparation pooled in-cluster standard deviations apart. One noisy surface split at its mean
+// gives clusters 2.7 deviations apart (a normal distribution's halves: means +-0.8 sigma, deviation
+// 0.6 sigma); two flat sheets 2 spacings apart, hundreds.
+constexpr double kSheetMinClusterShare = 0.1;
+constexpr double kSheetSeparation = 5.0;
+// A straddling neighbourhood's normal agrees with another's when they are within 25 degrees.
+constexpr double kSheetNormalAgreement = 0.906;
+// A piece is a sheet when it holds at least this share of the points; the points of smaller pieces
+// go to the sheet of their nearest neighbour on their side that is in one.
+constexpr double kSheetMinShare = 0.05;
+
+struct SheetSplit {
+  std::vector<std::vector<int32_t>> sheets;  // point indices of each sheet (ascending), largest first
+  std::size_t straddling_points = 0;         // points whose neighbourhood straddles two sheets
+  std::size_t reassigned_points = 0;         // points of smaller pieces given to a sheet
+  std::size_t dropped_points = 0;            // points of smaller pieces with no sheet among their neighbours
+};
+
+// The sheets of the points of `index`: one entry (every point) when they do not come apart.
+StatusOr<SheetSplit> split_sheets(const KnnIndex& index, Progress* progress);
+
+}  // namespace quadcloud

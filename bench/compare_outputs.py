@@ -16,7 +16,7 @@ generated clouds (bench/gen_cloud: a torus, a 3M-point tube streamed and read wh
 dense noisy ellipsoid, a pretzel whose coarse reference bridges its handles), spot under
 --conformal-scale 1, and the
 shapes of tests/engine/topology_guard_test.cpp that take the topology guard's other paths (two sheets
-refused and, with --uniform-size, meshed with a warning; uniform_size keeping a mismatched edge; runs
+2 spacings apart, split and meshed as two, also with --uniform-size; uniform_size keeping a mismatched edge; runs
 repeated at a finer edge, and refused at every edge, of a clean and of a noisy cloud), a cloud of
 near-duplicate points, and two runs on one worker (stages 4-6 not on a thread of their own). Models
 missing from --data are skipped with a message.
@@ -66,7 +66,7 @@ CASES = {
     # The conformal scale (an option, off by default).
     "spot-conformal": ("spot", ["--conformal-scale", "1"]),
     "sphere-gen-noisy": (("gen", "sphere", 20000, ["--noise", "0.003"]), []),
-    # Two sheets 2 spacings apart: refused with the reason; with uniform_size meshed with a warning.
+    # Two sheets 2 spacings apart: split point by point and meshed as two (stages/sheets.h), also with uniform_size.
     "sheets": (("gen", "sheets", 12000, []), []),
     "sheets-uniform": (("gen", "sheets", 12000, []), ["--uniform-size"]),
     # The pretzel at 300 quads does not keep its handles: uniform_size keeps the edge and warns; without

@@ -42,7 +42,8 @@ MODELS = {
 }
 # generated shape -> (expected genus, boundary loops, components); gen_cloud makes them (--shapes)
 GENERATED = {"sphere": (0, 0, 1), "torus": (1, 0, 1), "tube": (0, 2, 1), "saddle": (0, 1, 1),
-             "holey_plate": (16, 0, 1), "pretzel": (3, 0, 1), "sheets": (0, 2, 2), "noisy_ellipsoid": (0, 0, 1)}
+             "holey_plate": (16, 0, 1), "pretzel": (3, 0, 1), "sheets": (0, 2, 2), "folded_sheet": (0, 1, 1),
+             "noisy_ellipsoid": (0, 0, 1)}
 TUBE = (0, 2)  # gen_cloud cylinder: open at both ends
 
 

@@ -143,6 +143,17 @@ TEST(TopologyGuard, ParallelSheetsTwoSpacingsApartMeshAsTwoSheets) {
   EXPECT_LT(r->diagnostics.quad_metrics.points_to_mesh_max.value_or(1e9), 3 * std::sqrt(1.0 / (n / 2)));
 }
 
+// The same under Gaussian noise of 0.22 point spacings per coordinate (0.002 of the diagonal, a
+// ninth of the gap): the offsets' clusters are no longer flat, but still more than 4 of their
+// deviations apart (gen_cloud's 12k sheets came apart at seeds 1-3 up to 0.0023, at 0.0026 on 2 of 3).
+TEST(TopologyGuard, NoisyParallelSheetsMeshAsTwoSheets) {
+  const int n = 12000;
+  PointCloud cloud = testing::sample_parallel_sheets(n, 1.0, 2.0 * std::sqrt(1.0 / (n / 2)), 7);
+  cloud.normals.clear();
+  testing::add_noise(cloud, 0.002, 8);
+  expect_topology_or_clear_failure(cloud, 5000, testing::parallel_sheets_topology(), true);
+}
+
 // The same two sheets joined along one side by a fold (one open sheet, bent double): the points on
 // the fold join the two layers, they do not come apart, and the cloud fails with the reason as
 // before (no mesh of two pieces for one).

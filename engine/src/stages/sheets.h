@@ -27,7 +27,7 @@ constexpr int kSheetNeighbours = 48;
 // kSheetSeparation pooled in-cluster standard deviations apart. One noisy surface split at its mean
 // gives clusters 2.7 deviations apart (a normal distribution's halves: means +-0.8 sigma, deviation
 // 0.6 sigma); two flat sheets 2 spacings apart, hundreds. At 5, the sheets under Gaussian noise of
-// 0.27 spacings per coordinate (gen_cloud sheets 60000 --noise 0.0012) did not come apart, at 4 they
+// 0.29 spacings per coordinate (gen_cloud sheets 60000 --noise 0.0012) did not come apart, at 4 they
 // did; under 0.4 spacings they do not (nor at 96 neighbours with a sheet folded double kept whole).
 constexpr double kSheetMinClusterShare = 0.1;
 constexpr double kSheetSeparation = 4.0;

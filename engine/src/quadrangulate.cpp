@@ -272,7 +272,8 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   // the noise, so the area it implies is too large (2-4x at 1-2 spacings of noise): the noise fit's
   // in-plane neighbourhood gives it instead.
   const bool noisy = noise.sigma > kNoiseSignificantSpacings * spacing;
-  if (lies_on_two_sheets(noise, spacing)) {
+  const bool two_sheets = lies_on_two_sheets(noise, spacing);
+  if (two_sheets || may_lie_on_sheets(noise, spacing)) {
     // Told apart point by point, each sheet is meshed on its own, prepared again (its own spacing
     // and noise): this cloud is only measured against.
     QC_ASSIGN_OR_RETURN(SheetSplit split, split_sheets(index, progress));
@@ -287,9 +288,11 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
       diag.counts["noise_kurtosis"] = noise.kurtosis;
       QC_RETURN_IF_ERROR(check_progress(progress, "sampling", 1.0));
       clock.lap("sheets");
-      return PreparedCloud{&input, summary, std::move(cloud), norm, std::move(index), sampling, noise, true,
+      return PreparedCloud{&input, summary, std::move(cloud), norm, std::move(index), sampling, noise, noisy,
                            sampled_from, 0.0, std::move(diag), std::move(split.sheets)};
     }
+  }
+  if (two_sheets) {
     // Meshing them as one would be a silent bad mesh.
     const std::string message = two_sheets_message(noise, spacing, index.size(), norm.scale);
     if (!options.uniform_size) return Status(StatusCode::kDegenerateInput, "topology", message);

@@ -154,6 +154,31 @@ TEST(TopologyGuard, NoisyParallelSheetsMeshAsTwoSheets) {
   expect_topology_or_clear_failure(cloud, 5000, testing::parallel_sheets_topology(), true);
 }
 
+// Two unit squares `gap` apart, each a jittered m x m grid (as a voxel-thinned scan samples them).
+PointCloud jittered_grid_sheets(int m, double gap, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> jitter(-0.3, 0.3);
+  PointCloud cloud;
+  for (const double z : {0.0, gap}) {
+    for (int i = 0; i < m; ++i) {
+      for (int j = 0; j < m; ++j) {
+        const double x = (i + 0.5 + jitter(rng)) / m - 0.5, y = (j + 0.5 + jitter(rng)) / m - 0.5;
+        cloud.positions.push_back(Vec3(x, y, z));
+      }
+    }
+  }
+  return cloud;
+}
+
+// Regular sheets 0.6 grid pitches apart read as scatter of 0.35 point spacings, on the clean side of
+// the noise threshold: not taken for two sheets, main meshed them as one sheet (exit 0). Their
+// residuals' kurtosis (1.08) has the split tried, and they come apart.
+TEST(TopologyGuard, RegularSheetsUnderTheNoiseThresholdMeshAsTwoSheets) {
+  const int m = 100;
+  const PointCloud cloud = jittered_grid_sheets(m, 0.6 / m, 5);
+  expect_topology_or_clear_failure(cloud, 5000, testing::parallel_sheets_topology(), true);
+}
+
 // The same two sheets joined along one side by a fold (one open sheet, bent double): the points on
 // the fold join the two layers, they do not come apart, and the cloud fails with the reason as
 // before (no mesh of two pieces for one).

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "knn_index.h"
+#include "stages/estimate.h"
 #include "quadcloud/engine/progress.h"
 #include "quadcloud/engine/status.h"
 
@@ -36,6 +37,16 @@ constexpr double kSheetNormalAgreement = 0.906;
 // A piece is a sheet when it holds at least this share of the points; the points of smaller pieces
 // go to the sheet of their nearest neighbour on their side that is in one.
 constexpr double kSheetMinShare = 0.05;
+
+// Residuals of kurtosis under estimate.h's kTwoSheetKurtosis whose scatter is under its noise
+// threshold (kNoiseSignificantSpacings) but over this many point spacings may be two sheets too, and
+// split_sheets() is tried on them (when they do not come apart, the cloud is meshed as before): the
+// 3M-point sheets of gen_cloud, streamed and voxel-thinned to 262k points, read 0.34 spacings and
+// kurtosis 1.42, and came out as one sheet. Clean clouds read under 0.06 spacings.
+constexpr double kSheetTrySpacings = 0.15;
+inline bool may_lie_on_sheets(const NoiseEstimate& noise, double spacing) {
+  return noise.kurtosis < kTwoSheetKurtosis && noise.sigma > kSheetTrySpacings * spacing;
+}
 
 struct SheetSplit {
   std::vector<std::vector<int32_t>> sheets;  // point indices of each sheet (ascending), largest first

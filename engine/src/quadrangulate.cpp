@@ -276,6 +276,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   if (two_sheets || may_lie_on_sheets(noise, spacing)) {
     // Told apart point by point, each sheet is meshed on its own, prepared again (its own spacing
     // and noise): this cloud is only measured against.
+    const Clock::time_point split_start = Clock::now();
     QC_ASSIGN_OR_RETURN(SheetSplit split, split_sheets(index, progress));
     if (split.sheets.size() >= 2) {
       diag.warnings.push_back(sheets_split_message(noise, spacing, split, norm.scale));
@@ -287,7 +288,10 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
       diag.counts["noise_sigma_estimate"] = noise.sigma * norm.scale;
       diag.counts["noise_kurtosis"] = noise.kurtosis;
       QC_RETURN_IF_ERROR(check_progress(progress, "sampling", 1.0));
-      clock.lap("sheets");
+      const double split_seconds = seconds_since(split_start);
+      clock.lap("sampling");
+      diag.timings.back().seconds -= split_seconds;
+      diag.timings.push_back({"sheets", split_seconds});
       return PreparedCloud{&input, summary, std::move(cloud), norm, std::move(index), sampling, noise, noisy,
                            sampled_from, 0.0, std::move(diag), std::move(split.sheets)};
     }

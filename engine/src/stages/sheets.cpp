@@ -91,8 +91,13 @@ double split_along(const Vec3* pts, int k, const Vec3& c, Vec3& normal, TwoMeans
   return m.deviation > 0 ? (m.hi - m.lo) / m.deviation : std::numeric_limits<double>::infinity();
 }
 
+// A split this well separated (in-cluster deviations) is taken without trying the other axes: the
+// split of the 60k clean sheets in 0.80-0.96 s instead of 1.71-1.76 (3 interleaved pairs, machine
+// loaded), the same sheets.
+constexpr double kSheetClearSeparation = 2 * kSheetSeparation;
+
 // The plane of pts[0..k) (pts[0] the point itself) and the two-means split of its offsets that
-// separates best, from each axis of the neighbourhood's PCA.
+// separates best, from each axis of the neighbourhood's PCA (the normal's first).
 SidePlane side_plane(const Vec3* pts, int k) {
   SidePlane plane;
   if (k < 3) return plane;
@@ -118,6 +123,7 @@ SidePlane side_plane(const Vec3* pts, int k) {
     best_m = m;
     plane.normal = normal;
     std::copy(z, z + k, best_z);
+    if (best >= kSheetClearSeparation) break;  // two layers for sure: no other axis needed
   }
   if (!(best >= kSheetSeparation) || !(best_m.hi - best_m.lo > 1e-9 * extent)) return plane;
   plane.threshold = best_m.threshold;

@@ -179,6 +179,31 @@ TEST(TopologyGuard, RegularSheetsUnderTheNoiseThresholdMeshAsTwoSheets) {
   expect_topology_or_clear_failure(cloud, 5000, testing::parallel_sheets_topology(), true);
 }
 
+// A square over the middle of a larger one (its side sqrt(share) of the other's), `gap` above it, both
+// sampled at n points per unit area.
+PointCloud sheet_over_larger_sheet(int n, double share, double gap, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-0.5, 0.5);
+  PointCloud cloud;
+  for (int i = 0; i < n; ++i) cloud.positions.push_back(Vec3(u(rng), u(rng), 0.0));
+  const double side = std::sqrt(share);
+  for (int i = 0; i < static_cast<int>(n * share); ++i) cloud.positions.push_back(Vec3(side * u(rng), side * u(rng), gap));
+  return cloud;
+}
+
+// A sheet 2 spacings over 40% or 70% of a larger one: the larger one's points beyond the smaller one's
+// rim read as one sheet, and the rim's neighbourhoods split along a tilted normal; the sheets come
+// apart or the cloud is refused (of seeds 1-6, 3 of the 70% ones came apart, none of the 40%), never
+// one mesh of the two or a torn one.
+TEST(TopologyGuard, SheetOverPartOfALargerOneMeshesAsTwoSheetsOrFailsClearly) {
+  const int n = 40000;
+  for (const double share : {0.4, 0.7}) {
+    SCOPED_TRACE("share " + std::to_string(share));
+    const PointCloud cloud = sheet_over_larger_sheet(n, share, 2.0 / std::sqrt(n), 1);
+    expect_topology_or_clear_failure(cloud, 5000, testing::parallel_sheets_topology(), false);
+  }
+}
+
 // The same two sheets joined along one side by a fold (one open sheet, bent double): the points on
 // the fold join the two layers, they do not come apart, and the cloud fails with the reason as
 // before (no mesh of two pieces for one).

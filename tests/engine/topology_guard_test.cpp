@@ -192,9 +192,11 @@ PointCloud sheet_over_larger_sheet(int n, double share, double gap, uint64_t see
 }
 
 // A sheet 2 spacings over 40% or 70% of a larger one: the larger one's points beyond the smaller one's
-// rim read as one sheet, and the rim's neighbourhoods split along a tilted normal; the sheets come
-// apart or the cloud is refused (of seeds 1-6, 3 of the 70% ones came apart, none of the 40%), never
-// one mesh of the two or a torn one.
+// rim read as one sheet, and the rim's neighbourhoods split along a tilted normal (the larger sheet's
+// points beyond the rim on the rim point's side), which joins the sheets: the cloud is refused (seeds
+// 1-6, all 12), never one mesh of the two or a torn one. Joining only the 24 nearest, or asking each
+// cluster to be a layer parallel to the other, took 3 and 11 of the 12 apart but tore the streamed 3M
+// folded sheet in two.
 TEST(TopologyGuard, SheetOverPartOfALargerOneMeshesAsTwoSheetsOrFailsClearly) {
   const int n = 40000;
   for (const double share : {0.4, 0.7}) {

@@ -210,7 +210,7 @@ StatusOr<SheetSplit> split_sheets(const KnnIndex& index, Progress* progress) {
   for (std::size_t i = 0; i < n; ++i) {
     split.straddling_points += planes[i].straddles;
     if (unsure[i]) continue;
-    for (int m = 0; m < kSheetLinkNeighbours; ++m) {
+    for (int m = 0; m < k; ++m) {
       const int32_t j = neighbours[i * k + m];
       if (j < 0 || static_cast<std::size_t>(j) == i || unsure[j]) continue;
       if (!on_side(planes[i], points[j]) || !on_side(planes[j], points[i])) continue;

@@ -32,11 +32,6 @@ constexpr int kSheetNeighbours = 48;
 // did; under 0.4 spacings they do not (nor at 96 neighbours with a sheet folded double kept whole).
 constexpr double kSheetMinClusterShare = 0.1;
 constexpr double kSheetSeparation = 4.0;
-// Points join one sheet only with their nearest this many (the side of a far neighbour is the least
-// sure: at the rim of a sheet over a larger one, the split's normal tilts, and big-sheet points 2.7
-// spacings out read as on the rim point's side and joined the sheets; with the 24 nearest, 3 of 12
-// such clouds came apart, with the 48 none).
-constexpr int kSheetLinkNeighbours = 24;
 // A straddling neighbourhood's normal agrees with another's when they are within 25 degrees.
 constexpr double kSheetNormalAgreement = 0.906;
 // A piece is a sheet when it holds at least this share of the points; the points of smaller pieces

@@ -170,6 +170,30 @@ PointCloud jittered_grid_sheets(int m, double gap, uint64_t seed) {
   return cloud;
 }
 
+// jittered_grid_sheets() 2 pitches apart joined along x = 0.5 by a half cylinder sampled at the
+// same pitch: one sheet folded double, regularly sampled (it does not come apart, refused or meshed
+// as one; it does not reproduce the tear of the streamed 3M folded sheet, bench/README.md 2026-12-24).
+PointCloud jittered_grid_fold(int m, uint64_t seed) {
+  PointCloud cloud = jittered_grid_sheets(m, 2.0 / m, seed);
+  std::mt19937_64 rng(seed + 1);
+  std::uniform_real_distribution<double> jitter(-0.3, 0.3);
+  const double radius = 1.0 / m, pi = 3.14159265358979323846;
+  const int around = static_cast<int>(pi * radius * m);  // the arc in pitches
+  for (int a = 0; a <= around; ++a) {
+    for (int j = 0; j < m; ++j) {
+      const double t = (a + 0.5 + jitter(rng)) / (around + 1) * pi - pi / 2;
+      const double y = (j + 0.5 + jitter(rng)) / m - 0.5;
+      cloud.positions.push_back(Vec3(0.5 + radius * std::cos(t), y, radius + radius * std::sin(t)));
+    }
+  }
+  return cloud;
+}
+
+TEST(TopologyGuard, RegularFoldedSheetDoesNotComeApart) {
+  const PointCloud cloud = jittered_grid_fold(120, 3);
+  expect_topology_or_clear_failure(cloud, 5000, testing::folded_sheet_topology(), false);
+}
+
 // Regular sheets 0.6 grid pitches apart read as scatter of 0.35 point spacings, on the clean side of
 // the noise threshold: not taken for two sheets, main meshed them as one sheet (exit 0). Their
 // residuals' kurtosis (1.08) has the split tried, and they come apart.

@@ -151,8 +151,10 @@ DistanceStats summarize(const std::vector<double>& d, double scale) {
   return s;
 }
 
-// Input points -> mesh: for each probe, the nearest of the triangles whose centroids are nearest.
-DistanceStats points_to_mesh(const Mesh& mesh, const std::vector<Vec3>& probes, double scale) {
+// Input points -> mesh: for each probe, the nearest of the triangles whose centroids are nearest
+// (each probe's distance in `each` when it is given).
+DistanceStats points_to_mesh(const Mesh& mesh, const std::vector<Vec3>& probes, double scale,
+                             std::vector<double>* each = nullptr) {
   std::vector<std::array<int32_t, 3>> tris;
   std::vector<Vec3> centroids;
   for (std::size_t f = 0; f < mesh.face_count(); ++f) {
@@ -181,6 +183,7 @@ DistanceStats points_to_mesh(const Mesh& mesh, const std::vector<Vec3>& probes, 
     }
     dist[i] = best;
   });
+  if (each != nullptr) *each = dist;
   return summarize(dist, scale);
 }
 
@@ -269,7 +272,8 @@ TopologyReport compute_topology(const Mesh& mesh) {
 namespace {
 
 // Everything but the mesh -> points distances (they need the reference's tree).
-MeshMetrics compute_one(const Mesh& mesh, const std::vector<Vec3>* probes, double diagonal) {
+MeshMetrics compute_one(const Mesh& mesh, const std::vector<Vec3>* probes, double diagonal,
+                        std::vector<double>* probe_distances = nullptr) {
   MeshMetrics m;
   m.topology = compute_topology(mesh);
   const std::size_t nv = mesh.vertices.size();
@@ -355,7 +359,7 @@ MeshMetrics compute_one(const Mesh& mesh, const std::vector<Vec3>* probes, doubl
   }
 
   if (probes != nullptr && !probes->empty() && mesh.face_count() > 0) {
-    DistanceStats a = points_to_mesh(mesh, *probes, diagonal);
+    DistanceStats a = points_to_mesh(mesh, *probes, diagonal, probe_distances);
     m.points_to_mesh_rms = a.rms;
     m.points_to_mesh_max = a.max;
   }
@@ -382,7 +386,8 @@ std::vector<MeshMetrics> compute_metrics(const std::vector<const Mesh*>& meshes,
       static_cast<int64_t>(meshes.size()),
       [&](int64_t t) {
         ScopedWorkerLimit serial(1);
-        out[t] = compute_one(*meshes[t], with_probes ? reference.probes : nullptr, reference.diagonal);
+        out[t] = compute_one(*meshes[t], with_probes ? reference.probes : nullptr, reference.diagonal,
+                             t == 0 ? reference.first_mesh_probe_distances : nullptr);
       },
       1);
   if (reference.index != nullptr && reference.index->size() > 0) {

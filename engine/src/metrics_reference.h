@@ -18,6 +18,8 @@ struct DistanceReference {
   Vec3 centre = Vec3::Zero();                 // points are (input point - centre) / scale
   double scale = 1;
   double diagonal = 0;  // distances are fractions of this (the input's bounding-box diagonal)
+  // Out, when set: the points -> mesh distance of each probe to the first mesh (input units).
+  std::vector<double>* first_mesh_probe_distances = nullptr;
 };
 
 // At most 50k points evenly strided over `points` (what compute_metrics probes of a reference cloud).

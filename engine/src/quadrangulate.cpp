@@ -79,6 +79,21 @@ constexpr double kReferenceInNoise = 2.0;
 // reference took 44 of armadillo-1m's 75 s (and 9 of bunny-merged's 19 s); at 50000, 11 s, same meshes.
 constexpr double kReferenceMaxSamples = 50000;
 constexpr double kReferenceSamplesPerQuad = 8;
+// Coverage: a result leaves the cloud's surface uncovered when more than kMaxUncoveredShare of the
+// distance probes that lie on a sampled sheet (their kUncoveredDenseNeighbours-th nearest point within
+// kUncoveredDenseSpacings point spacings: not a stray outlier) are farther from the mesh than the
+// larger of kUncoveredInEdges target edges and kUncoveredInReference coarse reference spacings (4 noise
+// sigmas on a noisy cloud). It is asked only where the references are in doubt (references_in_doubt).
+// Parts a few point spacings across that the references read closed (the 5 handles of `gen_cloud
+// pretzel_thin 40000`, tubes 3.85 point spacings across) are then dropped from the mesh: 8-10% of its
+// probes lie farther, at 300 and 1000 quads; on every bench model (default and 10000 quads), the
+// generated shapes, and pretzel (seeds 1-8, 300 and 1000 quads) and holey_plate (1, 2, 4, 7; 1500
+// and 5000) at most 0.11% lie farther than one edge (torus 20k --noise 0.03).
+constexpr double kMaxUncoveredShare = 0.01;
+constexpr double kUncoveredInEdges = 1.0;
+constexpr double kUncoveredInReference = 2.0;
+constexpr int kUncoveredDenseNeighbours = 8;
+constexpr double kUncoveredDenseSpacings = 3.0;
 // The reference is the surrogate itself when that is at most this much coarser.
 constexpr double kReferenceReuse = 1.2;
 // The graded run (after a refined run kept the topology): the size field (size_field.h) from the
@@ -293,6 +308,7 @@ struct Attempt {
   // first run); a result must match one of them, and the coarser one says where real boundaries are.
   std::optional<CloudTopology> reference, fine_reference;
   double h = 0;                          // out: the edge used
+  double uncovered = 0;                  // out: the share of the cloud the result leaves uncovered (kMaxUncoveredShare)
   // in: > 0 for the guard's graded run: the parameterization follows a size field from the edge h up
   // to this one (size_field.h); out: that field's figures.
   double graded_max_edge = 0;
@@ -307,6 +323,20 @@ bool fine_reference_decides(const Attempt& attempt) {
   if (!attempt.fine_reference || !bridges_change_reading(*attempt.reference)) return false;
   const CloudTopology &coarse = *attempt.reference, &fine = *attempt.fine_reference;
   return fine.components != coarse.components || fine.genus() != coarse.genus();
+}
+// Whether the references leave the cloud's topology in doubt: the coarse one's bridges change its
+// reading and so do the fine one's (pretzel_thin 40k: chi 0 in 2 pieces, chi 114 in 57 without its
+// bridges; chi 2, chi 16 in 8 pieces without them). A reading that holds without its bridges is what
+// the sampling resolves (armadillo-100k's fine reference, chi 2): parts a coarse mesh leaves out there
+// are detail below its edge (at 300 quads 3.5-4.1% of its probes lie farther than its edge), not
+// topology.
+bool references_in_doubt(const Attempt& attempt) {
+  return bridges_change_reading(*attempt.reference) &&
+         (!attempt.fine_reference || bridges_change_reading(*attempt.fine_reference));
+}
+// Whether the attempt's result covers the cloud where its references are in doubt (kMaxUncoveredShare).
+bool covers_cloud(const Attempt& attempt) {
+  return !references_in_doubt(attempt) || attempt.uncovered <= kMaxUncoveredShare;
 }
 bool matches_references(const TopologyReport& t, const Attempt& attempt) {
   if (fine_reference_decides(attempt)) return topology_matches(t, *attempt.fine_reference);
@@ -531,7 +561,8 @@ SurfaceProjectionOptions final_projection(const PreparedCloud& cloud, double h) 
 
 // Stage 10: the metrics of both meshes against the input: points -> mesh from (at most 50k) probes
 // of it, mesh -> points against the search tree of the cleaned cloud built in stage 1.
-Status measure(const PreparedCloud& cloud, QuadrangulateResult& result, Progress* progress) {
+Status measure(const PreparedCloud& cloud, QuadrangulateResult& result, Progress* progress,
+               std::vector<double>* probe_distances) {
   const InputSummary* summary = cloud.summary;
   const std::vector<Vec3> probes = summary != nullptr ? std::vector<Vec3>() : distance_probes(cloud.input->positions);
   DistanceReference reference;
@@ -540,6 +571,7 @@ Status measure(const PreparedCloud& cloud, QuadrangulateResult& result, Progress
   reference.centre = cloud.norm.centre;
   reference.scale = cloud.norm.scale;
   reference.diagonal = summary != nullptr ? summary->box.diagonal() : bounding_box(cloud.input->positions).diagonal();
+  reference.first_mesh_probe_distances = probe_distances;
   std::vector<MeshMetrics> metrics = compute_metrics({&result.quads, &result.triangles}, reference);
   result.diagnostics.quad_metrics = std::move(metrics[0]);
   result.diagnostics.triangle_metrics = std::move(metrics[1]);
@@ -558,6 +590,34 @@ StatusOr<std::vector<double>> graded_face_scale(const SurrogateMesh& surrogate, 
   options.exclude = kGradedExcludeSpacings * s;
   QC_ASSIGN_OR_RETURN(attempt.size_field, compute_size_field(surrogate.mesh, surrogate.normals, options, progress));
   return size_face_scale(surrogate.mesh, attempt.size_field, h);
+}
+
+// The share of the distance probes on a sampled sheet that lie farther from the result than its
+// coverage distance (kMaxUncoveredShare); `distances` the probes' (input units).
+double uncovered_distance(const CloudTopology& reference, double h) {
+  return std::max(kUncoveredInEdges * h, kUncoveredInReference * reference.spacing);
+}
+double uncovered_share(const PreparedCloud& cloud, const std::vector<double>& distances, double h,
+                       const CloudTopology& reference) {
+  if (distances.empty()) return 0;
+  const double far = uncovered_distance(reference, h) * cloud.norm.scale;
+  const double dense = kUncoveredDenseSpacings * cloud.spacing();
+  std::vector<Vec3> probes;  // measure()'s, made again only when a probe lies far
+  const std::vector<Vec3>& p = cloud.summary != nullptr ? cloud.summary->probes : probes;
+  int uncovered = 0;
+  for (std::size_t i = 0; i < distances.size(); ++i) {
+    if (distances[i] <= far) continue;
+    if (cloud.summary == nullptr && probes.empty()) probes = distance_probes(cloud.input->positions);
+    if (i >= p.size()) break;
+    int32_t idx[kUncoveredDenseNeighbours];
+    double d2[kUncoveredDenseNeighbours];
+    const Vec3 q = (p[i] - cloud.norm.centre) / cloud.norm.scale;
+    if (cloud.index.knn(q, kUncoveredDenseNeighbours, idx, d2) == kUncoveredDenseNeighbours &&
+        d2[kUncoveredDenseNeighbours - 1] <= dense * dense) {
+      ++uncovered;
+    }
+  }
+  return static_cast<double>(uncovered) / static_cast<double>(distances.size());
 }
 
 // Stages 2-10 on the prepared cloud at one target edge length.
@@ -688,8 +748,10 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   clock.lap("relax");
 
   // Stage 10: the metrics of both meshes against the input.
-  QC_RETURN_IF_ERROR(measure(cloud, result, progress));
+  std::vector<double> probe_distances;
+  QC_RETURN_IF_ERROR(measure(cloud, result, progress, &probe_distances));
   clock.lap("metrics");
+  attempt.uncovered = uncovered_share(cloud, probe_distances, h, *attempt.reference);
 
   // The fine reference only once a result differs from the coarse one, or when the coarse one's
   // bridges change its reading (matches_references).
@@ -706,6 +768,12 @@ std::string fixed(double x, int digits) {
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.*g", digits, x);
   return buf;
+}
+
+// "8.3% of the cloud's points farther than 0.22 from it" (the attempt's coverage, kMaxUncoveredShare).
+std::string uncovered_clause(const PreparedCloud& cloud, const Attempt& attempt) {
+  return fixed(100 * attempt.uncovered, 2) + "% of the cloud's points farther than " +
+         fixed(uncovered_distance(*attempt.reference, attempt.h) * cloud.norm.scale, 3) + " from it";
 }
 
 // Why no run kept the cloud's topology (`refs`: the references, `tried`: the runs): for a noisy cloud,
@@ -733,6 +801,15 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
               fixed(sigma / spacing, 2) + " point spacings) are too few to mesh; need about " +
               std::to_string(static_cast<long long>(std::max(needed, 2 * n) / 100 + 1) * 100) +
               " (the cloud's surface: " + refs + "; tried " + tried + ")";
+  } else if (!covers_cloud(attempt)) {
+    // The references read the surface without the parts the mesh leaves out: thin parts (handles,
+    // tubes) a few point spacings across, which no edge this sampling allows resolves.
+    message = "the mesh leaves parts of the cloud uncovered at every edge down to " + fixed(attempt.h * scale, 4) +
+              " (" + uncovered_clause(cloud, attempt) + "; tried " + tried + "): parts of the surface only a few " +
+              "point spacings across (thin handles or tubes) are thinner than this sampling resolves, and the " +
+              "cloud's topology read at it (" + refs + ") may not be the surface's; sample the thin parts " +
+              "about twice as densely (about " + std::to_string(static_cast<long long>(2 * n / 100 + 1) * 100) +
+              " points)" + (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");
   } else {
     message = "the mesh does not keep the cloud's topology (" + refs + ") at any edge down to " +
               fixed(attempt.h * scale, 4) + " (tried " + tried + "); sample the thin parts about twice " +
@@ -742,9 +819,10 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
   return Status(StatusCode::kDegenerateInput, "topology", message);
 }
 
-// Whether a result keeps the cloud's topology (one of the attempt's references) with enough faces.
+// Whether a result keeps the cloud's topology (one of the attempt's references) with enough faces and
+// covers the cloud (kMaxUncoveredShare).
 bool keeps_topology(const TopologyReport& t, const Attempt& attempt) {
-  return t.faces >= kMinFaces && matches_references(t, attempt);
+  return t.faces >= kMinFaces && matches_references(t, attempt) && covers_cloud(attempt);
 }
 
 // After a refined run kept the topology at the edge attempt.h (shorter than the asked `first_h`): the
@@ -837,12 +915,13 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
     }
     const bool enough = t.faces >= kMinFaces;
     const bool match = matches_references(t, attempt);
+    const bool covered = covers_cloud(attempt);
     if (k == 1) {
       first_h = attempt.h;
       first_faces = t.faces;
     }
     const std::string outcome = "edge " + fixed(attempt.h * scale, 4) + ": " + std::to_string(t.faces) +
-                                " faces, " + describe(t);
+                                " faces, " + describe(t) + (covered ? "" : ", " + uncovered_clause(cloud, attempt));
     tried += (tried.empty() ? "" : "; ") + outcome;
     diag.counts["topology_attempts"] = k;
     diag.counts["smallest_edge_used"] = attempt.h * scale;
@@ -851,7 +930,7 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
       diag.counts["refined_edge_ratio"] = attempt.h / first_h;
       diag.counts["faces_before_refinement"] = first_faces;
     }
-    if (enough && match) {
+    if (enough && match && covered) {
       if (k > 1) {
         diag.warnings.push_back("meshed finer than asked to keep the cloud's topology (" + refs + "): tried " + tried);
         if (options.graded_refinement) return graded_or_uniform(cloud, options, attempt, first_h, std::move(*r), start, progress);
@@ -859,8 +938,10 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
       return r;
     }
     const bool finer_possible = attempt.h > h_floor * (1 + 1e-6) && k < kMaxAttempts;
+    if (!covered) diag.counts["points_uncovered_share"] = attempt.uncovered;
     if (options.uniform_size && enough) {
-      diag.warnings.push_back("the mesh does not have the cloud's topology (" + refs + "); uniform_size keeps the asked edge: " + outcome);
+      diag.warnings.push_back(std::string(match ? "the mesh does not cover the cloud" : "the mesh does not have the cloud's topology") +
+                              " (" + refs + "); uniform_size keeps the asked edge: " + outcome);
       diag.counts["topology_mismatch"] = 1;
       return r;
     }

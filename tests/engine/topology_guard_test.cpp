@@ -109,6 +109,27 @@ TEST(TopologyGuard, BridgedCoarseReferenceDoesNotCloseHoles) {
   expect_topology_or_clear_failure(plate, 1500, testing::holey_plate_topology(4), false);
 }
 
+// Five handles whose tubes are about 3.85 point spacings across (gen_cloud pretzel_thin 40000): both
+// references read them closed (chi 2, and another count without their bridges), and the old guard
+// returned a sphere (chi 2 for -8, exit 0) with the handles' points, 8% of the cloud, off the mesh.
+// Where the references are in doubt the mesh must cover the cloud (quadrangulate.cpp,
+// kMaxUncoveredShare): no edge the sampling allows does, so it is refused, saying so.
+TEST(TopologyGuard, HandlesThinnerThanTheSamplingAreRefusedNotDropped) {
+  PointCloud pretzel = testing::sample_pretzel(40000, 5, 0.035, 1);
+  pretzel.normals.clear();
+  SCOPED_TRACE("pretzel_thin 40000, 300 quads");
+  QuadrangulateOptions options;
+  options.target_faces = 300;
+  StatusOr<QuadrangulateResult> r = quadrangulate(pretzel, options);
+  if (r.is_ok()) {
+    expect_surface(*r, testing::pretzel_topology(5));
+    return;
+  }
+  EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
+  EXPECT_NE(r.status().message().find("uncovered"), std::string::npos) << r.status().to_string();
+  EXPECT_NE(r.status().message().find("densely"), std::string::npos) << r.status().to_string();
+}
+
 void check_sheets(double gap_in_spacings) {
   const int n = 12000;
   const double gap = gap_in_spacings * std::sqrt(1.0 / (n / 2));

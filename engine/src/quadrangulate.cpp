@@ -94,6 +94,13 @@ constexpr double kUncoveredInEdges = 1.0;
 constexpr double kUncoveredInReference = 2.0;
 constexpr int kUncoveredDenseNeighbours = 8;
 constexpr double kUncoveredDenseSpacings = 3.0;
+// Noise-limited runs (the asked edge below kMinEdgeInNoise sigmas): a result whose distance probes lie
+// farther from it than this many noise sigmas (RMS) cuts the surface's curves, not its noise, and is
+// meshed finer (down to kMinEdgeInNoiseRefined). `gen_cloud torus 100000 --noise 0.03` (sigma 30% of
+// the tube's radius; the tube about 3.5 edges of 5 sigmas around): 1.68 sigmas, 32 faces, angles
+// 30 deg RMS; at 3 sigmas 82 faces, 1.07. Every other noisy cloud measured: 0.97-1.15 (CGAL's noisy
+// sphere 1.03, noisy_ellipsoid 3k-100k 0.99-1.15, spheres and tori of noise 0.003-0.02 0.97-1.12).
+constexpr double kMaxFitInNoise = 1.25;
 // The reference is the surrogate itself when that is at most this much coarser.
 constexpr double kReferenceReuse = 1.2;
 // The graded run (after a refined run kept the topology): the size field (size_field.h) from the
@@ -309,6 +316,8 @@ struct Attempt {
   std::optional<CloudTopology> reference, fine_reference;
   double h = 0;                          // out: the edge used
   double uncovered = 0;                  // out: the share of the cloud the result leaves uncovered (kMaxUncoveredShare)
+  double fit_rms = 0;                    // out: the RMS distance of the distance probes to the result (normalized)
+  bool noise_limited = false;            // in: the asked edge was raised to kMinEdgeInNoise sigmas (kMaxFitInNoise)
   // in: > 0 for the guard's graded run: the parameterization follows a size field from the edge h up
   // to this one (size_field.h); out: that field's figures.
   double graded_max_edge = 0;
@@ -333,6 +342,10 @@ bool fine_reference_decides(const Attempt& attempt) {
 bool references_in_doubt(const Attempt& attempt) {
   return bridges_change_reading(*attempt.reference) &&
          (!attempt.fine_reference || bridges_change_reading(*attempt.fine_reference));
+}
+// Whether a noise-limited attempt's result follows the surface within its noise (kMaxFitInNoise).
+bool follows_surface(const Attempt& attempt, double sigma) {
+  return !attempt.noise_limited || attempt.fit_rms <= kMaxFitInNoise * sigma;
 }
 // Whether the attempt's result covers the cloud where its references are in doubt (kMaxUncoveredShare).
 bool covers_cloud(const Attempt& attempt) {
@@ -620,6 +633,12 @@ double uncovered_share(const PreparedCloud& cloud, const std::vector<double>& di
   return static_cast<double>(uncovered) / static_cast<double>(distances.size());
 }
 
+double rms_distance(const std::vector<double>& distances) {
+  double sum = 0;
+  for (double d : distances) sum += d * d;
+  return distances.empty() ? 0.0 : std::sqrt(sum / static_cast<double>(distances.size()));
+}
+
 // Stages 2-10 on the prepared cloud at one target edge length.
 StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const QuadrangulateOptions& options, Attempt& attempt,
                                   Progress* progress) {
@@ -752,6 +771,7 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   QC_RETURN_IF_ERROR(measure(cloud, result, progress, &probe_distances));
   clock.lap("metrics");
   attempt.uncovered = uncovered_share(cloud, probe_distances, h, *attempt.reference);
+  attempt.fit_rms = rms_distance(probe_distances) / cloud.norm.scale;
 
   // The fine reference only once a result differs from the coarse one, or when the coarse one's
   // bridges change its reading (matches_references).
@@ -821,8 +841,9 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
 
 // Whether a result keeps the cloud's topology (one of the attempt's references) with enough faces and
 // covers the cloud (kMaxUncoveredShare).
-bool keeps_topology(const TopologyReport& t, const Attempt& attempt) {
-  return t.faces >= kMinFaces && matches_references(t, attempt) && covers_cloud(attempt);
+bool keeps_topology(const TopologyReport& t, const Attempt& attempt, double sigma) {
+  return t.faces >= kMinFaces && matches_references(t, attempt) && covers_cloud(attempt) &&
+         follows_surface(attempt, sigma);
 }
 
 // After a refined run kept the topology at the edge attempt.h (shorter than the asked `first_h`): the
@@ -841,7 +862,7 @@ StatusOr<QuadrangulateResult> graded_or_uniform(const PreparedCloud& cloud, cons
   if (!g.is_ok() && g.status().code() == StatusCode::kCancelled) return g;
   Diagnostics& udiag = uniform.diagnostics;
   const int uniform_faces = udiag.quad_metrics.topology.faces;
-  if (!g.is_ok() || !keeps_topology(g->diagnostics.quad_metrics.topology, graded)) {
+  if (!g.is_ok() || !keeps_topology(g->diagnostics.quad_metrics.topology, graded, cloud.sigma())) {
     udiag.counts["graded_rejected"] = 1;
     udiag.warnings.push_back("a size field graded from edge " + fixed(attempt.h * scale, 4) + " to " +
                              fixed(first_h * scale, 4) + " did not keep the topology (" +
@@ -901,6 +922,7 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
   double earlier_seconds = 0;
   double first_h = 0;
   int first_faces = 0;
+  bool fit_refined = false;  // a run was repeated because it did not follow the surface (kMaxFitInNoise)
   for (int k = 1;; ++k) {
     StatusOr<QuadrangulateResult> r = run(cloud, options, attempt, progress);
     if (!r.is_ok()) return r;
@@ -915,13 +937,16 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
     }
     const bool enough = t.faces >= kMinFaces;
     const bool match = matches_references(t, attempt);
+    if (k == 1) attempt.noise_limited = cloud.noisy && attempt.h <= kMinEdgeInNoise * sigma * (1 + 1e-6);
     const bool covered = covers_cloud(attempt);
+    const bool follows = follows_surface(attempt, sigma);
     if (k == 1) {
       first_h = attempt.h;
       first_faces = t.faces;
     }
     const std::string outcome = "edge " + fixed(attempt.h * scale, 4) + ": " + std::to_string(t.faces) +
-                                " faces, " + describe(t) + (covered ? "" : ", " + uncovered_clause(cloud, attempt));
+                                " faces, " + describe(t) + (covered ? "" : ", " + uncovered_clause(cloud, attempt)) +
+                                (follows ? "" : ", the points " + fixed(attempt.fit_rms / sigma, 3) + " noise sigmas from it (RMS)");
     tried += (tried.empty() ? "" : "; ") + outcome;
     diag.counts["topology_attempts"] = k;
     diag.counts["smallest_edge_used"] = attempt.h * scale;
@@ -930,17 +955,25 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
       diag.counts["refined_edge_ratio"] = attempt.h / first_h;
       diag.counts["faces_before_refinement"] = first_faces;
     }
-    if (enough && match && covered) {
+    if (enough && match && covered && follows) {
       if (k > 1) {
-        diag.warnings.push_back("meshed finer than asked to keep the cloud's topology (" + refs + "): tried " + tried);
-        if (options.graded_refinement) return graded_or_uniform(cloud, options, attempt, first_h, std::move(*r), start, progress);
+        diag.warnings.push_back((fit_refined ? "meshed finer than asked to follow the surface within the cloud's noise (sigma " +
+                                                   fixed(sigma * scale, 3) + ") and keep its topology ("
+                                             : std::string("meshed finer than asked to keep the cloud's topology (")) +
+                                refs + "): tried " + tried);
+        // Not graded after a run that did not follow the surface: coarser elsewhere it would not either.
+        if (options.graded_refinement && !fit_refined) return graded_or_uniform(cloud, options, attempt, first_h, std::move(*r), start, progress);
       }
       return r;
     }
     const bool finer_possible = attempt.h > h_floor * (1 + 1e-6) && k < kMaxAttempts;
     if (!covered) diag.counts["points_uncovered_share"] = attempt.uncovered;
+    if (!follows) diag.counts["points_to_mesh_in_noise"] = attempt.fit_rms / sigma;
+    fit_refined = fit_refined || !follows;
     if (options.uniform_size && enough) {
-      diag.warnings.push_back(std::string(match ? "the mesh does not cover the cloud" : "the mesh does not have the cloud's topology") +
+      diag.warnings.push_back(std::string(!match     ? "the mesh does not have the cloud's topology"
+                                          : !covered ? "the mesh does not cover the cloud"
+                                                     : "the mesh does not follow the surface within the cloud's noise") +
                               " (" + refs + "); uniform_size keeps the asked edge: " + outcome);
       diag.counts["topology_mismatch"] = 1;
       return r;

@@ -169,6 +169,28 @@ TEST(TopologyGuard, SparseNoisyEllipsoidMeshesClosedOrFailsWithTheNoise) {
   }
 }
 
+// gen_cloud torus 100000 --noise 0.03: noise sigma 30% of the tube's radius. At the first run's noise
+// floor (5 sigmas) the tube is about 3.5 edges around: the old guard returned 32 faces (chi 0, angles
+// 30 deg RMS, a folded quad) whose points lay 1.68 noise sigmas from it (RMS), the mesh cutting the
+// tube's curve. Now a noise-limited result must follow the surface within kMaxFitInNoise sigmas, and
+// the run is repeated finer (down to 3 sigmas), or refused naming the noise.
+TEST(TopologyGuard, NoisyTubeIsMeshedFineEnoughToFollowItsSurface) {
+  PointCloud torus = testing::sample_torus(100000, 1.0, 0.4, 1);
+  testing::add_noise(torus, 0.03, 2);
+  torus.normals.clear();
+  const double diagonal = bounding_box(torus.positions).diagonal();
+  StatusOr<QuadrangulateResult> r = quadrangulate(torus, QuadrangulateOptions());
+  if (!r.is_ok()) {
+    EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
+    EXPECT_NE(r.status().message().find("noise"), std::string::npos) << r.status().to_string();
+    return;
+  }
+  expect_surface(*r, {1, 0, 0});
+  const Diagnostics& d = r->diagnostics;
+  EXPECT_LE(*d.quad_metrics.points_to_mesh_rms * diagonal, 1.25 * d.counts.at("noise_sigma_estimate"))
+      << describe_result(*r);
+}
+
 // Dense noisy clouds (sigma 3-6 true point spacings): main refused both (the noise estimate's largest
 // neighbourhoods lay within the noise, 0.035 for 0.05 on the ellipsoid; the reference surrogate and
 // every run, fitted over their 64-128 nearest points, came out in 11-74 pieces). Now the noise is

@@ -553,11 +553,15 @@ StatusOr<CleanMeshReport> clean_quads(Mesh& quads, const SurrogateMesh& surrogat
   const double real_match = std::max(kBoundaryMatchInEdges * h, 2 * reference.spacing);
   CleanMeshOptions options;
   options.quads_only = pure_quad;
-  options.fill_large_hole = [&](const std::vector<int32_t>& loop) {
-    if (!surrogate_boundary || !real_boundary) return true;
-    return !(mostly_near(loop, *real_boundary, real_match * real_match) &&
-             mostly_near(loop, *surrogate_boundary, kBoundaryMatchInEdges * kBoundaryMatchInEdges * h * h));
+  // A hole along a real boundary stays open, small ones too (a tube at 100 quads, 9 edges around:
+  // both ends were filled, chi 2 for 0).
+  const auto on_real_boundary = [&](const std::vector<int32_t>& loop) {
+    if (!surrogate_boundary || !real_boundary) return false;
+    return mostly_near(loop, *real_boundary, real_match * real_match) &&
+           mostly_near(loop, *surrogate_boundary, kBoundaryMatchInEdges * kBoundaryMatchInEdges * h * h);
   };
+  options.fill_large_hole = [&](const std::vector<int32_t>& loop) { return !on_real_boundary(loop); };
+  options.keep_small_hole = on_real_boundary;
   return clean_polygon_mesh(quads, options);
 }
 

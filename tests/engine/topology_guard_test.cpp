@@ -130,6 +130,16 @@ TEST(TopologyGuard, HandlesThinnerThanTheSamplingAreRefusedNotDropped) {
   EXPECT_NE(r.status().message().find("densely"), std::string::npos) << r.status().to_string();
 }
 
+// An open cylinder (r 1, h 2) at 30 quads: its rims are about 8 edges around, under the clean-up's
+// small-hole size (16 edges), and both were filled (chi 2, no loop, exit 0: the genus matched) though
+// the reference reads them as real boundaries; a hole along a real boundary now stays open whatever
+// its size.
+TEST(TopologyGuard, OpenEndsStayOpenAtACoarseEdge) {
+  PointCloud cylinder = testing::sample_cylinder(20000, 1.0, 2.0, 1);
+  cylinder.normals.clear();
+  expect_topology_or_clear_failure(cylinder, 30, {1, 2, 0}, true);
+}
+
 void check_sheets(double gap_in_spacings) {
   const int n = 12000;
   const double gap = gap_in_spacings * std::sqrt(1.0 / (n / 2));

@@ -519,6 +519,7 @@ void fill_small_holes(Mesh& mesh, const CleanMeshOptions& options, CleanMeshRepo
     if (options.quads_only && n % 2 == 1) continue;
     const bool large = n > options.max_hole_edges;
     if (large && !options.fill_large_hole(loop)) continue;
+    if (!large && options.keep_small_hole && options.keep_small_hole(loop)) continue;
     // Loops of six edges or more: fill_shaped; shorter ones a fan from their first vertex.
     const bool shaped = large || n >= 6;
     const std::size_t added_from = mesh.vertices.size();

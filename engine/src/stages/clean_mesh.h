@@ -20,6 +20,9 @@ struct CleanMeshOptions {
   // They get a vertex at their centroid and a fan of quads around it.
   int max_large_hole_edges = 256;
   std::function<bool(const std::vector<int32_t>& loop)> fill_large_hole;
+  // When set, a loop of at most max_hole_edges stays open where it says so (a real boundary: the
+  // open ends of a tube meshed at 9 edges around were filled as small holes).
+  std::function<bool(const std::vector<int32_t>& loop)> keep_small_hole;
 };
 
 struct CleanMeshReport {

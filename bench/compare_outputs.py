@@ -13,7 +13,9 @@ Per case it compares, between the two programs:
   - for a run that fails: the exit code and the last line of stderr (the reason).
 The cases are the bench models of bench/run.py (default size, and --faces 10000 for two of them),
 generated clouds (bench/gen_cloud: a torus, a 3M-point tube streamed and read whole, a noisy sphere, a
-dense noisy ellipsoid, a pretzel whose coarse reference bridges its handles), spot under
+dense noisy ellipsoid, a pretzel whose coarse reference bridges its handles, a thin pretzel refused
+for the points its mesh leaves uncovered, a torus of heavy noise meshed finer until it follows the
+surface, a tube at 100 quads whose rims stay open), spot under
 --conformal-scale 1, and the
 shapes of tests/engine/topology_guard_test.cpp that take the topology guard's other paths (two sheets
 refused and, with --uniform-size, meshed with a warning; uniform_size keeping a mismatched edge; runs
@@ -85,6 +87,12 @@ CASES = {
     "pretzel-300-1-thread": (("gen", "pretzel", 24000, []), ["--faces", "300", "--threads", "1"]),
     # Every point of a sphere three times, 1e-7 apart: the near-duplicates are merged.
     "sphere-near-duplicates": (("gen", "sphere", 10000, ["--triple"]), []),
+    # Handles both references read closed: refused, the mesh leaving their points uncovered.
+    "pretzel-thin-300": (("gen", "pretzel_thin", 40000, []), ["--faces", "300"]),
+    # Noise 30% of the tube radius: meshed finer than 5 sigmas until the mesh follows the surface.
+    "torus-noise-03": (("gen", "torus", 100000, ["--noise", "0.03"]), []),
+    # Rims 9 edges around: kept open as real boundaries (small holes were filled).
+    "tube-100": (("gen", "tube", 100000, []), ["--faces", "100"]),
 }
 
 TIMING_COUNTS = {"refinement_seconds", "graded_seconds"}

@@ -843,8 +843,8 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
   return Status(StatusCode::kDegenerateInput, "topology", message);
 }
 
-// Whether a result keeps the cloud's topology (one of the attempt's references) with enough faces and
-// covers the cloud (kMaxUncoveredShare).
+// Whether a result keeps the cloud's topology (one of the attempt's references) with enough faces,
+// covers the cloud (kMaxUncoveredShare) and follows it within its noise (kMaxFitInNoise).
 bool keeps_topology(const TopologyReport& t, const Attempt& attempt, double sigma) {
   return t.faces >= kMinFaces && matches_references(t, attempt) && covers_cloud(attempt) &&
          follows_surface(attempt, sigma);

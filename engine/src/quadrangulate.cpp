@@ -339,9 +339,16 @@ bool fine_reference_decides(const Attempt& attempt) {
 // the sampling resolves (armadillo-100k's fine reference, chi 2): parts a coarse mesh leaves out there
 // are detail below its edge (at 300 quads 3.5-4.1% of its probes lie farther than its edge), not
 // topology.
+// Also when they leave parts of the cloud out (CloudTopology::uncovered over kMaxUncoveredShare):
+// pretzel_thin at 10k points, tubes 1.9 point spacings across, read chi 2 without a bridge in doubt,
+// 9.9% of the cloud off the coarse reference (every bench model: at most 0.05%, the fine references
+// 0; pretzel_thin 40k 0.3% and 2.4%, its bridges in doubt).
+bool reference_in_doubt(const CloudTopology& reference) {
+  return bridges_change_reading(reference) || reference.uncovered > kMaxUncoveredShare;
+}
 bool references_in_doubt(const Attempt& attempt) {
-  return bridges_change_reading(*attempt.reference) &&
-         (!attempt.fine_reference || bridges_change_reading(*attempt.fine_reference));
+  return reference_in_doubt(*attempt.reference) &&
+         (!attempt.fine_reference || reference_in_doubt(*attempt.fine_reference));
 }
 // Whether a noise-limited attempt's result follows the surface within its noise (kMaxFitInNoise).
 bool follows_surface(const Attempt& attempt, double sigma) {

@@ -94,8 +94,44 @@ int remove_bridges(const SurrogateMesh& surrogate, SurrogateMesh* out) {
 
 }  // namespace
 
+namespace {
+
+// CloudTopology::uncovered of `surrogate` over `cloud`.
+double uncovered_share(const SurrogateMesh& surrogate, double spacing, const KnnIndex& cloud) {
+  const Mesh& mesh = surrogate.mesh;
+  std::vector<char> used(mesh.vertices.size(), 0);
+  for (int32_t v : mesh.face_indices) used[v] = 1;
+  std::vector<Vec3> vertices;
+  for (std::size_t v = 0; v < used.size(); ++v) {
+    if (used[v]) vertices.push_back(mesh.vertices[v]);
+  }
+  if (vertices.empty() || cloud.size() == 0) return 0;
+  StatusOr<KnnIndex> tree = KnnIndex::build(std::move(vertices));
+  if (!tree.is_ok()) return 0;
+  const std::size_t stride = std::max<std::size_t>(1, cloud.size() / kCoverProbes);
+  const double far2 = kCoverSpacings * kCoverSpacings * spacing * spacing;
+  int probes = 0, uncovered = 0;
+  for (std::size_t i = 0; i < cloud.size(); i += stride) {
+    ++probes;
+    const Vec3& p = cloud.points()[i];
+    int32_t nearest = 0;
+    double d2 = 0;
+    if (tree->knn(p, 1, &nearest, &d2) == 1 && d2 <= far2) continue;
+    int32_t idx[kCoverDenseNeighbours];
+    double nd2[kCoverDenseNeighbours];
+    if (cloud.knn(p, kCoverDenseNeighbours, idx, nd2) == kCoverDenseNeighbours &&
+        nd2[kCoverDenseNeighbours - 1] <= spacing * spacing) {
+      ++uncovered;
+    }
+  }
+  return probes > 0 ? static_cast<double>(uncovered) / probes : 0.0;
+}
+
+}  // namespace
+
 CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud) {
   CloudTopology c = loop_topology(surrogate, spacing, cloud);
+  if (cloud != nullptr) c.uncovered = uncovered_share(surrogate, spacing, *cloud);
   c.components_unbridged = c.components;
   c.boundary_loops_unbridged = c.boundary_loops;
   c.euler_unbridged = c.euler;

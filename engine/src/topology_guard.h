@@ -38,6 +38,10 @@ struct CloudTopology {
   // The same without the bridges (kBridgeAngleDeg): faces across a gap the sampling cannot resolve.
   int bridge_faces = 0;
   int components_unbridged = 0, boundary_loops_unbridged = 0, euler_unbridged = 0;
+  // The share of the cloud's points on a sampled sheet (kCoverDenseNeighbours within a spacing) that
+  // lie farther than kCoverSpacings spacings from every vertex of the surrogate (with `cloud` only):
+  // parts of the cloud the reading leaves out.
+  double uncovered = 0;
   double genus() const { return (2.0 * components - euler - boundary_loops) / 2.0; }
 };
 
@@ -76,6 +80,9 @@ constexpr double kLoopProbeSpacings = 1.5;
 constexpr double kOneSidedOffset = 0.3;
 constexpr double kOtherSheetShare = 0.2;
 constexpr double kOtherSheetOffset = 0.6;
+constexpr double kCoverSpacings = 2.0;
+constexpr int kCoverDenseNeighbours = 8;
+constexpr std::size_t kCoverProbes = 20000;  // cloud points probed (evenly strided)
 CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud = nullptr);
 
 // True when `mesh` is a manifold with the components and the genus of `reference`. Loops are not

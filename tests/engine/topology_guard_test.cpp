@@ -130,6 +130,23 @@ TEST(TopologyGuard, HandlesThinnerThanTheSamplingAreRefusedNotDropped) {
   EXPECT_NE(r.status().message().find("densely"), std::string::npos) << r.status().to_string();
 }
 
+// The same pretzel at 10k points (tubes 1.9 point spacings across): the coarse reference reads chi 2
+// without a bridge in doubt, but leaves the handles' points, 10% of the cloud, off its surrogate
+// (CloudTopology::uncovered); main returned chi 2 at every size (exit 0). Refused, saying so.
+TEST(TopologyGuard, HandlesTheReferenceLeavesOutAreRefusedNotDropped) {
+  PointCloud pretzel = testing::sample_pretzel(10000, 5, 0.035, 1);
+  pretzel.normals.clear();
+  QuadrangulateOptions options;
+  options.target_faces = 1000;
+  StatusOr<QuadrangulateResult> r = quadrangulate(pretzel, options);
+  if (r.is_ok()) {
+    expect_surface(*r, testing::pretzel_topology(5));
+    return;
+  }
+  EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
+  EXPECT_NE(r.status().message().find("uncovered"), std::string::npos) << r.status().to_string();
+}
+
 // An open cylinder (r 1, h 2) at 30 quads: its rims are about 8 edges around, under the clean-up's
 // small-hole size (16 edges), and both were filled (chi 2, no loop, exit 0: the genus matched) though
 // the reference reads them as real boundaries; a hole along a real boundary now stays open whatever

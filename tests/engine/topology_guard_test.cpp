@@ -109,17 +109,14 @@ TEST(TopologyGuard, BridgedCoarseReferenceDoesNotCloseHoles) {
   expect_topology_or_clear_failure(plate, 1500, testing::holey_plate_topology(4), false);
 }
 
-// Five handles whose tubes are about 3.85 point spacings across (gen_cloud pretzel_thin 40000): both
-// references read them closed (chi 2, and another count without their bridges), and the old guard
-// returned a sphere (chi 2 for -8, exit 0) with the handles' points, 8% of the cloud, off the mesh.
-// Where the references are in doubt the mesh must cover the cloud (quadrangulate.cpp,
-// kMaxUncoveredShare): no edge the sampling allows does, so it is refused, saying so.
-TEST(TopologyGuard, HandlesThinnerThanTheSamplingAreRefusedNotDropped) {
-  PointCloud pretzel = testing::sample_pretzel(40000, 5, 0.035, 1);
+// gen_cloud pretzel_thin N (5 handles of tube radius 0.035) at `faces` quads: a mesh with its genus, or
+// refused with a reason that says the mesh leaves parts of the cloud uncovered and how to sample it.
+void expect_thin_pretzel_meshed_or_refused_uncovered(int points, int faces) {
+  PointCloud pretzel = testing::sample_pretzel(points, 5, 0.035, 1);
   pretzel.normals.clear();
-  SCOPED_TRACE("pretzel_thin 40000, 300 quads");
+  SCOPED_TRACE("pretzel_thin " + std::to_string(points) + ", " + std::to_string(faces) + " quads");
   QuadrangulateOptions options;
-  options.target_faces = 300;
+  options.target_faces = faces;
   StatusOr<QuadrangulateResult> r = quadrangulate(pretzel, options);
   if (r.is_ok()) {
     expect_surface(*r, testing::pretzel_topology(5));
@@ -130,21 +127,20 @@ TEST(TopologyGuard, HandlesThinnerThanTheSamplingAreRefusedNotDropped) {
   EXPECT_NE(r.status().message().find("densely"), std::string::npos) << r.status().to_string();
 }
 
-// The same pretzel at 10k points (tubes 1.9 point spacings across): the coarse reference reads chi 2
-// without a bridge in doubt, but leaves the handles' points, 10% of the cloud, off its surrogate
-// (CloudTopology::uncovered); main returned chi 2 at every size (exit 0). Refused, saying so.
+// Tubes about 3.85 point spacings across (40k points): both references read the handles closed
+// (chi 2, and another count without their bridges), and the old guard returned a sphere (chi 2 for
+// -8, exit 0) with the handles' points, 8% of the cloud, off the mesh. Where the references are in
+// doubt the mesh must cover the cloud (quadrangulate.cpp, kMaxUncoveredShare): no edge the sampling
+// allows does, so it is refused, saying so.
+TEST(TopologyGuard, HandlesThinnerThanTheSamplingAreRefusedNotDropped) {
+  expect_thin_pretzel_meshed_or_refused_uncovered(40000, 300);
+}
+
+// At 10k points (tubes 1.9 point spacings across) the coarse reference reads chi 2 without a bridge in
+// doubt, but leaves the handles' points, 10% of the cloud, off its surrogate (CloudTopology::uncovered);
+// main returned chi 2 at every size (exit 0). Refused, saying so.
 TEST(TopologyGuard, HandlesTheReferenceLeavesOutAreRefusedNotDropped) {
-  PointCloud pretzel = testing::sample_pretzel(10000, 5, 0.035, 1);
-  pretzel.normals.clear();
-  QuadrangulateOptions options;
-  options.target_faces = 1000;
-  StatusOr<QuadrangulateResult> r = quadrangulate(pretzel, options);
-  if (r.is_ok()) {
-    expect_surface(*r, testing::pretzel_topology(5));
-    return;
-  }
-  EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
-  EXPECT_NE(r.status().message().find("uncovered"), std::string::npos) << r.status().to_string();
+  expect_thin_pretzel_meshed_or_refused_uncovered(10000, 1000);
 }
 
 // An open cylinder (r 1, h 2) at 30 quads: its rims are about 8 edges around, under the clean-up's

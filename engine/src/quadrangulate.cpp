@@ -81,6 +81,28 @@ constexpr double kReferenceInNoise = 2.0;
 // reference took 44 of armadillo-1m's 75 s (and 9 of bunny-merged's 19 s); at 50000, 11 s, same meshes.
 constexpr double kReferenceMaxSamples = 50000;
 constexpr double kReferenceSamplesPerQuad = 8;
+// Coverage: a result leaves the cloud's surface uncovered when more than kMaxUncoveredShare of the
+// distance probes that lie on a sampled sheet (their kUncoveredDenseNeighbours-th nearest point within
+// kUncoveredDenseSpacings point spacings: not a stray outlier) are farther from the mesh than the
+// larger of kUncoveredInEdges target edges and kUncoveredInReference coarse reference spacings (4 noise
+// sigmas on a noisy cloud). It is asked only where the references are in doubt (references_in_doubt).
+// Parts a few point spacings across that the references read closed (the 5 handles of `gen_cloud
+// pretzel_thin 40000`, tubes 3.85 point spacings across) are then dropped from the mesh: 8-10% of its
+// probes lie farther, at 300 and 1000 quads; on every bench model (default and 10000 quads), the
+// generated shapes, and pretzel (seeds 1-8, 300 and 1000 quads) and holey_plate (1, 2, 4, 7; 1500
+// and 5000) at most 0.11% lie farther than one edge (torus 20k --noise 0.03).
+constexpr double kMaxUncoveredShare = 0.01;
+constexpr double kUncoveredInEdges = 1.0;
+constexpr double kUncoveredInReference = 2.0;
+constexpr int kUncoveredDenseNeighbours = 8;
+constexpr double kUncoveredDenseSpacings = 3.0;
+// Noise-limited runs (the asked edge below kMinEdgeInNoise sigmas): a result whose distance probes lie
+// farther from it than this many noise sigmas (RMS) cuts the surface's curves, not its noise, and is
+// meshed finer (down to kMinEdgeInNoiseRefined). `gen_cloud torus 100000 --noise 0.03` (sigma 30% of
+// the tube's radius; the tube about 3.5 edges of 5 sigmas around): 1.68 sigmas, 32 faces, angles
+// 30 deg RMS; at 3 sigmas 82 faces, 1.07. Every other noisy cloud measured: 0.97-1.15 (CGAL's noisy
+// sphere 1.03, noisy_ellipsoid 3k-100k 0.99-1.15, spheres and tori of noise 0.003-0.02 0.97-1.12).
+constexpr double kMaxFitInNoise = 1.25;
 // The reference is the surrogate itself when that is at most this much coarser.
 constexpr double kReferenceReuse = 1.2;
 // The graded run (after a refined run kept the topology): the size field (size_field.h) from the
@@ -341,6 +363,9 @@ struct Attempt {
   // first run); a result must match one of them, and the coarser one says where real boundaries are.
   std::optional<CloudTopology> reference, fine_reference;
   double h = 0;                          // out: the edge used
+  double uncovered = 0;                  // out: the share of the cloud the result leaves uncovered (kMaxUncoveredShare)
+  double fit_rms = 0;                    // out: the RMS distance of the distance probes to the result (normalized)
+  bool noise_limited = false;            // in: the asked edge was raised to kMinEdgeInNoise sigmas (kMaxFitInNoise)
   // in: > 0 for the guard's graded run: the parameterization follows a size field from the edge h up
   // to this one (size_field.h); out: that field's figures.
   double graded_max_edge = 0;
@@ -355,6 +380,31 @@ bool fine_reference_decides(const Attempt& attempt) {
   if (!attempt.fine_reference || !bridges_change_reading(*attempt.reference)) return false;
   const CloudTopology &coarse = *attempt.reference, &fine = *attempt.fine_reference;
   return fine.components != coarse.components || fine.genus() != coarse.genus();
+}
+// Whether the references leave the cloud's topology in doubt: the coarse one's bridges change its
+// reading and so do the fine one's (pretzel_thin 40k: chi 0 in 2 pieces, chi 114 in 57 without its
+// bridges; chi 2, chi 16 in 8 pieces without them). A reading that holds without its bridges is what
+// the sampling resolves (armadillo-100k's fine reference, chi 2): parts a coarse mesh leaves out there
+// are detail below its edge (at 300 quads 3.5-4.1% of its probes lie farther than its edge), not
+// topology.
+// Also when they leave parts of the cloud out (CloudTopology::uncovered over kMaxUncoveredShare):
+// pretzel_thin at 10k points, tubes 1.9 point spacings across, read chi 2 without a bridge in doubt,
+// 9.9% of the cloud off the coarse reference (every bench model: at most 0.05%, the fine references
+// 0; pretzel_thin 40k 0.3% and 2.4%, its bridges in doubt).
+bool reference_in_doubt(const CloudTopology& reference) {
+  return bridges_change_reading(reference) || reference.uncovered > kMaxUncoveredShare;
+}
+bool references_in_doubt(const Attempt& attempt) {
+  return reference_in_doubt(*attempt.reference) &&
+         (!attempt.fine_reference || reference_in_doubt(*attempt.fine_reference));
+}
+// Whether a noise-limited attempt's result follows the surface within its noise (kMaxFitInNoise).
+bool follows_surface(const Attempt& attempt, double sigma) {
+  return !attempt.noise_limited || attempt.fit_rms <= kMaxFitInNoise * sigma;
+}
+// Whether the attempt's result covers the cloud where its references are in doubt (kMaxUncoveredShare).
+bool covers_cloud(const Attempt& attempt) {
+  return !references_in_doubt(attempt) || attempt.uncovered <= kMaxUncoveredShare;
 }
 bool matches_references(const TopologyReport& t, const Attempt& attempt) {
   if (fine_reference_decides(attempt)) return topology_matches(t, *attempt.fine_reference);
@@ -558,11 +608,15 @@ StatusOr<CleanMeshReport> clean_quads(Mesh& quads, const SurrogateMesh& surrogat
   const double real_match = std::max(kBoundaryMatchInEdges * h, 2 * reference.spacing);
   CleanMeshOptions options;
   options.quads_only = pure_quad;
-  options.fill_large_hole = [&](const std::vector<int32_t>& loop) {
-    if (!surrogate_boundary || !real_boundary) return true;
-    return !(mostly_near(loop, *real_boundary, real_match * real_match) &&
-             mostly_near(loop, *surrogate_boundary, kBoundaryMatchInEdges * kBoundaryMatchInEdges * h * h));
+  // A hole along a real boundary stays open, small ones too (a tube at 100 quads, 9 edges around:
+  // both ends were filled, chi 2 for 0).
+  const auto on_real_boundary = [&](const std::vector<int32_t>& loop) {
+    if (!surrogate_boundary || !real_boundary) return false;
+    return mostly_near(loop, *real_boundary, real_match * real_match) &&
+           mostly_near(loop, *surrogate_boundary, kBoundaryMatchInEdges * kBoundaryMatchInEdges * h * h);
   };
+  options.fill_large_hole = [&](const std::vector<int32_t>& loop) { return !on_real_boundary(loop); };
+  options.keep_small_hole = on_real_boundary;
   return clean_polygon_mesh(quads, options);
 }
 
@@ -579,7 +633,8 @@ SurfaceProjectionOptions final_projection(const PreparedCloud& cloud, double h) 
 
 // Stage 10: the metrics of both meshes against the input: points -> mesh from (at most 50k) probes
 // of it, mesh -> points against the search tree of the cleaned cloud built in stage 1.
-Status measure(const PreparedCloud& cloud, QuadrangulateResult& result, Progress* progress) {
+Status measure(const PreparedCloud& cloud, QuadrangulateResult& result, Progress* progress,
+               std::vector<double>* probe_distances) {
   const InputSummary* summary = cloud.summary;
   const std::vector<Vec3> probes = summary != nullptr ? std::vector<Vec3>() : distance_probes(cloud.input->positions);
   DistanceReference reference;
@@ -588,6 +643,7 @@ Status measure(const PreparedCloud& cloud, QuadrangulateResult& result, Progress
   reference.centre = cloud.norm.centre;
   reference.scale = cloud.norm.scale;
   reference.diagonal = summary != nullptr ? summary->box.diagonal() : bounding_box(cloud.input->positions).diagonal();
+  reference.first_mesh_probe_distances = probe_distances;
   std::vector<MeshMetrics> metrics = compute_metrics({&result.quads, &result.triangles}, reference);
   result.diagnostics.quad_metrics = std::move(metrics[0]);
   result.diagnostics.triangle_metrics = std::move(metrics[1]);
@@ -606,6 +662,40 @@ StatusOr<std::vector<double>> graded_face_scale(const SurrogateMesh& surrogate, 
   options.exclude = kGradedExcludeSpacings * s;
   QC_ASSIGN_OR_RETURN(attempt.size_field, compute_size_field(surrogate.mesh, surrogate.normals, options, progress));
   return size_face_scale(surrogate.mesh, attempt.size_field, h);
+}
+
+// The share of the distance probes on a sampled sheet that lie farther from the result than its
+// coverage distance (kMaxUncoveredShare); `distances` the probes' (input units).
+double uncovered_distance(const CloudTopology& reference, double h) {
+  return std::max(kUncoveredInEdges * h, kUncoveredInReference * reference.spacing);
+}
+double uncovered_share(const PreparedCloud& cloud, const std::vector<double>& distances, double h,
+                       const CloudTopology& reference) {
+  if (distances.empty()) return 0;
+  const double far = uncovered_distance(reference, h) * cloud.norm.scale;
+  const double dense = kUncoveredDenseSpacings * cloud.spacing();
+  std::vector<Vec3> probes;  // measure()'s, made again only when a probe lies far
+  const std::vector<Vec3>& p = cloud.summary != nullptr ? cloud.summary->probes : probes;
+  int uncovered = 0;
+  for (std::size_t i = 0; i < distances.size(); ++i) {
+    if (distances[i] <= far) continue;
+    if (cloud.summary == nullptr && probes.empty()) probes = distance_probes(cloud.input->positions);
+    if (i >= p.size()) break;
+    int32_t idx[kUncoveredDenseNeighbours];
+    double d2[kUncoveredDenseNeighbours];
+    const Vec3 q = (p[i] - cloud.norm.centre) / cloud.norm.scale;
+    if (cloud.index.knn(q, kUncoveredDenseNeighbours, idx, d2) == kUncoveredDenseNeighbours &&
+        d2[kUncoveredDenseNeighbours - 1] <= dense * dense) {
+      ++uncovered;
+    }
+  }
+  return static_cast<double>(uncovered) / static_cast<double>(distances.size());
+}
+
+double rms_distance(const std::vector<double>& distances) {
+  double sum = 0;
+  for (double d : distances) sum += d * d;
+  return distances.empty() ? 0.0 : std::sqrt(sum / static_cast<double>(distances.size()));
 }
 
 // Stages 2-10 on the prepared cloud at one target edge length.
@@ -736,8 +826,11 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   clock.lap("relax");
 
   // Stage 10: the metrics of both meshes against the input.
-  QC_RETURN_IF_ERROR(measure(cloud, result, progress));
+  std::vector<double> probe_distances;
+  QC_RETURN_IF_ERROR(measure(cloud, result, progress, &probe_distances));
   clock.lap("metrics");
+  attempt.uncovered = uncovered_share(cloud, probe_distances, h, *attempt.reference);
+  attempt.fit_rms = rms_distance(probe_distances) / cloud.norm.scale;
 
   // The fine reference only once a result differs from the coarse one, or when the coarse one's
   // bridges change its reading (matches_references).
@@ -748,6 +841,12 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   }
   if (attempt.fine_reference) export_fine_reference(*attempt.fine_reference, diag);
   return result;
+}
+
+// "8.3% of the cloud's points farther than 0.22 from it" (the attempt's coverage, kMaxUncoveredShare).
+std::string uncovered_clause(const PreparedCloud& cloud, const Attempt& attempt) {
+  return fixed(100 * attempt.uncovered, 2) + "% of the cloud's points farther than " +
+         fixed(uncovered_distance(*attempt.reference, attempt.h) * cloud.norm.scale, 3) + " from it";
 }
 
 // Why no run kept the cloud's topology (`refs`: the references, `tried`: the runs): for a noisy cloud,
@@ -775,6 +874,15 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
               fixed(sigma / spacing, 2) + " point spacings) are too few to mesh; need about " +
               std::to_string(static_cast<long long>(std::max(needed, 2 * n) / 100 + 1) * 100) +
               " (the cloud's surface: " + refs + "; tried " + tried + ")";
+  } else if (!covers_cloud(attempt)) {
+    // The references read the surface without the parts the mesh leaves out: thin parts (handles,
+    // tubes) a few point spacings across, which no edge this sampling allows resolves.
+    message = "the mesh leaves parts of the cloud uncovered at every edge down to " + fixed(attempt.h * scale, 4) +
+              " (" + uncovered_clause(cloud, attempt) + "; tried " + tried + "): parts of the surface only a few " +
+              "point spacings across (thin handles or tubes) are thinner than this sampling resolves, and the " +
+              "cloud's topology read at it (" + refs + ") may not be the surface's; sample the thin parts " +
+              "about twice as densely (about " + std::to_string(static_cast<long long>(2 * n / 100 + 1) * 100) +
+              " points)" + (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");
   } else {
     message = "the mesh does not keep the cloud's topology (" + refs + ") at any edge down to " +
               fixed(attempt.h * scale, 4) + " (tried " + tried + "); sample the thin parts about twice " +
@@ -784,9 +892,11 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
   return Status(StatusCode::kDegenerateInput, "topology", message);
 }
 
-// Whether a result keeps the cloud's topology (one of the attempt's references) with enough faces.
-bool keeps_topology(const TopologyReport& t, const Attempt& attempt) {
-  return t.faces >= kMinFaces && matches_references(t, attempt);
+// Whether a result keeps the cloud's topology (one of the attempt's references) with enough faces,
+// covers the cloud (kMaxUncoveredShare) and follows it within its noise (kMaxFitInNoise).
+bool keeps_topology(const TopologyReport& t, const Attempt& attempt, double sigma) {
+  return t.faces >= kMinFaces && matches_references(t, attempt) && covers_cloud(attempt) &&
+         follows_surface(attempt, sigma);
 }
 
 // After a refined run kept the topology at the edge attempt.h (shorter than the asked `first_h`): the
@@ -805,7 +915,7 @@ StatusOr<QuadrangulateResult> graded_or_uniform(const PreparedCloud& cloud, cons
   if (!g.is_ok() && g.status().code() == StatusCode::kCancelled) return g;
   Diagnostics& udiag = uniform.diagnostics;
   const int uniform_faces = udiag.quad_metrics.topology.faces;
-  if (!g.is_ok() || !keeps_topology(g->diagnostics.quad_metrics.topology, graded)) {
+  if (!g.is_ok() || !keeps_topology(g->diagnostics.quad_metrics.topology, graded, cloud.sigma())) {
     udiag.counts["graded_rejected"] = 1;
     udiag.warnings.push_back("a size field graded from edge " + fixed(attempt.h * scale, 4) + " to " +
                              fixed(first_h * scale, 4) + " did not keep the topology (" +
@@ -911,7 +1021,7 @@ StatusOr<QuadrangulateResult> mesh_sheets(const PreparedCloud& cloud, const Quad
   }
   diag.counts["smallest_edge_used"] = smallest_edge;
   StageClock clock(diag);
-  QC_RETURN_IF_ERROR(measure(cloud, result, progress));
+  QC_RETURN_IF_ERROR(measure(cloud, result, progress, nullptr));
   clock.lap("metrics");
   diag.total_seconds = seconds_since(start);
   return result;
@@ -932,6 +1042,7 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
   double earlier_seconds = 0;
   double first_h = 0;
   int first_faces = 0;
+  bool fit_refined = false;  // a run was repeated because it did not follow the surface (kMaxFitInNoise)
   for (int k = 1;; ++k) {
     StatusOr<QuadrangulateResult> r = run(cloud, options, attempt, progress);
     if (!r.is_ok()) return r;
@@ -946,12 +1057,16 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
     }
     const bool enough = t.faces >= kMinFaces;
     const bool match = matches_references(t, attempt);
+    if (k == 1) attempt.noise_limited = cloud.noisy && attempt.h <= kMinEdgeInNoise * sigma * (1 + 1e-6);
+    const bool covered = covers_cloud(attempt);
+    const bool follows = follows_surface(attempt, sigma);
     if (k == 1) {
       first_h = attempt.h;
       first_faces = t.faces;
     }
     const std::string outcome = "edge " + fixed(attempt.h * scale, 4) + ": " + std::to_string(t.faces) +
-                                " faces, " + describe(t);
+                                " faces, " + describe(t) + (covered ? "" : ", " + uncovered_clause(cloud, attempt)) +
+                                (follows ? "" : ", the points " + fixed(attempt.fit_rms / sigma, 3) + " noise sigmas from it (RMS)");
     tried += (tried.empty() ? "" : "; ") + outcome;
     diag.counts["topology_attempts"] = k;
     diag.counts["smallest_edge_used"] = attempt.h * scale;
@@ -960,16 +1075,26 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
       diag.counts["refined_edge_ratio"] = attempt.h / first_h;
       diag.counts["faces_before_refinement"] = first_faces;
     }
-    if (enough && match) {
+    if (enough && match && covered && follows) {
       if (k > 1) {
-        diag.warnings.push_back("meshed finer than asked to keep the cloud's topology (" + refs + "): tried " + tried);
-        if (options.graded_refinement) return graded_or_uniform(cloud, options, attempt, first_h, std::move(*r), start, progress);
+        diag.warnings.push_back((fit_refined ? "meshed finer than asked to follow the surface within the cloud's noise (sigma " +
+                                                   fixed(sigma * scale, 3) + ") and keep its topology ("
+                                             : std::string("meshed finer than asked to keep the cloud's topology (")) +
+                                refs + "): tried " + tried);
+        // Not graded after a run that did not follow the surface: coarser elsewhere it would not either.
+        if (options.graded_refinement && !fit_refined) return graded_or_uniform(cloud, options, attempt, first_h, std::move(*r), start, progress);
       }
       return r;
     }
     const bool finer_possible = attempt.h > h_floor * (1 + 1e-6) && k < kMaxAttempts;
+    if (!covered) diag.counts["points_uncovered_share"] = attempt.uncovered;
+    if (!follows) diag.counts["points_to_mesh_in_noise"] = attempt.fit_rms / sigma;
+    fit_refined = fit_refined || !follows;
     if (options.uniform_size && enough) {
-      diag.warnings.push_back("the mesh does not have the cloud's topology (" + refs + "); uniform_size keeps the asked edge: " + outcome);
+      diag.warnings.push_back(std::string(!match     ? "the mesh does not have the cloud's topology"
+                                          : !covered ? "the mesh does not cover the cloud"
+                                                     : "the mesh does not follow the surface within the cloud's noise") +
+                              " (" + refs + "); uniform_size keeps the asked edge: " + outcome);
       diag.counts["topology_mismatch"] = 1;
       return r;
     }

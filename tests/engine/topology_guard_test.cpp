@@ -109,6 +109,50 @@ TEST(TopologyGuard, BridgedCoarseReferenceDoesNotCloseHoles) {
   expect_topology_or_clear_failure(plate, 1500, testing::holey_plate_topology(4), false);
 }
 
+// gen_cloud pretzel_thin N (5 handles of tube radius 0.035) at `faces` quads: a mesh with its genus, or
+// refused with a reason that says the mesh leaves parts of the cloud uncovered and how to sample it.
+void expect_thin_pretzel_meshed_or_refused_uncovered(int points, int faces) {
+  PointCloud pretzel = testing::sample_pretzel(points, 5, 0.035, 1);
+  pretzel.normals.clear();
+  SCOPED_TRACE("pretzel_thin " + std::to_string(points) + ", " + std::to_string(faces) + " quads");
+  QuadrangulateOptions options;
+  options.target_faces = faces;
+  StatusOr<QuadrangulateResult> r = quadrangulate(pretzel, options);
+  if (r.is_ok()) {
+    expect_surface(*r, testing::pretzel_topology(5));
+    return;
+  }
+  EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
+  EXPECT_NE(r.status().message().find("uncovered"), std::string::npos) << r.status().to_string();
+  EXPECT_NE(r.status().message().find("densely"), std::string::npos) << r.status().to_string();
+}
+
+// Tubes about 3.85 point spacings across (40k points): both references read the handles closed
+// (chi 2, and another count without their bridges), and the old guard returned a sphere (chi 2 for
+// -8, exit 0) with the handles' points, 8% of the cloud, off the mesh. Where the references are in
+// doubt the mesh must cover the cloud (quadrangulate.cpp, kMaxUncoveredShare): no edge the sampling
+// allows does, so it is refused, saying so.
+TEST(TopologyGuard, HandlesThinnerThanTheSamplingAreRefusedNotDropped) {
+  expect_thin_pretzel_meshed_or_refused_uncovered(40000, 300);
+}
+
+// At 10k points (tubes 1.9 point spacings across) the coarse reference reads chi 2 without a bridge in
+// doubt, but leaves the handles' points, 10% of the cloud, off its surrogate (CloudTopology::uncovered);
+// main returned chi 2 at every size (exit 0). Refused, saying so.
+TEST(TopologyGuard, HandlesTheReferenceLeavesOutAreRefusedNotDropped) {
+  expect_thin_pretzel_meshed_or_refused_uncovered(10000, 1000);
+}
+
+// An open cylinder (r 1, h 2) at 30 quads: its rims are about 8 edges around, under the clean-up's
+// small-hole size (16 edges), and both were filled (chi 2, no loop, exit 0: the genus matched) though
+// the reference reads them as real boundaries; a hole along a real boundary now stays open whatever
+// its size.
+TEST(TopologyGuard, OpenEndsStayOpenAtACoarseEdge) {
+  PointCloud cylinder = testing::sample_cylinder(20000, 1.0, 2.0, 1);
+  cylinder.normals.clear();
+  expect_topology_or_clear_failure(cylinder, 30, {1, 2, 0}, true);
+}
+
 // At the default size and at 2x and 0.5x its quads.
 void check_sheets(double gap_in_spacings, bool must_mesh) {
   const int n = 12000;
@@ -263,6 +307,28 @@ TEST(TopologyGuard, SparseNoisyEllipsoidMeshesClosedOrFailsWithTheNoise) {
       EXPECT_NE(r.status().message().find("need about"), std::string::npos) << r.status().to_string();
     }
   }
+}
+
+// gen_cloud torus 100000 --noise 0.03: noise sigma 30% of the tube's radius. At the first run's noise
+// floor (5 sigmas) the tube is about 3.5 edges around: the old guard returned 32 faces (chi 0, angles
+// 30 deg RMS, a folded quad) whose points lay 1.68 noise sigmas from it (RMS), the mesh cutting the
+// tube's curve. Now a noise-limited result must follow the surface within kMaxFitInNoise sigmas, and
+// the run is repeated finer (down to 3 sigmas), or refused naming the noise.
+TEST(TopologyGuard, NoisyTubeIsMeshedFineEnoughToFollowItsSurface) {
+  PointCloud torus = testing::sample_torus(100000, 1.0, 0.4, 1);
+  testing::add_noise(torus, 0.03, 2);
+  torus.normals.clear();
+  const double diagonal = bounding_box(torus.positions).diagonal();
+  StatusOr<QuadrangulateResult> r = quadrangulate(torus, QuadrangulateOptions());
+  if (!r.is_ok()) {
+    EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
+    EXPECT_NE(r.status().message().find("noise"), std::string::npos) << r.status().to_string();
+    return;
+  }
+  expect_surface(*r, {1, 0, 0});
+  const Diagnostics& d = r->diagnostics;
+  EXPECT_LE(*d.quad_metrics.points_to_mesh_rms * diagonal, 1.25 * d.counts.at("noise_sigma_estimate"))
+      << describe_result(*r);
 }
 
 // Dense noisy clouds (sigma 3-6 true point spacings): main refused both (the noise estimate's largest

@@ -21,20 +21,26 @@ struct SpdSolver::Impl {
   bool analysed = false;
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt;
   cholmod_common common;
+  cholmod_common second;  // the second part's workspace (split_row > 0)
   cholmod_factor* factor = nullptr;
   int n = 0;
+  int split_row = 0;  // > 0: rows [0, split_row) and [split_row, n) of the factor are independent
+  int parts = 0;
 
   Impl() {
-    cholmod_start(&common);
-    common.print = 0;  // the engine never prints
-    // Simplicial LL^T/LDL^T: on these surface-mesh systems (supernodes small) it took 25-30% less CPU
-    // than the supernodal factorization (measured, armadillo-100k at 10k quads: 79.8k unknowns 0.26 ->
-    // 0.19 s, 39.6k unknowns 0.12 -> 0.09 s per factorization). CHOLMOD's choice of AMD stays
-    // (METIS halved the flops but took longer, its analysis alone 0.3 s).
-    common.supernodal = CHOLMOD_SIMPLICIAL;
+    for (cholmod_common* c : {&common, &second}) {
+      cholmod_start(c);
+      c->print = 0;  // the engine never prints
+      // Simplicial LL^T/LDL^T: on these surface-mesh systems (supernodes small) it took 25-30% less
+      // CPU than the supernodal factorization (measured, armadillo-100k at 10k quads: 79.8k unknowns
+      // 0.26 -> 0.19 s, 39.6k unknowns 0.12 -> 0.09 s per factorization). CHOLMOD's choice of AMD
+      // stays (METIS halved the flops but took longer, its analysis alone 0.3 s).
+      c->supernodal = CHOLMOD_SIMPLICIAL;
+    }
   }
   ~Impl() {
     if (factor != nullptr) cholmod_free_factor(&factor, &common);
+    cholmod_finish(&second);
     cholmod_finish(&common);
   }
 };
@@ -104,6 +110,39 @@ void forward_column(const LowerFactor& f, const Eigen::SparseMatrix<double>& b, 
   }
 }
 
+// Where the factor of the permuted matrix `upper` (triu(P A P^T), compressed columns) splits in
+// two independent parts of about equal work: the row k at which no entry couples a row < k to a
+// column >= k (then neither can the fill, and rows >= k of L only read columns >= k), the one
+// nearest half the work (sum of squared column counts); 0 when there is none with at least a
+// quarter of the work on each side. A system of several connected components (a parameterization
+// whose u and v do not mix, as on a tube) has such rows: CHOLMOD's postordered elimination tree
+// keeps each component's rows together.
+int balanced_split(const cholmod_sparse& upper, const int* column_counts) {
+  const int n = static_cast<int>(upper.ncol);
+  const int* p = static_cast<const int*>(upper.p);
+  const int* i = static_cast<const int*>(upper.i);
+  std::vector<int> first_row_after(n + 1, n);  // the smallest row index in columns >= j
+  for (int j = n - 1; j >= 0; --j) {
+    int first = j;
+    for (int q = p[j]; q < p[j + 1]; ++q) first = std::min(first, i[q]);
+    first_row_after[j] = std::min(first_row_after[j + 1], first);
+  }
+  double total = 0;
+  for (int j = 0; j < n; ++j) total += static_cast<double>(column_counts[j]) * column_counts[j];
+  int best = 0;
+  double best_gap = total, before = 0;
+  for (int k = 1; k < n; ++k) {
+    before += static_cast<double>(column_counts[k - 1]) * column_counts[k - 1];
+    if (first_row_after[k] < k) continue;
+    const double gap = std::abs(2 * before - total);
+    if (gap < best_gap) {
+      best_gap = gap;
+      best = k;
+    }
+  }
+  return best > 0 && best_gap <= 0.5 * total ? best : 0;
+}
+
 }  // namespace
 
 SpdSolver::SpdSolver() : impl_(std::make_unique<Impl>()) {}
@@ -119,6 +158,7 @@ Status SpdSolver::factorize(const Eigen::SparseMatrix<double>& a) {
     if (!m.analysed) m.ldlt.analyzePattern(a);
     m.analysed = true;
     m.ldlt.factorize(a);
+    m.parts = 1;
     if (m.ldlt.info() != Eigen::Success) return Status(StatusCode::kInternal, kStage, "LDLT factorization failed");
     return Status::ok();
   }
@@ -136,18 +176,75 @@ Status SpdSolver::factorize(const Eigen::SparseMatrix<double>& a) {
   view.dtype = CHOLMOD_DOUBLE;
   view.sorted = 1;
   view.packed = 1;
+  auto failed = [](int status) {
+    return Status(StatusCode::kInternal, kStage, "CHOLMOD factorization failed (status " + std::to_string(status) + ")");
+  };
+  // triu(P A P^T), what cholmod_factorize() hands its row-by-row factorization (cholmod_rowfac).
+  auto permuted = [&]() { return cholmod_ptranspose(&view, 2, static_cast<int*>(m.factor->Perm), nullptr, 0, &m.common); };
   if (!m.analysed) {
     m.factor = cholmod_analyze(&view, &m.common);
     if (m.factor == nullptr) return Status(StatusCode::kInternal, kStage, "CHOLMOD analysis failed");
     m.analysed = true;
+    if (worker_count() >= 2 && !m.factor->is_super) {
+      cholmod_sparse* upper = permuted();
+      if (upper == nullptr) return failed(m.common.status);
+      m.split_row = balanced_split(*upper, static_cast<const int*>(m.factor->ColCount));
+      cholmod_free_sparse(&upper, &m.common);
+    }
   }
-  cholmod_factorize(&view, m.factor, &m.common);
-  if (m.common.status != CHOLMOD_OK) {
-    return Status(StatusCode::kInternal, kStage, "CHOLMOD factorization failed (status " +
-                                                     std::to_string(m.common.status) + ")");
+  if (m.split_row == 0) {
+    m.parts = 1;
+    cholmod_factorize(&view, m.factor, &m.common);
+    if (m.common.status != CHOLMOD_OK) return failed(m.common.status);
+    return Status::ok();
   }
+  // The two parts at once, each with its workspace: cholmod_factorize()'s steps for a simplicial
+  // LDL^T (its settings: final_asis, final_pack), with cholmod_rowfac() over each part's rows. Row k
+  // of L reads only the columns of L in its part, so every entry is computed as in one pass: the
+  // same factor, bit for bit. (A matrix found not positive definite in the first part sets
+  // L->minor, which the second reads: only a failed factorization, an error either way.)
+  cholmod_sparse* upper = permuted();
+  if (upper == nullptr) return failed(m.common.status);
+  cholmod_factor* l = m.factor;
+  double beta[2] = {0, 0};
+  m.common.status = CHOLMOD_OK;
+  l->is_ll = m.common.final_ll ? 1 : 0;
+  if (l->xtype == CHOLMOD_PATTERN) {
+    // Numeric storage of exactly the analysed column counts (no column grows, so the parts never
+    // reallocate L), as cholmod_factorize() allocates it; an empty range only converts.
+    const std::size_t grow2 = m.common.grow2;
+    if (m.common.final_pack) m.common.grow2 = 0;
+    cholmod_rowfac(upper, nullptr, beta, 0, 0, l, &m.common);
+    m.common.grow2 = grow2;
+  } else {
+    // A refactorization: what cholmod_rowfac() resets itself when it factors all rows at once.
+    l->minor = static_cast<size_t>(m.n);
+    int* column_nz = static_cast<int*>(l->nz);
+    std::fill(column_nz, column_nz + m.n, 1);
+  }
+  if (m.common.status == CHOLMOD_OK) {
+    parallel_for_chunks(
+        2,
+        [&](int64_t begin, int64_t end) {
+          for (int64_t part = begin; part < end; ++part) {
+            if (part == 0) {
+              cholmod_rowfac(upper, nullptr, beta, 0, static_cast<size_t>(m.split_row), l, &m.common);
+            } else {
+              cholmod_rowfac(upper, nullptr, beta, static_cast<size_t>(m.split_row), static_cast<size_t>(m.n), l,
+                             &m.second);
+            }
+          }
+        },
+        1);
+  }
+  cholmod_free_sparse(&upper, &m.common);
+  m.parts = 2;
+  if (m.common.status != CHOLMOD_OK) return failed(m.common.status);
+  if (m.second.status != CHOLMOD_OK) return failed(m.second.status);
   return Status::ok();
 }
+
+int SpdSolver::factor_parts() const { return impl_->parts; }
 
 Eigen::VectorXd SpdSolver::solve(const Eigen::VectorXd& b) {
   const Eigen::MatrixXd x = solve_columns(Eigen::MatrixXd(b));

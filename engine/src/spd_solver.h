@@ -16,6 +16,11 @@ namespace quadcloud {
 // machine): with Eigen's SimplicialLDLT the field stage of a 60k-face torus mesh took 14 s, 81% of
 // the profile in its factorization (fill of the periodic grid); with CHOLMOD all four stages on a
 // 100k-face torus mesh took 4.3 s user CPU.
+//
+// A CHOLMOD factor whose rows fall in two independent parts of about equal work (a system of two
+// connected components, e.g. a parameterization whose u and v do not mix) is computed on two cores,
+// each part by CHOLMOD's own row-by-row factorization: the same factor bit for bit (1M tube at 32k
+// quads: 155.9k unknowns in parts of 78.3k and 77.5k).
 class SpdSolver {
  public:
   static constexpr int kCholmodMinSize = 20000;
@@ -31,6 +36,8 @@ class SpdSolver {
   // factor touch only what each column reaches in it (its nonzeros' ancestors in the elimination
   // tree), a small part of the factor; columns in parallel.
   Eigen::MatrixXd inverse_form(const Eigen::SparseMatrix<double>& b);
+  // In how many parts the last factorize() computed the factor (1 or 2; 0 before any; 1 for Eigen).
+  int factor_parts() const;
 
  private:
   struct Impl;

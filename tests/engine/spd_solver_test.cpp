@@ -7,8 +7,13 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
+#include <algorithm>
+#include <cstring>
 #include <random>
+#include <thread>
 #include <vector>
+
+#include "parallel.h"
 
 namespace quadcloud {
 namespace {
@@ -66,6 +71,86 @@ TEST(SpdSolver, RefactorizesWithNewValues) {
   ASSERT_TRUE(solver.factorize(a2).is_ok());
   const Eigen::VectorXd rhs = Eigen::VectorXd::Ones(a.rows());
   EXPECT_LT((a2 * solver.solve(rhs) - rhs).norm(), 1e-9 * rhs.norm());
+}
+
+// Two grid Laplacians (side x side, their own shifts and scales) with their unknowns interleaved,
+// u0 v0 u1 v1 ..., as a parameterization's u and v are when no seam mixes them: two components.
+Eigen::SparseMatrix<double> two_interleaved_grids(int side, double scale_v) {
+  const Eigen::SparseMatrix<double> u = grid_laplacian(side, 0.01), v = grid_laplacian(side, 0.37);
+  std::vector<Eigen::Triplet<double>> t;
+  for (int k = 0; k < u.outerSize(); ++k) {
+    for (Eigen::SparseMatrix<double>::InnerIterator it(u, k); it; ++it) t.emplace_back(2 * it.row(), 2 * it.col(), it.value());
+    for (Eigen::SparseMatrix<double>::InnerIterator it(v, k); it; ++it) {
+      t.emplace_back(2 * it.row() + 1, 2 * it.col() + 1, scale_v * it.value());
+    }
+  }
+  Eigen::SparseMatrix<double> a(2 * u.rows(), 2 * u.rows());
+  a.setFromTriplets(t.begin(), t.end());
+  a.makeCompressed();
+  return a;
+}
+
+// Solves, the inverse form and a refactorization's solve from a factorization with `workers`.
+struct Answers {
+  int parts = 0, parts_again = 0;
+  Eigen::VectorXd x, x_again;
+  Eigen::MatrixXd form;
+};
+Answers solve_with(int workers, const Eigen::SparseMatrix<double>& a, const Eigen::SparseMatrix<double>& a2) {
+  ScopedWorkerLimit limit(workers);
+  SpdSolver solver;
+  Answers out;
+  EXPECT_TRUE(solver.factorize(a).is_ok());
+  out.parts = solver.factor_parts();
+  const Eigen::VectorXd rhs = Eigen::VectorXd::LinSpaced(a.rows(), -1.0, 2.0);
+  out.x = solver.solve(rhs);
+  out.form = solver.inverse_form(local_columns(static_cast<int>(a.rows()), 30, 11));
+  EXPECT_TRUE(solver.factorize(a2).is_ok());
+  out.parts_again = solver.factor_parts();
+  out.x_again = solver.solve(rhs);
+  EXPECT_LT((a2 * out.x_again - rhs).norm(), 1e-9 * rhs.norm());
+  return out;
+}
+
+bool same_bits(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b) {
+  return a.rows() == b.rows() && a.cols() == b.cols() &&
+         std::equal(a.data(), a.data() + a.size(), b.data(), [](double x, double y) {
+           return std::memcmp(&x, &y, sizeof x) == 0;
+         });
+}
+
+TEST(SpdSolver, TwoComponentsFactorInTwoPartsBitForBit) {
+  if (std::thread::hardware_concurrency() < 2) GTEST_SKIP() << "one core: the factor is never split";
+  const Eigen::SparseMatrix<double> a = two_interleaved_grids(110, 2.5);  // 24200 unknowns: CHOLMOD
+  static_assert(2 * 110 * 110 > SpdSolver::kCholmodMinSize);
+  const Eigen::SparseMatrix<double> a2 = two_interleaved_grids(110, 0.25);  // the same pattern
+  const Answers one = solve_with(1, a, a2), two = solve_with(2, a, a2);
+  EXPECT_EQ(one.parts, 1);
+  EXPECT_EQ(two.parts, 2);
+  EXPECT_EQ(two.parts_again, 2);
+  EXPECT_TRUE(same_bits(one.x, two.x));
+  EXPECT_TRUE(same_bits(one.form, two.form));
+  EXPECT_TRUE(same_bits(one.x_again, two.x_again));
+  const Eigen::VectorXd rhs = Eigen::VectorXd::LinSpaced(a.rows(), -1.0, 2.0);
+  EXPECT_LT((a * two.x - rhs).norm(), 1e-9 * rhs.norm());
+}
+
+TEST(SpdSolver, OneComponentIsOnePart) {
+  ScopedWorkerLimit limit(2);
+  SpdSolver solver;
+  ASSERT_TRUE(solver.factorize(grid_laplacian(150, 0.01)).is_ok());
+  EXPECT_EQ(solver.factor_parts(), 1);
+}
+
+TEST(SpdSolver, SingularPartFails) {
+  // The v grid's entries all zero (kept in the pattern): a zero pivot in its part, which fails the
+  // factorization with the factor split or not.
+  const Eigen::SparseMatrix<double> a = two_interleaved_grids(110, 0.0);
+  for (int workers : {1, 2}) {
+    ScopedWorkerLimit limit(workers);
+    SpdSolver solver;
+    EXPECT_FALSE(solver.factorize(a).is_ok()) << workers << " workers";
+  }
 }
 
 }  // namespace

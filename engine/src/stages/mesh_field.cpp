@@ -10,6 +10,7 @@
 #include <limits>
 
 #include "conjugate_gradient.h"
+#include "parallel.h"
 #include "stages/rounding.h"
 
 namespace quadcloud::param {
@@ -177,18 +178,24 @@ class FieldOperator {
       diag_[f] = d;
     }
   }
+  // On every core: each face's row is its own sum (the same arithmetic on any number of workers).
   void apply(const Eigen::VectorXd& x, Eigen::VectorXd& y) const {
-    for (int f = 0; f < topo_.num_faces; ++f) {
-      std::complex<double> sum = diag_[f] * std::complex<double>(x[2 * f], x[2 * f + 1]);
-      for (int h = 3 * f; h < 3 * f + 3; ++h) {
-        const int t = topo_.twin[h];
-        if (t < 0) continue;
-        const int g = t / 3;
-        sum -= weight_[h] * rot_[h] * std::complex<double>(x[2 * g], x[2 * g + 1]);
-      }
-      y[2 * f] = sum.real();
-      y[2 * f + 1] = sum.imag();
-    }
+    parallel_for_chunks(
+        topo_.num_faces,
+        [&](int64_t begin, int64_t end) {
+          for (auto f = static_cast<int>(begin); f < end; ++f) {
+            std::complex<double> sum = diag_[f] * std::complex<double>(x[2 * f], x[2 * f + 1]);
+            for (int h = 3 * f; h < 3 * f + 3; ++h) {
+              const int t = topo_.twin[h];
+              if (t < 0) continue;
+              const int g = t / 3;
+              sum -= weight_[h] * rot_[h] * std::complex<double>(x[2 * g], x[2 * g + 1]);
+            }
+            y[2 * f] = sum.real();
+            y[2 * f + 1] = sum.imag();
+          }
+        },
+        8192);
   }
   double diagonal(int f) const { return diag_[f]; }
 

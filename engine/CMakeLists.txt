@@ -95,4 +95,5 @@ target_link_libraries(quadcloud_engine PUBLIC quadcloud_core PRIVATE quadcloud_i
 
 # CHOLMOD (Debian SuiteSparse) for the large sparse solves of the parameterization stages.
 find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
-target_link_libraries(quadcloud_engine PRIVATE ${CHOLMOD_LIBRARY})
+find_library(SUITESPARSECONFIG_LIBRARY suitesparseconfig REQUIRED)  # SuiteSparse_config: CHOLMOD's allocator
+target_link_libraries(quadcloud_engine PRIVATE ${CHOLMOD_LIBRARY} ${SUITESPARSECONFIG_LIBRARY})

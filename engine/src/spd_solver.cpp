@@ -1,19 +1,81 @@
 #include "spd_solver.h"
 
+#include <suitesparse/SuiteSparse_config.h>
 #include <suitesparse/cholmod.h>
 
 #include <Eigen/Dense>
 #include <Eigen/SparseCholesky>
 #include <algorithm>
 #include <cmath>
+#include <cstring>
+#include <limits>
+#include <new>
 #include <string>
 #include <vector>
 
+#include "huge_pages.h"
 #include "parallel.h"
 
 namespace quadcloud {
 namespace {
 constexpr char kStage[] = "spd_solver";
+
+// CHOLMOD's memory (all of it comes through SuiteSparse_config, and only SpdSolver uses CHOLMOD):
+// blocks of 2 MiB and more on transparent huge pages (huge_pages.h). The factor is the large one
+// (6.3M entries, 75 MB, at the 1M tube's 155.9k unknowns): its first touch faulted once per 4 KiB
+// (the numeric storage's setup alone 0.19-0.34 s in a microbenchmark, loaded; 0.13-0.24 s on huge
+// pages; the 1M tube run's faults 144k -> 125k). Each block starts with a header holding its size;
+// the blocks stay 16-byte aligned, as malloc's.
+constexpr std::size_t kHeader = 64;
+using Bytes = HugePageAllocator<unsigned char>;
+
+void* huge_malloc(std::size_t n) {
+  if (n > std::numeric_limits<std::size_t>::max() - kHeader) return nullptr;
+  try {
+    unsigned char* base = Bytes().allocate(n + kHeader);
+    std::memcpy(base, &n, sizeof n);
+    return base + kHeader;
+  } catch (const std::bad_alloc&) {
+    return nullptr;  // CHOLMOD expects null, not an exception through its C frames
+  }
+}
+std::size_t block_size(void* p) {
+  std::size_t n;
+  std::memcpy(&n, static_cast<unsigned char*>(p) - kHeader, sizeof n);
+  return n;
+}
+void huge_free(void* p) {
+  if (p == nullptr) return;
+  Bytes().deallocate(static_cast<unsigned char*>(p) - kHeader, block_size(p) + kHeader);
+}
+void* huge_calloc(std::size_t count, std::size_t size) {
+  if (size != 0 && count > std::numeric_limits<std::size_t>::max() / size) return nullptr;
+  const std::size_t n = count * size;
+  void* p = huge_malloc(n);
+  // A fresh mapping is zero already (clearing it would only touch every page).
+  if (p != nullptr && n + kHeader < Bytes::kHugePage) std::memset(p, 0, n);
+  return p;
+}
+void* huge_realloc(void* p, std::size_t n) {
+  if (p == nullptr) return huge_malloc(n);
+  void* q = huge_malloc(n);
+  if (q == nullptr) return nullptr;  // p stays valid, as realloc leaves it
+  std::memcpy(q, p, std::min(n, block_size(p)));
+  huge_free(p);
+  return q;
+}
+
+// Installed once, before the first CHOLMOD call of the process.
+void use_huge_pages_for_cholmod() {
+  static const bool installed = [] {
+    SuiteSparse_config.malloc_func = huge_malloc;
+    SuiteSparse_config.calloc_func = huge_calloc;
+    SuiteSparse_config.realloc_func = huge_realloc;
+    SuiteSparse_config.free_func = huge_free;
+    return true;
+  }();
+  (void)installed;
+}
 }  // namespace
 
 struct SpdSolver::Impl {
@@ -28,6 +90,7 @@ struct SpdSolver::Impl {
   int parts = 0;
 
   Impl() {
+    use_huge_pages_for_cholmod();
     for (cholmod_common* c : {&common, &second}) {
       cholmod_start(c);
       c->print = 0;  // the engine never prints

@@ -575,6 +575,14 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   diag.counts["working_points"] = static_cast<double>(working.size());
   clock.lap("thin");
 
+  // Each full-cloud point's nearest working point (the transfer's first half, positions only):
+  // with two workers beside stages 2-3, whose serial stretches (the normals' orientation, the
+  // graph) leave a core idle; its time then counts in theirs, the rest of the transfer in its own.
+  SideTask<StatusOr<WorkingNearest>> nearest_task(progress);
+  if (worker_count() >= 2) {
+    nearest_task.start([&full, &working](Progress*) { return nearest_working_points(full, working); });
+  }
+
   // Stages 2-3: neighbourhoods, normals, the kNN graph; then 4-6 beside the transfer and stage 7.
   const FieldOptions field_options = working_field_options(full, h);
   QC_ASSIGN_OR_RETURN(FieldHalfway halfway, compute_field_normals(working, field_options, progress));
@@ -586,7 +594,9 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   QC_RETURN_IF_ERROR(directions.start(halfway, field_options));
 
   // Every point of the full cloud takes the oriented normal of its nearest working point.
-  QC_ASSIGN_OR_RETURN(OrientedCloud oriented, transfer_normals(full, working, field, h));
+  QC_ASSIGN_OR_RETURN(WorkingNearest nearest,
+                      nearest_task.started() ? nearest_task.wait() : nearest_working_points(full, working));
+  QC_ASSIGN_OR_RETURN(OrientedCloud oriented, transfer_normals(full, std::move(nearest), field, h));
   oriented.export_to(diag);
   clock.lap("transfer");
 

@@ -64,20 +64,26 @@ void OrientedCloud::export_to(Diagnostics& diag) const {
   diag.counts["thin_part_points_flipped"] = static_cast<double>(thin.points_flipped);
 }
 
-StatusOr<OrientedCloud> transfer_normals(const FullCloud& cloud, const PointCloud& working, const FieldResult& field,
+StatusOr<WorkingNearest> nearest_working_points(const FullCloud& cloud, const PointCloud& working) {
+  const std::size_t n = cloud.points.size();
+  WorkingNearest out;
+  if (working.size() == n) {
+    out.nearest.resize(n);
+    for (std::size_t i = 0; i < n; ++i) out.nearest[i] = static_cast<int32_t>(i);
+    return out;
+  }
+  QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(working.positions));
+  // Queried in the full index's spatial order (cloud.index is over cloud.points.positions).
+  out.nearest = nearest_of_each(cloud.index, index);
+  out.index.emplace(std::move(index));
+  return out;
+}
+
+StatusOr<OrientedCloud> transfer_normals(const FullCloud& cloud, WorkingNearest nearest, const FieldResult& field,
                                          double h) {
   const std::size_t n = cloud.points.size();
   OrientedCloud out;
-  std::optional<KnnIndex> working_index;
-  if (working.size() == n) {
-    out.nearest_working.resize(n);
-    for (std::size_t i = 0; i < n; ++i) out.nearest_working[i] = static_cast<int32_t>(i);
-  } else {
-    QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(working.positions));
-    // Queried in the full index's spatial order (cloud.index is over cloud.points.positions).
-    out.nearest_working = nearest_of_each(cloud.index, index);
-    working_index.emplace(std::move(index));
-  }
+  out.nearest_working = std::move(nearest.nearest);
   // The copy and the gather on every core: they first touch 2 x 24 MB at 1M points, and on this
   // VM a fresh page costs 5-20 us (resize() of Vec3 writes nothing: Eigen leaves them unset).
   out.cloud.positions.resize(n);
@@ -90,11 +96,17 @@ StatusOr<OrientedCloud> transfer_normals(const FullCloud& cloud, const PointClou
   if (!cloud.noisy) {
     ThinPartOptions thin_parts;
     thin_parts.margin = kThinPartMarginPerEdge * h;
-    QC_RETURN_IF_ERROR(refit_thin_parts(cloud.index, working_index ? *working_index : cloud.index, field.thin,
+    QC_RETURN_IF_ERROR(refit_thin_parts(cloud.index, nearest.index ? *nearest.index : cloud.index, field.thin,
                                         out.nearest_working, thin_parts, out.cloud.normals, &out.thin));
     out.thin_parts_refit = true;
   }
   return out;
+}
+
+StatusOr<OrientedCloud> transfer_normals(const FullCloud& cloud, const PointCloud& working, const FieldResult& field,
+                                         double h) {
+  QC_ASSIGN_OR_RETURN(WorkingNearest nearest, nearest_working_points(cloud, working));
+  return transfer_normals(cloud, std::move(nearest), field, h);
 }
 
 }  // namespace quadcloud

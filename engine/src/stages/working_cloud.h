@@ -10,6 +10,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include "knn_index.h"
@@ -72,10 +73,22 @@ struct OrientedCloud {
   void export_to(Diagnostics& diag) const;
 };
 
+// Each full-cloud point's nearest point of `working`, and the tree over `working` when it is not the
+// full cloud itself: the first half of transfer_normals, from the positions alone, so that it can
+// run beside compute_field_normals. Errors: those of KnnIndex::build.
+struct WorkingNearest {
+  std::vector<int32_t> nearest;
+  std::optional<KnnIndex> index;
+};
+StatusOr<WorkingNearest> nearest_working_points(const FullCloud& cloud, const PointCloud& working);
+
 // Every full-cloud point takes the normal of its nearest point of `working` (the points the field
-// result `field` of compute_field_normals was computed on); on a clean cloud the normals are then refit
-// around thin parts with the margin of target edge `h`. Errors: those of KnnIndex::build and
-// refit_thin_parts.
+// result `field` of compute_field_normals was computed on; `nearest` from nearest_working_points);
+// on a clean cloud the normals are then refit around thin parts with the margin of target edge `h`.
+// Errors: those of refit_thin_parts.
+StatusOr<OrientedCloud> transfer_normals(const FullCloud& cloud, WorkingNearest nearest, const FieldResult& field,
+                                         double h);
+// Both halves in turn. Errors: those of KnnIndex::build and refit_thin_parts.
 StatusOr<OrientedCloud> transfer_normals(const FullCloud& cloud, const PointCloud& working, const FieldResult& field,
                                          double h);
 

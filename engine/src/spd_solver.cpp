@@ -21,46 +21,67 @@ namespace {
 constexpr char kStage[] = "spd_solver";
 
 // CHOLMOD's memory (all of it comes through SuiteSparse_config, and only SpdSolver uses CHOLMOD):
-// blocks of 2 MiB and more on transparent huge pages (huge_pages.h). The factor is the large one
-// (6.3M entries, 75 MB, at the 1M tube's 155.9k unknowns): its first touch faulted once per 4 KiB
-// (the numeric storage's setup alone 0.19-0.34 s in a microbenchmark, loaded; 0.13-0.24 s on huge
-// pages; the 1M tube run's faults 144k -> 125k). Each block starts with a header holding its size;
-// the blocks stay 16-byte aligned, as malloc's.
+// blocks of kHugeBlock and more on transparent huge pages (huge_pages.h), the rest from the heap.
+// The factor is the large one (6.3M entries, 75 MB, at the 1M tube's 155.9k unknowns): its first
+// touch faulted once per 4 KiB (the numeric storage's setup alone 0.19-0.34 s in a microbenchmark,
+// loaded; 0.13-0.24 s on huge pages; the 1M tube run's faults 144k -> 125k). Smaller blocks stay
+// on the heap: rounded up to whole huge pages, the blocks of 2-16 MiB raised armadillo-1m's peak by
+// 10 MiB. Each block starts with a header (its size, whether mapped); they stay 16-byte aligned.
 constexpr std::size_t kHeader = 64;
+constexpr std::size_t kHugeBlock = std::size_t{16} << 20;
 using Bytes = HugePageAllocator<unsigned char>;
+static_assert(kHugeBlock >= Bytes::kHugePage);  // so that Bytes maps every block it is given
+
+struct BlockHeader {
+  std::size_t size;
+  bool mapped;
+};
+BlockHeader header_of(void* p) {
+  BlockHeader h;
+  std::memcpy(&h, static_cast<unsigned char*>(p) - kHeader, sizeof h);
+  return h;
+}
 
 void* huge_malloc(std::size_t n) {
   if (n > std::numeric_limits<std::size_t>::max() - kHeader) return nullptr;
-  try {
-    unsigned char* base = Bytes().allocate(n + kHeader);
-    std::memcpy(base, &n, sizeof n);
-    return base + kHeader;
-  } catch (const std::bad_alloc&) {
-    return nullptr;  // CHOLMOD expects null, not an exception through its C frames
+  const BlockHeader h{n, n + kHeader >= kHugeBlock};
+  unsigned char* base = nullptr;
+  if (h.mapped) {
+    try {
+      base = Bytes().allocate(n + kHeader);
+    } catch (const std::bad_alloc&) {
+      return nullptr;  // CHOLMOD expects null, not an exception through its C frames
+    }
+  } else {
+    base = static_cast<unsigned char*>(::operator new(n + kHeader, std::nothrow));
+    if (base == nullptr) return nullptr;
   }
-}
-std::size_t block_size(void* p) {
-  std::size_t n;
-  std::memcpy(&n, static_cast<unsigned char*>(p) - kHeader, sizeof n);
-  return n;
+  std::memcpy(base, &h, sizeof h);
+  return base + kHeader;
 }
 void huge_free(void* p) {
   if (p == nullptr) return;
-  Bytes().deallocate(static_cast<unsigned char*>(p) - kHeader, block_size(p) + kHeader);
+  const BlockHeader h = header_of(p);
+  unsigned char* base = static_cast<unsigned char*>(p) - kHeader;
+  if (h.mapped) {
+    Bytes().deallocate(base, h.size + kHeader);
+  } else {
+    ::operator delete(base);
+  }
 }
 void* huge_calloc(std::size_t count, std::size_t size) {
   if (size != 0 && count > std::numeric_limits<std::size_t>::max() / size) return nullptr;
   const std::size_t n = count * size;
   void* p = huge_malloc(n);
   // A fresh mapping is zero already (clearing it would only touch every page).
-  if (p != nullptr && n + kHeader < Bytes::kHugePage) std::memset(p, 0, n);
+  if (p != nullptr && !header_of(p).mapped) std::memset(p, 0, n);
   return p;
 }
 void* huge_realloc(void* p, std::size_t n) {
   if (p == nullptr) return huge_malloc(n);
   void* q = huge_malloc(n);
   if (q == nullptr) return nullptr;  // p stays valid, as realloc leaves it
-  std::memcpy(q, p, std::min(n, block_size(p)));
+  std::memcpy(q, p, std::min(n, header_of(p).size));
   huge_free(p);
   return q;
 }

@@ -236,6 +236,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   PointCloud cloud = input;
   diag.cleaning = clean_point_cloud(cloud);
   QC_RETURN_IF_ERROR(check_geometry(cloud));
+  const double resolution = float32_resolution(cloud);
   const BoundingBox box = bounding_box(cloud.positions);
   const Normalization norm{(box.min + box.max) / 2, box.diagonal()};
   for (Vec3& p : cloud.positions) p = (p - norm.centre) / norm.scale;
@@ -256,6 +257,17 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     sampling = estimate_sampling(index);
   }
   const double spacing = sampling.spacing_median;
+  if (resolution > kCoarseResolutionSpacings * spacing * norm.scale) {
+    // Quantized coordinates: what is meshed would be the float32 lattice, not the surface.
+    const std::string message = "the coordinates are float32 values with a step of " + fixed(resolution, 3) +
+                                " at their largest (" + fixed(std::max(box.min.cwiseAbs().maxCoeff(), box.max.cwiseAbs().maxCoeff()), 3) +
+                                "), " + fixed(resolution / (spacing * norm.scale), 3) + " point spacings (" +
+                                fixed(spacing * norm.scale, 3) +
+                                "): the points lie on that lattice, not on their surface; store the cloud as doubles or "
+                                "translated near the origin";
+    if (!options.uniform_size) return Status(StatusCode::kDegenerateInput, "input", message);
+    diag.warnings.push_back(message + "; uniform_size meshes the lattice");
+  }
   std::optional<KnnIndex> probe_index;
   std::size_t sampled_from = 0;
   if (summary != nullptr && summary->probes.size() >= kMinAreaProbes) {

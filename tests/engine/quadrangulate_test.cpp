@@ -257,6 +257,34 @@ TEST(Quadrangulate, ScaleAndMotionDoNotChangeTheTopology) {
               25.0);
 }
 
+// A float32 cloud far from the origin lies on the float32 lattice: a unit sphere at (1e7, 0, 0), where a
+// float32 step is 1.0 (over 30 point spacings), was meshed as 3 discs (4 loops, exit 0) before it was
+// refused; the same sphere at (1e4, 0, 0) (step 0.001) still meshes closed, and uniform_size meshes the
+// lattice with a warning.
+TEST(Quadrangulate, RefusesFloat32CoordinatesCoarserThanTheSampling) {
+  const PointCloud sphere = testing::sample_sphere(12000, 1.0, 23);
+  const auto stored_as_float32_at = [&](const Vec3& offset) {
+    PointCloud c = sphere;
+    c.normals.clear();
+    for (Vec3& p : c.positions) {
+      for (int a = 0; a < 3; ++a) p[a] = static_cast<double>(static_cast<float>(p[a] + offset[a]));
+    }
+    return c;
+  };
+  QuadrangulateOptions options;
+  options.target_faces = 500;
+  StatusOr<QuadrangulateResult> far = quadrangulate(stored_as_float32_at(Vec3(1e7, 0, 0)), options);
+  ASSERT_FALSE(far.is_ok()) << describe(far.value().diagnostics.quad_metrics);
+  EXPECT_EQ(far.status().code(), StatusCode::kDegenerateInput) << far.status().to_string();
+  EXPECT_NE(far.status().message().find("float32"), std::string::npos) << far.status().to_string();
+  expect_closed_manifold(mesh_or_die(stored_as_float32_at(Vec3(1e4, 0, 0)), options).diagnostics.quad_metrics, 2);
+  options.uniform_size = true;
+  const QuadrangulateResult kept = mesh_or_die(stored_as_float32_at(Vec3(1e7, 0, 0)), options);
+  bool warned = false;
+  for (const std::string& w : kept.diagnostics.warnings) warned = warned || w.find("float32") != std::string::npos;
+  EXPECT_TRUE(warned);
+}
+
 // Noise of `spacings` point spacings (sqrt(area / n), the clean cloud's), Gaussian, isotropic: its
 // component along the normal has that sigma too. Returns the sigma.
 double add_noise_in_spacings(PointCloud& cloud, double area, double spacings, uint64_t seed) {

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <vector>
 
 #include "parallel.h"
@@ -63,6 +64,23 @@ void quadric_residual(const Vec3* pts, int k, double& residual, double& radius, 
 }
 
 }  // namespace
+
+double float32_resolution(const PointCloud& cloud) {
+  if (cloud.positions.empty()) return 0;
+  Vec3 largest = Vec3::Zero();
+  for (const Vec3& p : cloud.positions) {
+    for (int a = 0; a < 3; ++a) {
+      if (static_cast<double>(static_cast<float>(p[a])) != p[a]) return 0;
+      largest[a] = std::max(largest[a], std::abs(p[a]));
+    }
+  }
+  double step = 0;
+  for (int a = 0; a < 3; ++a) {
+    const float x = static_cast<float>(largest[a]);
+    step = std::max(step, static_cast<double>(std::nextafter(x, std::numeric_limits<float>::infinity()) - x));
+  }
+  return step;
+}
 
 Status check_geometry(const PointCloud& cloud) {
   if (cloud.size() < static_cast<std::size_t>(kMinPoints)) {

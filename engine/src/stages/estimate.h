@@ -19,6 +19,18 @@ constexpr int kMinPoints = 10;
 // kDegenerateInput (stage "input") for fewer than kMinPoints points, identical or collinear points.
 Status check_geometry(const PointCloud& cloud);
 
+// Coordinates stored as float32 far from the origin are quantized: at 1e7 a float32 step is 1.0, and a
+// unit-sized cloud there lies on a few planes (a 20k-point sphere at (1e7, 0, 0) came out as 3 discs with
+// 4 boundary loops, exit 0; from 2^20 on, at 5 point spacings, the guard refused it as too thin). A cloud
+// whose every coordinate is a float32 value, with a float32 step at its largest coordinate on some axis
+// over kCoarseResolutionSpacings point spacings, is refused (with uniform_size: a warning); measured
+// right up to 2.6 spacings (sphere, torus, tube of 20k points at 2^19).
+constexpr double kCoarseResolutionSpacings = 4.0;
+
+// The largest float32 step over the axes at the cloud's largest coordinate on that axis, when every
+// coordinate of `cloud` (input units) is a float32 value; 0 otherwise (a double cloud, empty).
+double float32_resolution(const PointCloud& cloud);
+
 // Points closer than this (units of the bounding-box diagonal) are one point.
 constexpr double kNearDuplicate = 1e-6;
 // A point whose spacing exceeds this many median spacings is an outlier to the area estimate (a

@@ -196,6 +196,21 @@ case('tube_out1_seed1', lambda: add_outliers(tube(N, seed=1), 0.01, seed=11), TU
 case('sphere_hole_r0.1_5k', lambda: sphere_hole(N, 0.1), (1, 1, 1), faces=5000)
 case('torus_scan_gap6_uniform', lambda: torus_scanlines(400000, 0.1, 0.002), TOR, args=['--uniform-size'], note='uniform_size: the asked edge whatever the guard says')
 
+def plane_grid(m):
+    s = np.linspace(-1, 1, m); A, B = np.meshgrid(s, s)
+    return np.c_[A.ravel(), B.ravel(), 0 * A.ravel()]
+def flat_ellipsoid(n, c):
+    P = sphere(n); P[:, 2] *= c
+    return P
+def pairs(P, d):
+    return np.concatenate([P, P + np.array([d, 0, 0])])
+case('plane_grid141', lambda: plane_grid(141), (1, 1, 1))
+case('sphere_200', lambda: sphere(200), SPH, faces=100)
+case('sphere_2000', lambda: sphere(2000), SPH)
+case('ellipsoid_flat100', lambda: flat_ellipsoid(N, 0.01), SPH, note='1 x 1 x 0.01: the two sides 1 point spacing apart at the centre')
+case('tube_thin_r0.05', lambda: tube(N, r=0.05, h=10.0, seed=3), TUB, note='35 point spacings around')
+case('sphere_pairs_1e-5', lambda: pairs(sphere(N), 1e-5), SPH, note='every point twice, 1e-5 apart (2.9e-6 of the diagonal: over kNearDuplicate)')
+
 rows = []
 if os.path.exists(OUT) and ONLY:
     rows = [r for r in json.load(open(OUT))['rows'] if r['shape'] not in ONLY]

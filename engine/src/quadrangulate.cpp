@@ -306,7 +306,8 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   // the noise, so the area it implies is too large (2-4x at 1-2 spacings of noise): the noise fit's
   // in-plane neighbourhood gives it instead.
   const bool noisy = noise.sigma > kNoiseSignificantSpacings * spacing;
-  const bool two_sheets = lies_on_two_sheets(noise, spacing);
+  bool two_sheets = lies_on_two_sheets(noise, spacing);
+  std::string layers_note;
   if (two_sheets || may_lie_on_sheets(noise, spacing)) {
     // Told apart point by point, each sheet is meshed on its own, prepared again (its own spacing
     // and noise): this cloud is only measured against.
@@ -329,10 +330,17 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
       return PreparedCloud{&input, summary, std::move(cloud), norm, std::move(index), sampling, noise, noisy,
                            sampled_from, 0.0, std::move(diag), std::move(split.sheets)};
     }
+    const double straddling_share = static_cast<double>(split.straddling_points) / static_cast<double>(index.size());
+    diag.counts["sheets_straddling_share"] = straddling_share;
+    if (!two_sheets && straddling_share >= kSheetStraddlingShare) {
+      two_sheets = true;
+      layers_note = "; the neighbourhoods of " + fixed(100 * straddling_share, 3) +
+                    "% of the points straddle two layers that do not come apart (they meet, or noise joins them)";
+    }
   }
   if (two_sheets) {
     // Meshing them as one would be a silent bad mesh.
-    const std::string message = two_sheets_message(noise, spacing, index.size(), norm.scale);
+    const std::string message = two_sheets_message(noise, spacing, index.size(), norm.scale) + layers_note;
     if (!options.uniform_size) return Status(StatusCode::kDegenerateInput, "topology", message);
     diag.warnings.push_back(message + "; uniform_size meshes them as one noisy surface");
     diag.counts["topology_mismatch"] = 1;

@@ -285,6 +285,33 @@ TEST(TopologyGuard, FoldedSheetTwoSpacingsApartDoesNotComeApart) {
   expect_topology_or_clear_failure(cloud, 5000, testing::folded_sheet_topology(), false);
 }
 
+// An ellipsoid flattened 100:1, its two sides about a point spacing apart at the centre: a closed
+// surface whose residuals read 0.36 spacings of scatter and kurtosis 1.57, just over
+// kTwoSheetKurtosis, and whose surrogate meshes both sides as one sheet. main returned that disc
+// (chi 1, 1 loop) with exit 0; the split is now tried up to kurtosis 2 (kSheetTryKurtosis), the
+// neighbourhoods of 9 points in 10 straddle the two sides, they do not come apart (they meet at
+// the rim), and the cloud is refused as two sheets (kSheetStraddlingShare).
+TEST(TopologyGuard, FlatEllipsoidIsRefusedNotMeshedAsADisc) {
+  for (const double c : {0.01, 0.006}) {
+    SCOPED_TRACE("c " + std::to_string(c));
+    PointCloud cloud = testing::sample_noisy_ellipsoid(20000, 1.0, 1.0, c, 0.0, 3);
+    cloud.normals.clear();
+    expect_topology_or_clear_failure(cloud, 1000, {1, 0, 2}, false);
+  }
+}
+
+// The two sheets 2 spacings apart under Gaussian noise of 0.44 point spacings per coordinate (0.004 of
+// the diagonal; gen_cloud sheets 12000 --noise 0.004: kurtosis 1.64, 0.0035: 1.54): kurtosis over
+// 1.5, they do not come apart, and main meshed them as one sheet with exit 0. Refused now, for their
+// straddling neighbourhoods. (At 0.005, 0.55 spacings, kurtosis 1.86, 31% straddle: still one sheet.)
+TEST(TopologyGuard, NoisierParallelSheetsAreNotMeshedAsOne) {
+  const int n = 12000;
+  PointCloud cloud = testing::sample_parallel_sheets(n, 1.0, 2.0 * std::sqrt(1.0 / (n / 2)), 7);
+  cloud.normals.clear();
+  testing::add_noise(cloud, 0.004, 8);
+  expect_topology_or_clear_failure(cloud, 5000, testing::parallel_sheets_topology(), false);
+}
+
 TEST(TopologyGuard, SparseNoisyEllipsoidMeshesClosedOrFailsWithTheNoise) {
   // 3000 points, noise sigma 0.05 per coordinate: about one point spacing.
   PointCloud cloud = testing::sample_noisy_ellipsoid(3000, 1.0, 0.7, 0.5, 0.05, 9);

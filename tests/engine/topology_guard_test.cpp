@@ -288,7 +288,7 @@ TEST(TopologyGuard, FoldedSheetTwoSpacingsApartDoesNotComeApart) {
 // An ellipsoid flattened 100:1, its two sides about a point spacing apart at the centre: a closed
 // surface whose residuals read 0.36 spacings of scatter and kurtosis 1.57, just over
 // kTwoSheetKurtosis, and whose surrogate meshes both sides as one sheet. main returned that disc
-// (chi 1, 1 loop) with exit 0; the split is now tried up to kurtosis 2 (kSheetTryKurtosis), the
+// (chi 1, 1 loop) with exit 0; the split is now tried up to kurtosis 2.5 (kSheetTryKurtosis), the
 // neighbourhoods of 9 points in 10 straddle the two sides, they do not come apart (they meet at
 // the rim), and the cloud is refused as two sheets (kSheetStraddlingShare).
 TEST(TopologyGuard, FlatEllipsoidIsRefusedNotMeshedAsADisc) {

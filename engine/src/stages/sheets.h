@@ -45,11 +45,12 @@ constexpr double kSheetMinShare = 0.05;
 // kurtosis 1.42, and came out as one sheet. Clean clouds read under 0.06 spacings.
 constexpr double kSheetTrySpacings = 0.15;
 // ... and so may residuals of kurtosis under this, above kTwoSheetKurtosis: two layers that meet read
-// there too (an ellipsoid flattened 100:1, its sides 1.1 spacings apart at the centre, 1.57; 140:1 and
-// 200:1, 1.88; the 60k sheets under 0.4 spacings of noise, 1.56), a noisy surface about 3 (the bench's
-// noisy clouds 2.8-3.3) and noise uniform across a slab 1.8. These are only tried: they are refused
-// below (kSheetStraddlingShare) or meshed apart only on what the split reads point by point.
-constexpr double kSheetTryKurtosis = 2.0;
+// there too (an ellipsoid flattened 100:1, its sides 1.1 spacings apart at the centre, 1.57 at 20k
+// points, 1.94-2.1 at 5k-3k; 140:1 and 200:1, 1.88; the 60k sheets under 0.4 spacings of noise, 1.56),
+// noise uniform across a slab 1.85-2.18, Gaussian noise 2.6-3.1 (gen_cloud's plane, saddle, sphere and
+// torus at 0.14-0.99 spacings of it 2.62-3.06; the bench's noisy clouds 2.8-3.3). These are only
+// tried: they are refused (kSheetStraddlingShare) or meshed apart on what the split reads point by point.
+constexpr double kSheetTryKurtosis = 2.5;
 inline bool may_lie_on_sheets(const NoiseEstimate& noise, double spacing) {
   return noise.kurtosis < kSheetTryKurtosis && noise.sigma > kSheetTrySpacings * spacing;
 }
@@ -58,8 +59,9 @@ inline bool may_lie_on_sheets(const NoiseEstimate& noise, double spacing) {
 // layers that meet (a thin closed part scanned on both sides, a fold) or that noise joins, closer
 // than the sampling resolves: refused like lies_on_two_sheets() (meshed as one, it is one sheet for
 // two: an ellipsoid flattened 100:1 came out a disc). Measured shares: 0.91-0.92 on 20k-point
-// ellipsoids flattened 100:1 to 200:1, 0.89 on the 60k sheets under 0.4 spacings of noise; noise
-// uniform across a slab (kurtosis 1.8-1.9) 0.12-0.18.
+// ellipsoids flattened 100:1 to 200:1 (0.85 at 3k points), 0.89 on the 60k sheets under 0.4 spacings
+// of noise; noise uniform across a slab (kurtosis 1.85-2.18) 0.12-0.20; with the split run on every
+// cloud, Gaussian noise on gen_cloud's plane, saddle, sphere and torus 0.003-0.022.
 constexpr double kSheetStraddlingShare = 0.5;
 
 struct SheetSplit {

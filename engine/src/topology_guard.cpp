@@ -6,7 +6,10 @@
 #include <utility>
 #include <vector>
 
+#include <Eigen/Eigenvalues>
+
 #include "stages/clean_mesh.h"
+#include "stages/estimate.h"
 #include "stages/subsample.h"
 
 namespace quadcloud {
@@ -42,6 +45,76 @@ bool one_sided(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet
   c /= found;
   const double rms = std::sqrt(r2 / found);
   return (c - p).norm() > kOneSidedOffset * rms;
+}
+
+// The radius of the largest empty disc of the cloud that `loop` (vertices of `mesh`) bounds, in point
+// spacings: the greatest distance to the nearest cloud point from probes on a 12 x 12 grid over the loop
+// projected onto its plane (PCA of its vertices), those inside it; a probe counts only when that
+// nearest point lies within 30 degrees of the plane (a disc of the surface has its nearest points on
+// its rim; where the plane cuts through a curled part they lie across it: camelhead's short loops
+// read 3.5 spacings without this, 2.2 with it). The spacing: the cloud's (`global_spacing`), or where
+// the loop's vertices are farther apart (a sparser part) their local one, the median of the mean
+// distance to their 6 nearest (estimate_sampling's) over sqrt(2) (a rim vertex sees half a disc).
+double empty_disc_spacings(const KnnIndex& cloud, double global_spacing, const Mesh& mesh,
+                           const std::vector<int32_t>& loop) {
+  if (loop.size() < 3) return 0;
+  Vec3 c = Vec3::Zero();
+  std::vector<double> local;
+  for (int32_t w : loop) {
+    c += mesh.vertices[w];
+    int32_t idx[7];
+    double d2[7];
+    const int found = cloud.knn(mesh.vertices[w], 7, idx, d2);
+    double sum = 0;
+    int counted = 0;
+    for (int m = 0; m < found; ++m) {
+      if (d2[m] <= 0) continue;  // the vertex's own point
+      sum += std::sqrt(d2[m]);
+      ++counted;
+    }
+    if (counted > 0) local.push_back(sum / counted);
+  }
+  c /= static_cast<double>(loop.size());
+  double point_spacing = global_spacing;
+  if (!local.empty()) {
+    std::nth_element(local.begin(), local.begin() + local.size() / 2, local.end());
+    point_spacing = std::max(point_spacing, local[local.size() / 2] / std::sqrt(2.0));
+  }
+  if (point_spacing <= 0) return 0;
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (int32_t w : loop) cov += (mesh.vertices[w] - c) * (mesh.vertices[w] - c).transpose();
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+  const Vec3 u = eig.eigenvectors().col(2), v = eig.eigenvectors().col(1), n = u.cross(v);
+  std::vector<double> x, y;
+  double x0 = 0, x1 = 0, y0 = 0, y1 = 0;
+  for (int32_t w : loop) {
+    x.push_back((mesh.vertices[w] - c).dot(u));
+    y.push_back((mesh.vertices[w] - c).dot(v));
+    x0 = std::min(x0, x.back()), x1 = std::max(x1, x.back());
+    y0 = std::min(y0, y.back()), y1 = std::max(y1, y.back());
+  }
+  const auto inside = [&](double px, double py) {  // even-odd rule
+    bool in = false;
+    for (std::size_t i = 0, j = x.size() - 1; i < x.size(); j = i++) {
+      if ((y[i] > py) != (y[j] > py) && px < x[j] + (py - y[j]) * (x[i] - x[j]) / (y[i] - y[j])) in = !in;
+    }
+    return in;
+  };
+  constexpr int kGrid = 12;
+  double empty2 = 0;
+  for (int i = 0; i < kGrid; ++i) {
+    for (int j = 0; j < kGrid; ++j) {
+      const double px = x0 + (i + 0.5) * (x1 - x0) / kGrid, py = y0 + (j + 0.5) * (y1 - y0) / kGrid;
+      if (!inside(px, py)) continue;
+      const Vec3 p = c + px * u + py * v;
+      int32_t nearest = 0;
+      double d2 = 0;
+      if (cloud.knn(p, 1, &nearest, &d2) != 1) continue;
+      const Vec3 to = cloud.points()[nearest] - p;
+      if (std::abs(to.dot(n)) <= 0.5 * to.norm()) empty2 = std::max(empty2, d2);
+    }
+  }
+  return std::sqrt(empty2) / point_spacing;
 }
 
 // The loops of `surrogate` (short ones and those not one-sided in the cloud counted as filled).
@@ -181,6 +254,7 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
     if (!std::binary_search(directed.begin(), directed.end(), key(b, a))) next[a] = b;
   }
   std::vector<char> seen(nv, 0);
+  double global_spacing = -1;  // the cloud's point spacing, at the first short loop
   for (std::size_t start = 0; start < nv; ++start) {
     if (next[start] < 0 || seen[start]) continue;
     std::vector<int32_t> loop;
@@ -194,6 +268,10 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
       v = next[v];
     }
     bool real = length >= kShortLoopSpacings * spacing;
+    if (!real && cloud != nullptr) {
+      if (global_spacing < 0) global_spacing = estimate_sampling(*cloud).spacing_median;
+      real = empty_disc_spacings(*cloud, global_spacing, mesh, loop) >= kEmptyDiscSpacings;
+    }
     if (real && cloud != nullptr) {
       int sided = 0;
       std::vector<int32_t> scratch;

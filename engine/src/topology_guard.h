@@ -26,12 +26,20 @@ namespace quadcloud {
 // regrowing a loop (max_regrow_perimeter); at its hole limit (40) the open ends of a 10k-point tube
 // (35 spacings around) counted as holes.
 constexpr double kShortLoopSpacings = 12;
+// ... unless the loop bounds a disc of the cloud's surface with no point within this many point
+// spacings of its centre: no gap of the sampling (in a uniform random sampling an empty disc of radius
+// r spacings has a chance of about exp(-pi r^2) per spacing^2 of area: 5e-13 at 3) but a hole. A
+// sphere with a cap 8 point spacings across removed (its loop 10 reference spacings long) read 3.8 and
+// was closed by the length alone; the short loops of the bench runs (bench/compare_outputs.py: scan
+// gaps, loops around the pretzel's and the holey plate's thin tubes, camelhead's curls) read at most
+// 2.5 (topology_guard.cpp, empty_disc_spacings).
+constexpr double kEmptyDiscSpacings = 3;
 
 struct CloudTopology {
   int components = 0;
   int boundary_loops = 0;       // long loops only (the surface's boundaries)
   int euler = 0;                // with the short loops filled
-  int short_loops = 0;          // loops counted as filled (short, or not one-sided in the cloud)
+  int short_loops = 0;          // loops counted as filled (short and around no empty disc, or not one-sided)
   std::vector<Vec3> boundary;   // vertices of the long loops (the real boundaries)
   double spacing = 0;  // sample spacing of the reference surrogate (units of the cloud)
   int vertices = 0;    // its vertices

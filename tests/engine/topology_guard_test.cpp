@@ -540,6 +540,29 @@ TEST(TopologyGuard, RimsOfDenseCloudsStayBoundaries) {
   }
 }
 
+// A hole 8 point spacings across (radius 4) in a sphere of 8000 points: its loop in the reference is
+// under kShortLoopSpacings (about 11 reference spacings at 1000 quads), and the length alone counted it
+// as a gap of the sampling: the mesh came out closed with exit 0 (chi 2 for 1, bench/sweep_unseen.py
+// sphere_hole_r0.1). The disc it bounds is empty over 3 point spacings (kEmptyDiscSpacings): a hole.
+TEST(TopologyGuard, SmallHoleAroundAnEmptyDiscStaysOpen) {
+  constexpr int kPoints = 8000;
+  const double point_spacing = std::sqrt(4 * 3.14159265358979323846 / kPoints);
+  const PointCloud cloud = holed_sphere(kPoints, 4 * point_spacing, 1);
+  QuadrangulateOptions options;
+  options.target_faces = 1000;
+  StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+  ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+  EXPECT_TRUE(t.manifold());
+  EXPECT_EQ(t.euler, 1) << describe_result(*r);
+  EXPECT_EQ(t.boundary_loops, 1) << describe_result(*r);
+  EXPECT_EQ(t.components, 1);
+  EXPECT_EQ(r->diagnostics.counts.at("cloud_boundary_loops"), 1);
+  EXPECT_GT(r->diagnostics.counts.at("cloud_topology_spacing") * kShortLoopSpacings,
+            2 * 3.14159265358979323846 * 4 * point_spacing)
+      << "the hole's loop is no longer short: the test does not reach the rule";
+}
+
 // ... and a gap of the surrogate where the cloud has points (its faces removed over 3 spacings around
 // the pole of a fully sampled sphere: a loop of about 19 spacings, longer than kShortLoopSpacings) is
 // still counted as filled at both densities: the cloud is no rim there.

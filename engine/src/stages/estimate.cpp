@@ -10,6 +10,19 @@
 #include "parallel.h"
 
 namespace quadcloud {
+
+PointsPca points_pca(const Vec3* pts, int k) {
+  PointsPca pca;
+  Vec3 c = Vec3::Zero();
+  for (int j = 0; j < k; ++j) c += pts[j];
+  c /= k;
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (int j = 0; j < k; ++j) cov += (pts[j] - c) * (pts[j] - c).transpose();
+  pca.centre = c;
+  pca.axes.computeDirect(cov);
+  return pca;
+}
+
 namespace {
 
 double median(std::vector<double> v) {
@@ -20,13 +33,9 @@ double median(std::vector<double> v) {
 
 // RMS residual of the quadric height fit over pts[0..k) and their RMS distance from the fit's axis.
 void quadric_residual(const Vec3* pts, int k, double& residual, double& radius, double& kurtosis) {
-  Vec3 c = Vec3::Zero();
-  for (int j = 0; j < k; ++j) c += pts[j];
-  c /= k;
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-  for (int j = 0; j < k; ++j) cov += (pts[j] - c) * (pts[j] - c).transpose();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
-  eig.computeDirect(cov);
+  const PointsPca pca = points_pca(pts, k);
+  const Vec3& c = pca.centre;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>& eig = pca.axes;
   const Vec3 n = eig.eigenvectors().col(0), e1 = eig.eigenvectors().col(2), e2 = eig.eigenvectors().col(1);
   radius = std::sqrt(std::max(0.0, eig.eigenvalues()(1) + eig.eigenvalues()(2)) / k);
   residual = 0;

@@ -8,6 +8,8 @@
 #include <cstdint>
 #include <string>
 
+#include <Eigen/Eigenvalues>
+
 #include "knn_index.h"
 #include "quadcloud/engine/point_cloud.h"
 #include "quadcloud/engine/status.h"
@@ -15,6 +17,14 @@
 namespace quadcloud {
 
 constexpr int kMinPoints = 10;
+
+// The centre of pts[0..k) and the eigen-decomposition of their scatter about it (eigenvalues
+// ascending: axes.eigenvectors().col(0) is the normal of the points' plane). k >= 1.
+struct PointsPca {
+  Vec3 centre;
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> axes;
+};
+PointsPca points_pca(const Vec3* pts, int k);
 
 // kDegenerateInput (stage "input") for fewer than kMinPoints points, identical or collinear points.
 Status check_geometry(const PointCloud& cloud);

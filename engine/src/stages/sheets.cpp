@@ -101,13 +101,9 @@ constexpr double kSheetClearSeparation = 2 * kSheetSeparation;
 SidePlane side_plane(const Vec3* pts, int k) {
   SidePlane plane;
   if (k < 3) return plane;
-  Vec3 c = Vec3::Zero();
-  for (int j = 0; j < k; ++j) c += pts[j];
-  c /= k;
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-  for (int j = 0; j < k; ++j) cov += (pts[j] - c) * (pts[j] - c).transpose();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
-  eig.computeDirect(cov);
+  const PointsPca pca = points_pca(pts, k);
+  const Vec3& c = pca.centre;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>& eig = pca.axes;
   plane.centre = c;
   plane.normal = eig.eigenvectors().col(0);
   const double extent = std::sqrt(std::max(0.0, eig.eigenvalues()(2)));

@@ -579,11 +579,7 @@ TEST(TopologyGuard, SmallHoleAroundAnEmptyDiscStaysOpen) {
   options.target_faces = 1000;
   StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
   ASSERT_TRUE(r.is_ok()) << r.status().to_string();
-  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
-  EXPECT_TRUE(t.manifold());
-  EXPECT_EQ(t.euler, 1) << describe_result(*r);
-  EXPECT_EQ(t.boundary_loops, 1) << describe_result(*r);
-  EXPECT_EQ(t.components, 1);
+  expect_surface(*r, {1, 1, 1});
   EXPECT_EQ(r->diagnostics.counts.at("cloud_boundary_loops"), 1);
   EXPECT_GT(r->diagnostics.counts.at("cloud_topology_spacing") * kShortLoopSpacings,
             2 * 3.14159265358979323846 * 4 * point_spacing)
@@ -641,11 +637,7 @@ TEST(TopologyGuard, CamelheadMeshesWithItsOneLoop) {
   ASSERT_TRUE(loaded.is_ok()) << loaded.status().to_string();
   StatusOr<QuadrangulateResult> r = quadrangulate(loaded->cloud, QuadrangulateOptions());
   ASSERT_TRUE(r.is_ok()) << r.status().to_string();
-  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
-  EXPECT_TRUE(t.manifold());
-  EXPECT_EQ(t.euler, 1) << describe_result(*r);
-  EXPECT_EQ(t.boundary_loops, 1) << describe_result(*r);
-  EXPECT_EQ(t.components, 1);
+  expect_surface(*r, {1, 1, 1});
   EXPECT_EQ(r->diagnostics.counts.at("cloud_euler_unbridged"), 1);
 }
 

@@ -684,11 +684,13 @@ StatusOr<std::vector<double>> graded_face_scale(const SurrogateMesh& surrogate, 
   return size_face_scale(surrogate.mesh, attempt.size_field, h);
 }
 
-// The share of the distance probes on a sampled sheet that lie farther from the result than its
-// coverage distance (kMaxUncoveredShare); `distances` the probes' (input units).
+// How far from the result a probe is uncovered: the larger of the edge's and the reference's share.
 double uncovered_distance(const CloudTopology& reference, double h) {
   return std::max(kUncoveredInEdges * h, kUncoveredInReference * reference.spacing);
 }
+
+// The share of the distance probes on a sampled sheet that lie farther from the result than
+// uncovered_distance (against kMaxUncoveredShare); `distances` the probes' (input units).
 double uncovered_share(const PreparedCloud& cloud, const std::vector<double>& distances, double h,
                        const CloudTopology& reference) {
   if (distances.empty()) return 0;

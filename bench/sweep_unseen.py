@@ -10,8 +10,10 @@ code, the mesh's chi / boundary loops / components against the surface's, faces,
 With CASE names only those run (their rows replace those in an existing OUT.json). Clouds and
 outputs go to $SWEEP_WORK (default /tmp/sweep_unseen); the double torus comes from
 build/bench/gen_cloud. Verdicts: right, WRONG (exit 0, another topology), refused (exit != 0 with a
-reason), CRASH/HANG (signal or over 60 s); "any mesh" cases (a non-orientable strip) and
-uniform_size runs (the asked edge whatever the guard reads) are reported as such, not as WRONG.
+reason), CRASH/HANG (signal or over 60 s); "refusal" cases (a non-orientable strip: the engine's
+oriented quad mesh cannot describe it) are right when refused and WRONG when meshed; "any mesh"
+cases (that strip under --uniform-size) and uniform_size runs (the asked edge whatever the guard
+reads) are reported as such, not as WRONG.
 """
 import json, os, subprocess, sys, time
 import numpy as np
@@ -144,8 +146,8 @@ def thin_box(n, wall, seed=0):
 
 N = 20000
 cases = []  # (name, points fn, expected (chi, loops, comps) or list of acceptable, faces, extra args, note)
-def case(name, fn, exp, faces=1000, args=(), note='', any_mesh=False):
-    cases.append(dict(name=name, fn=fn, exp=exp, faces=faces, args=list(args), note=note, any_mesh=any_mesh))
+def case(name, fn, exp, faces=1000, args=(), note='', any_mesh=False, refusal=False):
+    cases.append(dict(name=name, fn=fn, exp=exp, faces=faces, args=list(args), note=note, any_mesh=any_mesh, refusal=refusal))
 
 SPH, TOR, TUB = (2, 0, 1), (0, 0, 1), (0, 2, 1)
 base = {'sphere': (lambda: sphere(N), SPH), 'torus': (lambda: torus(N), TOR), 'tube': (lambda: tube(N), TUB)}
@@ -176,14 +178,15 @@ case('double_torus', lambda: gen_cloud('double_torus', N), (-2, 0, 1))
 case('double_torus_x1e3_at1e5', lambda: gen_cloud('double_torus', N) * 1e3 + 1e5, (-2, 0, 1))
 case('thin_box_wall6', lambda: thin_box(40000, 6 * np.sqrt(48 / 40000)), (4, 0, 2), faces=2000, note='two nested closed boxes, wall 6 spacings')
 case('thin_box_wall3', lambda: thin_box(40000, 3 * np.sqrt(48 / 40000)), (4, 0, 2), faces=2000)
-case('moebius', lambda: moebius(N), (0, 1, 1), note='non-orientable: refusal or a mesh is fine, a crash is not', any_mesh=True)
+case('moebius', lambda: moebius(N), (0, 1, 1), note='non-orientable: refused (its normals flip along a seam across the band), a mesh only with --uniform-size', refusal=True)
 case('two_spheres_touch', lambda: two_spheres(N, 0.0), [(4, 0, 2), (2, 0, 1)], note='touching at one point: two spheres, or fused')
 case('two_spheres_gap2sp', lambda: two_spheres(N, 2 * np.sqrt(8 * np.pi / N)), (4, 0, 2))
 case('two_spheres_overlap', lambda: overlapping_spheres(N, 0.3), SPH)
 case('sphere_hole_r0.3', lambda: sphere_hole(N, 0.3), (1, 1, 1))
 case('sphere_hole_r0.1', lambda: sphere_hole(N, 0.1), (1, 1, 1), note='hole diameter ~ 0.2 ~ 4 spacings, 1.5 quad edges')
 case('sphere_hole_r0.15_3k', lambda: sphere_hole(N, 0.15), (1, 1, 1), faces=3000)
-case('moebius_3k', lambda: moebius(N), (0, 1, 1), faces=3000, any_mesh=True)
+case('moebius_3k', lambda: moebius(N), (0, 1, 1), faces=3000, refusal=True)
+case('moebius_uniform', lambda: moebius(N), (0, 1, 1), args=['--uniform-size'], note='uniform_size: meshed cut open across the seam, with a warning', any_mesh=True)
 
 case('sphere_x1e-6', lambda: sphere(N) * 1e-6, SPH)
 case('torus_x1e6', lambda: torus(N) * 1e6, TOR)
@@ -210,6 +213,8 @@ case('sphere_2000', lambda: sphere(2000), SPH)
 case('ellipsoid_flat100', lambda: flat_ellipsoid(N, 0.01), SPH, note='1 x 1 x 0.01: the two sides 1 point spacing apart at the centre')
 case('tube_thin_r0.05', lambda: tube(N, r=0.05, h=10.0, seed=3), TUB, note='35 point spacings around')
 case('sphere_pairs_1e-5', lambda: pairs(sphere(N), 1e-5), SPH, note='every point twice, 1e-5 apart (2.9e-6 of the diagonal: over kNearDuplicate)')
+case('sphere_pairs_1e-4', lambda: pairs(sphere(N), 1e-4), SPH, note='every point twice, 1e-4 apart (0.004 point spacings): merged as pairs, 943 faces as the plain sphere')
+case('sphere_pairs_1e-3', lambda: pairs(sphere(N), 1e-3), SPH, note='every point twice, 1e-3 apart (0.04 point spacings)')
 
 rows = []
 if os.path.exists(OUT) and ONLY:
@@ -238,14 +243,16 @@ for c in cases:
         got = (t['euler'], t['boundary_loops'], t['components']); faces = t['faces']; warn = d.get('warnings', [])
     if rc == 0:
         verdict = 'right' if got in [tuple(e) for e in exp] else 'WRONG'
-        if verdict == 'WRONG' and c['any_mesh']:
+        if c['refusal']:
+            verdict = 'WRONG (a refusal expected)'
+        elif verdict == 'WRONG' and c['any_mesh']:
             verdict = 'a mesh (any mesh is fine)'
         elif verdict == 'WRONG' and '--uniform-size' in c['args']:
             verdict = 'wrong as asked (uniform_size)'
     elif rc == 'timeout' or (isinstance(rc, int) and rc < 0):
         verdict = 'CRASH/HANG'
     else:
-        verdict = 'refused'
+        verdict = 'refused (as expected)' if c['refusal'] else 'refused'
     row = dict(shape=c['name'], n=len(P), args=args, exit=rc, expected=[dict(chi=e[0], loops=e[1], components=e[2]) for e in exp],
                got=None if got is None else dict(chi=got[0], loops=got[1], components=got[2]), faces=faces,
                wall=round(wall, 2), verdict=verdict, stderr=err if rc != 0 else '', warnings=warn, note=c['note'],

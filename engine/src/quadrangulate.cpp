@@ -46,6 +46,11 @@ namespace {
 
 // A target edge shorter than this many point spacings aliases the grid (ENGINE.md pitfalls).
 constexpr double kMinEdgeInSpacings = 3.0;
+// A non-orientable band's seam (OrientationReport::seam_*) crosses the band: at least this many target
+// edges long, or it is a fold or a fin's tip that the edge does not resolve (armadillo-100k at 1000
+// quads: an in-plane flip 3.1 edges long, from tip to tip of a fold; the Moebius strip of
+// bench/sweep_unseen.py, 0.8 across: 4.6 edges at 100 quads, 12 at 1000).
+constexpr double kSeamMinEdges = 4.0;
 // A target edge shorter than this many noise sigmas follows the noise, not the surface. Measured on
 // spheres, tori, a double torus and an open cylinder with Gaussian noise of 1-2 point spacings and on
 // CGAL's noisy sphere: at 4 all came out with the right topology but with up to 20 flipped parameter
@@ -223,6 +228,20 @@ std::string sheets_split_message(const NoiseEstimate& noise, double spacing, con
          "and each sheet was meshed on its own (" + sizes + " points)";
 }
 
+// Why a cloud whose normals flip along a seam from boundary to boundary (OrientationReport::seam_*,
+// in the unit frame of `field`) cannot be meshed (`scale`: input units per normalized unit).
+std::string non_orientable_message(const FieldHalfway& field, const Normalization& norm) {
+  const OrientationReport& o = field.result.orientation;
+  const Vec3 centre = norm.to_input(o.seam_centre * field.diagonal + field.center);
+  return "the surface is not orientable (a Moebius-like band): its normals flip along a closed path around it, " +
+         std::string("at a seam of ") + std::to_string(o.seam_edges) + " neighbour pairs across it, " +
+         fixed(o.seam_length * field.diagonal * norm.scale, 3) + " long (" + fixed(o.seam_length_spacings, 3) +
+         " point spacings), from the cloud's boundary to its boundary, near (" + fixed(centre.x(), 4) + ", " +
+         fixed(centre.y(), 4) + ", " + fixed(centre.z(), 4) +
+         "); an oriented quad mesh cannot describe it: it would come out cut open across the band there. Cut the "
+         "cloud open where it should be split, or ask for uniform_size to mesh it anyway";
+}
+
 // Stage 1: clean, check, normalize to a unit bounding-box diagonal; the sampling density and the
 // noise (stages/estimate.h). Near-duplicates (registered scans that overlap, re-exported points) are
 // merged into one point each: they spoil every neighbourhood otherwise (a sphere with each point
@@ -251,6 +270,20 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     merge.max_normal_angle_deg = 180;
     QC_ASSIGN_OR_RETURN(std::vector<int32_t> keep, subsample_poisson(cloud, merge, progress));
     diag.counts["near_duplicates_merged"] = static_cast<double>(cloud.size() - keep.size());
+    cloud = subset(cloud, std::move(keep));
+    QC_RETURN_IF_ERROR(check_geometry(cloud));
+    QC_ASSIGN_OR_RETURN(index, KnnIndex::build(cloud.positions));
+    sampling = estimate_sampling(index);
+  }
+  if (sampling.paired_probes >= kPairedShare * static_cast<double>(sampling.probes)) {
+    // Pairs (kPairSpacings): merged into one point each, or every spacing (the area, the edge, the
+    // working cloud's) would read that of the sites' twins.
+    SubsampleOptions merge;
+    merge.spacing = kPairSpacings * sampling.spacing_median;
+    merge.max_normal_angle_deg = 180;
+    QC_ASSIGN_OR_RETURN(std::vector<int32_t> keep, subsample_poisson(cloud, merge, progress));
+    diag.counts["near_pairs_merged"] = static_cast<double>(cloud.size() - keep.size());
+    diag.counts["near_pairs_share"] = static_cast<double>(sampling.paired_probes) / static_cast<double>(sampling.probes);
     cloud = subset(cloud, std::move(keep));
     QC_RETURN_IF_ERROR(check_geometry(cloud));
     QC_ASSIGN_OR_RETURN(index, KnnIndex::build(cloud.positions));
@@ -747,6 +780,14 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   const FieldOptions field_options = working_field_options(full, h);
   QC_ASSIGN_OR_RETURN(FieldHalfway halfway, compute_field_normals(working, field_options, progress));
   const FieldResult& field = halfway.result;
+  if (field.orientation.seam_edges > 0 && field.orientation.seam_length * halfway.diagonal >= kSeamMinEdges * h) {
+    // A non-orientable band: the mesh would be the band cut open across its seam, silently.
+    const std::string message = non_orientable_message(halfway, cloud.norm);
+    if (!options.uniform_size) return Status(StatusCode::kDegenerateInput, "topology", message);
+    diag.warnings.push_back(message + "; uniform_size meshes it cut open across the seam");
+    diag.counts["non_orientable_seam_edges"] = static_cast<double>(field.orientation.seam_edges);
+    diag.counts["topology_mismatch"] = 1;
+  }
   diag.timings.insert(diag.timings.end(), field.timings.begin(), field.timings.end());
   const std::size_t first_half_timings = field.timings.size();
   clock.restart();

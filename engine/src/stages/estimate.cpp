@@ -115,7 +115,7 @@ SamplingEstimate estimate_sampling(const KnnIndex& index) {
   const std::size_t stride = std::max<std::size_t>(1, n / kSamplingProbes);
   std::vector<double> spacing;
   for (std::size_t i = 0; i < n; i += stride) spacing.push_back(0.0);
-  std::vector<char> near(spacing.size(), 0);
+  std::vector<char> near(spacing.size(), 0), paired(spacing.size(), 0);
   parallel_for(static_cast<int64_t>(spacing.size()), [&](int64_t j) {
     int32_t idx[7];
     double d2[7];
@@ -124,9 +124,12 @@ SamplingEstimate estimate_sampling(const KnnIndex& index) {
     double sum = 0;
     for (int m = 1; m < found; ++m) sum += std::sqrt(d2[m]);
     spacing[j] = found > 1 ? sum / (found - 1) : 0.0;
+    if (found > 1 && std::sqrt(d2[1]) < kPairSpacings * spacing[j]) paired[j] = 1;
   });
   SamplingEstimate e;
   for (char c : near) e.near_duplicate_probes += c;
+  for (char c : paired) e.paired_probes += c;
+  e.probes = static_cast<int64_t>(spacing.size());
   e.spacing_median = median(spacing);
   // Area: each point's share is ~ its spacing squared. Points much farther from their neighbours
   // than the median are outliers (stray returns, speckle), not sparse surface: they own no area

@@ -43,6 +43,17 @@ double float32_resolution(const PointCloud& cloud);
 
 // Points closer than this (units of the bounding-box diagonal) are one point.
 constexpr double kNearDuplicate = 1e-6;
+// Near-duplicate pairs (overlapping scans registered to within their noise, a cloud exported twice
+// with an offset): a point's nearest neighbour closer than this share of its spacing (the mean
+// distance to its 6 nearest) is its twin. Each point's twin counts among its 6 neighbours, so the
+// spacing reads about 0.59 of the sites' and the area 0.69 of the surface's (a sphere of 20k points,
+// each twice 1e-5 apart: 1312 faces for 943). Of a uniform random sample about 7% of the points
+// have a neighbour that close (1 - exp(-(0.15 * 1.73)^2)), of a scan's lines (dense along the
+// line) up to a quarter, of a cloud of pairs nearly all.
+constexpr double kPairSpacings = 0.15;
+// A cloud is of pairs when at least this share of its probes is; they are merged (prepare_cloud)
+// into one point each, within kPairSpacings of the median spacing.
+constexpr double kPairedShare = 0.5;
 // A point whose spacing exceeds this many median spacings is an outlier to the area estimate (a
 // tenfold density fall-off in a scan is about 3 spacings).
 constexpr double kOutlierSpacings = 6.0;
@@ -58,6 +69,8 @@ constexpr double kAreaPerSpacingSquared = 1.046;
 // distance to the 6 nearest neighbours) and the surface area it implies.
 struct SamplingEstimate {
   int64_t near_duplicate_probes = 0;  // probes with a neighbour closer than kNearDuplicate
+  int64_t paired_probes = 0;          // probes whose nearest neighbour is closer than kPairSpacings of their spacing
+  int64_t probes = 0;
   double spacing_median = 0;          // units of the index's points
   double area = 0;                    // their square
 };

@@ -56,6 +56,7 @@ StatusOr<FieldHalfway> run_first_half(const PointCloud& cloud, const FieldOption
   QC_RETURN_IF_ERROR(orient_normals(pts, first, spacing, cloud.has_normals() ? cloud.normals : std::vector<Vec3>{},
                                     options.normals, normals, &r.orientation, progress,
                                     options.dense != nullptr ? &r.thin : nullptr));
+  find_orientation_seam(pts, first, nb, spacing, normals, r.orientation);
   timed("normals");
 
   KnnGraphOptions oriented = options.graph;

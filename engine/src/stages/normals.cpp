@@ -94,7 +94,107 @@ void propagate(const KnnGraph& graph, int32_t seed, std::vector<Vec3>& normals, 
   }
 }
 
+// Orientation seams (OrientationReport::seam_*). A flipped edge joins two points whose oriented
+// normals point opposite ways (the graph's |n_i . n_j| test makes them nearly antiparallel) and
+// whose offset stays on the mean of their tangent planes (|d . (n_i - n_j)| / 2|d| at most
+// kSeamPlaneSin): there the propagation met itself again after going around a band with a half
+// twist. Where it met across a thin part or a narrow fold, the other side stands off the plane
+// (|d . n| of a wall's thickness): camelhead's curled ear and armadillo's ears have such flips,
+// 26-113 edges in clusters of up to 11 point spacings, some of them in-plane too. What only a
+// non-orientable band has: its seam crosses the band, from its boundary to its boundary (a fin's
+// tip looks like a boundary too: the caller also asks for a seam of several target edges).
+constexpr double kSeamPlaneSin = 0.1;
+// A point is on the boundary when its nearest neighbours, seen in its tangent plane, leave a gap of
+// more than this around it (a boundary point's leave about 180 degrees, an interior point's of 20
+// neighbours rarely over 60; with the pruned graph's neighbours instead, thin parts, whose edges to
+// the other side are pruned, read as boundary).
+constexpr double kSeamBoundaryGapDeg = 135.0;
+// A seam's two boundary ends are at least this many point spacings apart.
+constexpr double kSeamMinEndsSpacings = 3.0;
+
+bool on_boundary(const std::vector<Vec3>& points, const Neighborhoods& nb, const Vec3& normal, int32_t v) {
+  const Vec3 e1 = normal.unitOrthogonal(), e2 = normal.cross(e1);
+  std::vector<double> angles;
+  const int32_t* row = nb.row(v);
+  for (int c = 0; c < nb.k && row[c] >= 0; ++c) {
+    if (row[c] == v) continue;
+    const Vec3 d = points[row[c]] - points[v];
+    angles.push_back(std::atan2(d.dot(e2), d.dot(e1)));
+  }
+  if (angles.size() < 2) return true;
+  std::sort(angles.begin(), angles.end());
+  double gap = angles.front() + 2 * kPi - angles.back();
+  for (std::size_t a = 1; a < angles.size(); ++a) gap = std::max(gap, angles[a] - angles[a - 1]);
+  return gap > kSeamBoundaryGapDeg * kPi / 180;
+}
+
 }  // namespace
+
+void find_orientation_seam(const std::vector<Vec3>& points, const KnnGraph& graph, const Neighborhoods& nb,
+                           const std::vector<double>& spacing, const std::vector<Vec3>& normals,
+                           OrientationReport& rep) {
+  auto flipped = [&](int32_t v, int32_t w) {
+    if (normals[v].dot(normals[w]) >= 0) return false;
+    const Vec3 d = points[w] - points[v];
+    return std::abs(d.dot(normals[v] - normals[w])) <= 2 * kSeamPlaneSin * d.norm();
+  };
+  std::vector<int32_t> seam;  // end points of flipped edges
+  for (int32_t v = 0; v < static_cast<int32_t>(points.size()); ++v) {
+    for (int32_t e = graph.offsets[v]; e < graph.offsets[v + 1]; ++e) {
+      if (flipped(v, graph.neighbors[e])) {
+        seam.push_back(v);
+        break;
+      }
+    }
+  }
+  if (seam.empty()) return;
+  std::vector<uint8_t> on_seam(points.size(), 0);
+  for (int32_t v : seam) on_seam[v] = 1;
+  // Seams: the seam points connected by graph edges (the flipped edges among them).
+  std::vector<uint8_t> seen(points.size(), 0);
+  std::vector<int32_t> piece;
+  for (int32_t s : seam) {
+    if (seen[s]) continue;
+    piece.assign(1, s);
+    seen[s] = 1;
+    for (std::size_t q = 0; q < piece.size(); ++q) {
+      const int32_t v = piece[q];
+      for (int32_t e = graph.offsets[v]; e < graph.offsets[v + 1]; ++e) {
+        const int32_t w = graph.neighbors[e];
+        if (on_seam[w] && !seen[w]) seen[w] = 1, piece.push_back(w);
+      }
+    }
+    std::vector<int32_t> ends;
+    std::vector<double> spacings;
+    Vec3 lo = points[s], hi = points[s], centre = Vec3::Zero();
+    int64_t edges = 0;
+    for (int32_t v : piece) {
+      if (on_boundary(points, nb, normals[v], v)) ends.push_back(v);
+      spacings.push_back(spacing[v]);
+      lo = lo.cwiseMin(points[v]);
+      hi = hi.cwiseMax(points[v]);
+      centre += points[v];
+      for (int32_t e = graph.offsets[v]; e < graph.offsets[v + 1]; ++e) {
+        const int32_t w = graph.neighbors[e];
+        if (w > v && flipped(v, w)) ++edges;
+      }
+    }
+    std::nth_element(spacings.begin(), spacings.begin() + spacings.size() / 2, spacings.end());
+    const double median_spacing = spacings[spacings.size() / 2];
+    double ends_apart = 0;
+    for (std::size_t a = 0; a < ends.size(); ++a) {
+      for (std::size_t b = a + 1; b < ends.size(); ++b) {
+        ends_apart = std::max(ends_apart, (points[ends[a]] - points[ends[b]]).norm());
+      }
+    }
+    if (ends_apart < kSeamMinEndsSpacings * median_spacing || edges <= rep.seam_edges) continue;
+    rep.seam_edges = edges;
+    rep.seam_points = static_cast<int64_t>(piece.size());
+    rep.seam_length = (hi - lo).norm();
+    rep.seam_length_spacings = median_spacing > 0 ? rep.seam_length / median_spacing : 0.0;
+    rep.seam_centre = centre / static_cast<double>(piece.size());
+  }
+}
 
 StatusOr<std::vector<Vec3>> estimate_normals(const std::vector<Vec3>& points, const Neighborhoods& nb,
                                              const NormalOptions& options, Progress* progress,

@@ -38,6 +38,14 @@ struct OrientationReport {
   int components_closed = 0;            // components oriented outward by the signed-volume test
   int components_other = 0;             // open components: input vote or the farthest-point rule
   int64_t points_inconsistent = 0;      // points whose propagated normal disagrees with their input sign
+  // A non-orientable piece (a Moebius-like band): after propagation, graph edges whose normals point
+  // opposite ways between points on one tangent plane (a seam) that run from the cloud's boundary to
+  // its boundary. The longest such seam, else all 0 (find_orientation_seam fills them).
+  int64_t seam_edges = 0;               // its flipped edges
+  int64_t seam_points = 0;              // their end points
+  double seam_length = 0;               // the largest distance between two of its points (the points' units)
+  double seam_length_spacings = 0;      // ... in local point spacings (their median)
+  Vec3 seam_centre = Vec3::Zero();      // the mean of its points (the points' units)
 };
 
 // With `last` (N flags, e.g. find_thin_points), the propagation enters flagged points only after
@@ -50,6 +58,13 @@ Status orient_normals(const std::vector<Vec3>& points, const KnnGraph& graph, co
                       const std::vector<Vec3>& input_normals, const NormalOptions& options,
                       std::vector<Vec3>& normals, OrientationReport* report = nullptr, Progress* progress = nullptr,
                       const std::vector<uint8_t>* last = nullptr);
+
+// The longest orientation seam that runs from the cloud's boundary to its boundary (OrientationReport::seam_*,
+// normals.cpp) of the oriented `normals` over `graph` (the one orient_normals propagated over), into `rep`; a point
+// is on the boundary when its `neighborhoods` leave a gap around it in its tangent plane.
+void find_orientation_seam(const std::vector<Vec3>& points, const KnnGraph& graph, const Neighborhoods& neighborhoods,
+                           const std::vector<double>& spacing, const std::vector<Vec3>& normals,
+                           OrientationReport& rep);
 
 }  // namespace quadcloud
 

@@ -218,6 +218,71 @@ TEST(Quadrangulate, NearDuplicatePointsAreMerged) {
   EXPECT_EQ(r.diagnostics.counts.at("near_duplicates_merged"), 30000);
 }
 
+// Every point twice, `apart` along x (overlapping scans registered to within their noise): each
+// point's twin was among its 6 nearest, the spacing read 0.59 of the sites' and the area 0.69 of the
+// sphere's (1312 faces for 943 at 20k points, 1e-5 apart). Merged as pairs, as many faces as the
+// plain cloud, the pairs 1e-5 (over kNearDuplicate) to 1e-3 (0.03 point spacings) apart.
+TEST(Quadrangulate, NearDuplicatePairsAreMergedAndKeepTheFaceCount) {
+  PointCloud base = testing::sample_sphere(12000, 1.0, 22);
+  base.normals.clear();
+  QuadrangulateOptions options;
+  options.target_faces = 600;
+  const QuadrangulateResult plain = mesh_or_die(base, options);
+  EXPECT_FALSE(plain.diagnostics.counts.count("near_pairs_merged"));
+  for (double apart : {1e-5, 1e-3}) {
+    PointCloud cloud = base;
+    for (const Vec3& p : base.positions) cloud.positions.push_back(p + Vec3(apart, 0, 0));
+    const QuadrangulateResult r = mesh_or_die(cloud, options);
+    const MeshMetrics& q = r.diagnostics.quad_metrics;
+    expect_closed_manifold(q, 2);
+    EXPECT_NEAR(q.topology.faces, plain.diagnostics.quad_metrics.topology.faces,
+                0.05 * plain.diagnostics.quad_metrics.topology.faces) << apart << ": " << describe(q);
+    ASSERT_TRUE(r.diagnostics.counts.count("near_pairs_merged")) << apart;
+    EXPECT_GT(r.diagnostics.counts.at("near_pairs_merged"), 0.9 * 12000) << apart;
+  }
+}
+
+// A band of half-width w around a circle of radius 1, with `twists` half twists (1: a Moebius
+// strip), uniform over its area.
+PointCloud sample_band(int n, double w, int twists, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  PointCloud c;
+  while (static_cast<int>(c.positions.size()) < n) {
+    const double u = 2 * 3.14159265358979323846 * u01(rng), t = (2 * u01(rng) - 1) * w;
+    const double a = 0.5 * twists * u, r = 1 + t * std::cos(a);
+    if (u01(rng) * (1 + w) > r) continue;  // the area element, about |r|
+    c.positions.push_back(Vec3(r * std::cos(u), r * std::sin(u), t * std::sin(a)));
+  }
+  return c;
+}
+
+// The engine's quad mesh is oriented: a Moebius strip came back cut open across (chi 1, one loop,
+// for chi 0) with no warning. Its normals flip along a seam across the band: refused, with where;
+// uniform_size meshes it with the reason as a warning. The same band with a full twist (orientable)
+// and without one are meshed without it.
+TEST(Quadrangulate, RefusesANonOrientableBand) {
+  QuadrangulateOptions options;
+  options.target_faces = 500;
+  StatusOr<QuadrangulateResult> strip = quadrangulate(sample_band(12000, 0.4, 1, 5), options);
+  ASSERT_FALSE(strip.is_ok()) << describe(strip.value().diagnostics.quad_metrics);
+  EXPECT_EQ(strip.status().code(), StatusCode::kDegenerateInput) << strip.status().to_string();
+  EXPECT_NE(strip.status().message().find("not orientable"), std::string::npos) << strip.status().to_string();
+  options.uniform_size = true;
+  const QuadrangulateResult kept = mesh_or_die(sample_band(12000, 0.4, 1, 5), options);
+  bool warned = false;
+  for (const std::string& w : kept.diagnostics.warnings) warned = warned || w.find("not orientable") != std::string::npos;
+  EXPECT_TRUE(warned);
+  options.uniform_size = false;
+  for (int twists : {0, 2}) {
+    const QuadrangulateResult r = mesh_or_die(sample_band(12000, 0.4, twists, 5), options);
+    const TopologyReport& t = r.diagnostics.quad_metrics.topology;
+    EXPECT_EQ(t.euler, 0) << twists << ": " << describe(r.diagnostics.quad_metrics);
+    EXPECT_EQ(t.boundary_loops, 2) << twists << ": " << describe(r.diagnostics.quad_metrics);
+    for (const std::string& w : r.diagnostics.warnings) EXPECT_EQ(w.find("not orientable"), std::string::npos) << w;
+  }
+}
+
 TEST(Quadrangulate, PureQuadOptionGivesOnlyQuads) {
   PointCloud cloud = testing::sample_sphere(8000, 1.0, 15);
   cloud.normals.clear();

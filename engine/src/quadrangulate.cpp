@@ -47,10 +47,9 @@ namespace {
 // A target edge shorter than this many point spacings aliases the grid (ENGINE.md pitfalls).
 constexpr double kMinEdgeInSpacings = 3.0;
 // A non-orientable band's seam (OrientationReport::seam_*) crosses the band: at least this many target
-// edges long, or it is a fold or a fin's tip that the edge does not resolve (armadillo-100k at 1000
-// quads: an in-plane flip 3.1 edges long, from tip to tip of a fold; the Moebius strip of
-// bench/sweep_unseen.py, 0.8 across: 4.6 edges at 100 quads, 12 at 1000).
-constexpr double kSeamMinEdges = 4.0;
+// edges long, or the mesh does not resolve it (the Moebius strip of bench/sweep_unseen.py, 0.8
+// across: 4.6 edges at 100 quads, 12 at 1000).
+constexpr double kSeamMinEdges = 2.0;
 // A target edge shorter than this many noise sigmas follows the noise, not the surface. Measured on
 // spheres, tori, a double torus and an open cylinder with Gaussian noise of 1-2 point spacings and on
 // CGAL's noisy sphere: at 4 all came out with the right topology but with up to 20 flipped parameter

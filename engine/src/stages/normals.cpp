@@ -102,7 +102,8 @@ void propagate(const KnnGraph& graph, int32_t seed, std::vector<Vec3>& normals, 
 // (|d . n| of a wall's thickness): camelhead's curled ear and armadillo's ears have such flips,
 // 26-113 edges in clusters of up to 11 point spacings, some of them in-plane too. What only a
 // non-orientable band has: its seam crosses the band, from its boundary to its boundary (a fin's
-// tip looks like a boundary too: the caller also asks for a seam of several target edges).
+// tip looks like a boundary too), with one side of the band on one side of it and the other on the
+// other (at a fold or a thin part the other side lies behind the point, around it).
 constexpr double kSeamPlaneSin = 0.1;
 // A point is on the boundary when its nearest neighbours, seen in its tangent plane, leave a gap of
 // more than this around it (a boundary point's leave about 180 degrees, an interior point's of 20
@@ -111,6 +112,12 @@ constexpr double kSeamPlaneSin = 0.1;
 constexpr double kSeamBoundaryGapDeg = 135.0;
 // A seam's two boundary ends are at least this many point spacings apart.
 constexpr double kSeamMinEndsSpacings = 3.0;
+// And at least this share of its points has the two sides apart around it (sides_around): the
+// Moebius strip of bench/sweep_unseen.py 61-79% (at 100-3000 quads); the in-plane flips of
+// camelhead 0-82% (its 82%: a piece without boundary ends), of armadillo-100k 0% at 1000, 5000 and
+// 10000 quads (where a fold's other side lies behind the point, not beside it), the one that ran
+// from tip to tip of a fold 4.9 spacings long included.
+constexpr double kSeamMinCleanShare = 0.5;
 
 bool on_boundary(const std::vector<Vec3>& points, const Neighborhoods& nb, const Vec3& normal, int32_t v) {
   const Vec3 e1 = normal.unitOrthogonal(), e2 = normal.cross(e1);
@@ -126,6 +133,24 @@ bool on_boundary(const std::vector<Vec3>& points, const Neighborhoods& nb, const
   double gap = angles.front() + 2 * kPi - angles.back();
   for (std::size_t a = 1; a < angles.size(); ++a) gap = std::max(gap, angles[a] - angles[a - 1]);
   return gap > kSeamBoundaryGapDeg * kPi / 180;
+}
+
+// Around `v` in its tangent plane, how many times its nearest neighbours go from normals that agree
+// with its own to ones that point the other way (2 where a seam passes by: one side, then the other;
+// more where the other side lies behind, interleaved with its own side's points).
+int sides_around(const std::vector<Vec3>& points, const Neighborhoods& nb, const std::vector<Vec3>& normals, int32_t v) {
+  const Vec3 e1 = normals[v].unitOrthogonal(), e2 = normals[v].cross(e1);
+  std::vector<std::pair<double, bool>> around;
+  const int32_t* row = nb.row(v);
+  for (int c = 0; c < nb.k && row[c] >= 0; ++c) {
+    if (row[c] == v) continue;
+    const Vec3 d = points[row[c]] - points[v];
+    around.push_back({std::atan2(d.dot(e2), d.dot(e1)), normals[row[c]].dot(normals[v]) >= 0});
+  }
+  std::sort(around.begin(), around.end());
+  int changes = 0;
+  for (std::size_t a = 0; a < around.size(); ++a) changes += around[a].second != around[(a + 1) % around.size()].second;
+  return changes;
 }
 
 }  // namespace
@@ -150,7 +175,8 @@ void find_orientation_seam(const std::vector<Vec3>& points, const KnnGraph& grap
   if (seam.empty()) return;
   std::vector<uint8_t> on_seam(points.size(), 0);
   for (int32_t v : seam) on_seam[v] = 1;
-  // Seams: the seam points connected by graph edges (the flipped edges among them).
+  // Seams: the seam points connected as nearest neighbours (over graph edges alone a sparse cloud's
+  // seam came apart: 5000 points on the strip, in 3 pieces of 32, 19 and 9 points).
   std::vector<uint8_t> seen(points.size(), 0);
   std::vector<int32_t> piece;
   for (int32_t s : seam) {
@@ -158,9 +184,9 @@ void find_orientation_seam(const std::vector<Vec3>& points, const KnnGraph& grap
     piece.assign(1, s);
     seen[s] = 1;
     for (std::size_t q = 0; q < piece.size(); ++q) {
-      const int32_t v = piece[q];
-      for (int32_t e = graph.offsets[v]; e < graph.offsets[v + 1]; ++e) {
-        const int32_t w = graph.neighbors[e];
+      const int32_t* row = nb.row(piece[q]);
+      for (int c = 0; c < nb.k && row[c] >= 0; ++c) {
+        const int32_t w = row[c];
         if (on_seam[w] && !seen[w]) seen[w] = 1, piece.push_back(w);
       }
     }
@@ -168,7 +194,9 @@ void find_orientation_seam(const std::vector<Vec3>& points, const KnnGraph& grap
     std::vector<double> spacings;
     Vec3 lo = points[s], hi = points[s], centre = Vec3::Zero();
     int64_t edges = 0;
+    int clean = 0;  // points with the two sides apart around them
     for (int32_t v : piece) {
+      clean += sides_around(points, nb, normals, v) <= 2;
       if (on_boundary(points, nb, normals[v], v)) ends.push_back(v);
       spacings.push_back(spacing[v]);
       lo = lo.cwiseMin(points[v]);
@@ -187,7 +215,10 @@ void find_orientation_seam(const std::vector<Vec3>& points, const KnnGraph& grap
         ends_apart = std::max(ends_apart, (points[ends[a]] - points[ends[b]]).norm());
       }
     }
-    if (ends_apart < kSeamMinEndsSpacings * median_spacing || edges <= rep.seam_edges) continue;
+    if (ends_apart < kSeamMinEndsSpacings * median_spacing || clean < kSeamMinCleanShare * static_cast<double>(piece.size()) ||
+        edges <= rep.seam_edges) {
+      continue;
+    }
     rep.seam_edges = edges;
     rep.seam_points = static_cast<int64_t>(piece.size());
     rep.seam_length = (hi - lo).norm();

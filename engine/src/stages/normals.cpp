@@ -110,14 +110,18 @@ constexpr double kSeamPlaneSin = 0.1;
 // neighbours rarely over 60; with the pruned graph's neighbours instead, thin parts, whose edges to
 // the other side are pruned, read as boundary).
 constexpr double kSeamBoundaryGapDeg = 135.0;
+// A seam point is an end when it or one of this many of its nearest neighbours is on the boundary
+// (the jets tilt at a boundary: the flips there leave the plane, and a strip's seam stopped short of
+// its boundary, by 1-2 spacings at 20k points).
+constexpr int kSeamEndNeighbours = 6;
 // A seam's two boundary ends are at least this many point spacings apart.
 constexpr double kSeamMinEndsSpacings = 3.0;
 // And at least this share of its points has the two sides apart around it (sides_around): the
-// Moebius strip of bench/sweep_unseen.py 61-79% (at 100-3000 quads); the in-plane flips of
-// camelhead 0-82% (its 82%: a piece without boundary ends), of armadillo-100k 0% at 1000, 5000 and
-// 10000 quads (where a fold's other side lies behind the point, not beside it), the one that ran
-// from tip to tip of a fold 4.9 spacings long included.
-constexpr double kSeamMinCleanShare = 0.5;
+// Moebius strip of bench/sweep_unseen.py 61-79% (at 100-3000 quads), with noise of 0.3 spacings 49%
+// at 3000; the in-plane flips of camelhead 0-82% (its 44% and 82%: pieces without boundary ends),
+// of armadillo-100k 0% at 1000, 5000 and 10000 quads (where a fold's other side lies behind the
+// point, not beside it), the one that ran from tip to tip of a fold 4.9 spacings long included.
+constexpr double kSeamMinCleanShare = 0.4;
 
 bool on_boundary(const std::vector<Vec3>& points, const Neighborhoods& nb, const Vec3& normal, int32_t v) {
   const Vec3 e1 = normal.unitOrthogonal(), e2 = normal.cross(e1);
@@ -197,7 +201,12 @@ void find_orientation_seam(const std::vector<Vec3>& points, const KnnGraph& grap
     int clean = 0;  // points with the two sides apart around them
     for (int32_t v : piece) {
       clean += sides_around(points, nb, normals, v) <= 2;
-      if (on_boundary(points, nb, normals[v], v)) ends.push_back(v);
+      const int32_t* row = nb.row(v);
+      bool end = on_boundary(points, nb, normals[v], v);
+      for (int c = 0; c < std::min(nb.k, kSeamEndNeighbours) && row[c] >= 0 && !end; ++c) {
+        end = on_boundary(points, nb, normals[row[c]], row[c]);
+      }
+      if (end) ends.push_back(v);
       spacings.push_back(spacing[v]);
       lo = lo.cwiseMin(points[v]);
       hi = hi.cwiseMax(points[v]);

@@ -179,8 +179,9 @@ void find_orientation_seam(const std::vector<Vec3>& points, const KnnGraph& grap
   if (seam.empty()) return;
   std::vector<uint8_t> on_seam(points.size(), 0);
   for (int32_t v : seam) on_seam[v] = 1;
-  // Seams: the seam points connected as nearest neighbours (over graph edges alone a sparse cloud's
-  // seam came apart: 5000 points on the strip, in 3 pieces of 32, 19 and 9 points).
+  // Seams: the seam points joined when one is among the nearest neighbours of the other's (over
+  // graph edges alone a sparse cloud's seam came apart: 5000 points on the strip, in 3 pieces of 32,
+  // 19 and 9 points; over nearest neighbours a narrow strip's at 20k points, in 2 of 56 and 18).
   std::vector<uint8_t> seen(points.size(), 0);
   std::vector<int32_t> piece;
   for (int32_t s : seam) {
@@ -190,8 +191,12 @@ void find_orientation_seam(const std::vector<Vec3>& points, const KnnGraph& grap
     for (std::size_t q = 0; q < piece.size(); ++q) {
       const int32_t* row = nb.row(piece[q]);
       for (int c = 0; c < nb.k && row[c] >= 0; ++c) {
-        const int32_t w = row[c];
-        if (on_seam[w] && !seen[w]) seen[w] = 1, piece.push_back(w);
+        const int32_t* row2 = nb.row(row[c]);  // and the neighbours' neighbours
+        for (int c2 = -1; c2 < nb.k; ++c2) {
+          const int32_t w = c2 < 0 ? row[c] : row2[c2];
+          if (w < 0) break;
+          if (on_seam[w] && !seen[w]) seen[w] = 1, piece.push_back(w);
+        }
       }
     }
     std::vector<int32_t> ends;

@@ -118,7 +118,7 @@ constexpr int kSeamEndNeighbours = 6;
 constexpr double kSeamMinEndsSpacings = 3.0;
 // And at least this share of its points has the two sides apart around it (sides_around): the
 // Moebius strip of bench/sweep_unseen.py 61-79% (at 100-3000 quads), with noise of 0.3 spacings 49%
-// at 3000; the in-plane flips of camelhead 0-82% (its 44% and 82%: pieces without boundary ends),
+// at 3000; the in-plane flips of camelhead 0-82% (its 44-82%: pieces without boundary ends),
 // of armadillo-100k 0% at 1000, 5000 and 10000 quads (where a fold's other side lies behind the
 // point, not beside it), the one that ran from tip to tip of a fold 4.9 spacings long included.
 constexpr double kSeamMinCleanShare = 0.4;

@@ -16,12 +16,14 @@ namespace quadcloud {
 
 namespace {
 
-// The cloud is one-sided at `p` (normal `n`): the centroid of its points near `p` lies off it, and they
-// are one sheet (not a thin part whose other side lies across the normal: an ear thinner than the
-// sampling looks like the rim of a sheet, and its rim is no boundary). Near: the kLoopProbeNeighbours
-// nearest, or every point within `reach` when those are closer (a dense cloud). `scratch` holds them.
-bool one_sided(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet_offset, double reach,
-               std::vector<int32_t>& scratch) {
+// How the cloud reads at `p` (normal `n`): one-sided when the centroid of its points near `p` lies
+// off it and they are one sheet (not a thin part whose other side lies across the normal: an ear
+// thinner than the sampling looks like the rim of a sheet, and its rim is no boundary). Near: the
+// kLoopProbeNeighbours nearest, or every point within `reach` when those are closer (a dense cloud).
+// `scratch` holds them.
+enum class Sidedness { kOneSided, kCentred, kOtherSheet };
+Sidedness sidedness(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet_offset, double reach,
+                    std::vector<int32_t>& scratch) {
   int32_t idx[kLoopProbeNeighbours];
   double d2[kLoopProbeNeighbours];
   int found = cloud.knn(p, kLoopProbeNeighbours, idx, d2);
@@ -31,7 +33,7 @@ bool one_sided(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet
     near = scratch.data();
     found = static_cast<int>(scratch.size());
   }
-  if (found < 8) return true;
+  if (found < 8) return Sidedness::kOneSided;
   Vec3 c = Vec3::Zero();
   double r2 = 0;
   int off_sheet = 0;
@@ -41,10 +43,59 @@ bool one_sided(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet
     r2 += (q - p).squaredNorm();
     if (std::abs((q - p).dot(n)) > sheet_offset) ++off_sheet;
   }
-  if (off_sheet >= kOtherSheetShare * found) return false;
+  if (off_sheet >= kOtherSheetShare * found) return Sidedness::kOtherSheet;
   c /= found;
   const double rms = std::sqrt(r2 / found);
-  return (c - p).norm() > kOneSidedOffset * rms;
+  return (c - p).norm() > kOneSidedOffset * rms ? Sidedness::kOneSided : Sidedness::kCentred;
+}
+
+// Whether the cloud is one-sided along `loop` (vertices of `surrogate`, a real boundary) or the loop is
+// a gap of the sampling (topology_of): most of its voting vertices read one-sided (sidedness). A
+// vertex does not vote when its cloud point is isolated (at most kIsolatedPoints cloud points within
+// kIsolatedSpacings point spacings: an outlier the reference took in; 1% outliers on a tube, its rim
+// loop detoured through 14 of them that read as another sheet). A vertex that reads centred between
+// two loop neighbours that read one-sided is a notch of the loop (a missing rim triangle: the thin
+// tube's rim loop went in and out by 1.1-1.3 spacings, and 5 of its 12 vertices, the inner ones, had
+// the cloud on both sides within the probe); it reads as the cloud does at its neighbours' midpoint,
+// where the loop passes without the notch.
+bool one_sided_loop(const KnnIndex& cloud, double point_spacing, const SurrogateMesh& surrogate, double spacing,
+                    const std::vector<int32_t>& loop) {
+  const Mesh& mesh = surrogate.mesh;
+  const std::size_t n = loop.size();
+  const double sheet_offset = kOtherSheetOffset * spacing, reach = kLoopProbeSpacings * spacing;
+  std::vector<int32_t> scratch;
+  std::vector<char> votes(n, 1);
+  std::vector<Sidedness> read(n, Sidedness::kCentred);
+  for (std::size_t i = 0; i < n; ++i) {
+    const Vec3& p = mesh.vertices[loop[i]];
+    int32_t idx[kIsolatedPoints + 1];
+    double d2[kIsolatedPoints + 1];
+    if (point_spacing > 0 &&
+        cloud.knn_within(p, kIsolatedPoints + 1, kIsolatedSpacings * point_spacing, idx, d2) <= kIsolatedPoints) {
+      votes[i] = 0;
+      continue;
+    }
+    read[i] = sidedness(cloud, p, surrogate.normals[loop[i]], sheet_offset, reach, scratch);
+  }
+  int voters = 0, sided = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!votes[i]) continue;
+    ++voters;
+    if (read[i] == Sidedness::kOneSided) {
+      ++sided;
+      continue;
+    }
+    const std::size_t a = (i + n - 1) % n, b = (i + 1) % n;
+    if (read[i] != Sidedness::kCentred || a == i || !votes[a] || !votes[b] || read[a] != Sidedness::kOneSided ||
+        read[b] != Sidedness::kOneSided) {
+      continue;
+    }
+    const Vec3 mid = 0.5 * (mesh.vertices[loop[a]] + mesh.vertices[loop[b]]);
+    const Vec3 sum = surrogate.normals[loop[a]] + surrogate.normals[loop[b]];
+    const Vec3 normal = sum.norm() > 0 ? Vec3(sum.normalized()) : surrogate.normals[loop[i]];
+    if (sidedness(cloud, mid, normal, sheet_offset, reach, scratch) == Sidedness::kOneSided) ++sided;
+  }
+  return 2 * sided > voters;
 }
 
 // The radius of the largest empty disc of the cloud that `loop` (vertices of `mesh`) bounds, in point
@@ -254,7 +305,7 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
     if (!std::binary_search(directed.begin(), directed.end(), key(b, a))) next[a] = b;
   }
   std::vector<char> seen(nv, 0);
-  double global_spacing = -1;  // the cloud's point spacing, at the first short loop
+  double global_spacing = -1;  // the cloud's point spacing, at the first loop
   for (std::size_t start = 0; start < nv; ++start) {
     if (next[start] < 0 || seen[start]) continue;
     std::vector<int32_t> loop;
@@ -268,21 +319,9 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
       v = next[v];
     }
     bool real = length >= kShortLoopSpacings * spacing;
-    if (!real && cloud != nullptr) {
-      if (global_spacing < 0) global_spacing = estimate_sampling(*cloud).spacing_median;
-      real = empty_disc_spacings(*cloud, global_spacing, mesh, loop) >= kEmptyDiscSpacings;
-    }
-    if (real && cloud != nullptr) {
-      int sided = 0;
-      std::vector<int32_t> scratch;
-      for (int32_t w : loop) {
-        sided += one_sided(*cloud, mesh.vertices[w], surrogate.normals[w], kOtherSheetOffset * spacing,
-                           kLoopProbeSpacings * spacing, scratch)
-                     ? 1
-                     : 0;
-      }
-      real = 2 * sided > static_cast<int>(loop.size());
-    }
+    if (cloud != nullptr && global_spacing < 0) global_spacing = estimate_sampling(*cloud).spacing_median;
+    if (!real && cloud != nullptr) real = empty_disc_spacings(*cloud, global_spacing, mesh, loop) >= kEmptyDiscSpacings;
+    if (real && cloud != nullptr) real = one_sided_loop(*cloud, global_spacing, surrogate, spacing, loop);
     if (!real) {
       ++c.short_loops;
       --c.boundary_loops;

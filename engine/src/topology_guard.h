@@ -76,6 +76,9 @@ StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, cons
 // the sampling and counted as filled, like the short ones.
 // ... and at most kOtherSheetShare of them lie farther than kOtherSheetOffset sample spacings off its
 // tangent plane (else the vertex is on the rim of a part thinner than the sampling, two sheets).
+// Isolated vertices (kIsolatedPoints) do not vote; a vertex whose centroid alone fails, between two
+// loop neighbours that pass, is a notch of the loop and is read at their midpoint instead
+// (topology_guard.cpp, one_sided_loop).
 // The reach: on a dense cloud (the reference spacing 4-10 point spacings: 3M points, a reference capped
 // at kReferenceMaxSamples) the 32 nearest span under a spacing and see a full disk around a boundary
 // vertex a little inside the rim: the open ends of a 3M-point tube (streamed) had sided shares 0.26
@@ -88,6 +91,12 @@ constexpr double kLoopProbeSpacings = 1.5;
 constexpr double kOneSidedOffset = 0.3;
 constexpr double kOtherSheetShare = 0.2;
 constexpr double kOtherSheetOffset = 0.6;
+// A loop vertex whose cloud point has at most kIsolatedPoints cloud points (itself included) within
+// kIsolatedSpacings point spacings is an outlier the reference took in: it does not vote. On a sampled
+// sheet, even on its rim, about 14 lie that close (a half disc); the loop vertices of the bench runs had
+// at least 2 (bunny-merged's sparse scan lines), the outliers of a tube with 1% uniform outliers 1.
+constexpr int kIsolatedPoints = 1;
+constexpr double kIsolatedSpacings = 3.0;
 constexpr double kCoverSpacings = 2.0;
 constexpr int kCoverDenseNeighbours = 8;
 constexpr std::size_t kCoverProbes = 20000;  // cloud points probed (evenly strided)

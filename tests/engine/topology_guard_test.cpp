@@ -586,6 +586,48 @@ TEST(TopologyGuard, SmallHoleAroundAnEmptyDiscStaysOpen) {
       << "the hole's loop is no longer short: the test does not reach the rule";
 }
 
+// The cloud meshes at 1000 quads as a tube open at both ends (chi 0, 2 loops, 1 component).
+void expect_open_tube_at_1000_quads(const PointCloud& cloud) {
+  QuadrangulateOptions options;
+  options.target_faces = 1000;
+  StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+  ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+  expect_surface(*r, {1, 2, 0});
+}
+
+// A tube 0.05 in radius and 5 long (10000 points, 26 point spacings around, 2 reference spacings in
+// radius at 1000 quads) keeps both open ends. Its rim loops in the reference go in and out by 1.1-1.3
+// reference spacings (missing rim triangles), and the inner vertices of such a notch see the cloud on
+// both sides within the one-sided probe: half of a loop's vertices read centred, the loop counted as a
+// gap and the mesh's end was capped (chi 1, 1 loop; bench/sweep_unseen.py tube_thin_r0.05). A centred
+// vertex between two one-sided loop neighbours now reads at their midpoint (one_sided_loop). Seeds 5
+// and 6 were capped on main (of seeds 1-16, 5 were); no normals, as from a scan.
+TEST(TopologyGuard, ThinTubeKeepsBothEndsOpen) {
+  for (uint64_t seed : {5, 6}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    PointCloud cloud = testing::sample_cylinder(10000, 0.05, 5.0, seed);
+    cloud.normals.clear();
+    expect_open_tube_at_1000_quads(cloud);
+  }
+}
+
+// Outliers uniform in the bounding box of a tube (2% here): where some lie near a rim the reference
+// takes them in and its rim loop detours through them; the outliers read as another sheet (their
+// nearest points lie on the tube, off their plane), the loop counted as a gap and the rim was capped
+// (bench/sweep_unseen.py tube_out1, 1%: chi 1, 1 loop). Loop vertices on an isolated cloud point
+// (kIsolatedPoints) do not vote. These two clouds were capped on main (5 of 120 such runs were).
+TEST(TopologyGuard, OutliersAtARimDoNotCapIt) {
+  for (uint64_t seed : {46, 49}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    PointCloud cloud = testing::sample_cylinder(20000, 0.5, 4.0, seed % 6);
+    cloud.normals.clear();
+    std::mt19937_64 rng(seed + 100);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (int i = 0; i < 400; ++i) cloud.positions.push_back(Vec3(0.5 * u(rng), 0.5 * u(rng), 2.0 * u(rng)));
+    expect_open_tube_at_1000_quads(cloud);
+  }
+}
+
 // ... and a gap of the surrogate where the cloud has points (its faces removed over 3 spacings around
 // the pole of a fully sampled sphere: a loop of about 19 spacings, longer than kShortLoopSpacings) is
 // still counted as filled at both densities: the cloud is no rim there.

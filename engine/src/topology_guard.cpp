@@ -53,7 +53,7 @@ Sidedness sidedness(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double 
 // a gap of the sampling (topology_of): most of its voting vertices read one-sided (sidedness). A
 // vertex does not vote when its cloud point is isolated (at most kIsolatedPoints cloud points within
 // kIsolatedSpacings point spacings: an outlier the reference took in; 1% outliers on a tube, its rim
-// loop detoured through 14 of them that read as another sheet). A vertex that reads centred between
+// loop detoured through 12 of them that read as another sheet). A vertex that reads centred between
 // two loop neighbours that read one-sided is a notch of the loop (a missing rim triangle: the thin
 // tube's rim loop went in and out by 1.1-1.3 spacings, and 5 of its 12 vertices, the inner ones, had
 // the cloud on both sides within the probe); it reads as the cloud does at its neighbours' midpoint,

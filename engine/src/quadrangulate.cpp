@@ -392,14 +392,33 @@ struct Attempt {
   SizeField size_field;
 };
 
+// A reference whose closed pieces do not each face one way (bounds_solids) is no reading of the
+// cloud: its orientation crossed between two sheets closer than the sampling resolves and it meshed
+// them as one. Two unit spheres touching at a point (20k points, 1000 quads): the normals of one sphere
+// came out inward, the two met with their normals alike at the contact, and the coarse reference,
+// one genus-2 piece, faced out of its solid on one sphere and into it on the other (48% of its probes);
+// main returned that genus-2 piece with exit 0 (bench/sweep_unseen.py two_spheres_touch). A reading
+// is only taken from a reference that bounds solids.
+const CloudTopology* usable(const std::optional<CloudTopology>& reference) {
+  return reference && bounds_solids(*reference) ? &*reference : nullptr;
+}
 // Whether `t` has the cloud's topology as the attempt's references read it: either reference's, or
 // only the fine one's when the coarse reading depends on its bridges and the fine one's does not
 // (the coarse reference then cannot tell the cloud's handles from gaps it bridged: the pretzel of
-// 24000 points, seed 7, was returned with genus 0 for 3, the coarse reference's bridged reading).
+// 24000 points, seed 7, was returned with genus 0 for 3, the coarse reference's bridged reading), or
+// when the coarse one is no reading (usable).
 bool fine_reference_decides(const Attempt& attempt) {
-  if (!attempt.fine_reference || !bridges_change_reading(*attempt.reference)) return false;
-  const CloudTopology &coarse = *attempt.reference, &fine = *attempt.fine_reference;
-  return fine.components != coarse.components || fine.genus() != coarse.genus();
+  const CloudTopology* fine = usable(attempt.fine_reference);
+  if (fine == nullptr) return false;
+  if (usable(attempt.reference) == nullptr) return true;
+  const CloudTopology& coarse = *attempt.reference;
+  return bridges_change_reading(coarse) && (fine->components != coarse.components || fine->genus() != coarse.genus());
+}
+// Whether neither reference is a reading (usable): no mesh is the cloud's surface by matching them,
+// at any edge. The touching spheres above: the fine reference faced both ways too (49% of its
+// probes), and read genus 3 (2 without its bridges, the mesh's reading).
+bool references_undecided(const Attempt& attempt) {
+  return usable(attempt.reference) == nullptr && usable(attempt.fine_reference) == nullptr;
 }
 // Whether the references leave the cloud's topology in doubt: the coarse one's bridges change its
 // reading and so do the fine one's (pretzel_thin 40k: chi 0 in 2 pieces, chi 114 in 57 without its
@@ -412,7 +431,7 @@ bool fine_reference_decides(const Attempt& attempt) {
 // 9.9% of the cloud off the coarse reference (every bench model: at most 0.05%, the fine references
 // 0; pretzel_thin 40k 0.3% and 2.4%, its bridges in doubt).
 bool reference_in_doubt(const CloudTopology& reference) {
-  return bridges_change_reading(reference) || reference.uncovered > kMaxUncoveredShare;
+  return bridges_change_reading(reference) || reference.uncovered > kMaxUncoveredShare || !bounds_solids(reference);
 }
 bool references_in_doubt(const Attempt& attempt) {
   return reference_in_doubt(*attempt.reference) &&
@@ -427,9 +446,10 @@ bool covers_cloud(const Attempt& attempt) {
   return !references_in_doubt(attempt) || attempt.uncovered <= kMaxUncoveredShare;
 }
 bool matches_references(const TopologyReport& t, const Attempt& attempt) {
+  if (references_undecided(attempt)) return false;
   if (fine_reference_decides(attempt)) return topology_matches(t, *attempt.fine_reference);
-  return topology_matches(t, *attempt.reference) ||
-         (attempt.fine_reference && topology_matches(t, *attempt.fine_reference));
+  const CloudTopology* fine = usable(attempt.fine_reference);
+  return topology_matches(t, *attempt.reference) || (fine != nullptr && topology_matches(t, *fine));
 }
 
 // The target edge length h of a run (normalized units): from the options, or the guard's edge; never
@@ -865,8 +885,8 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   attempt.fit_rms = rms_distance(probe_distances) / cloud.norm.scale;
 
   // The fine reference only once a result differs from the coarse one, or when the coarse one's
-  // bridges change its reading (matches_references).
-  if (!attempt.fine_reference && (bridges_change_reading(*attempt.reference) ||
+  // bridges change its reading or it is no reading (matches_references).
+  if (!attempt.fine_reference && (bridges_change_reading(*attempt.reference) || !bounds_solids(*attempt.reference) ||
                                   !topology_matches(diag.quad_metrics.topology, *attempt.reference))) {
     QC_ASSIGN_OR_RETURN(attempt.fine_reference, reference_topology(cloud, 0, h, surrogate, s, progress));
     clock.lap("cloud_topology_fine");
@@ -906,6 +926,13 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
               fixed(sigma / spacing, 2) + " point spacings) are too few to mesh; need about " +
               std::to_string(static_cast<long long>(std::max(needed, 2 * n) / 100 + 1) * 100) +
               " (the cloud's surface: " + refs + "; tried " + tried + ")";
+  } else if (references_undecided(attempt)) {
+    message = "the cloud's sampling does not decide its topology (" + refs + "; tried " + tried +
+              "): the surface it reads faces out of its solid in places and into it in others, as where two "
+              "of its surfaces come closer to each other than the sampling resolves and its orientation "
+              "crosses between them (parts that touch, or a gap about a point spacing across); separate "
+              "the parts that touch, or sample the cloud more densely where its surfaces nearly meet" +
+              (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");
   } else if (!covers_cloud(attempt)) {
     // The references read the surface without the parts the mesh leaves out: thin parts (handles,
     // tubes) a few point spacings across, which no edge this sampling allows resolves.
@@ -1082,10 +1109,20 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
     diag.total_seconds = seconds_since(start);
     const TopologyReport& t = diag.quad_metrics.topology;
     const CloudTopology& ref = *attempt.reference;
-    std::string refs = describe(ref) + " at spacing " + fixed(ref.spacing * scale, 3);
+    const auto facing = [](const CloudTopology& r) {
+      return bounds_solids(r) ? std::string()
+                              : " (faces both ways: " + fixed(100 * r.crossed_facing, 2) + "% of its faces into its solid, the rest out)";
+    };
+    std::string refs = describe(ref) + facing(ref) + " at spacing " + fixed(ref.spacing * scale, 3);
     if (attempt.fine_reference) {
-      refs += ", or " + describe(*attempt.fine_reference) + " at " + fixed(attempt.fine_reference->spacing * scale, 3);
-      if (fine_reference_decides(attempt)) refs += "; the coarse reading depends on its bridges, the fine one decides";
+      refs += ", or " + describe(*attempt.fine_reference) + facing(*attempt.fine_reference) + " at " +
+              fixed(attempt.fine_reference->spacing * scale, 3);
+      if (references_undecided(attempt)) {
+        refs += "; neither reading bounds solids";
+      } else if (fine_reference_decides(attempt)) {
+        refs += bounds_solids(ref) ? "; the coarse reading depends on its bridges, the fine one decides"
+                                   : "; the coarse reading faces both ways, the fine one decides";
+      }
     }
     const bool enough = t.faces >= kMinFaces;
     const bool match = matches_references(t, attempt);
@@ -1130,7 +1167,10 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
       diag.counts["topology_mismatch"] = 1;
       return r;
     }
-    if (!finer_possible || options.uniform_size) return refusal(cloud, attempt, options, refs, tried);
+    // Undecided references stay so at any edge: refused now (a noisy cloud is refused for its noise).
+    if (!finer_possible || options.uniform_size || (references_undecided(attempt) && !cloud.noisy)) {
+      return refusal(cloud, attempt, options, refs, tried);
+    }
     earlier_seconds = seconds_since(start);
     attempt.edge = std::max(attempt.h * kRefineFactor, h_floor);
     attempt.noise_floor = kMinEdgeInNoiseRefined;

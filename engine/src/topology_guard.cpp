@@ -169,6 +169,133 @@ int remove_bridges(const SurrogateMesh& surrogate, SurrogateMesh* out) {
 
 namespace {
 
+// Whether the ray from `o` along `d` crosses triangle (a, b, c) at a parameter over `t_min`
+// (Moller-Trumbore).
+bool ray_crosses(const Vec3& o, const Vec3& d, const Vec3& a, const Vec3& b, const Vec3& c, double t_min) {
+  const Vec3 e1 = b - a, e2 = c - a, p = d.cross(e2);
+  const double det = e1.dot(p);
+  if (std::abs(det) < 1e-300) return false;
+  const Vec3 s = o - a;
+  const double u = s.dot(p) / det;
+  if (u < 0 || u > 1) return false;
+  const Vec3 q = s.cross(e1);
+  const double v = d.dot(q) / det;
+  if (v < 0 || u + v > 1) return false;
+  return e2.dot(q) / det > t_min;
+}
+
+// CloudTopology::crossed_facing of `mesh` (triangles); `real_boundary`: the vertices of its real
+// boundary loops (CloudTopology::boundary), whose pieces are not probed.
+double crossed_facing_share(const Mesh& mesh, double spacing, std::vector<Vec3> real_boundary) {
+  const std::size_t nf = mesh.face_count(), nv = mesh.vertices.size();
+  if (nf == 0) return 0;
+  // Pieces: faces joined through their vertices.
+  std::vector<int32_t> parent(nv);
+  for (std::size_t v = 0; v < nv; ++v) parent[v] = static_cast<int32_t>(v);
+  const auto find = [&](int32_t v) {
+    while (parent[v] != v) v = parent[v] = parent[parent[v]];
+    return v;
+  };
+  std::vector<uint64_t> edges;
+  edges.reserve(mesh.face_indices.size());
+  const auto key = [](int32_t a, int32_t b) {
+    if (a > b) std::swap(a, b);
+    return (static_cast<uint64_t>(static_cast<uint32_t>(a)) << 32) | static_cast<uint32_t>(b);
+  };
+  for (std::size_t f = 0; f < nf; ++f) {
+    const auto face = mesh.face(f);
+    for (std::size_t i = 0; i < face.size(); ++i) {
+      const int32_t a = find(face[i]), b = find(face[(i + 1) % face.size()]);
+      if (a != b) parent[a] = b;
+      edges.push_back(key(face[i], face[(i + 1) % face.size()]));
+    }
+  }
+  std::sort(edges.begin(), edges.end());
+  // A piece is probed when it is closed but for short loops (those counted as filled: a ray seldom
+  // leaves through one): none of its edges on a real boundary loop, none with more than two faces.
+  const auto less = [](const Vec3& a, const Vec3& b) {
+    return a.x() != b.x() ? a.x() < b.x() : a.y() != b.y() ? a.y() < b.y() : a.z() < b.z();
+  };
+  std::sort(real_boundary.begin(), real_boundary.end(), less);
+  const auto on_real_boundary = [&](int32_t v) {
+    return std::binary_search(real_boundary.begin(), real_boundary.end(), mesh.vertices[v], less);
+  };
+  std::vector<char> open(nv, 0);
+  for (std::size_t i = 0; i < edges.size();) {
+    std::size_t j = i;
+    while (j < edges.size() && edges[j] == edges[i]) ++j;
+    const int32_t a = static_cast<int32_t>(edges[i] >> 32), b = static_cast<int32_t>(edges[i] & 0xffffffffu);
+    if (j - i > 2 || (j - i == 1 && (on_real_boundary(a) || on_real_boundary(b)))) open[find(a)] = 1;
+    i = j;
+  }
+  std::vector<std::size_t> probes;  // faces of closed pieces, evenly strided
+  std::size_t closed_faces = 0;
+  for (std::size_t f = 0; f < nf; ++f) closed_faces += mesh.face_size(f) == 3 && !open[find(mesh.face(f)[0])] ? 1 : 0;
+  if (closed_faces == 0) return 0;
+  const std::size_t stride = std::max<std::size_t>(1, closed_faces / kFacingProbes);
+  for (std::size_t f = 0, k = 0; f < nf; ++f) {
+    if (mesh.face_size(f) != 3 || open[find(mesh.face(f)[0])]) continue;
+    if (k++ % stride == 0) probes.push_back(f);
+  }
+  // Candidate faces along a ray: those whose centroid lies within `reach` of one of its points
+  // marched `reach` apart (which finds every face of circumradius up to reach / 2), and the larger ones.
+  const double reach = kFacingMarchSpacings * spacing;
+  std::vector<Vec3> centroids;
+  std::vector<int32_t> centroid_face, large;
+  Vec3 lo = mesh.vertices.empty() ? Vec3::Zero() : mesh.vertices[0], hi = lo;
+  for (const Vec3& p : mesh.vertices) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
+  for (std::size_t g = 0; g < nf; ++g) {
+    if (mesh.face_size(g) != 3) continue;
+    const auto face = mesh.face(g);
+    const Vec3 c = (mesh.vertices[face[0]] + mesh.vertices[face[1]] + mesh.vertices[face[2]]) / 3.0;
+    double r = 0;
+    for (int32_t v : face) r = std::max(r, (mesh.vertices[v] - c).norm());
+    if (r > reach / 2) {
+      large.push_back(static_cast<int32_t>(g));
+    } else {
+      centroids.push_back(c);
+      centroid_face.push_back(static_cast<int32_t>(g));
+    }
+  }
+  StatusOr<KnnIndex> tree = KnnIndex::build(std::move(centroids));
+  if (!tree.is_ok()) return 0;
+  const double length = (hi - lo).norm() + reach;
+  std::vector<int32_t> stamp(nf, -1), near;
+  // Per piece: probes whose ray crosses the mesh an odd number of times (facing into the solid), and all.
+  std::vector<int> odd(nv, 0), all(nv, 0);
+  for (std::size_t k = 0; k < probes.size(); ++k) {
+    const std::size_t f = probes[k];
+    const auto face = mesh.face(f);
+    const Vec3 &a = mesh.vertices[face[0]], &b = mesh.vertices[face[1]], &c = mesh.vertices[face[2]];
+    const Vec3 n = (b - a).cross(c - a);
+    const double len = n.norm();
+    if (!(len > 0)) continue;
+    const Vec3 o = (a + b + c) / 3.0, d = n / len;
+    const double t_min = 1e-6 * std::sqrt(len);
+    int crossings = 0;
+    const auto test = [&](int32_t g) {
+      if (static_cast<std::size_t>(g) == f || stamp[g] == static_cast<int32_t>(k)) return;
+      stamp[g] = static_cast<int32_t>(k);
+      const auto other = mesh.face(g);
+      crossings += ray_crosses(o, d, mesh.vertices[other[0]], mesh.vertices[other[1]], mesh.vertices[other[2]], t_min) ? 1 : 0;
+    };
+    for (int32_t g : large) test(g);
+    for (double t = 0; t <= length; t += reach) {
+      tree->radius(o + t * d, reach, near);
+      for (int32_t i : near) test(centroid_face[i]);
+    }
+    const int32_t piece = find(face[0]);
+    ++all[piece];
+    odd[piece] += crossings % 2;
+  }
+  int crossed = 0, counted = 0;
+  for (std::size_t v = 0; v < nv; ++v) {
+    crossed += std::min(odd[v], all[v] - odd[v]);
+    counted += all[v];
+  }
+  return counted > 0 ? static_cast<double>(crossed) / counted : 0.0;
+}
+
 // CloudTopology::uncovered of `surrogate` over `cloud`.
 double uncovered_share(const SurrogateMesh& surrogate, double spacing, const KnnIndex& cloud) {
   const Mesh& mesh = surrogate.mesh;
@@ -205,6 +332,7 @@ double uncovered_share(const SurrogateMesh& surrogate, double spacing, const Knn
 CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud) {
   CloudTopology c = loop_topology(surrogate, spacing, cloud);
   if (cloud != nullptr) c.uncovered = uncovered_share(surrogate, spacing, *cloud);
+  c.crossed_facing = crossed_facing_share(surrogate.mesh, spacing, c.boundary);
   c.components_unbridged = c.components;
   c.boundary_loops_unbridged = c.boundary_loops;
   c.euler_unbridged = c.euler;
@@ -322,6 +450,8 @@ bool bridges_change_reading(const CloudTopology& reference) {
          (reference.components_unbridged != reference.components || reference.euler_unbridged != reference.euler ||
           reference.boundary_loops_unbridged != reference.boundary_loops);
 }
+
+bool bounds_solids(const CloudTopology& reference) { return reference.crossed_facing <= kMaxCrossedFacing; }
 
 std::string describe(int euler, int loops, int components) {
   return "chi " + std::to_string(euler) + ", " + std::to_string(loops) + (loops == 1 ? " boundary loop, " : " boundary loops, ") +

@@ -50,6 +50,13 @@ struct CloudTopology {
   // lie farther than kCoverSpacings spacings from every vertex of the surrogate (with `cloud` only):
   // parts of the cloud the reading leaves out.
   double uncovered = 0;
+  // The share of probes (kFacingProbes faces) of the reference's closed pieces (but for short loops)
+  // that face the other way from most probes of their piece: from a face's centroid along its
+  // normal a ray crosses the reference an even number of times when the face faces out of the solid
+  // its piece bounds, odd when into it. A closed embedded surface faces out of its solid (or into
+  // it) everywhere; a piece whose faces do both is none (kMaxCrossedFacing): its orientation crossed
+  // between two sheets closer than the sampling resolves, where it meshed them as one.
+  double crossed_facing = 0;
   double genus() const { return (2.0 * components - euler - boundary_loops) / 2.0; }
 };
 
@@ -91,6 +98,8 @@ constexpr double kOtherSheetOffset = 0.6;
 constexpr double kCoverSpacings = 2.0;
 constexpr int kCoverDenseNeighbours = 8;
 constexpr std::size_t kCoverProbes = 20000;  // cloud points probed (evenly strided)
+constexpr std::size_t kFacingProbes = 256;  // faces probed (evenly strided over the closed pieces)
+constexpr double kFacingMarchSpacings = 4;  // a probe's ray tests the faces within this many spacings of it
 CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud = nullptr);
 
 // True when `mesh` is a manifold with the components and the genus of `reference`. Loops are not
@@ -104,6 +113,17 @@ bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference
 // (tubes 2.5 point spacings in radius, 2 reference spacings across at 2.5) read genus 0 (seed 7)
 // and 1 (seed 1) for 3 at the coarse spacing, with 55 and 67 bridge faces; at 1.5 spacings, genus 3.
 bool bridges_change_reading(const CloudTopology& reference);
+
+// True when each closed piece of `reference` faces one way (CloudTopology::crossed_facing at most
+// kMaxCrossedFacing): it bounds solids, as a reading of a cloud must. Measured (256 probes): at most
+// 0.040 on the 32 runs of bench/compare_outputs.py (torus-noise-03; the pretzels and the holey plate
+// 0.004-0.012, the others 0.000) and 0.064 on the right runs of bench/sweep_unseen.py (the torus
+// with 5% outliers); 0.44-0.49 on two unit spheres touching and 1 or 2 point spacings apart, read as
+// one piece (one sphere's normals inward: the orientation crossed between them); 0.137 on two nested
+// boxes 3 spacings apart read as one piece of genus 44 (the fine reference, 0.000, reads the two
+// boxes); 0.174 on a sparse noisy torus read as two pieces (refused for its noise).
+constexpr double kMaxCrossedFacing = 0.1;
+bool bounds_solids(const CloudTopology& reference);
 
 // "chi -4, 2 boundary loops, 1 component" for messages.
 std::string describe(int euler, int loops, int components);

@@ -300,6 +300,33 @@ TEST(TopologyGuard, FlatEllipsoidIsRefusedNotMeshedAsADisc) {
   }
 }
 
+// Two unit spheres touching at a point (10k points each, 700 quads): near the contact they are
+// closer than a point spacing over a disc about 6 spacings across. The orientation crosses between
+// them there (one sphere's normals come out inward), both references mesh the two as one piece with
+// its faces pointing out of its solid on one sphere and into it on the other (CloudTopology::
+// crossed_facing 0.48 and 0.43), and main returned that piece as a torus (chi 0) with exit 0 (its
+// fine reference's reading; at 1000 quads the sweep's cloud came out genus 2: bench/sweep_unseen.py
+// two_spheres_touch). Two spheres, the two fused into one, or refused with a reason
+// (quadrangulate.cpp, references_undecided).
+TEST(TopologyGuard, TouchingSpheresAreTwoSpheresFusedOrRefused) {
+  PointCloud cloud;
+  for (int s = 0; s < 2; ++s) {
+    const PointCloud sphere = testing::sample_sphere(10000, 1.0, 19 + s);
+    for (const Vec3& p : sphere.positions) cloud.positions.push_back(p + Vec3(s == 0 ? -1.0 : 1.0, 0, 0));
+  }
+  QuadrangulateOptions options;
+  options.target_faces = 700;
+  StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+  if (!r.is_ok()) {
+    EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
+    EXPECT_NE(r.status().message().find("tried"), std::string::npos) << r.status().to_string();
+    return;
+  }
+  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+  const bool two = t.components == 2 && t.euler == 4, fused = t.components == 1 && t.euler == 2;
+  EXPECT_TRUE(t.manifold() && t.boundary_loops == 0 && (two || fused)) << describe_result(*r);
+}
+
 // The two sheets 2 spacings apart under Gaussian noise of 0.44 point spacings per coordinate (0.004 of
 // the diagonal; gen_cloud sheets 12000 --noise 0.004: kurtosis 1.64, 0.0035: 1.54): kurtosis over
 // 1.5, they do not come apart, and main meshed them as one sheet with exit 0. Refused now, for their
@@ -564,6 +591,26 @@ TEST(TopologyGuard, RimsOfDenseCloudsStayBoundaries) {
     const CloudTopology t = reference_of(holed_sphere(n, 6 * 0.05, 5), 0.05);
     EXPECT_EQ(t.boundary_loops, 1) << describe(t);
     EXPECT_EQ(t.euler, 1) << describe(t);
+  }
+}
+
+// The reference of two unit spheres touching at a point, from exact outward normals: each piece faces
+// out of its solid. With one sphere's normals inward, as the orientation left them on the cloud of
+// TouchingSpheresAreTwoSpheresFusedOrRefused, the contact joins the two into one piece that faces
+// out of its solid on one sphere and into it on the other: no reading (bounds_solids).
+TEST(TopologyGuard, ReferenceWhoseOrientationCrossesBetweenSheetsBoundsNoSolid) {
+  for (const bool inward : {false, true}) {
+    SCOPED_TRACE(inward ? "one sphere's normals inward" : "outward normals");
+    PointCloud cloud;
+    for (int s = 0; s < 2; ++s) {
+      const PointCloud sphere = testing::sample_sphere(10000, 1.0, 19 + s);
+      for (std::size_t i = 0; i < sphere.size(); ++i) {
+        cloud.positions.push_back(sphere.positions[i] + Vec3(s == 0 ? -1.0 : 1.0, 0, 0));
+        cloud.normals.push_back(inward && s == 0 ? Vec3(-sphere.normals[i]) : sphere.normals[i]);
+      }
+    }
+    const CloudTopology t = reference_of(cloud, 0.08);
+    EXPECT_EQ(bounds_solids(t), !inward) << describe(t) << ", crossed facing " << t.crossed_facing;
   }
 }
 

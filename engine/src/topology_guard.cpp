@@ -16,12 +16,14 @@ namespace quadcloud {
 
 namespace {
 
-// The cloud is one-sided at `p` (normal `n`): the centroid of its points near `p` lies off it, and they
-// are one sheet (not a thin part whose other side lies across the normal: an ear thinner than the
-// sampling looks like the rim of a sheet, and its rim is no boundary). Near: the kLoopProbeNeighbours
-// nearest, or every point within `reach` when those are closer (a dense cloud). `scratch` holds them.
-bool one_sided(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet_offset, double reach,
-               std::vector<int32_t>& scratch) {
+// How the cloud reads at `p` (normal `n`): one-sided when the centroid of its points near `p` lies
+// off it and they are one sheet (not a thin part whose other side lies across the normal: an ear
+// thinner than the sampling looks like the rim of a sheet, and its rim is no boundary). Near: the
+// kLoopProbeNeighbours nearest, or every point within `reach` when those are closer (a dense cloud).
+// `scratch` holds them.
+enum class Sidedness { kOneSided, kCentred, kOtherSheet };
+Sidedness sidedness(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet_offset, double reach,
+                    std::vector<int32_t>& scratch) {
   int32_t idx[kLoopProbeNeighbours];
   double d2[kLoopProbeNeighbours];
   int found = cloud.knn(p, kLoopProbeNeighbours, idx, d2);
@@ -31,7 +33,7 @@ bool one_sided(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet
     near = scratch.data();
     found = static_cast<int>(scratch.size());
   }
-  if (found < 8) return true;
+  if (found < 8) return Sidedness::kOneSided;
   Vec3 c = Vec3::Zero();
   double r2 = 0;
   int off_sheet = 0;
@@ -41,10 +43,59 @@ bool one_sided(const KnnIndex& cloud, const Vec3& p, const Vec3& n, double sheet
     r2 += (q - p).squaredNorm();
     if (std::abs((q - p).dot(n)) > sheet_offset) ++off_sheet;
   }
-  if (off_sheet >= kOtherSheetShare * found) return false;
+  if (off_sheet >= kOtherSheetShare * found) return Sidedness::kOtherSheet;
   c /= found;
   const double rms = std::sqrt(r2 / found);
-  return (c - p).norm() > kOneSidedOffset * rms;
+  return (c - p).norm() > kOneSidedOffset * rms ? Sidedness::kOneSided : Sidedness::kCentred;
+}
+
+// Whether the cloud is one-sided along `loop` (vertices of `surrogate`, a real boundary) or the loop is
+// a gap of the sampling (topology_of): most of its voting vertices read one-sided (sidedness). A
+// vertex does not vote when its cloud point is isolated (at most kIsolatedPoints cloud points within
+// kIsolatedSpacings point spacings: an outlier the reference took in; 1% outliers on a tube, its rim
+// loop detoured through 12 of them that read as another sheet). A vertex that reads centred between
+// two loop neighbours that read one-sided is a notch of the loop (a missing rim triangle: the thin
+// tube's rim loop went in and out by 1.1-1.3 spacings, and 5 of its 12 vertices, the inner ones, had
+// the cloud on both sides within the probe); it reads as the cloud does at its neighbours' midpoint,
+// where the loop passes without the notch.
+bool one_sided_loop(const KnnIndex& cloud, double point_spacing, const SurrogateMesh& surrogate, double spacing,
+                    const std::vector<int32_t>& loop) {
+  const Mesh& mesh = surrogate.mesh;
+  const std::size_t n = loop.size();
+  const double sheet_offset = kOtherSheetOffset * spacing, reach = kLoopProbeSpacings * spacing;
+  std::vector<int32_t> scratch;
+  std::vector<char> votes(n, 1);
+  std::vector<Sidedness> read(n, Sidedness::kCentred);
+  for (std::size_t i = 0; i < n; ++i) {
+    const Vec3& p = mesh.vertices[loop[i]];
+    int32_t idx[kIsolatedPoints + 1];
+    double d2[kIsolatedPoints + 1];
+    if (point_spacing > 0 &&
+        cloud.knn_within(p, kIsolatedPoints + 1, kIsolatedSpacings * point_spacing, idx, d2) <= kIsolatedPoints) {
+      votes[i] = 0;
+      continue;
+    }
+    read[i] = sidedness(cloud, p, surrogate.normals[loop[i]], sheet_offset, reach, scratch);
+  }
+  int voters = 0, sided = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!votes[i]) continue;
+    ++voters;
+    if (read[i] == Sidedness::kOneSided) {
+      ++sided;
+      continue;
+    }
+    const std::size_t a = (i + n - 1) % n, b = (i + 1) % n;
+    if (read[i] != Sidedness::kCentred || a == i || !votes[a] || !votes[b] || read[a] != Sidedness::kOneSided ||
+        read[b] != Sidedness::kOneSided) {
+      continue;
+    }
+    const Vec3 mid = 0.5 * (mesh.vertices[loop[a]] + mesh.vertices[loop[b]]);
+    const Vec3 sum = surrogate.normals[loop[a]] + surrogate.normals[loop[b]];
+    const Vec3 normal = sum.norm() > 0 ? Vec3(sum.normalized()) : surrogate.normals[loop[i]];
+    if (sidedness(cloud, mid, normal, sheet_offset, reach, scratch) == Sidedness::kOneSided) ++sided;
+  }
+  return 2 * sided > voters;
 }
 
 // The radius of the largest empty disc of the cloud that `loop` (vertices of `mesh`) bounds, in point
@@ -169,6 +220,133 @@ int remove_bridges(const SurrogateMesh& surrogate, SurrogateMesh* out) {
 
 namespace {
 
+// Whether the ray from `o` along `d` crosses triangle (a, b, c) at a parameter over `t_min`
+// (Moller-Trumbore).
+bool ray_crosses(const Vec3& o, const Vec3& d, const Vec3& a, const Vec3& b, const Vec3& c, double t_min) {
+  const Vec3 e1 = b - a, e2 = c - a, p = d.cross(e2);
+  const double det = e1.dot(p);
+  if (std::abs(det) < 1e-300) return false;
+  const Vec3 s = o - a;
+  const double u = s.dot(p) / det;
+  if (u < 0 || u > 1) return false;
+  const Vec3 q = s.cross(e1);
+  const double v = d.dot(q) / det;
+  if (v < 0 || u + v > 1) return false;
+  return e2.dot(q) / det > t_min;
+}
+
+// CloudTopology::crossed_facing of `mesh` (triangles); `real_boundary`: the vertices of its real
+// boundary loops (CloudTopology::boundary), whose pieces are not probed.
+double crossed_facing_share(const Mesh& mesh, double spacing, std::vector<Vec3> real_boundary) {
+  const std::size_t nf = mesh.face_count(), nv = mesh.vertices.size();
+  if (nf == 0) return 0;
+  // Pieces: faces joined through their vertices.
+  std::vector<int32_t> parent(nv);
+  for (std::size_t v = 0; v < nv; ++v) parent[v] = static_cast<int32_t>(v);
+  const auto find = [&](int32_t v) {
+    while (parent[v] != v) v = parent[v] = parent[parent[v]];
+    return v;
+  };
+  std::vector<uint64_t> edges;
+  edges.reserve(mesh.face_indices.size());
+  const auto key = [](int32_t a, int32_t b) {
+    if (a > b) std::swap(a, b);
+    return (static_cast<uint64_t>(static_cast<uint32_t>(a)) << 32) | static_cast<uint32_t>(b);
+  };
+  for (std::size_t f = 0; f < nf; ++f) {
+    const auto face = mesh.face(f);
+    for (std::size_t i = 0; i < face.size(); ++i) {
+      const int32_t a = find(face[i]), b = find(face[(i + 1) % face.size()]);
+      if (a != b) parent[a] = b;
+      edges.push_back(key(face[i], face[(i + 1) % face.size()]));
+    }
+  }
+  std::sort(edges.begin(), edges.end());
+  // A piece is probed when it is closed but for short loops (those counted as filled: a ray seldom
+  // leaves through one): none of its edges on a real boundary loop, none with more than two faces.
+  const auto less = [](const Vec3& a, const Vec3& b) {
+    return a.x() != b.x() ? a.x() < b.x() : a.y() != b.y() ? a.y() < b.y() : a.z() < b.z();
+  };
+  std::sort(real_boundary.begin(), real_boundary.end(), less);
+  const auto on_real_boundary = [&](int32_t v) {
+    return std::binary_search(real_boundary.begin(), real_boundary.end(), mesh.vertices[v], less);
+  };
+  std::vector<char> open(nv, 0);
+  for (std::size_t i = 0; i < edges.size();) {
+    std::size_t j = i;
+    while (j < edges.size() && edges[j] == edges[i]) ++j;
+    const int32_t a = static_cast<int32_t>(edges[i] >> 32), b = static_cast<int32_t>(edges[i] & 0xffffffffu);
+    if (j - i > 2 || (j - i == 1 && (on_real_boundary(a) || on_real_boundary(b)))) open[find(a)] = 1;
+    i = j;
+  }
+  std::vector<std::size_t> probes;  // faces of closed pieces, evenly strided
+  std::size_t closed_faces = 0;
+  for (std::size_t f = 0; f < nf; ++f) closed_faces += mesh.face_size(f) == 3 && !open[find(mesh.face(f)[0])] ? 1 : 0;
+  if (closed_faces == 0) return 0;
+  const std::size_t stride = std::max<std::size_t>(1, closed_faces / kFacingProbes);
+  for (std::size_t f = 0, k = 0; f < nf; ++f) {
+    if (mesh.face_size(f) != 3 || open[find(mesh.face(f)[0])]) continue;
+    if (k++ % stride == 0) probes.push_back(f);
+  }
+  // Candidate faces along a ray: those whose centroid lies within `reach` of one of its points
+  // marched `reach` apart (which finds every face of circumradius up to reach / 2), and the larger ones.
+  const double reach = kFacingMarchSpacings * spacing;
+  std::vector<Vec3> centroids;
+  std::vector<int32_t> centroid_face, large;
+  Vec3 lo = mesh.vertices.empty() ? Vec3::Zero() : mesh.vertices[0], hi = lo;
+  for (const Vec3& p : mesh.vertices) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
+  for (std::size_t g = 0; g < nf; ++g) {
+    if (mesh.face_size(g) != 3) continue;
+    const auto face = mesh.face(g);
+    const Vec3 c = (mesh.vertices[face[0]] + mesh.vertices[face[1]] + mesh.vertices[face[2]]) / 3.0;
+    double r = 0;
+    for (int32_t v : face) r = std::max(r, (mesh.vertices[v] - c).norm());
+    if (r > reach / 2) {
+      large.push_back(static_cast<int32_t>(g));
+    } else {
+      centroids.push_back(c);
+      centroid_face.push_back(static_cast<int32_t>(g));
+    }
+  }
+  StatusOr<KnnIndex> tree = KnnIndex::build(std::move(centroids));
+  if (!tree.is_ok()) return 0;
+  const double length = (hi - lo).norm() + reach;
+  std::vector<int32_t> stamp(nf, -1), near;
+  // Per piece: probes whose ray crosses the mesh an odd number of times (facing into the solid), and all.
+  std::vector<int> odd(nv, 0), all(nv, 0);
+  for (std::size_t k = 0; k < probes.size(); ++k) {
+    const std::size_t f = probes[k];
+    const auto face = mesh.face(f);
+    const Vec3 &a = mesh.vertices[face[0]], &b = mesh.vertices[face[1]], &c = mesh.vertices[face[2]];
+    const Vec3 n = (b - a).cross(c - a);
+    const double len = n.norm();
+    if (!(len > 0)) continue;
+    const Vec3 o = (a + b + c) / 3.0, d = n / len;
+    const double t_min = 1e-6 * std::sqrt(len);
+    int crossings = 0;
+    const auto test = [&](int32_t g) {
+      if (static_cast<std::size_t>(g) == f || stamp[g] == static_cast<int32_t>(k)) return;
+      stamp[g] = static_cast<int32_t>(k);
+      const auto other = mesh.face(g);
+      crossings += ray_crosses(o, d, mesh.vertices[other[0]], mesh.vertices[other[1]], mesh.vertices[other[2]], t_min) ? 1 : 0;
+    };
+    for (int32_t g : large) test(g);
+    for (double t = 0; t <= length; t += reach) {
+      tree->radius(o + t * d, reach, near);
+      for (int32_t i : near) test(centroid_face[i]);
+    }
+    const int32_t piece = find(face[0]);
+    ++all[piece];
+    odd[piece] += crossings % 2;
+  }
+  int crossed = 0, counted = 0;
+  for (std::size_t v = 0; v < nv; ++v) {
+    crossed += std::min(odd[v], all[v] - odd[v]);
+    counted += all[v];
+  }
+  return counted > 0 ? static_cast<double>(crossed) / counted : 0.0;
+}
+
 // CloudTopology::uncovered of `surrogate` over `cloud`.
 double uncovered_share(const SurrogateMesh& surrogate, double spacing, const KnnIndex& cloud) {
   const Mesh& mesh = surrogate.mesh;
@@ -205,6 +383,7 @@ double uncovered_share(const SurrogateMesh& surrogate, double spacing, const Knn
 CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud) {
   CloudTopology c = loop_topology(surrogate, spacing, cloud);
   if (cloud != nullptr) c.uncovered = uncovered_share(surrogate, spacing, *cloud);
+  c.crossed_facing = crossed_facing_share(surrogate.mesh, spacing, c.boundary);
   c.components_unbridged = c.components;
   c.boundary_loops_unbridged = c.boundary_loops;
   c.euler_unbridged = c.euler;
@@ -254,7 +433,7 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
     if (!std::binary_search(directed.begin(), directed.end(), key(b, a))) next[a] = b;
   }
   std::vector<char> seen(nv, 0);
-  double global_spacing = -1;  // the cloud's point spacing, at the first short loop
+  double global_spacing = -1;  // the cloud's point spacing, at the first loop
   for (std::size_t start = 0; start < nv; ++start) {
     if (next[start] < 0 || seen[start]) continue;
     std::vector<int32_t> loop;
@@ -268,21 +447,9 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
       v = next[v];
     }
     bool real = length >= kShortLoopSpacings * spacing;
-    if (!real && cloud != nullptr) {
-      if (global_spacing < 0) global_spacing = estimate_sampling(*cloud).spacing_median;
-      real = empty_disc_spacings(*cloud, global_spacing, mesh, loop) >= kEmptyDiscSpacings;
-    }
-    if (real && cloud != nullptr) {
-      int sided = 0;
-      std::vector<int32_t> scratch;
-      for (int32_t w : loop) {
-        sided += one_sided(*cloud, mesh.vertices[w], surrogate.normals[w], kOtherSheetOffset * spacing,
-                           kLoopProbeSpacings * spacing, scratch)
-                     ? 1
-                     : 0;
-      }
-      real = 2 * sided > static_cast<int>(loop.size());
-    }
+    if (cloud != nullptr && global_spacing < 0) global_spacing = estimate_sampling(*cloud).spacing_median;
+    if (!real && cloud != nullptr) real = empty_disc_spacings(*cloud, global_spacing, mesh, loop) >= kEmptyDiscSpacings;
+    if (real && cloud != nullptr) real = one_sided_loop(*cloud, global_spacing, surrogate, spacing, loop);
     if (!real) {
       ++c.short_loops;
       --c.boundary_loops;
@@ -322,6 +489,8 @@ bool bridges_change_reading(const CloudTopology& reference) {
          (reference.components_unbridged != reference.components || reference.euler_unbridged != reference.euler ||
           reference.boundary_loops_unbridged != reference.boundary_loops);
 }
+
+bool bounds_solids(const CloudTopology& reference) { return reference.crossed_facing <= kMaxCrossedFacing; }
 
 std::string describe(int euler, int loops, int components) {
   return "chi " + std::to_string(euler) + ", " + std::to_string(loops) + (loops == 1 ? " boundary loop, " : " boundary loops, ") +

@@ -50,6 +50,13 @@ struct CloudTopology {
   // lie farther than kCoverSpacings spacings from every vertex of the surrogate (with `cloud` only):
   // parts of the cloud the reading leaves out.
   double uncovered = 0;
+  // The share of probes (kFacingProbes faces) of the reference's closed pieces (but for short loops)
+  // that face the other way from most probes of their piece: from a face's centroid along its
+  // normal a ray crosses the reference an even number of times when the face faces out of the solid
+  // its piece bounds, odd when into it. A closed embedded surface faces out of its solid (or into
+  // it) everywhere; a piece whose faces do both is none (kMaxCrossedFacing): its orientation crossed
+  // between two sheets closer than the sampling resolves, where it meshed them as one.
+  double crossed_facing = 0;
   double genus() const { return (2.0 * components - euler - boundary_loops) / 2.0; }
 };
 
@@ -76,6 +83,9 @@ StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, cons
 // the sampling and counted as filled, like the short ones.
 // ... and at most kOtherSheetShare of them lie farther than kOtherSheetOffset sample spacings off its
 // tangent plane (else the vertex is on the rim of a part thinner than the sampling, two sheets).
+// Isolated vertices (kIsolatedPoints) do not vote; a vertex whose centroid alone fails, between two
+// loop neighbours that pass, is a notch of the loop and is read at their midpoint instead
+// (topology_guard.cpp, one_sided_loop).
 // The reach: on a dense cloud (the reference spacing 4-10 point spacings: 3M points, a reference capped
 // at kReferenceMaxSamples) the 32 nearest span under a spacing and see a full disk around a boundary
 // vertex a little inside the rim: the open ends of a 3M-point tube (streamed) had sided shares 0.26
@@ -88,9 +98,17 @@ constexpr double kLoopProbeSpacings = 1.5;
 constexpr double kOneSidedOffset = 0.3;
 constexpr double kOtherSheetShare = 0.2;
 constexpr double kOtherSheetOffset = 0.6;
+// A loop vertex whose cloud point has at most kIsolatedPoints cloud points (itself included) within
+// kIsolatedSpacings point spacings is an outlier the reference took in: it does not vote. On a sampled
+// sheet, even on its rim, about 14 lie that close (a half disc); the loop vertices of the bench runs had
+// at least 2 (bunny-merged's sparse scan lines), the outliers of a tube with 1% uniform outliers 1.
+constexpr int kIsolatedPoints = 1;
+constexpr double kIsolatedSpacings = 3.0;
 constexpr double kCoverSpacings = 2.0;
 constexpr int kCoverDenseNeighbours = 8;
 constexpr std::size_t kCoverProbes = 20000;  // cloud points probed (evenly strided)
+constexpr std::size_t kFacingProbes = 256;  // faces probed (evenly strided over the closed pieces)
+constexpr double kFacingMarchSpacings = 4;  // a probe's ray tests the faces within this many spacings of it
 CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud = nullptr);
 
 // True when `mesh` is a manifold with the components and the genus of `reference`. Loops are not
@@ -104,6 +122,17 @@ bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference
 // (tubes 2.5 point spacings in radius, 2 reference spacings across at 2.5) read genus 0 (seed 7)
 // and 1 (seed 1) for 3 at the coarse spacing, with 55 and 67 bridge faces; at 1.5 spacings, genus 3.
 bool bridges_change_reading(const CloudTopology& reference);
+
+// True when each closed piece of `reference` faces one way (CloudTopology::crossed_facing at most
+// kMaxCrossedFacing): it bounds solids, as a reading of a cloud must. Measured (256 probes): at most
+// 0.040 on the 32 runs of bench/compare_outputs.py (torus-noise-03; the pretzels and the holey plate
+// 0.004-0.012, the others 0.000) and 0.064 on the right runs of bench/sweep_unseen.py (the torus
+// with 5% outliers); 0.44-0.49 on two unit spheres touching and 1 or 2 point spacings apart, read as
+// one piece (one sphere's normals inward: the orientation crossed between them); 0.137 on two nested
+// boxes 3 spacings apart read as one piece of genus 44 (the fine reference, 0.000, reads the two
+// boxes); 0.174 on a sparse noisy torus read as two pieces (refused for its noise).
+constexpr double kMaxCrossedFacing = 0.1;
+bool bounds_solids(const CloudTopology& reference);
 
 // "chi -4, 2 boundary loops, 1 component" for messages.
 std::string describe(int euler, int loops, int components);

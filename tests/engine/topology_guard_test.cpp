@@ -300,6 +300,33 @@ TEST(TopologyGuard, FlatEllipsoidIsRefusedNotMeshedAsADisc) {
   }
 }
 
+// Two unit spheres touching at a point (10k points each, 700 quads): near the contact they are
+// closer than a point spacing over a disc about 6 spacings across. The orientation crosses between
+// them there (one sphere's normals come out inward), both references mesh the two as one piece with
+// its faces pointing out of its solid on one sphere and into it on the other (CloudTopology::
+// crossed_facing 0.48 and 0.43), and main returned that piece as a torus (chi 0) with exit 0 (its
+// fine reference's reading; at 1000 quads the sweep's cloud came out genus 2: bench/sweep_unseen.py
+// two_spheres_touch). Two spheres, the two fused into one, or refused with a reason
+// (quadrangulate.cpp, references_undecided).
+TEST(TopologyGuard, TouchingSpheresAreTwoSpheresFusedOrRefused) {
+  PointCloud cloud;
+  for (int s = 0; s < 2; ++s) {
+    const PointCloud sphere = testing::sample_sphere(10000, 1.0, 19 + s);
+    for (const Vec3& p : sphere.positions) cloud.positions.push_back(p + Vec3(s == 0 ? -1.0 : 1.0, 0, 0));
+  }
+  QuadrangulateOptions options;
+  options.target_faces = 700;
+  StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+  if (!r.is_ok()) {
+    EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
+    EXPECT_NE(r.status().message().find("tried"), std::string::npos) << r.status().to_string();
+    return;
+  }
+  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+  const bool two = t.components == 2 && t.euler == 4, fused = t.components == 1 && t.euler == 2;
+  EXPECT_TRUE(t.manifold() && t.boundary_loops == 0 && (two || fused)) << describe_result(*r);
+}
+
 // The two sheets 2 spacings apart under Gaussian noise of 0.44 point spacings per coordinate (0.004 of
 // the diagonal; gen_cloud sheets 12000 --noise 0.004: kurtosis 1.64, 0.0035: 1.54): kurtosis over
 // 1.5, they do not come apart, and main meshed them as one sheet with exit 0. Refused now, for their
@@ -567,6 +594,26 @@ TEST(TopologyGuard, RimsOfDenseCloudsStayBoundaries) {
   }
 }
 
+// The reference of two unit spheres touching at a point, from exact outward normals: each piece faces
+// out of its solid. With one sphere's normals inward, as the orientation left them on the cloud of
+// TouchingSpheresAreTwoSpheresFusedOrRefused, the contact joins the two into one piece that faces
+// out of its solid on one sphere and into it on the other: no reading (bounds_solids).
+TEST(TopologyGuard, ReferenceWhoseOrientationCrossesBetweenSheetsBoundsNoSolid) {
+  for (const bool inward : {false, true}) {
+    SCOPED_TRACE(inward ? "one sphere's normals inward" : "outward normals");
+    PointCloud cloud;
+    for (int s = 0; s < 2; ++s) {
+      const PointCloud sphere = testing::sample_sphere(10000, 1.0, 19 + s);
+      for (std::size_t i = 0; i < sphere.size(); ++i) {
+        cloud.positions.push_back(sphere.positions[i] + Vec3(s == 0 ? -1.0 : 1.0, 0, 0));
+        cloud.normals.push_back(inward && s == 0 ? Vec3(-sphere.normals[i]) : sphere.normals[i]);
+      }
+    }
+    const CloudTopology t = reference_of(cloud, 0.08);
+    EXPECT_EQ(bounds_solids(t), !inward) << describe(t) << ", crossed facing " << t.crossed_facing;
+  }
+}
+
 // A hole 8 point spacings across (radius 4) in a sphere of 8000 points: its loop in the reference is
 // under kShortLoopSpacings (about 11 reference spacings at 1000 quads), and the length alone counted it
 // as a gap of the sampling: the mesh came out closed with exit 0 (chi 2 for 1, bench/sweep_unseen.py
@@ -584,6 +631,48 @@ TEST(TopologyGuard, SmallHoleAroundAnEmptyDiscStaysOpen) {
   EXPECT_GT(r->diagnostics.counts.at("cloud_topology_spacing") * kShortLoopSpacings,
             2 * 3.14159265358979323846 * 4 * point_spacing)
       << "the hole's loop is no longer short: the test does not reach the rule";
+}
+
+// The cloud meshes at 1000 quads as a tube open at both ends (chi 0, 2 loops, 1 component).
+void expect_open_tube_at_1000_quads(const PointCloud& cloud) {
+  QuadrangulateOptions options;
+  options.target_faces = 1000;
+  StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+  ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+  expect_surface(*r, {1, 2, 0});
+}
+
+// A tube 0.05 in radius and 5 long (10000 points, 26 point spacings around, 2 reference spacings in
+// radius at 1000 quads) keeps both open ends. Its rim loops in the reference go in and out by 1.1-1.3
+// reference spacings (missing rim triangles), and the inner vertices of such a notch see the cloud on
+// both sides within the one-sided probe: half of a loop's vertices read centred, the loop counted as a
+// gap and the mesh's end was capped (chi 1, 1 loop; bench/sweep_unseen.py tube_thin_r0.05). A centred
+// vertex between two one-sided loop neighbours now reads at their midpoint (one_sided_loop). Seeds 5
+// and 6 were capped on main (of seeds 1-16, 5 were); no normals, as from a scan.
+TEST(TopologyGuard, ThinTubeKeepsBothEndsOpen) {
+  for (uint64_t seed : {5, 6}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    PointCloud cloud = testing::sample_cylinder(10000, 0.05, 5.0, seed);
+    cloud.normals.clear();
+    expect_open_tube_at_1000_quads(cloud);
+  }
+}
+
+// Outliers uniform in the bounding box of a tube (2% here): where some lie near a rim the reference
+// takes them in and its rim loop detours through them; the outliers read as another sheet (their
+// nearest points lie on the tube, off their plane), the loop counted as a gap and the rim was capped
+// (bench/sweep_unseen.py tube_out1, 1%: chi 1, 1 loop). Loop vertices on an isolated cloud point
+// (kIsolatedPoints) do not vote. These two clouds were capped on main (5 of 120 such runs were).
+TEST(TopologyGuard, OutliersAtARimDoNotCapIt) {
+  for (uint64_t seed : {46, 49}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    PointCloud cloud = testing::sample_cylinder(20000, 0.5, 4.0, seed % 6);
+    cloud.normals.clear();
+    std::mt19937_64 rng(seed + 100);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (int i = 0; i < 400; ++i) cloud.positions.push_back(Vec3(0.5 * u(rng), 0.5 * u(rng), 2.0 * u(rng)));
+    expect_open_tube_at_1000_quads(cloud);
+  }
 }
 
 // ... and a gap of the surrogate where the cloud has points (its faces removed over 3 spacings around

@@ -92,6 +92,8 @@ endif()
 quadcloud_add_test(pipeline_test SOURCES engine/quadrangulate_test.cpp engine/clean_mesh_test.cpp LIBS quadcloud_engine)
 quadcloud_add_test(topology_guard_test SOURCES engine/topology_guard_test.cpp LIBS quadcloud_engine quadcloud_io)
 target_include_directories(topology_guard_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+quadcloud_add_test(acute_edge_test SOURCES engine/acute_edge_test.cpp LIBS quadcloud_engine)
+target_include_directories(acute_edge_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 target_include_directories(pipeline_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 # quadrangulate() under failing allocations (this program replaces operator new).
 quadcloud_add_test(alloc_failure_test SOURCES engine/alloc_failure_test.cpp LIBS quadcloud_engine)

@@ -525,9 +525,10 @@ class FieldDirections {
   SideTask<Status> side_;
 };
 
-SurrogateOptions surrogate_options(const PreparedCloud& cloud, double spacing) {
+SurrogateOptions surrogate_options(const PreparedCloud& cloud, double spacing, const OrientedCloud& oriented) {
   SurrogateOptions options;
   options.spacing = spacing;
+  if (!oriented.crease.empty()) options.crease = &oriented.crease;
   if (cloud.noisy) options.fit_radius = std::max(options.fit_radius, kSurrogateFitInNoise * cloud.sigma() / spacing);
   return options;
 }
@@ -560,7 +561,7 @@ StatusOr<CloudTopology> reference_topology(const PreparedCloud& cloud, int level
   QC_ASSIGN_OR_RETURN(PointCloud working, make_working_cloud(full, s_ref, progress));
   QC_ASSIGN_OR_RETURN(FieldHalfway half, compute_field_normals(working, working_field_options(full, h_ref), progress));
   QC_ASSIGN_OR_RETURN(OrientedCloud oriented, transfer_normals(full, working, half.result, h_ref));
-  return estimate_cloud_topology(oriented.cloud, cloud.index, surrogate_options(cloud, s_ref), progress);
+  return estimate_cloud_topology(oriented.cloud, cloud.index, surrogate_options(cloud, s_ref, oriented), progress);
 }
 
 // Stages 7-9 on the surrogate (parameterize.h): its field, guided by the cloud's (each surrogate vertex
@@ -767,7 +768,7 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   QC_ASSIGN_OR_RETURN(std::vector<int32_t> samples, subsample_poisson(oriented.cloud, samples_options, progress));
   clock.lap("subsample");
   QC_ASSIGN_OR_RETURN(SurrogateMesh surrogate, build_surrogate_mesh(oriented.cloud, cloud.index, samples,
-                                                                    surrogate_options(cloud, s), progress));
+                                                                    surrogate_options(cloud, s, oriented), progress));
   clock.lap("surrogate_mesh");
   export_to(surrogate, diag);
 

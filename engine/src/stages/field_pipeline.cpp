@@ -53,9 +53,20 @@ StatusOr<FieldHalfway> run_first_half(const PointCloud& cloud, const FieldOption
   QC_ASSIGN_OR_RETURN(KnnGraph first, build_knn_graph(pts, nb, normals, spacing, unoriented, progress));
   r.thin.assign(n, 0);
   if (options.dense != nullptr) r.thin = find_thin_points(*options.dense, cloud.positions, normals, options.thin);
+  // Acute creases: their signs decided on their faces' normals; on a clean cloud their points are
+  // refit like the thin parts' (transfer_normals: the full cloud's normals near them).
+  // Only there: under noise two planes do not fit a neighbourhood better than one.
+  const std::vector<CreaseFrame> creases = options.dense != nullptr ? acute_crease_frames(index) : std::vector<CreaseFrame>(n);
+  r.crease.assign(n, 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (creases[i].own.squaredNorm() > 0) r.thin[i] = r.crease[i] = 1;
+  }
   QC_RETURN_IF_ERROR(orient_normals(pts, first, spacing, cloud.has_normals() ? cloud.normals : std::vector<Vec3>{},
                                     options.normals, normals, &r.orientation, progress,
-                                    options.dense != nullptr ? &r.thin : nullptr));
+                                    options.dense != nullptr ? &r.thin : nullptr, &creases));
+  for (std::size_t i = 0; i < n; ++i) {
+    if (creases[i].own.squaredNorm() > 0) normals[i] = rounded_normal(creases[i], normals[i]);
+  }
   timed("normals");
 
   KnnGraphOptions oriented = options.graph;

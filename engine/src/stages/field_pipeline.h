@@ -57,7 +57,8 @@ struct FieldResult {
   CrossField field;                      // angles, alignment weights, per-CSR-entry matchings and transport
   SingularityResult singularities;       // positions in input units
   OrientationReport orientation;
-  std::vector<uint8_t> thin;             // N flags of find_thin_points (all 0 without options.dense)
+  std::vector<uint8_t> thin;             // N flags of find_thin_points and of crease (all 0 without options.dense)
+  std::vector<uint8_t> crease;           // N flags: on an acute crease (acute_crease_frames; all 0 without options.dense)
   std::vector<StageTiming> timings;      // in order of execution
   double total_seconds = 0;
 };

@@ -66,9 +66,182 @@ Vec3 jet_normal(const std::vector<Vec3>& points, const int32_t* row, int k, std:
   return n;
 }
 
+// Two planes through a crease (issue 13: acute sharp edges). Near an edge where two faces meet at a
+// sharp angle a point's neighbourhood holds points of both faces: one plane fits neither, and the
+// PCA normal there lies across the wedge (for a dihedral under 90 degrees, perpendicular to its
+// bisector), so a point of either face takes a normal off its own face's and, oriented by Hoppe's
+// rule (which makes neighbouring normals agree), the normals of an acute wedge's two faces come out
+// pointing the same way (their outward normals are more than 90 degrees apart). split_crease() fits
+// two planes to such a neighbourhood (two-means of the offsets along the PCA normal, then rounds
+// of assigning each point to its nearer plane and refitting), and tells a crease from one curved
+// sheet by the residuals: the two planes' RMS residual under kCreaseResidualShare of the one
+// plane's, the one plane's over kCreaseMinResidual of the neighbourhood's RMS radius, the planes
+// at least kCreaseMinAngleDeg apart.
+constexpr double kCreaseResidualShare = 0.035;
+constexpr double kCreaseMinResidual = 0.1;
+constexpr double kCreaseMinAngleDeg = 15;
+constexpr int kCreaseRounds = 8;
+constexpr int kCreaseMinPlanePoints = 5;  // a plane of fewer fits any points
+// Neighbours (with the point) in the fit: at 17 a third of the points within 2 spacings of a 45
+// degree edge read as no crease (one face held fewer than kCreaseMinPlanePoints), at 32 under 6%.
+
+struct Crease {
+  bool found = false;  // two planes
+  bool acute = false;  // ... whose half-planes open at under kAcuteCreaseDeg
+  Vec3 centre[2] = {Vec3::Zero(), Vec3::Zero()};
+  Vec3 normal[2] = {Vec3::UnitZ(), Vec3::UnitZ()};
+  Vec3 away[2] = {Vec3::Zero(), Vec3::Zero()};  // in each plane, from the crease line into its points
+  // The frame of a point on plane `own`: its normal, and the other plane's normal signed to be
+  // consistent with it (one surface through the crease: n_own . away_other and n_other . away_own
+  // have the same sign, both negative on a convex edge, both positive on a concave one).
+  Vec3 line_point = Vec3::Zero(), line_direction = Vec3::UnitZ();
+  double rms_radius = 0;
+  CreaseFrame frame(int own, const Vec3& p) const {
+    CreaseFrame f;
+    const Vec3 r = p - line_point;
+    const double dist = (r - r.dot(line_direction) * line_direction).norm();
+    f.offset = rms_radius > 0 ? std::min(1.0, dist / rms_radius) : 1.0;
+    f.own = normal[own];
+    const Vec3& other = normal[1 - own];
+    const bool same = (f.own.dot(away[1 - own]) < 0) == (other.dot(away[own]) < 0);
+    f.other = same ? other : Vec3(-other);
+    return f;
+  }
+  // 0 or 1: the plane nearer `p`.
+  int side(const Vec3& p) const {
+    return std::abs((p - centre[1]).dot(normal[1])) < std::abs((p - centre[0]).dot(normal[0])) ? 1 : 0;
+  }
+};
+
+// The plane (centre, unit normal) of pts[j] for label[j] == which; its sum of squared residuals.
+double fit_plane(const Vec3* pts, const int* label, int k, int which, Vec3& centre, Vec3& normal) {
+  centre = Vec3::Zero();
+  int count = 0;
+  for (int j = 0; j < k; ++j) {
+    if (label[j] == which) centre += pts[j], ++count;
+  }
+  if (count < kCreaseMinPlanePoints) return -1;
+  centre /= count;
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (int j = 0; j < k; ++j) {
+    if (label[j] == which) cov += (pts[j] - centre) * (pts[j] - centre).transpose();
+  }
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+  eig.computeDirect(cov);
+  normal = eig.eigenvectors().col(0).normalized();
+  return std::max(0.0, eig.eigenvalues()(0));
+}
+
+Crease split_crease(const Vec3* pts, int k) {
+  Crease crease;
+  if (k < 2 * kCreaseMinPlanePoints || k > kCreaseNeighbours) return crease;
+  int label[kCreaseNeighbours];
+  for (int j = 0; j < k; ++j) label[j] = 0;
+  Vec3 c, n;
+  const double one = fit_plane(pts, label, k, 0, c, n);
+  double r2 = 0;
+  for (int j = 0; j < k; ++j) r2 += (pts[j] - c).squaredNorm();
+  if (!(one > kCreaseMinResidual * kCreaseMinResidual * r2)) return crease;
+  // Two-means of the offsets along the one plane's normal.
+  double threshold = 0;
+  for (int round = 0; round < 16; ++round) {
+    double lo = 0, hi = 0;
+    int n_lo = 0, n_hi = 0;
+    for (int j = 0; j < k; ++j) {
+      const double z = (pts[j] - c).dot(n);
+      if (z > threshold) hi += z, ++n_hi;
+      else lo += z, ++n_lo;
+    }
+    if (n_lo == 0 || n_hi == 0) return crease;
+    const double next = (lo / n_lo + hi / n_hi) / 2;
+    if (next == threshold) break;
+    threshold = next;
+  }
+  for (int j = 0; j < k; ++j) label[j] = (pts[j] - c).dot(n) > threshold ? 1 : 0;
+  double two = 0;
+  for (int round = 0; round < kCreaseRounds; ++round) {
+    const double a = fit_plane(pts, label, k, 0, crease.centre[0], crease.normal[0]);
+    const double b = fit_plane(pts, label, k, 1, crease.centre[1], crease.normal[1]);
+    if (a < 0 || b < 0) return crease;
+    two = a + b;
+    bool changed = false;
+    for (int j = 0; j < k; ++j) {
+      const int side = crease.side(pts[j]);
+      changed = changed || side != label[j];
+      label[j] = side;
+    }
+    if (!changed) break;
+  }
+  const double angle_cos = std::abs(crease.normal[0].dot(crease.normal[1]));
+  crease.found = two < kCreaseResidualShare * kCreaseResidualShare * one &&
+                 angle_cos < std::cos(kCreaseMinAngleDeg * kPi / 180);
+  if (!crease.found) return crease;
+  // The opening: the angle between the half-planes, from the crease line (the planes' intersection)
+  // to each plane's points (their centroids, across the line).
+  const Vec3 e = crease.normal[0].cross(crease.normal[1]).normalized();
+  Eigen::Matrix3d m;
+  m.row(0) = crease.normal[0].transpose();
+  m.row(1) = crease.normal[1].transpose();
+  m.row(2) = e.transpose();
+  const Vec3 q = m.colPivHouseholderQr().solve(
+      Vec3(crease.normal[0].dot(crease.centre[0]), crease.normal[1].dot(crease.centre[1]), e.dot(crease.centre[0])));
+  Vec3 d[2];
+  for (int side = 0; side < 2; ++side) {
+    d[side] = Vec3::Zero();
+    for (int j = 0; j < k; ++j) {
+      if (label[j] != side) continue;
+      const Vec3 r = pts[j] - q;
+      d[side] += r - r.dot(e) * e;
+    }
+  }
+  const double len = d[0].norm() * d[1].norm();
+  if (len > 0) crease.away[0] = d[0].normalized(), crease.away[1] = d[1].normalized();
+  crease.line_point = q;
+  crease.line_direction = e;
+  crease.rms_radius = std::sqrt(r2 / k);
+  crease.acute = q.allFinite() && len > 0 && d[0].dot(d[1]) > std::cos(kAcuteCreaseDeg * kPi / 180) * len;
+  return crease;
+}
+
+}  // namespace
+
+Vec3 rounded_normal(const CreaseFrame& frame, const Vec3& oriented) {
+  const Vec3 own = frame.own.dot(oriented) < 0 ? Vec3(-frame.own) : frame.own;
+  const Vec3 other = frame.own.dot(own) < 0 ? Vec3(-frame.other) : frame.other;
+  const double w = 0.5 * (1 - frame.offset);
+  const Vec3 n = (1 - w) * own + w * other;
+  const double len = n.norm();
+  return len > 0 ? Vec3(n / len) : own;
+}
+
+double crease_agreement(const Vec3& na, const CreaseFrame* fa, const Vec3& nb, const CreaseFrame* fb) {
+  const auto signed_like = [](const Vec3& v, const Vec3& n) { return v.dot(n) < 0 ? Vec3(-v) : v; };
+  if (fa != nullptr) {
+    // a's two faces signed like na; b's own face normal (or nb) against the nearer of them.
+    const Vec3 own = signed_like(fa->own, na);
+    const Vec3 other = fa->own.dot(own) < 0 ? Vec3(-fa->other) : fa->other;
+    const Vec3 ref = fb != nullptr ? signed_like(fb->own, nb) : nb;
+    return std::abs(ref.dot(own)) >= std::abs(ref.dot(other)) ? ref.dot(own) : ref.dot(other);
+  }
+  if (fb != nullptr) return crease_agreement(nb, fb, na, nullptr);
+  return na.dot(nb);
+}
+
+namespace {
+
 // Propagates orientation over a maximum-|n_i . n_j| spanning tree of one component from `seed`.
+// At a point with a crease frame (acute_crease_frames) the sign is decided on its faces' normals
+// (crease_agreement), with that agreement's cost.
 void propagate(const KnnGraph& graph, int32_t seed, std::vector<Vec3>& normals, std::vector<uint8_t>& done,
-               std::vector<int32_t>& members, const std::vector<uint8_t>* last) {
+               std::vector<int32_t>& members, const std::vector<uint8_t>* last,
+               const std::vector<CreaseFrame>* crease) {
+  const auto frame = [&](int32_t v) -> const CreaseFrame* {
+    return crease != nullptr && (*crease)[v].own.squaredNorm() > 0 ? &(*crease)[v] : nullptr;
+  };
+  // How `to` agrees with `from` (> 0: as it is; < 0: flipped).
+  const auto agreement = [&](int32_t from, int32_t to) {
+    return crease_agreement(normals[from], frame(from), normals[to], frame(to));
+  };
   using Item = std::pair<double, std::pair<int32_t, int32_t>>;  // (cost, (from, to))
   std::priority_queue<Item, std::vector<Item>, std::greater<Item>> heap;
   auto push_edges = [&](int32_t v) {
@@ -76,7 +249,7 @@ void propagate(const KnnGraph& graph, int32_t seed, std::vector<Vec3>& normals, 
       const int32_t w = graph.neighbors[e];
       if (done[w]) continue;
       const double penalty = last && ((*last)[v] || (*last)[w]) ? 1.0 : 0.0;
-      heap.push({1.0 - std::abs(normals[v].dot(normals[w])) + penalty, {v, w}});
+      heap.push({1.0 - std::abs(agreement(v, w)) + penalty, {v, w}});
     }
   };
   done[seed] = 1;
@@ -87,7 +260,7 @@ void propagate(const KnnGraph& graph, int32_t seed, std::vector<Vec3>& normals, 
     heap.pop();
     const auto [from, to] = edge;
     if (done[to]) continue;
-    if (normals[from].dot(normals[to]) < 0) normals[to] = -normals[to];
+    if (agreement(from, to) < 0) normals[to] = -normals[to];
     done[to] = 1;
     members.push_back(to);
     push_edges(to);
@@ -116,12 +289,28 @@ StatusOr<std::vector<Vec3>> estimate_normals(const std::vector<Vec3>& points, co
   return normals;
 }
 
+std::vector<CreaseFrame> acute_crease_frames(const KnnIndex& index) {
+  const std::vector<Vec3>& points = index.points();
+  const std::size_t n = points.size();
+  std::vector<CreaseFrame> out(n);
+  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+    int32_t idx[kCreaseNeighbours];
+    double d2[kCreaseNeighbours];
+    Vec3 pts[kCreaseNeighbours];
+    const int count = index.knn(points[i], kCreaseNeighbours, idx, d2, pts);
+    const Crease crease = split_crease(pts, count);
+    if (crease.acute) out[i] = crease.frame(crease.side(points[i]), points[i]);
+  }, 256);
+  return out;
+}
+
 Status orient_normals(const std::vector<Vec3>& points, const KnnGraph& graph, const std::vector<double>& spacing,
                       const std::vector<Vec3>& input_normals, const NormalOptions& options,
                       std::vector<Vec3>& normals, OrientationReport* report, Progress* progress,
-                      const std::vector<uint8_t>* last) {
+                      const std::vector<uint8_t>* last, const std::vector<CreaseFrame>* crease_normals) {
   const std::size_t n = points.size();
   if (last && last->size() != n) last = nullptr;
+  if (crease_normals && crease_normals->size() != n) crease_normals = nullptr;
   if (normals.size() != n || graph.num_points() != n || spacing.size() != n) {
     return Status(StatusCode::kInvalidArgument, "normals", "points, normals, spacing and graph differ in size");
   }
@@ -188,7 +377,7 @@ Status orient_normals(const std::vector<Vec3>& points, const KnnGraph& graph, co
     }
     for (int32_t v : comp) done[v] = 0;
     if (normals[seed].dot(points[seed] - c) < 0) normals[seed] = -normals[seed];
-    propagate(graph, seed, normals, done, members, last);
+    propagate(graph, seed, normals, done, members, last, crease_normals);
 
     // One global sign: signed volume (divergence theorem) on closed surfaces, else the input's vote.
     double volume = 0, volume_abs = 0;
@@ -308,6 +497,8 @@ Status refit_thin_parts(const KnnIndex& cloud_index, const KnnIndex& working_ind
   const int graph_k = std::min(k, 8);  // graph edges per point: the nearest kept neighbours
   std::vector<int32_t> nbr(m * graph_k, -1);
   std::vector<Vec3> fitted(m);
+  std::vector<Crease> creases(m);
+  std::vector<uint8_t> on_crease(m, 0), own_side(m, 0);
   parallel_for(static_cast<int64_t>(m), [&](int64_t a) {
     const int32_t i = members[a];
     int32_t idx[65];
@@ -318,12 +509,22 @@ Status refit_thin_parts(const KnnIndex& cloud_index, const KnnIndex& working_ind
     Vec3 mean = Vec3::Zero();
     int used = 0;
     int32_t kept[65];
+    // Near an acute crease: the fit of all of them (its plane lies across the wedge, which gives the
+    // surrogate its faces around the edge), signed by the faces' normals (crease_agreement).
+    int32_t crease_idx[kCreaseNeighbours];
+    double crease_d2[kCreaseNeighbours];
+    Vec3 pts[kCreaseNeighbours];
+    const Crease crease = split_crease(pts, cloud_index.knn(P[i], kCreaseNeighbours, crease_idx, crease_d2, pts));
+    const int own = crease.side(P[i]);
     for (int c = 0; c < found_k; ++c) {
       const Vec3 d = P[idx[c]] - P[i];
-      if (std::abs(d.dot(nt)) > max_plane_sin * d.norm()) continue;  // the other side, or off the plane
+      if (!crease.acute && std::abs(d.dot(nt)) > max_plane_sin * d.norm()) {
+        continue;  // the other side, or off the plane
+      }
       kept[used++] = idx[c];
       mean += P[idx[c]];
     }
+    if (crease.acute) creases[a] = crease, on_crease[a] = 1, own_side[a] = static_cast<uint8_t>(own);
     Vec3 nn = nt;
     if (used >= 6) {
       mean /= used;
@@ -349,6 +550,13 @@ Status refit_thin_parts(const KnnIndex& cloud_index, const KnnIndex& working_ind
     float weight;
     int32_t a, b;
   };
+  std::vector<CreaseFrame> frames(m);
+  for (std::size_t a = 0; a < m; ++a) {
+    if (on_crease[a]) frames[a] = creases[a].frame(own_side[a], P[members[a]]);
+  }
+  const auto refit_agreement = [&](int32_t a, int32_t b) {
+    return crease_agreement(fitted[a], on_crease[a] ? &frames[a] : nullptr, fitted[b], on_crease[b] ? &frames[b] : nullptr);
+  };
   std::vector<Edge> edges(m * graph_k, Edge{2.0f, -1, -1});
   parallel_for(static_cast<int64_t>(m), [&](int64_t a) {
     for (int c = 0; c < graph_k; ++c) {
@@ -357,7 +565,7 @@ Status refit_thin_parts(const KnnIndex& cloud_index, const KnnIndex& working_ind
       const Vec3 d = P[members[b]] - P[members[a]];
       const double len = d.norm();
       if (std::abs(d.dot(fitted[a])) > max_plane_sin * len || std::abs(d.dot(fitted[b])) > max_plane_sin * len) continue;
-      edges[a * graph_k + c] = {static_cast<float>(1 - std::abs(fitted[a].dot(fitted[b]))), static_cast<int32_t>(a), b};
+      edges[a * graph_k + c] = {static_cast<float>(1 - std::abs(refit_agreement(a, b))), static_cast<int32_t>(a), b};
     }
   }, 256);
   std::erase_if(edges, [](const Edge& e) { return e.a < 0; });
@@ -387,7 +595,7 @@ Status refit_thin_parts(const KnnIndex& cloud_index, const KnnIndex& working_ind
     const auto [ra, sa] = find(e.a);
     const auto [rb, sb] = find(e.b);
     if (ra == rb) continue;
-    const uint8_t opposite = fitted[e.a].dot(fitted[e.b]) < 0 ? 1 : 0;
+    const uint8_t opposite = refit_agreement(e.a, e.b) < 0 ? 1 : 0;
     parent[rb] = ra;
     flipped[rb] = sa ^ sb ^ opposite;
   }
@@ -438,6 +646,7 @@ Status refit_thin_parts(const KnnIndex& cloud_index, const KnnIndex& working_ind
   }
   for (std::size_t a = 0; a < m; ++a) {
     const int32_t i = members[a];
+    if (on_crease[a]) fitted[a] = rounded_normal(frames[a], fitted[a]);
     if (fitted[a].dot(normals[i]) < 0) ++rep.points_flipped;
     normals[i] = fitted[a];
   }

@@ -40,8 +40,37 @@ struct OrientationReport {
   int64_t points_inconsistent = 0;      // points whose propagated normal disagrees with their input sign
 };
 
+// Acute creases (issue 13): where two faces meet at an edge whose half-planes open at under
+// kAcuteCreaseDeg, a point's neighbourhood holds both faces, its fitted normal lies across the wedge,
+// and Hoppe's rule (neighbouring normals agree) orients the two faces' normals the same way, though
+// their outward normals are more than 90 degrees apart (a cone of height 1 on a disc of radius 1:
+// its whole base came out facing inward; a triangular prism of 30-45 degrees: one face along the edge).
+// acute_crease_frames() gives each such point the unit normal (unoriented) of its own face and the
+// other face's, signed to be consistent with it, by a two-plane fit of the point and its nearest
+// (kCreaseNeighbours with itself, in `index`), zeros elsewhere; orient_normals decides the signs at
+// those points on them.
+constexpr double kAcuteCreaseDeg = 80;
+struct CreaseFrame {
+  Vec3 own = Vec3::Zero();    // zero: no acute crease here
+  Vec3 other = Vec3::Zero();  // the other face's normal, consistent with +own
+  double offset = 1;          // distance from the crease line over the neighbourhood's RMS radius, at most 1
+};
+// The normal of the crease rounded over the neighbourhood (its faces' normals blended, half and half
+// on the crease line, the own face's alone from an RMS radius out), signed like `oriented`: where
+// the surface turns by more than 90 degrees within a point spacing, the surrogate's fans join the
+// faces across the edge only with normals that turn gradually (the two faces' normals are too far
+// apart, a fit across the wedge is one face's normal turned inward for the other).
+Vec3 rounded_normal(const CreaseFrame& frame, const Vec3& oriented);
+constexpr int kCreaseNeighbours = 32;
+std::vector<CreaseFrame> acute_crease_frames(const KnnIndex& index);
+// How the normal nb at a point agrees with na at a neighbour, each point with its crease frame or
+// null: na . nb off creases; at a crease, b's normal (its own face's, signed like nb) against the
+// nearer of a's two faces' normals, signed like na (> 0: consistent; < 0: nb should be flipped).
+double crease_agreement(const Vec3& na, const CreaseFrame* fa, const Vec3& nb, const CreaseFrame* fb);
+
 // With `last` (N flags, e.g. find_thin_points), the propagation enters flagged points only after
-// all others it can reach without them, and seeds off them.
+// all others it can reach without them, and seeds off them. With `crease_normals` (N, from
+// acute_crease_normals) the signs at crease points are decided on their faces' normals.
 // Orients `normals` (N unit vectors, modified in place) consistently over each component of `graph`
 // (points of dropped components keep their fit, oriented away from the cloud's centroid). When
 // `input_normals` is N long and trusted (see NormalOptions) its directions and signs are used.
@@ -49,7 +78,7 @@ struct OrientationReport {
 Status orient_normals(const std::vector<Vec3>& points, const KnnGraph& graph, const std::vector<double>& spacing,
                       const std::vector<Vec3>& input_normals, const NormalOptions& options,
                       std::vector<Vec3>& normals, OrientationReport* report = nullptr, Progress* progress = nullptr,
-                      const std::vector<uint8_t>* last = nullptr);
+                      const std::vector<uint8_t>* last = nullptr, const std::vector<CreaseFrame>* crease_normals = nullptr);
 
 }  // namespace quadcloud
 

@@ -118,6 +118,9 @@ void clip_cell(Cell& cell, const Vec2& q, int32_t j, Cell& scratch) {
 constexpr int kLocalSpacingNeighbours = 6;
 constexpr double kSampleSpacingRatio = 1.3;
 constexpr double kMaxLocalScale = 3.0;
+// The surface fit's normal may turn this far from a sample's cloud normal (surrogate_mesh.cpp, the
+// denoising fit): on the cone of height 1 on its base disc the fits along the rim turned 90 degrees.
+constexpr double kFitMaxTurnDeg = 60;
 
 // Triangles of sample i's Delaunay umbrella in its tangent plane, counter-clockwise about its normal.
 // They are the corners of i's Voronoi cell among its (filtered, projected) neighbours; the corner's
@@ -607,11 +610,46 @@ int64_t flip_edges(TriangleSet& set, const std::vector<Vec3>& pos, const std::ve
   return flips;
 }
 
-// Fill the boundary loops up to options.max_hole_perimeter that the cloud covers. A loop with no
+// A loop longer than max_hole_perimeter may still be a slit: the two sides of a gap under
+// kSlitWidth sample spacings, as along an acute edge, where the faces are closer than a spacing for
+// a spacing or two out from the edge and the fans of one face do not reach the other (a prism of 30
+// degrees: a slit 53 samples long the length of the edge; a cone of height 0.5 on its base disc: 201
+// vertices around its rim). Most of its vertices (kSlitShare) have a loop vertex at least 3 steps
+// away along the loop within kSlitWidth; loops of up to kSlitMaxVertices only (the fill is a cubic
+// dynamic programme). Its fill must still be covered by the cloud, as every hole's.
+constexpr double kSlitWidth = 1.5;
+constexpr double kSlitShare = 0.9;
+constexpr std::size_t kSlitMaxVertices = 256;
+// ... and at least this share of its vertices near an acute crease (SurrogateOptions::crease).
+constexpr double kSlitCreaseShare = 0.5;
+
+bool is_slit(const std::vector<int32_t>& loop, const std::vector<Vec3>& pos, double s,
+             const std::vector<uint8_t>& crease) {
+  const std::size_t n = loop.size();
+  if (n < 8 || n > kSlitMaxVertices || crease.empty()) return false;
+  std::size_t on_crease = 0;
+  for (int32_t v : loop) on_crease += crease[v] != 0;
+  if (static_cast<double>(on_crease) < kSlitCreaseShare * static_cast<double>(n)) return false;
+  const double width2 = kSlitWidth * kSlitWidth * s * s;
+  std::size_t paired = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    for (std::size_t j = 0; j < n; ++j) {
+      const std::size_t steps = std::min((i + n - j) % n, (j + n - i) % n);
+      if (steps >= 3 && (pos[loop[i]] - pos[loop[j]]).squaredNorm() <= width2) {
+        ++paired;
+        break;
+      }
+    }
+  }
+  return static_cast<double>(paired) >= kSlitShare * static_cast<double>(n);
+}
+
+// Fill the boundary loops up to options.max_hole_perimeter that the cloud covers (and slits). A loop with no
 // valid fill (it would fold or repeat an edge) loses the faces along it and is tried again, up to
 // kHoleRounds times, if it is at most options.max_regrow_perimeter long or a folding fill would be
 // covered (never an outer boundary: its fill faces against the normals).
 void close_holes(TriangleSet& set, const std::vector<Vec3>& pos, const std::vector<Vec3>& nrm,
+                 const std::vector<uint8_t>& crease,
                  const std::vector<double>& scale, const KnnIndex& cloud_index, const SurrogateOptions& options,
                  SurrogateMesh& out) {
   constexpr int kHoleRounds = 3;
@@ -622,7 +660,7 @@ void close_holes(TriangleSet& set, const std::vector<Vec3>& pos, const std::vect
       double s = 0;  // the loop's scale: the largest of its vertices'
       for (int32_t v : loop) s = std::max(s, scale[v]);
       const double length = perimeter(loop, pos);
-      if (length > options.max_hole_perimeter * s) continue;
+      if (length > options.max_hole_perimeter * s && !is_slit(loop, pos, s, crease)) continue;
       const FillResult r = fill_loop(loop, pos, nrm, cloud_index, options.max_hole_gap * s,
                                      options.max_hole_cap * s, set, out.hole_faces_added);
       if (r == FillResult::kFilled) ++out.holes_filled;
@@ -656,6 +694,9 @@ Status check_options(const PointCloud& cloud, const std::vector<int32_t>& sample
   if (!cloud.has_normals()) return Status(StatusCode::kInvalidArgument, kStage, "oriented normals required");
   if (!(o.spacing > 0) || !std::isfinite(o.spacing)) {
     return Status(StatusCode::kInvalidArgument, kStage, "spacing must be a positive finite length");
+  }
+  if (o.crease != nullptr && o.crease->size() != cloud.size()) {
+    return Status(StatusCode::kInvalidArgument, kStage, "crease flags must be one per cloud point");
   }
   if (!(o.neighbour_radius > 0) || !(o.max_circumradius > 0) || o.max_neighbours < 3 || o.min_votes < 1 ||
       o.min_votes > 3 || !(o.max_hole_perimeter >= 0) || !(o.max_hole_gap >= 0) || !(o.max_hole_cap >= 0) || !(o.fit_radius >= 0) ||
@@ -743,8 +784,18 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnI
         .k = 10, .radius = options.fit_radius * s, .max_k = 64, .iterations = 2, .quadric = true};
     QC_ASSIGN_OR_RETURN(SurfaceFrames frames,
                         project_to_surface_frames(cloud_index, cloud.normals, pos, nrm, fit, progress));
-    pos = std::move(frames.positions);
-    nrm = std::move(frames.normals);
+    // A fit whose normal turns more than kFitMaxTurnDeg from the sample's own is across a crease
+    // that one quadric does not follow (an acute edge: its plane lies across the wedge, its sign is
+    // a toss-up): the sample stays as it was, a cloud point with its normal.
+    const double min_cos = std::cos(radians(kFitMaxTurnDeg));
+    const auto on_crease = [&](std::size_t i) {
+      return options.crease != nullptr && (*options.crease)[samples[i]] != 0;
+    };
+    for (std::size_t i = 0; i < m; ++i) {
+      if (on_crease(i) && frames.normals[i].dot(nrm[i]) < min_cos) continue;
+      pos[i] = frames.positions[i];
+      nrm[i] = frames.normals[i];
+    }
   }
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.1));
 
@@ -775,7 +826,12 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnI
   out.nonmanifold_fixes = fix_nonmanifold_vertices(set);
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.6));
 
-  close_holes(set, pos, nrm, scale, cloud_index, options, out);
+  std::vector<uint8_t> crease;  // per sample: near an acute crease
+  if (options.crease != nullptr) {
+    crease.resize(m);
+    for (std::size_t i = 0; i < m; ++i) crease[i] = (*options.crease)[samples[i]];
+  }
+  close_holes(set, pos, nrm, crease, scale, cloud_index, options, out);
   const auto [components, faces] = drop_small_components(set, options.min_component_share);
   out.components_dropped = components;
   out.faces_in_dropped_components = faces;

@@ -93,6 +93,20 @@ StatusOr<OrientedCloud> transfer_normals(const FullCloud& cloud, WorkingNearest 
               out.cloud.positions.begin() + begin);
     for (int64_t i = begin; i < end; ++i) out.cloud.normals[i] = field.normals[out.nearest_working[i]];
   }, 1 << 14);
+  std::vector<Vec3> crease_points;
+  for (std::size_t w = 0; w < field.crease.size(); ++w) {
+    if (field.crease[w]) crease_points.push_back(field.positions[w]);
+  }
+  if (!crease_points.empty()) {
+    QC_ASSIGN_OR_RETURN(const KnnIndex crease_index, KnnIndex::build(std::move(crease_points)));
+    const double reach2 = kCreaseReachPerEdge * kCreaseReachPerEdge * h * h;
+    out.crease.assign(n, 0);
+    parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+      int32_t q = 0;
+      double d2 = 0;
+      out.crease[i] = crease_index.knn(cloud.points.positions[i], 1, &q, &d2) == 1 && d2 <= reach2;
+    }, 1024);
+  }
   if (!cloud.noisy) {
     ThinPartOptions thin_parts;
     thin_parts.margin = kThinPartMarginPerEdge * h;

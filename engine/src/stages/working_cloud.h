@@ -34,6 +34,10 @@ constexpr double kThinPartRadiusPerEdge = 1.0;
 constexpr double kThinPartMinOffsetInSpacings = 1.5;
 // working points this close to a thin one are refit with it and give it its orientation.
 constexpr double kThinPartMarginPerEdge = 1.0;
+// Full-cloud points this many target edges from a working point on an acute crease are near it
+// (OrientedCloud::crease: the surrogate keeps their own normals where its fit turns, and fills slits
+// along them).
+constexpr double kCreaseReachPerEdge = 1.0;
 // A noisy cloud's working points are projected onto fits of at most this many full-cloud points.
 constexpr int kNoiseFitMaxNeighbours = 128;
 
@@ -68,6 +72,8 @@ struct OrientedCloud {
   PointCloud cloud;                      // the full cloud's points with unit normals
   std::vector<int32_t> nearest_working;  // per full-cloud point: its working point
   bool thin_parts_refit = false;         // refit_thin_parts ran (clean clouds)
+  std::vector<uint8_t> crease;           // per full-cloud point: within kCreaseReachPerEdge target edges of a
+                                         // working point on an acute crease (empty when there is none)
   ThinPartReport thin;
   // "thin_part_working_points", "thin_part_points_refit", "thin_part_points_flipped" (when refit).
   void export_to(Diagnostics& diag) const;

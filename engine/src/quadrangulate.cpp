@@ -390,6 +390,8 @@ struct Attempt {
   // to this one (size_field.h); out: that field's figures.
   double graded_max_edge = 0;
   SizeField size_field;
+  // out: full-cloud points near an acute crease (OrientedCloud::crease), at the last run.
+  std::size_t crease_points = 0;
 };
 
 // Whether `t` has the cloud's topology as the attempt's references read it: either reference's, or
@@ -427,6 +429,17 @@ bool covers_cloud(const Attempt& attempt) {
   return !references_in_doubt(attempt) || attempt.uncovered <= kMaxUncoveredShare;
 }
 bool matches_references(const TopologyReport& t, const Attempt& attempt) {
+  // Along an acute crease a mesh loop the references do not have is the edge torn open (the genus
+  // stays that of the surface: a slit along the rim of a cone of height 0.5 on its base, chi 1 with
+  // 1 loop for chi 2, passed).
+  if (attempt.crease_points > 0 &&
+      t.boundary_loops > std::max(attempt.reference->boundary_loops,
+                                  attempt.fine_reference ? attempt.fine_reference->boundary_loops : 0)) {
+    return false;
+  }
+  // ... and the fine reference decides there: the coarse one's surrogate, at 2.5 point spacings,
+  // joins the faces of an acute edge in places only (a cone on its base read 2 or 3 pieces).
+  if (attempt.crease_points > 0 && attempt.fine_reference) return topology_matches(t, *attempt.fine_reference);
   if (fine_reference_decides(attempt)) return topology_matches(t, *attempt.fine_reference);
   return topology_matches(t, *attempt.reference) ||
          (attempt.fine_reference && topology_matches(t, *attempt.fine_reference));
@@ -759,6 +772,8 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
                       nearest_task.started() ? nearest_task.wait() : nearest_working_points(full, working));
   QC_ASSIGN_OR_RETURN(OrientedCloud oriented, transfer_normals(full, std::move(nearest), field, h));
   oriented.export_to(diag);
+  attempt.crease_points = static_cast<std::size_t>(std::count(oriented.crease.begin(), oriented.crease.end(), 1));
+  if (attempt.crease_points > 0) diag.counts["acute_crease_points"] = static_cast<double>(attempt.crease_points);
   clock.lap("transfer");
 
   // Stage 7 structure: the surrogate triangulation at a resolution set by h, not by the input size.
@@ -865,9 +880,9 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   attempt.uncovered = uncovered_share(cloud, probe_distances, h, *attempt.reference);
   attempt.fit_rms = rms_distance(probe_distances) / cloud.norm.scale;
 
-  // The fine reference only once a result differs from the coarse one, or when the coarse one's
-  // bridges change its reading (matches_references).
-  if (!attempt.fine_reference && (bridges_change_reading(*attempt.reference) ||
+  // The fine reference only once a result differs from the coarse one, when the coarse one's
+  // bridges change its reading, or along acute creases (matches_references).
+  if (!attempt.fine_reference && (bridges_change_reading(*attempt.reference) || attempt.crease_points > 0 ||
                                   !topology_matches(diag.quad_metrics.topology, *attempt.reference))) {
     QC_ASSIGN_OR_RETURN(attempt.fine_reference, reference_topology(cloud, 0, h, surrogate, s, progress));
     clock.lap("cloud_topology_fine");
@@ -916,6 +931,15 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
               "cloud's topology read at it (" + refs + ") may not be the surface's; sample the thin parts " +
               "about twice as densely (about " + std::to_string(static_cast<long long>(2 * n / 100 + 1) * 100) +
               " points)" + (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");
+  } else if (attempt.crease_points > 0) {
+    // Faces meeting at an acute edge are closer than a sample spacing near it: the surrogate tears or
+    // bridges the edge there (a cone of height 0.5 on its base, rim at 26.6 degrees, at 3000 quads).
+    message = "the mesh does not keep the cloud's topology (" + refs + ") at any edge down to " +
+              fixed(attempt.h * scale, 4) + " (tried " + tried + "): the surface has sharp edges where its " +
+              "faces meet at under " + std::to_string(static_cast<int>(kAcuteCreaseDeg)) + " degrees (" +
+              std::to_string(attempt.crease_points) + " points near them), which the mesh tears open or " +
+              "bridges; round those edges" +
+              (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");
   } else {
     message = "the mesh does not keep the cloud's topology (" + refs + ") at any edge down to " +
               fixed(attempt.h * scale, 4) + " (tried " + tried + "); sample the thin parts about twice " +

@@ -283,6 +283,13 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
       }
       real = 2 * sided > static_cast<int>(loop.size());
     }
+    if (real && !surrogate.crease.empty()) {
+      // Along an acute crease (SurrogateOptions::crease) a loop is a slit the surrogate did not
+      // close, the cloud's surface going on across the edge: no boundary.
+      std::size_t on_crease = 0;
+      for (int32_t w : loop) on_crease += surrogate.crease[w] != 0;
+      real = 2 * on_crease < loop.size();
+    }
     if (!real) {
       ++c.short_loops;
       --c.boundary_loops;

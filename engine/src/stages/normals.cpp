@@ -301,6 +301,21 @@ std::vector<CreaseFrame> acute_crease_frames(const KnnIndex& index) {
     const Crease crease = split_crease(pts, count);
     if (crease.acute) out[i] = crease.frame(crease.side(points[i]), points[i]);
   }, 256);
+  // An edge is a band of crease points: one with fewer than kCreaseMinNeighbours others among its
+  // nearest is a chance fit (a few on camelhead's curled ears).
+  std::vector<uint8_t> keep(n, 0);
+  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+    if (out[i].own.squaredNorm() == 0) return;
+    int32_t idx[kCreaseNeighbours];
+    double d2[kCreaseNeighbours];
+    const int count = index.knn(points[i], kCreaseNeighbours, idx, d2);
+    int others = 0;
+    for (int c = 0; c < count; ++c) others += idx[c] != i && out[idx[c]].own.squaredNorm() > 0;
+    keep[i] = others >= kCreaseMinNeighbours;
+  }, 256);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!keep[i]) out[i] = CreaseFrame();
+  }
   return out;
 }
 
@@ -457,8 +472,9 @@ std::vector<uint8_t> find_thin_points(const KnnIndex& dense, const std::vector<V
 
 Status refit_thin_parts(const KnnIndex& cloud_index, const KnnIndex& working_index, const std::vector<uint8_t>& thin,
                         const std::vector<int32_t>& nearest_working, const ThinPartOptions& options,
-                        std::vector<Vec3>& normals, ThinPartReport* report) {
+                        std::vector<Vec3>& normals, ThinPartReport* report, const std::vector<uint8_t>* near_crease) {
   const std::size_t n = cloud_index.size(), nw = working_index.size();
+  if (near_crease != nullptr && near_crease->size() != n) near_crease = nullptr;
   if (thin.size() != nw || nearest_working.size() != n || normals.size() != n) {
     return Status(StatusCode::kInvalidArgument, "normals", "thin parts: mismatched sizes");
   }
@@ -514,7 +530,9 @@ Status refit_thin_parts(const KnnIndex& cloud_index, const KnnIndex& working_ind
     int32_t crease_idx[kCreaseNeighbours];
     double crease_d2[kCreaseNeighbours];
     Vec3 pts[kCreaseNeighbours];
-    const Crease crease = split_crease(pts, cloud_index.knn(P[i], kCreaseNeighbours, crease_idx, crease_d2, pts));
+    const Crease crease = near_crease != nullptr && (*near_crease)[i]
+                              ? split_crease(pts, cloud_index.knn(P[i], kCreaseNeighbours, crease_idx, crease_d2, pts))
+                              : Crease();
     const int own = crease.side(P[i]);
     for (int c = 0; c < found_k; ++c) {
       const Vec3 d = P[idx[c]] - P[i];

@@ -62,6 +62,7 @@ struct CreaseFrame {
 // apart, a fit across the wedge is one face's normal turned inward for the other).
 Vec3 rounded_normal(const CreaseFrame& frame, const Vec3& oriented);
 constexpr int kCreaseNeighbours = 32;
+constexpr int kCreaseMinNeighbours = 8;
 std::vector<CreaseFrame> acute_crease_frames(const KnnIndex& index);
 // How the normal nb at a point agrees with na at a neighbour, each point with its crease frame or
 // null: na . nb off creases; at a crease, b's normal (its own face's, signed like nb) against the
@@ -119,9 +120,13 @@ std::vector<uint8_t> find_thin_points(const KnnIndex& dense, const std::vector<V
 
 // Refits around the `thin` working points (find_thin_points; `working_index` over the working
 // points): `nearest_working[i]` is the working point of full-cloud point i, `normals` (one per
-// full-cloud point, the transferred ones) are refit in place. kInvalidArgument on bad sizes.
+// full-cloud point, the transferred ones) are refit in place. Points flagged in `near_crease` (one
+// per full-cloud point, or null: near a working point on an acute crease) that sit on one (their
+// kCreaseNeighbours nearest fit two planes) take its rounded normal, their signs decided on its
+// faces' normals. kInvalidArgument on bad sizes.
 Status refit_thin_parts(const KnnIndex& cloud_index, const KnnIndex& working_index, const std::vector<uint8_t>& thin,
                         const std::vector<int32_t>& nearest_working, const ThinPartOptions& options,
-                        std::vector<Vec3>& normals, ThinPartReport* report = nullptr);
+                        std::vector<Vec3>& normals, ThinPartReport* report = nullptr,
+                        const std::vector<uint8_t>* near_crease = nullptr);
 
 }  // namespace quadcloud

@@ -840,6 +840,10 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnI
   out.edge_flips = flip_edges(set, pos, nrm, options.flip_passes);
   if (set.alive_count() == 0) return Status(StatusCode::kDegenerateInput, kStage, "no faces left after repair");
   QC_RETURN_IF_ERROR(emit_mesh(set, pos, nrm, samples, out));
+  if (options.crease != nullptr) {
+    out.crease.resize(out.source.size());
+    for (std::size_t v = 0; v < out.source.size(); ++v) out.crease[v] = (*options.crease)[out.source[v]];
+  }
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 1.0));
   return out;
 }

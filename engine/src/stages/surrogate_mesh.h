@@ -56,6 +56,7 @@ struct SurrogateMesh {
   Mesh mesh;                    // triangles, counter-clockwise seen from the side the normals point to
   std::vector<int32_t> source;  // V: vertex i is cloud point source[i] (moved onto the local surface fit
                                 // unless fit_radius is 0)
+  std::vector<uint8_t> crease;  // V flags (with SurrogateOptions::crease, else empty): near an acute crease
   std::vector<Vec3> normals;    // V unit normals the mesh was built and oriented with (the fit's, along
                                 // the cloud's normals; the cloud's own when fit_radius is 0)
   int64_t faces_proposed = 0;   // distinct triangles proposed by the fans

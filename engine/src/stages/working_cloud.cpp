@@ -111,7 +111,8 @@ StatusOr<OrientedCloud> transfer_normals(const FullCloud& cloud, WorkingNearest 
     ThinPartOptions thin_parts;
     thin_parts.margin = kThinPartMarginPerEdge * h;
     QC_RETURN_IF_ERROR(refit_thin_parts(cloud.index, nearest.index ? *nearest.index : cloud.index, field.thin,
-                                        out.nearest_working, thin_parts, out.cloud.normals, &out.thin));
+                                        out.nearest_working, thin_parts, out.cloud.normals, &out.thin,
+                                        out.crease.empty() ? nullptr : &out.crease));
     out.thin_parts_refit = true;
   }
   return out;

@@ -438,8 +438,12 @@ bool matches_references(const TopologyReport& t, const Attempt& attempt) {
     return false;
   }
   // ... and the fine reference decides there: the coarse one's surrogate, at 2.5 point spacings,
-  // joins the faces of an acute edge in places only (a cone on its base read 2 or 3 pieces).
-  if (attempt.crease_points > 0 && attempt.fine_reference) return topology_matches(t, *attempt.fine_reference);
+  // joins the faces of an acute edge in places only (a cone on its base read 2 or 3 pieces), with
+  // no more pieces than the coarse one (two spheres touching at a point, whose gap near it reads as
+  // acute creases: the fine reference read 3 pieces for the coarse one's 1, and so did the mesh).
+  if (attempt.crease_points > 0 && attempt.fine_reference) {
+    return t.components <= attempt.reference->components && topology_matches(t, *attempt.fine_reference);
+  }
   if (fine_reference_decides(attempt)) return topology_matches(t, *attempt.fine_reference);
   return topology_matches(t, *attempt.reference) ||
          (attempt.fine_reference && topology_matches(t, *attempt.fine_reference));
@@ -936,9 +940,9 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
     // bridges the edge there (a cone of height 0.5 on its base, rim at 26.6 degrees, at 3000 quads).
     message = "the mesh does not keep the cloud's topology (" + refs + ") at any edge down to " +
               fixed(attempt.h * scale, 4) + " (tried " + tried + "): the surface has sharp edges where its " +
-              "faces meet at under " + std::to_string(static_cast<int>(kAcuteCreaseDeg)) + " degrees (" +
-              std::to_string(attempt.crease_points) + " points near them), which the mesh tears open or " +
-              "bridges; round those edges" +
+              "faces meet at under " + std::to_string(static_cast<int>(kAcuteCreaseDeg)) + " degrees, or parts " +
+              "closing in on each other at such an angle (" + std::to_string(attempt.crease_points) +
+              " points near them), which the mesh tears open or bridges; round those edges" +
               (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");
   } else {
     message = "the mesh does not keep the cloud's topology (" + refs + ") at any edge down to " +

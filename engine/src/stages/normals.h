@@ -71,7 +71,7 @@ double crease_agreement(const Vec3& na, const CreaseFrame* fa, const Vec3& nb, c
 
 // With `last` (N flags, e.g. find_thin_points), the propagation enters flagged points only after
 // all others it can reach without them, and seeds off them. With `crease_normals` (N, from
-// acute_crease_normals) the signs at crease points are decided on their faces' normals.
+// acute_crease_frames) the signs at crease points are decided on their faces' normals.
 // Orients `normals` (N unit vectors, modified in place) consistently over each component of `graph`
 // (points of dropped components keep their fit, oriented away from the cloud's centroid). When
 // `input_normals` is N long and trusted (see NormalOptions) its directions and signs are used.

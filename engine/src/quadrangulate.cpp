@@ -390,6 +390,8 @@ struct Attempt {
   // to this one (size_field.h); out: that field's figures.
   double graded_max_edge = 0;
   SizeField size_field;
+  // out: full-cloud points near an acute crease (OrientedCloud::crease), at the last run.
+  std::size_t crease_points = 0;
 };
 
 // A reference whose closed pieces do not each face one way (bounds_solids) is no reading of the
@@ -447,6 +449,21 @@ bool covers_cloud(const Attempt& attempt) {
 }
 bool matches_references(const TopologyReport& t, const Attempt& attempt) {
   if (references_undecided(attempt)) return false;
+  // Along an acute crease a mesh loop the references do not have is the edge torn open (the genus
+  // stays that of the surface: a slit along the rim of a cone of height 0.5 on its base, chi 1 with
+  // 1 loop for chi 2, passed).
+  if (attempt.crease_points > 0 &&
+      t.boundary_loops > std::max(attempt.reference->boundary_loops,
+                                  attempt.fine_reference ? attempt.fine_reference->boundary_loops : 0)) {
+    return false;
+  }
+  // ... and the fine reference decides there: the coarse one's surrogate, at 2.5 point spacings,
+  // joins the faces of an acute edge in places only (a cone on its base read 2 or 3 pieces), with
+  // no more pieces than the coarse one (two spheres touching at a point, whose gap near it reads as
+  // acute creases: the fine reference read 3 pieces for the coarse one's 1, and so did the mesh).
+  if (attempt.crease_points > 0 && usable(attempt.fine_reference) != nullptr) {
+    return t.components <= attempt.reference->components && topology_matches(t, *attempt.fine_reference);
+  }
   if (fine_reference_decides(attempt)) return topology_matches(t, *attempt.fine_reference);
   const CloudTopology* fine = usable(attempt.fine_reference);
   return topology_matches(t, *attempt.reference) || (fine != nullptr && topology_matches(t, *fine));
@@ -545,9 +562,10 @@ class FieldDirections {
   SideTask<Status> side_;
 };
 
-SurrogateOptions surrogate_options(const PreparedCloud& cloud, double spacing) {
+SurrogateOptions surrogate_options(const PreparedCloud& cloud, double spacing, const OrientedCloud& oriented) {
   SurrogateOptions options;
   options.spacing = spacing;
+  if (!oriented.crease.empty()) options.crease = &oriented.crease;
   if (cloud.noisy) options.fit_radius = std::max(options.fit_radius, kSurrogateFitInNoise * cloud.sigma() / spacing);
   return options;
 }
@@ -580,7 +598,7 @@ StatusOr<CloudTopology> reference_topology(const PreparedCloud& cloud, int level
   QC_ASSIGN_OR_RETURN(PointCloud working, make_working_cloud(full, s_ref, progress));
   QC_ASSIGN_OR_RETURN(FieldHalfway half, compute_field_normals(working, working_field_options(full, h_ref), progress));
   QC_ASSIGN_OR_RETURN(OrientedCloud oriented, transfer_normals(full, working, half.result, h_ref));
-  return estimate_cloud_topology(oriented.cloud, cloud.index, surrogate_options(cloud, s_ref), progress);
+  return estimate_cloud_topology(oriented.cloud, cloud.index, surrogate_options(cloud, s_ref, oriented), progress);
 }
 
 // Stages 7-9 on the surrogate (parameterize.h): its field, guided by the cloud's (each surrogate vertex
@@ -778,6 +796,8 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
                       nearest_task.started() ? nearest_task.wait() : nearest_working_points(full, working));
   QC_ASSIGN_OR_RETURN(OrientedCloud oriented, transfer_normals(full, std::move(nearest), field, h));
   oriented.export_to(diag);
+  attempt.crease_points = static_cast<std::size_t>(std::count(oriented.crease.begin(), oriented.crease.end(), 1));
+  if (attempt.crease_points > 0) diag.counts["acute_crease_points"] = static_cast<double>(attempt.crease_points);
   clock.lap("transfer");
 
   // Stage 7 structure: the surrogate triangulation at a resolution set by h, not by the input size.
@@ -787,7 +807,7 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   QC_ASSIGN_OR_RETURN(std::vector<int32_t> samples, subsample_poisson(oriented.cloud, samples_options, progress));
   clock.lap("subsample");
   QC_ASSIGN_OR_RETURN(SurrogateMesh surrogate, build_surrogate_mesh(oriented.cloud, cloud.index, samples,
-                                                                    surrogate_options(cloud, s), progress));
+                                                                    surrogate_options(cloud, s, oriented), progress));
   clock.lap("surrogate_mesh");
   export_to(surrogate, diag);
 
@@ -884,9 +904,10 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   attempt.uncovered = uncovered_share(cloud, probe_distances, h, *attempt.reference);
   attempt.fit_rms = rms_distance(probe_distances) / cloud.norm.scale;
 
-  // The fine reference only once a result differs from the coarse one, or when the coarse one's
-  // bridges change its reading or it is no reading (matches_references).
+  // The fine reference only once a result differs from the coarse one, when the coarse one's
+  // bridges change its reading or it is no reading, or along acute creases (matches_references).
   if (!attempt.fine_reference && (bridges_change_reading(*attempt.reference) || !bounds_solids(*attempt.reference) ||
+                                  attempt.crease_points > 0 ||
                                   !topology_matches(diag.quad_metrics.topology, *attempt.reference))) {
     QC_ASSIGN_OR_RETURN(attempt.fine_reference, reference_topology(cloud, 0, h, surrogate, s, progress));
     clock.lap("cloud_topology_fine");
@@ -942,6 +963,15 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
               "cloud's topology read at it (" + refs + ") may not be the surface's; sample the thin parts " +
               "about twice as densely (about " + std::to_string(static_cast<long long>(2 * n / 100 + 1) * 100) +
               " points)" + (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");
+  } else if (attempt.crease_points > 0) {
+    // Faces meeting at an acute edge are closer than a sample spacing near it: the surrogate tears or
+    // bridges the edge there (a cone of height 0.5 on its base, rim at 26.6 degrees, at 3000 quads).
+    message = "the mesh does not keep the cloud's topology (" + refs + ") at any edge down to " +
+              fixed(attempt.h * scale, 4) + " (tried " + tried + "): the surface has sharp edges where its " +
+              "faces meet at under " + std::to_string(static_cast<int>(kAcuteCreaseDeg)) + " degrees, or parts " +
+              "closing in on each other at such an angle (" + std::to_string(attempt.crease_points) +
+              " points near them), which the mesh tears open or bridges; round those edges" +
+              (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");
   } else {
     message = "the mesh does not keep the cloud's topology (" + refs + ") at any edge down to " +
               fixed(attempt.h * scale, 4) + " (tried " + tried + "); sample the thin parts about twice " +

@@ -450,6 +450,13 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
     if (cloud != nullptr && global_spacing < 0) global_spacing = estimate_sampling(*cloud).spacing_median;
     if (!real && cloud != nullptr) real = empty_disc_spacings(*cloud, global_spacing, mesh, loop) >= kEmptyDiscSpacings;
     if (real && cloud != nullptr) real = one_sided_loop(*cloud, global_spacing, surrogate, spacing, loop);
+    if (real && !surrogate.crease.empty()) {
+      // Along an acute crease (SurrogateOptions::crease) a loop is a slit the surrogate did not
+      // close, the cloud's surface going on across the edge: no boundary.
+      std::size_t on_crease = 0;
+      for (int32_t w : loop) on_crease += surrogate.crease[w] != 0;
+      real = 2 * on_crease < loop.size();
+    }
     if (!real) {
       ++c.short_loops;
       --c.boundary_loops;

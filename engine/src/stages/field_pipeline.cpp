@@ -67,7 +67,7 @@ StatusOr<FieldHalfway> run_first_half(const PointCloud& cloud, const FieldOption
   for (std::size_t i = 0; i < n; ++i) {
     if (creases[i].own.squaredNorm() > 0) normals[i] = rounded_normal(creases[i], normals[i]);
   }
-  find_orientation_seam(pts, first, nb, spacing, normals, r.orientation);
+  find_orientation_seam(pts, first, nb, spacing, normals, r.crease, r.orientation);
   timed("normals");
 
   KnnGraphOptions oriented = options.graph;

@@ -287,8 +287,11 @@ constexpr double kSeamBoundaryGapDeg = 135.0;
 // (the jets tilt at a boundary: the flips there leave the plane, and a strip's seam stopped short of
 // its boundary, by 1-2 spacings at 20k points).
 constexpr int kSeamEndNeighbours = 6;
-// A seam's two boundary ends are at least this many point spacings apart.
-constexpr double kSeamMinEndsSpacings = 3.0;
+// A seam's two boundary ends are at least this many point spacings apart: two of the shortest edges
+// (kMinEdgeInSpacings, quadrangulate.cpp), the narrowest band a mesh can cross. A closed cone on its
+// base had a seam of 2 flipped pairs 3.0 spacings long at its 45 degree rim; the narrowest strips
+// measured cross 25-31.
+constexpr double kSeamMinEndsSpacings = 6.0;
 // And at least this share of its points has the two sides apart around it (sides_around): the
 // Moebius strip of bench/sweep_unseen.py 61-79% (at 100-3000 quads), with noise of 0.3 spacings 49%
 // at 3000; the in-plane flips of camelhead 0-82% (its 44-82%: pieces without boundary ends),
@@ -334,7 +337,12 @@ int sides_around(const std::vector<Vec3>& points, const Neighborhoods& nb, const
 
 void find_orientation_seam(const std::vector<Vec3>& points, const KnnGraph& graph, const Neighborhoods& nb,
                            const std::vector<double>& spacing, const std::vector<Vec3>& normals,
-                           OrientationReport& rep) {
+                           const std::vector<uint8_t>& crease, OrientationReport& rep) {
+  // A seam end: a point on the cloud's boundary, not one of an acute crease's faces (a closed cone
+  // on its base had a seam of 2 flipped pairs "from boundary to boundary" between rim points).
+  auto boundary = [&](int32_t v) {
+    return (crease.empty() || !crease[v]) && on_boundary(points, nb, normals[v], v);
+  };
   auto flipped = [&](int32_t v, int32_t w) {
     if (normals[v].dot(normals[w]) >= 0) return false;
     const Vec3 d = points[w] - points[v];
@@ -380,10 +388,8 @@ void find_orientation_seam(const std::vector<Vec3>& points, const KnnGraph& grap
     for (int32_t v : piece) {
       clean += sides_around(points, nb, normals, v) <= 2;
       const int32_t* row = nb.row(v);
-      bool end = on_boundary(points, nb, normals[v], v);
-      for (int c = 0; c < std::min(nb.k, kSeamEndNeighbours) && row[c] >= 0 && !end; ++c) {
-        end = on_boundary(points, nb, normals[row[c]], row[c]);
-      }
+      bool end = boundary(v);
+      for (int c = 0; c < std::min(nb.k, kSeamEndNeighbours) && row[c] >= 0 && !end; ++c) end = boundary(row[c]);
       if (end) ends.push_back(v);
       spacings.push_back(spacing[v]);
       lo = lo.cwiseMin(points[v]);

@@ -91,10 +91,11 @@ Status orient_normals(const std::vector<Vec3>& points, const KnnGraph& graph, co
 
 // The longest orientation seam that runs from the cloud's boundary to its boundary (OrientationReport::seam_*,
 // normals.cpp) of the oriented `normals` over `graph` (the one orient_normals propagated over), into `rep`; a point
-// is on the boundary when its `neighborhoods` leave a gap around it in its tangent plane.
+// is on the boundary when its `neighborhoods` leave a gap around it in its tangent plane, unless `crease` (N
+// long, or empty) marks it: along an acute crease the points of one face leave that gap too.
 void find_orientation_seam(const std::vector<Vec3>& points, const KnnGraph& graph, const Neighborhoods& neighborhoods,
                            const std::vector<double>& spacing, const std::vector<Vec3>& normals,
-                           OrientationReport& rep);
+                           const std::vector<uint8_t>& crease, OrientationReport& rep);
 
 }  // namespace quadcloud
 

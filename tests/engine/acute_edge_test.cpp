@@ -119,5 +119,16 @@ TEST(AcuteEdges, PrismOf45DegreesMeshesClosed) { expect_sphere_topology(sample_p
 
 TEST(AcuteEdges, ConeOnItsBaseMeshesClosed) { expect_sphere_topology(sample_closed_cone(1.0, 20000, 2), 1000); }
 
+// Nor is it read as a non-orientable band: points just inside its rim, their neighbours all on one
+// side in their tangent planes, looked like the cloud's boundary, and a seam of flipped pairs along
+// the rim like one across a Moebius strip (refused at 1000 quads, 20000 points, seeds 19 and 34, as
+// 6 more of seeds 3-39).
+TEST(AcuteEdges, ConeOnItsBaseIsNotReadAsNonOrientable) {
+  for (uint64_t seed : {19, 34}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    expect_sphere_topology(sample_closed_cone(1.0, 20000, seed), 1000);
+  }
+}
+
 }  // namespace
 }  // namespace quadcloud

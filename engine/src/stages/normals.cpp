@@ -338,10 +338,21 @@ int sides_around(const std::vector<Vec3>& points, const Neighborhoods& nb, const
 void find_orientation_seam(const std::vector<Vec3>& points, const KnnGraph& graph, const Neighborhoods& nb,
                            const std::vector<double>& spacing, const std::vector<Vec3>& normals,
                            const std::vector<uint8_t>& crease, OrientationReport& rep) {
-  // A seam end: a point on the cloud's boundary, not one of an acute crease's faces (a closed cone
-  // on its base had a seam of 2 flipped pairs "from boundary to boundary" between rim points).
+  // A seam end: a point on the cloud's boundary, not near an acute crease, whose faces' points leave
+  // the same gap in their tangent planes (a closed cone on its base had seams "from boundary to
+  // boundary" along its 45 degree rim: 2 flipped pairs between crease points, 9 just inside them).
+  std::vector<uint8_t> near_crease;
+  if (!crease.empty()) {
+    near_crease.assign(points.size(), 0);
+    for (int32_t v = 0; v < static_cast<int32_t>(points.size()); ++v) {
+      if (!crease[v]) continue;
+      near_crease[v] = 1;
+      const int32_t* row = nb.row(v);
+      for (int c = 0; c < nb.k && row[c] >= 0; ++c) near_crease[row[c]] = 1;
+    }
+  }
   auto boundary = [&](int32_t v) {
-    return (crease.empty() || !crease[v]) && on_boundary(points, nb, normals[v], v);
+    return (near_crease.empty() || !near_crease[v]) && on_boundary(points, nb, normals[v], v);
   };
   auto flipped = [&](int32_t v, int32_t w) {
     if (normals[v].dot(normals[w]) >= 0) return false;

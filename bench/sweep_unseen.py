@@ -216,6 +216,98 @@ case('sphere_pairs_1e-5', lambda: pairs(sphere(N), 1e-5), SPH, note='every point
 case('sphere_pairs_1e-4', lambda: pairs(sphere(N), 1e-4), SPH, note='every point twice, 1e-4 apart (0.004 point spacings): merged as pairs, 943 faces as the plain sphere')
 case('sphere_pairs_1e-3', lambda: pairs(sphere(N), 1e-3), SPH, note='every point twice, 1e-3 apart (0.04 point spacings)')
 
+# 2026-12-25 (coordinator): parametric surfaces sampled uniformly by area, polyhedra with acute
+# edges, depth scans. Wrong or refused on main f329592: the acute solids (refused as "too thin").
+def param(f, u0, u1, v0, v1, n, seed=0):
+    """n points on the surface f(u, v), uniform by area (rejection on |f_u x f_v|)."""
+    g = rng(seed); h = 1e-5
+    def area(u, v):
+        fu = (f(u + h, v) - f(u - h, v)) / (2 * h); fv = (f(u, v + h) - f(u, v - h)) / (2 * h)
+        return np.linalg.norm(np.cross(fu, fv), axis=1)
+    amax = 1.05 * area(g.uniform(u0, u1, 20000), g.uniform(v0, v1, 20000)).max()
+    out, got = [], 0
+    while got < n:
+        u = g.uniform(u0, u1, 4 * n); v = g.uniform(v0, v1, 4 * n)
+        k = g.uniform(0, amax, 4 * n) < area(u, v)
+        out.append(f(u[k], v[k])); got += k.sum()
+    return np.concatenate(out)[:n]
+def xyz(x, y, z): return np.stack([x, y, z], axis=1)
+def torus_f(R, a): return lambda u, v: xyz((R + a * np.cos(v)) * np.cos(u), (R + a * np.cos(v)) * np.sin(u), a * np.sin(v))
+def sphere_f(u, v): return xyz(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v))
+def trefoil(n, a=0.25, seed=0):
+    def c(t): return np.stack([np.sin(t) + 2 * np.sin(2 * t), np.cos(t) - 2 * np.cos(2 * t), -np.sin(3 * t)], axis=1)
+    def f(u, v):
+        T = c(u + 1e-4) - c(u - 1e-4); T /= np.linalg.norm(T, axis=1, keepdims=True)
+        A = np.cross(T, np.array([0.0, 0, 1])); A /= np.linalg.norm(A, axis=1, keepdims=True)
+        return c(u) + a * (np.cos(v)[:, None] * A + np.sin(v)[:, None] * np.cross(T, A))
+    return param(f, 0, 2 * np.pi, 0, 2 * np.pi, n, seed)
+def disc_holes(n, k=5, rh=0.12, seed=0):
+    g = rng(seed); P = []
+    while sum(len(p) for p in P) < n:
+        q = g.uniform(-1, 1, (4 * n, 2)); q = q[(q ** 2).sum(1) < 1]
+        for i in range(k):
+            q = q[((q - 0.5 * np.array([np.cos(2 * np.pi * i / k), np.sin(2 * np.pi * i / k)])) ** 2).sum(1) > rh * rh]
+        P.append(q)
+    q = np.concatenate(P)[:n]
+    return xyz(q[:, 0], q[:, 1], 0.1 * np.sin(2 * q[:, 0]))
+def linked_tori(n):
+    a = param(torus_f(1, 0.25), 0, 2 * np.pi, 0, 2 * np.pi, n // 2, 0)
+    b = param(torus_f(1, 0.25), 0, 2 * np.pi, 0, 2 * np.pi, n - n // 2, 1)
+    return np.concatenate([a, xyz(b[:, 0] + 1, b[:, 2], b[:, 1])])
+def bumpy(n, amp, freq, seed=0):
+    def f(u, v):
+        d = sphere_f(u, v)
+        return d * (1 + amp * np.sin(freq * d[:, 0]) * np.sin(freq * d[:, 1]) * np.sin(freq * d[:, 2]))[:, None]
+    return param(f, 0, 2 * np.pi, 0, np.pi, n, seed)
+def triangles(V, F, n, seed=0):
+    """n points uniform on the triangles F of the vertices V."""
+    V = np.asarray(V, float); F = np.asarray(F); g = rng(seed)
+    A = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    k = g.choice(len(F), n, p=A / A.sum()); r = g.uniform(0, 1, (n, 2))
+    m = r.sum(1) > 1; r[m] = 1 - r[m]
+    return V[F[k, 0]] + r[:, :1] * (V[F[k, 1]] - V[F[k, 0]]) + r[:, 1:] * (V[F[k, 2]] - V[F[k, 0]])
+def prism(n, deg, L=2.0):
+    """A triangular prism whose apex edge has an interior angle of `deg` degrees."""
+    t = np.radians(deg) / 2
+    V = [(x, y, z) for z in (0, L) for (x, y) in ((0, 0), (np.cos(t), np.sin(t)), (np.cos(t), -np.sin(t)))]
+    return triangles(V, [(0, 1, 2), (3, 4, 5), (0, 1, 4), (0, 4, 3), (0, 2, 5), (0, 5, 3), (1, 2, 5), (1, 5, 4)], n)
+def cone(n, h, base=True, seed=0):
+    """A cone of radius 1 and height h, with its base: a rim of atan(h) between side and base."""
+    side = np.pi * np.sqrt(1 + h * h); ns = int(n * side / (side + (np.pi if base else 0)))
+    a = param(lambda u, v: xyz(v * np.cos(u), v * np.sin(u), h * (1 - v)), 0, 2 * np.pi, 0, 1, ns, seed)
+    if not base: return a
+    return np.concatenate([a, param(lambda u, v: xyz(v * np.cos(u), v * np.sin(u), 0 * u), 0, 2 * np.pi, 0, 1, n - ns, seed + 1)])
+def depth_scan(P, cell=0.02, sigma=0.002):
+    """The points of P seen from +z: the highest per cell, with noise."""
+    key = np.floor(P[:, :2] / cell).astype(int); order = np.argsort(-P[:, 2])
+    _, first = np.unique(key[order], axis=0, return_index=True)
+    D = P[order][first]
+    return D + rng(3).normal(scale=sigma, size=D.shape)
+TAU = 2 * np.pi
+case('trefoil', lambda: trefoil(N), TOR)
+case('trefoil_3k', lambda: trefoil(N), TOR, faces=3000)
+case('trefoil_noisy', lambda: trefoil(40000) + rng(5).normal(scale=0.01, size=(40000, 3)), TOR, faces=2000)
+case('helicoid', lambda: param(lambda u, v: xyz(v * np.cos(u), v * np.sin(u), 0.3 * u), 0, 2 * TAU, 0.2, 1.0, N), (1, 1, 1))
+case('annulus_narrow', lambda: param(lambda u, v: xyz(v * np.cos(u), v * np.sin(u), 0 * u), 0, TAU, 0.9, 1.0, N), (0, 2, 1))
+case('disc_5holes', lambda: disc_holes(N), (-4, 6, 1))
+case('disc_5holes_small', lambda: disc_holes(N, rh=0.06), (-4, 6, 1), faces=2000)
+case('linked_tori', lambda: linked_tori(N), (0, 0, 2))
+case('cigar10', lambda: param(sphere_f, 0, TAU, 0, np.pi, N) * np.array([10, 1, 1]), SPH)
+case('bumpy_sphere', lambda: bumpy(N, 0.1, 5), SPH, faces=2000)
+case('bumpy_sphere_hf', lambda: bumpy(40000, 0.05, 10), SPH, faces=4000)
+case('thin_torus_100', lambda: param(torus_f(1, 0.08), 0, TAU, 0, TAU, N), TOR, faces=100)
+case('torus_200k_50', lambda: param(torus_f(1, 0.4), 0, TAU, 0, TAU, 200000), TOR, faces=50)
+case('torus_depth_scan', lambda: depth_scan(param(torus_f(1, 0.4), 0, TAU, 0, TAU, 200000)), (0, 2, 1), note='the torus seen from +z: an annulus')
+case('tetrahedron', lambda: triangles([(1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)], [(0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)], N), SPH)
+case('prism30', lambda: prism(N, 30), SPH, note='an apex edge of 30 degrees')
+case('prism45', lambda: prism(N, 45), SPH)
+case('prism45_3k', lambda: prism(N, 45), SPH, faces=3000)
+case('prism90_3k', lambda: prism(N, 90), SPH, faces=3000)
+case('cone_h1', lambda: cone(N, 1.0), SPH, note='45 degree rim, apex')
+case('cone_h1_40k', lambda: cone(40000, 1.0), SPH)
+case('cone_h0.5', lambda: cone(N, 0.5), SPH, note='26.6 degree rim')
+case('cone_open', lambda: cone(N, 1.0, base=False), (1, 1, 1))
+
 rows = []
 if os.path.exists(OUT) and ONLY:
     rows = [r for r in json.load(open(OUT))['rows'] if r['shape'] not in ONLY]

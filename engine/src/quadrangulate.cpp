@@ -56,8 +56,10 @@ constexpr double kSeamMinEdges = 2.0;
 // triangles left, at 5 with at most 12 (at 6 none); 3 (no noise clamp) broke most of them apart.
 constexpr double kMinEdgeInNoise = 5.0;
 // A boundary loop of the quad mesh is a real boundary when most of its vertices lie within this
-// many target edges of a boundary vertex of the surrogate.
-constexpr double kBoundaryMatchInEdges = 1.0;
+// many target edges of a boundary vertex of the surrogate (at 1, a thin tube's end loop, 4-6 edges
+// around, lay farther in places and was capped: 20k points of radius 0.05, 4 of 24 seeds at 1000
+// quads, now 3; the 32 compare cases and the 97 of sweep_unseen.py mesh the same).
+constexpr double kBoundaryMatchInEdges = 1.5;
 // The surrogate mesh is sampled at this fraction of the target edge length.
 constexpr double kSurrogateSpacingPerEdge = 0.5;
 

@@ -658,6 +658,23 @@ TEST(TopologyGuard, ThinTubeKeepsBothEndsOpen) {
   }
 }
 
+// The same radius, 10 long, 20000 points: the reference reads both rims, but the quad mesh's end loop,
+// 4-6 edges around, lies more than one target edge from the surrogate's rim in places and the
+// clean-up capped it (kBoundaryMatchInEdges, 1 then, now 1.5). These three were capped (of 24 seeds:
+// 4 at 1000 quads, now 3; 13 at 500, now 11: the rest is the loop reading, not met).
+TEST(TopologyGuard, ThinTubeEndLoopNotCappedByTheCleanUp) {
+  for (const auto& [faces, seed] : std::vector<std::pair<int, uint64_t>>{{1000, 14}, {500, 5}, {500, 16}}) {
+    SCOPED_TRACE("seed " + std::to_string(seed) + " at " + std::to_string(faces) + " quads");
+    PointCloud cloud = testing::sample_cylinder(20000, 0.05, 10.0, seed);
+    cloud.normals.clear();
+    QuadrangulateOptions options;
+    options.target_faces = faces;
+    StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+    ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+    expect_surface(*r, {1, 2, 0});
+  }
+}
+
 // Outliers uniform in the bounding box of a tube (2% here): where some lie near a rim the reference
 // takes them in and its rim loop detours through them; the outliers read as another sheet (their
 // nearest points lie on the tube, off their plane), the loop counted as a gap and the rim was capped

@@ -402,6 +402,57 @@ std::vector<MeshMetrics> compute_metrics(const std::vector<const Mesh*>& meshes,
   return out;
 }
 
+int points_between_pieces(const Mesh& mesh, const std::vector<Vec3>& points, double gap, double* min_gap) {
+  if (min_gap != nullptr) *min_gap = std::numeric_limits<double>::infinity();
+  UnionFind uf(mesh.vertices.size());
+  std::vector<std::array<int32_t, 3>> tris;
+  std::vector<Vec3> centroids;
+  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+    if (!face_valid(mesh, f)) continue;
+    auto vs = mesh.face(f);
+    for (std::size_t i = 1; i < vs.size(); ++i) uf.unite(vs[0], vs[i]);
+    for (std::size_t i = 1; i + 1 < vs.size(); ++i) {
+      tris.push_back({vs[0], vs[i], vs[i + 1]});
+      centroids.push_back((mesh.vertices[vs[0]] + mesh.vertices[vs[i]] + mesh.vertices[vs[i + 1]]) / 3.0);
+    }
+  }
+  if (tris.empty() || points.empty()) return 0;
+  StatusOr<KnnIndex> tree = KnnIndex::build(std::move(centroids));
+  if (!tree.is_ok()) return 0;
+  constexpr int kNearest = 24;
+  const int k = static_cast<int>(std::min<std::size_t>(kNearest, tris.size()));
+  std::vector<double> through(points.size());  // per point: its distances to its two nearest pieces, summed
+  parallel_for(static_cast<int64_t>(points.size()), [&](int64_t i) {
+    int32_t idx[kNearest];
+    double d2[kNearest];
+    const Vec3& p = points[i];
+    const int found = tree->knn(p, k, idx, d2);
+    int first_piece = -1;
+    double first = std::numeric_limits<double>::infinity(), second = first;
+    for (int j = 0; j < found; ++j) {
+      const auto& tri = tris[idx[j]];
+      const double d = (closest_on_triangle(p, mesh.vertices[tri[0]], mesh.vertices[tri[1]], mesh.vertices[tri[2]]) - p).norm();
+      const int piece = uf.find(tri[0]);
+      if (piece == first_piece) {
+        first = std::min(first, d);
+      } else if (d < first) {
+        second = first_piece >= 0 ? first : second;
+        first = d;
+        first_piece = piece;
+      } else {
+        second = std::min(second, d);
+      }
+    }
+    through[i] = first + second;
+  });
+  int count = 0;
+  for (double d : through) {
+    count += d < gap;
+    if (min_gap != nullptr) *min_gap = std::min(*min_gap, d);
+  }
+  return count;
+}
+
 std::vector<Vec3> distance_probes(const std::vector<Vec3>& points) {
   // A statistic: a large cloud is probed at a stride, at most kMaxDistanceProbes points.
   const std::size_t stride = std::max<std::size_t>(1, points.size() / kMaxDistanceProbes);

@@ -25,6 +25,11 @@ struct DistanceReference {
 // At most 50k points evenly strided over `points` (what compute_metrics probes of a reference cloud).
 std::vector<Vec3> distance_probes(const std::vector<Vec3>& points);
 
+// How many of `points` lie within `gap` of two separate pieces (connected components) of `mesh` at
+// once (their distances to the two nearest pieces summed: under `gap`, the pieces pass closer than
+// it to each other there); `min_gap`, when set, the least such sum (infinite with one piece).
+int points_between_pieces(const Mesh& mesh, const std::vector<Vec3>& points, double gap, double* min_gap);
+
 // compute_metrics() against such a reference.
 std::vector<MeshMetrics> compute_metrics(const std::vector<const Mesh*>& meshes, const DistanceReference& reference);
 

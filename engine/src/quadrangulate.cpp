@@ -50,6 +50,11 @@ constexpr double kMinEdgeInSpacings = 3.0;
 // edges long, or the mesh does not resolve it (the Moebius strip of bench/sweep_unseen.py, 0.8
 // across: 4.6 edges at 100 quads, 12 at 1000).
 constexpr double kSeamMinEdges = 2.0;
+// A result's separate pieces that pass within this many point spacings of each other at a cloud point
+// near an acute crease (its distances to both summed), at kTornCreaseMinPoints such points or more,
+// are the crease torn apart (two spheres 2 spacings apart have no cloud point between them).
+constexpr double kTornCreaseSpacings = 2.0;
+constexpr int kTornCreaseMinPoints = 3;
 // A target edge shorter than this many noise sigmas follows the noise, not the surface. Measured on
 // spheres, tori, a double torus and an open cylinder with Gaussian noise of 1-2 point spacings and on
 // CGAL's noisy sphere: at 4 all came out with the right topology but with up to 20 flipped parameter
@@ -424,6 +429,9 @@ struct Attempt {
   SizeField size_field;
   // out: full-cloud points near an acute crease (OrientedCloud::crease), at the last run.
   std::size_t crease_points = 0;
+  // out: of those, how many lie within kTornCreaseSpacings of two separate pieces of the result at
+  // once (its pieces meet along the crease: the edge torn apart, not two surfaces).
+  int torn_crease_points = 0;
 };
 
 // A reference whose closed pieces do not each face one way (bounds_solids) is no reading of the
@@ -481,6 +489,9 @@ bool covers_cloud(const Attempt& attempt) {
 }
 bool matches_references(const TopologyReport& t, const Attempt& attempt) {
   if (references_undecided(attempt)) return false;
+  // Pieces that meet along an acute crease are its faces come apart (a cone on its base, seed 14 of
+  // 3-39: the base and the side as two closed pieces, chi 4, both references reading 2 pieces too).
+  if (attempt.torn_crease_points >= kTornCreaseMinPoints) return false;
   // Along an acute crease a mesh loop the references do not have is the edge torn open (the genus
   // stays that of the surface: a slit along the rim of a cone of height 0.5 on its base, chi 1 with
   // 1 loop for chi 2, passed).
@@ -942,6 +953,19 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   QC_RETURN_IF_ERROR(measure(cloud, result, progress, &probe_distances));
   clock.lap("metrics");
   attempt.uncovered = uncovered_share(cloud, probe_distances, h, *attempt.reference);
+  attempt.torn_crease_points = 0;
+  if (attempt.crease_points > 0 && diag.quad_metrics.topology.components > 1) {
+    std::vector<Vec3> near_crease;
+    near_crease.reserve(attempt.crease_points);
+    for (std::size_t i = 0; i < oriented.crease.size(); ++i) {
+      if (oriented.crease[i]) near_crease.push_back(cloud.norm.to_input(oriented.cloud.positions[i]));
+    }
+    double min_gap = 0;
+    attempt.torn_crease_points = points_between_pieces(result.triangles, near_crease,
+                                                       kTornCreaseSpacings * cloud.spacing() * cloud.norm.scale, &min_gap);
+    diag.counts["torn_crease_points"] = attempt.torn_crease_points;
+    diag.counts["torn_crease_min_gap_spacings"] = min_gap / (cloud.spacing() * cloud.norm.scale);
+  }
   attempt.fit_rms = rms_distance(probe_distances) / cloud.norm.scale;
 
   // The fine reference only once a result differs from the coarse one, when the coarse one's

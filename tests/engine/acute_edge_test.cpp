@@ -7,11 +7,13 @@
 
 #include <array>
 #include <cmath>
+#include <cstdlib>
 #include <random>
 #include <string>
 #include <vector>
 
 #include "knn_index.h"
+#include "quadcloud/engine/io.h"
 #include "quadcloud/engine/quadrangulate.h"
 #include "stages/field_pipeline.h"
 #include "stages/normals.h"
@@ -127,6 +129,32 @@ TEST(AcuteEdges, ConeOnItsBaseIsNotReadAsNonOrientable) {
   for (uint64_t seed : {19, 34}) {
     SCOPED_TRACE("seed " + std::to_string(seed));
     expect_sphere_topology(sample_closed_cone(1.0, 20000, seed), 1000);
+  }
+}
+
+// Over samplings the cone's base and side came apart along the rim in some: seed 14 of 3-39 (20000
+// points, 1000 quads) was returned with exit 0 as chi 4 in 2 closed pieces, the base and the side,
+// both references reading 2 pieces. Two pieces that meet along an acute crease are the edge torn
+// apart, not two surfaces: the result is the sphere's topology or a refusal, never two pieces.
+TEST(AcuteEdges, ConeOnItsBaseIsNotTornIntoTwoPieces) {
+  for (uint64_t seed : {14, 11, 24, 5}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    QuadrangulateOptions options;
+    options.target_faces = 1000;
+    const PointCloud cloud = sample_closed_cone(1.0, 20000, seed);
+    if (std::getenv("ACUTE_DUMP") != nullptr) {
+      (void)write_point_cloud_file(cloud, "/tmp/acute2-cone-" + std::to_string(seed) + ".xyz");
+    }
+    StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+    if (!r.is_ok()) {
+      EXPECT_NE(r.status().to_string().find("sharp edges"), std::string::npos) << r.status().to_string();
+      continue;
+    }
+    const TopologyReport& t = r->diagnostics.quad_metrics.topology;
+    EXPECT_TRUE(t.manifold()) << describe(*r);
+    EXPECT_EQ(t.components, 1) << describe(*r);
+    EXPECT_EQ(t.boundary_loops, 0) << describe(*r);
+    EXPECT_EQ(t.euler, 2) << describe(*r);
   }
 }
 

@@ -419,7 +419,7 @@ int points_between_pieces(const Mesh& mesh, const std::vector<Vec3>& points, dou
   if (tris.empty() || points.empty()) return 0;
   StatusOr<KnnIndex> tree = KnnIndex::build(std::move(centroids));
   if (!tree.is_ok()) return 0;
-  constexpr int kNearest = 24;
+  constexpr int kNearest = 48;
   const int k = static_cast<int>(std::min<std::size_t>(kNearest, tris.size()));
   std::vector<double> through(points.size());  // per point: its distances to its two nearest pieces, summed
   parallel_for(static_cast<int64_t>(points.size()), [&](int64_t i) {

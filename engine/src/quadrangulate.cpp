@@ -487,6 +487,14 @@ bool follows_surface(const Attempt& attempt, double sigma) {
 bool covers_cloud(const Attempt& attempt) {
   return !references_in_doubt(attempt) || attempt.uncovered <= kMaxUncoveredShare;
 }
+// Whether `t`, in fewer pieces than `reference` whose pieces meet along an acute crease, has its genus
+// and loops (the pieces joined along the crease).
+bool torn_reference_matches(const TopologyReport& t, const CloudTopology& reference) {
+  return reference.torn_crease_points >= kTornCreaseMinPoints && bounds_solids(reference) && t.manifold() &&
+         t.components < reference.components && t.boundary_loops == reference.boundary_loops &&
+         2 * t.components - t.euler - t.boundary_loops ==
+             2 * reference.components - reference.euler - reference.boundary_loops;
+}
 bool matches_references(const TopologyReport& t, const Attempt& attempt) {
   if (references_undecided(attempt)) return false;
   // Pieces that meet along an acute crease are its faces come apart (a cone on its base, seed 14 of
@@ -504,6 +512,14 @@ bool matches_references(const TopologyReport& t, const Attempt& attempt) {
   // joins the faces of an acute edge in places only (a cone on its base read 2 or 3 pieces), with
   // no more pieces than the coarse one (two spheres touching at a point, whose gap near it reads as
   // acute creases: the fine reference read 3 pieces for the coarse one's 1, and so did the mesh).
+  // ... and a reference whose pieces meet along the crease read its faces apart there (both of seed
+  // 14's read the cone's base and side as 2 pieces): a result in fewer pieces of the same genus and
+  // loops, not torn itself, is its reading.
+  if (attempt.crease_points > 0 && (torn_reference_matches(t, *attempt.reference) ||
+                                    (usable(attempt.fine_reference) != nullptr &&
+                                     torn_reference_matches(t, *attempt.fine_reference)))) {
+    return true;
+  }
   if (attempt.crease_points > 0 && usable(attempt.fine_reference) != nullptr) {
     return t.components <= attempt.reference->components && topology_matches(t, *attempt.fine_reference);
   }
@@ -632,16 +648,34 @@ bool reference_is_surrogate(const PreparedCloud& cloud, int level, double h, dou
   return s <= kReferenceReuse * s_ref && s * kReferenceReuse >= s_ref;
 }
 
+// `reference` with its torn_crease_points: of its surrogate's vertices near an acute crease, those within
+// kTornCreaseSpacings point spacings of two of its pieces at once.
+CloudTopology with_torn_creases(CloudTopology reference, const SurrogateMesh& surrogate, double spacing) {
+  if (reference.components < 2 || surrogate.crease.empty()) return reference;
+  std::vector<Vec3> near_crease;
+  for (std::size_t v = 0; v < surrogate.crease.size(); ++v) {
+    if (surrogate.crease[v]) near_crease.push_back(surrogate.mesh.vertices[v]);
+  }
+  reference.torn_crease_points = points_between_pieces(surrogate.mesh, near_crease, kTornCreaseSpacings * spacing, nullptr);
+  return reference;
+}
+
 StatusOr<CloudTopology> reference_topology(const PreparedCloud& cloud, int level, double h,
                                            const SurrogateMesh& surrogate, double s, Progress* progress) {
   const double s_ref = reference_spacing(cloud, level, h);
-  if (reference_is_surrogate(cloud, level, h, s)) return topology_of(surrogate, s, &cloud.index);
+  if (reference_is_surrogate(cloud, level, h, s)) {
+    return with_torn_creases(topology_of(surrogate, s, &cloud.index), surrogate, cloud.spacing());
+  }
   const FullCloud full = cloud.full();
   const double h_ref = s_ref / kSurrogateSpacingPerEdge;  // the edge whose surrogate has that spacing
   QC_ASSIGN_OR_RETURN(PointCloud working, make_working_cloud(full, s_ref, progress));
   QC_ASSIGN_OR_RETURN(FieldHalfway half, compute_field_normals(working, working_field_options(full, h_ref), progress));
   QC_ASSIGN_OR_RETURN(OrientedCloud oriented, transfer_normals(full, working, half.result, h_ref));
-  return estimate_cloud_topology(oriented.cloud, cloud.index, surrogate_options(cloud, s_ref, oriented), progress);
+  SurrogateMesh built;
+  QC_ASSIGN_OR_RETURN(CloudTopology reference, estimate_cloud_topology(oriented.cloud, cloud.index,
+                                                                       surrogate_options(cloud, s_ref, oriented),
+                                                                       progress, &built));
+  return with_torn_creases(std::move(reference), built, cloud.spacing());
 }
 
 // Stages 7-9 on the surrogate (parameterize.h): its field, guided by the cloud's (each surrogate vertex
@@ -977,6 +1011,12 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
     clock.lap("cloud_topology_fine");
   }
   if (attempt.fine_reference) export_fine_reference(*attempt.fine_reference, diag);
+  if (attempt.reference->torn_crease_points > 0) {
+    diag.counts["reference_torn_crease_points"] = attempt.reference->torn_crease_points;
+  }
+  if (attempt.fine_reference && attempt.fine_reference->torn_crease_points > 0) {
+    diag.counts["reference_fine_torn_crease_points"] = attempt.fine_reference->torn_crease_points;
+  }
   return result;
 }
 

@@ -471,12 +471,15 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
 }  // namespace
 
 StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, const KnnIndex& index,
-                                                const SurrogateOptions& options, Progress* progress) {
+                                                const SurrogateOptions& options, Progress* progress,
+                                                SurrogateMesh* built) {
   SubsampleOptions sub;
   sub.spacing = options.spacing;
   QC_ASSIGN_OR_RETURN(std::vector<int32_t> samples, subsample_poisson(oriented, sub, progress));
   QC_ASSIGN_OR_RETURN(SurrogateMesh surrogate, build_surrogate_mesh(oriented, index, samples, options, progress));
-  return topology_of(surrogate, options.spacing, &index);
+  CloudTopology topology = topology_of(surrogate, options.spacing, &index);
+  if (built != nullptr) *built = std::move(surrogate);
+  return topology;
 }
 
 bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference) {

@@ -57,6 +57,9 @@ struct CloudTopology {
   // it) everywhere; a piece whose faces do both is none (kMaxCrossedFacing): its orientation crossed
   // between two sheets closer than the sampling resolves, where it meshed them as one.
   double crossed_facing = 0;
+  // Set by the engine on clouds with acute creases: the reference's vertices near one that lie within
+  // 2 point spacings of two of its pieces at once (its pieces meet there: the crease torn apart).
+  int torn_crease_points = 0;
   double genus() const { return (2.0 * components - euler - boundary_loops) / 2.0; }
 };
 
@@ -73,7 +76,8 @@ constexpr double kBridgeAngleDeg = 65;
 // The topology of a surrogate of `oriented` (unit oriented normals) at `options.spacing`.
 // Errors: those of subsample_poisson and build_surrogate_mesh.
 StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, const KnnIndex& index,
-                                                const SurrogateOptions& options, Progress* progress = nullptr);
+                                                const SurrogateOptions& options, Progress* progress = nullptr,
+                                                SurrogateMesh* built = nullptr);  // out, when set: the surrogate
 
 // The topology of a surrogate that was already built (at `spacing`). With `cloud` (an index over the
 // cloud's points) a loop is a real boundary only if the cloud is one-sided along it: at most of its

@@ -51,10 +51,19 @@ constexpr double kMinEdgeInSpacings = 3.0;
 // across: 4.6 edges at 100 quads, 12 at 1000).
 constexpr double kSeamMinEdges = 2.0;
 // A result's separate pieces that pass within this many point spacings of each other at a cloud point
-// near an acute crease (its distances to both summed), at kTornCreaseMinPoints such points or more,
-// are the crease torn apart (two spheres 2 spacings apart have no cloud point between them).
-constexpr double kTornCreaseSpacings = 2.0;
+// near an acute crease (its distances to both summed), at kTornCreaseMinPoints such points or more and
+// kTornCreaseMinShare of those near the crease, are the crease torn apart (torn_crease). Cones on their
+// base, seeds 3-39: torn meshes 59-2829 points of 3728-6333 (1.0-50%), torn references 6-57 of 681-1273
+// surrogate vertices (0.8-8%). Two spheres 2 spacings apart (no crease points there, so not tested):
+// their meshes come within 1 spacing of each other at 15 cloud points of 20000 (within 2: 89; the
+// projection draws the vertices facing the gap toward the other sphere's points).
+constexpr double kTornCreaseSpacings = 1.0;
 constexpr int kTornCreaseMinPoints = 3;
+constexpr double kTornCreaseMinShare = 0.005;
+// Whether `torn` of `near` points near a crease between two pieces are the crease torn apart.
+bool torn_crease(int torn, std::size_t near) {
+  return torn >= kTornCreaseMinPoints && torn >= kTornCreaseMinShare * static_cast<double>(near);
+}
 // A target edge shorter than this many noise sigmas follows the noise, not the surface. Measured on
 // spheres, tori, a double torus and an open cylinder with Gaussian noise of 1-2 point spacings and on
 // CGAL's noisy sphere: at 4 all came out with the right topology but with up to 20 flipped parameter
@@ -490,7 +499,7 @@ bool covers_cloud(const Attempt& attempt) {
 // Whether `t`, in fewer pieces than `reference` whose pieces meet along an acute crease, has its genus
 // and loops (the pieces joined along the crease).
 bool torn_reference_matches(const TopologyReport& t, const CloudTopology& reference) {
-  return reference.torn_crease_points >= kTornCreaseMinPoints && bounds_solids(reference) && t.manifold() &&
+  return reference.torn_crease_points > 0 && bounds_solids(reference) && t.manifold() &&
          t.components < reference.components && t.boundary_loops == reference.boundary_loops &&
          2 * t.components - t.euler - t.boundary_loops ==
              2 * reference.components - reference.euler - reference.boundary_loops;
@@ -499,7 +508,7 @@ bool matches_references(const TopologyReport& t, const Attempt& attempt) {
   if (references_undecided(attempt)) return false;
   // Pieces that meet along an acute crease are its faces come apart (a cone on its base, seed 14 of
   // 3-39: the base and the side as two closed pieces, chi 4, both references reading 2 pieces too).
-  if (attempt.torn_crease_points >= kTornCreaseMinPoints) return false;
+  if (attempt.torn_crease_points > 0 && torn_crease(attempt.torn_crease_points, attempt.crease_points)) return false;
   // Along an acute crease a mesh loop the references do not have is the edge torn open (the genus
   // stays that of the surface: a slit along the rim of a cone of height 0.5 on its base, chi 1 with
   // 1 loop for chi 2, passed).
@@ -656,7 +665,8 @@ CloudTopology with_torn_creases(CloudTopology reference, const SurrogateMesh& su
   for (std::size_t v = 0; v < surrogate.crease.size(); ++v) {
     if (surrogate.crease[v]) near_crease.push_back(surrogate.mesh.vertices[v]);
   }
-  reference.torn_crease_points = points_between_pieces(surrogate.mesh, near_crease, kTornCreaseSpacings * spacing, nullptr);
+  const int torn = points_between_pieces(surrogate.mesh, near_crease, kTornCreaseSpacings * spacing, nullptr);
+  reference.torn_crease_points = torn_crease(torn, near_crease.size()) ? torn : 0;
   return reference;
 }
 

@@ -58,7 +58,8 @@ struct CloudTopology {
   // between two sheets closer than the sampling resolves, where it meshed them as one.
   double crossed_facing = 0;
   // Set by the engine on clouds with acute creases: the reference's vertices near one that lie within
-  // 2 point spacings of two of its pieces at once (its pieces meet there: the crease torn apart).
+  // a point spacing of two of its pieces at once, when enough to be the crease torn apart (its pieces
+  // meet there; quadrangulate.cpp torn_crease), else 0.
   int torn_crease_points = 0;
   double genus() const { return (2.0 * components - euler - boundary_loops) / 2.0; }
 };

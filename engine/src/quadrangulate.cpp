@@ -50,6 +50,20 @@ constexpr double kMinEdgeInSpacings = 3.0;
 // edges long, or the mesh does not resolve it (the Moebius strip of bench/sweep_unseen.py, 0.8
 // across: 4.6 edges at 100 quads, 12 at 1000).
 constexpr double kSeamMinEdges = 2.0;
+// A result's separate pieces that pass within this many point spacings of each other at a cloud point
+// near an acute crease (its distances to both summed), at kTornCreaseMinPoints such points or more and
+// kTornCreaseMinShare of those near the crease, are the crease torn apart (torn_crease). Cones on their
+// base, seeds 3-39: torn meshes 59-2829 points of 3728-6333 (1.0-50%), torn references 6-57 of 681-1273
+// surrogate vertices (0.8-8%). Two spheres 2 spacings apart (no crease points there, so not tested):
+// their meshes come within 1 spacing of each other at 15 cloud points of 20000 (within 2: 89; the
+// projection draws the vertices facing the gap toward the other sphere's points).
+constexpr double kTornCreaseSpacings = 1.0;
+constexpr int kTornCreaseMinPoints = 3;
+constexpr double kTornCreaseMinShare = 0.005;
+// Whether `torn` of `near` points near a crease between two pieces are the crease torn apart.
+bool torn_crease(int torn, std::size_t near) {
+  return torn >= kTornCreaseMinPoints && torn >= kTornCreaseMinShare * static_cast<double>(near);
+}
 // A target edge shorter than this many noise sigmas follows the noise, not the surface. Measured on
 // spheres, tori, a double torus and an open cylinder with Gaussian noise of 1-2 point spacings and on
 // CGAL's noisy sphere: at 4 all came out with the right topology but with up to 20 flipped parameter
@@ -426,6 +440,9 @@ struct Attempt {
   SizeField size_field;
   // out: full-cloud points near an acute crease (OrientedCloud::crease), at the last run.
   std::size_t crease_points = 0;
+  // out: of those, how many lie within kTornCreaseSpacings of two separate pieces of the result at
+  // once (its pieces meet along the crease: the edge torn apart, not two surfaces).
+  int torn_crease_points = 0;
 };
 
 // A reference whose closed pieces do not each face one way (bounds_solids) is no reading of the
@@ -481,8 +498,19 @@ bool follows_surface(const Attempt& attempt, double sigma) {
 bool covers_cloud(const Attempt& attempt) {
   return !references_in_doubt(attempt) || attempt.uncovered <= kMaxUncoveredShare;
 }
+// Whether `t`, in fewer pieces than `reference` whose pieces meet along an acute crease, has its genus
+// and loops (the pieces joined along the crease).
+bool torn_reference_matches(const TopologyReport& t, const CloudTopology& reference) {
+  return reference.torn_crease_points > 0 && bounds_solids(reference) && t.manifold() &&
+         t.components < reference.components && t.boundary_loops == reference.boundary_loops &&
+         2 * t.components - t.euler - t.boundary_loops ==
+             2 * reference.components - reference.euler - reference.boundary_loops;
+}
 bool matches_references(const TopologyReport& t, const Attempt& attempt) {
   if (references_undecided(attempt)) return false;
+  // Pieces that meet along an acute crease are its faces come apart (a cone on its base, seed 14 of
+  // 3-39: the base and the side as two closed pieces, chi 4, both references reading 2 pieces too).
+  if (attempt.torn_crease_points > 0 && torn_crease(attempt.torn_crease_points, attempt.crease_points)) return false;
   // Along an acute crease a mesh loop the references do not have is the edge torn open (the genus
   // stays that of the surface: a slit along the rim of a cone of height 0.5 on its base, chi 1 with
   // 1 loop for chi 2, passed).
@@ -495,6 +523,14 @@ bool matches_references(const TopologyReport& t, const Attempt& attempt) {
   // joins the faces of an acute edge in places only (a cone on its base read 2 or 3 pieces), with
   // no more pieces than the coarse one (two spheres touching at a point, whose gap near it reads as
   // acute creases: the fine reference read 3 pieces for the coarse one's 1, and so did the mesh).
+  // ... and a reference whose pieces meet along the crease read its faces apart there (both of seed
+  // 14's read the cone's base and side as 2 pieces): a result in fewer pieces of the same genus and
+  // loops, not torn itself, is its reading.
+  if (attempt.crease_points > 0 && (torn_reference_matches(t, *attempt.reference) ||
+                                    (usable(attempt.fine_reference) != nullptr &&
+                                     torn_reference_matches(t, *attempt.fine_reference)))) {
+    return true;
+  }
   if (attempt.crease_points > 0 && usable(attempt.fine_reference) != nullptr) {
     return t.components <= attempt.reference->components && topology_matches(t, *attempt.fine_reference);
   }
@@ -623,16 +659,35 @@ bool reference_is_surrogate(const PreparedCloud& cloud, int level, double h, dou
   return s <= kReferenceReuse * s_ref && s * kReferenceReuse >= s_ref;
 }
 
+// `reference` with its torn_crease_points: of its surrogate's vertices near an acute crease, those within
+// kTornCreaseSpacings point spacings of two of its pieces at once.
+CloudTopology with_torn_creases(CloudTopology reference, const SurrogateMesh& surrogate, double spacing) {
+  if (reference.components < 2 || surrogate.crease.empty()) return reference;
+  std::vector<Vec3> near_crease;
+  for (std::size_t v = 0; v < surrogate.crease.size(); ++v) {
+    if (surrogate.crease[v]) near_crease.push_back(surrogate.mesh.vertices[v]);
+  }
+  const int torn = points_between_pieces(surrogate.mesh, near_crease, kTornCreaseSpacings * spacing, nullptr);
+  reference.torn_crease_points = torn_crease(torn, near_crease.size()) ? torn : 0;
+  return reference;
+}
+
 StatusOr<CloudTopology> reference_topology(const PreparedCloud& cloud, int level, double h,
                                            const SurrogateMesh& surrogate, double s, Progress* progress) {
   const double s_ref = reference_spacing(cloud, level, h);
-  if (reference_is_surrogate(cloud, level, h, s)) return topology_of(surrogate, s, &cloud.index);
+  if (reference_is_surrogate(cloud, level, h, s)) {
+    return with_torn_creases(topology_of(surrogate, s, &cloud.index), surrogate, cloud.spacing());
+  }
   const FullCloud full = cloud.full();
   const double h_ref = s_ref / kSurrogateSpacingPerEdge;  // the edge whose surrogate has that spacing
   QC_ASSIGN_OR_RETURN(PointCloud working, make_working_cloud(full, s_ref, progress));
   QC_ASSIGN_OR_RETURN(FieldHalfway half, compute_field_normals(working, working_field_options(full, h_ref), progress));
   QC_ASSIGN_OR_RETURN(OrientedCloud oriented, transfer_normals(full, working, half.result, h_ref));
-  return estimate_cloud_topology(oriented.cloud, cloud.index, surrogate_options(cloud, s_ref, oriented), progress);
+  SurrogateMesh built;
+  QC_ASSIGN_OR_RETURN(CloudTopology reference, estimate_cloud_topology(oriented.cloud, cloud.index,
+                                                                       surrogate_options(cloud, s_ref, oriented),
+                                                                       progress, &built));
+  return with_torn_creases(std::move(reference), built, cloud.spacing());
 }
 
 // Stages 7-9 on the surrogate (parameterize.h): its field, guided by the cloud's (each surrogate vertex
@@ -944,6 +999,19 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   QC_RETURN_IF_ERROR(measure(cloud, result, progress, &probe_distances));
   clock.lap("metrics");
   attempt.uncovered = uncovered_share(cloud, probe_distances, h, *attempt.reference);
+  attempt.torn_crease_points = 0;
+  if (attempt.crease_points > 0 && diag.quad_metrics.topology.components > 1) {
+    std::vector<Vec3> near_crease;
+    near_crease.reserve(attempt.crease_points);
+    for (std::size_t i = 0; i < oriented.crease.size(); ++i) {
+      if (oriented.crease[i]) near_crease.push_back(cloud.norm.to_input(oriented.cloud.positions[i]));
+    }
+    double min_gap = 0;
+    attempt.torn_crease_points = points_between_pieces(result.triangles, near_crease,
+                                                       kTornCreaseSpacings * cloud.spacing() * cloud.norm.scale, &min_gap);
+    diag.counts["torn_crease_points"] = attempt.torn_crease_points;
+    diag.counts["torn_crease_min_gap_spacings"] = min_gap / (cloud.spacing() * cloud.norm.scale);
+  }
   attempt.fit_rms = rms_distance(probe_distances) / cloud.norm.scale;
 
   // The fine reference only once a result differs from the coarse one, when the coarse one's
@@ -955,6 +1023,12 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
     clock.lap("cloud_topology_fine");
   }
   if (attempt.fine_reference) export_fine_reference(*attempt.fine_reference, diag);
+  if (attempt.reference->torn_crease_points > 0) {
+    diag.counts["reference_torn_crease_points"] = attempt.reference->torn_crease_points;
+  }
+  if (attempt.fine_reference && attempt.fine_reference->torn_crease_points > 0) {
+    diag.counts["reference_fine_torn_crease_points"] = attempt.fine_reference->torn_crease_points;
+  }
   return result;
 }
 

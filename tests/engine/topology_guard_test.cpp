@@ -633,10 +633,10 @@ TEST(TopologyGuard, SmallHoleAroundAnEmptyDiscStaysOpen) {
       << "the hole's loop is no longer short: the test does not reach the rule";
 }
 
-// The cloud meshes at 1000 quads as a tube open at both ends (chi 0, 2 loops, 1 component).
-void expect_open_tube_at_1000_quads(const PointCloud& cloud) {
+// The cloud meshes at `faces` quads as a tube open at both ends (chi 0, 2 loops, 1 component).
+void expect_open_tube(const PointCloud& cloud, int faces = 1000) {
   QuadrangulateOptions options;
-  options.target_faces = 1000;
+  options.target_faces = faces;
   StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
   ASSERT_TRUE(r.is_ok()) << r.status().to_string();
   expect_surface(*r, {1, 2, 0});
@@ -654,7 +654,7 @@ TEST(TopologyGuard, ThinTubeKeepsBothEndsOpen) {
     SCOPED_TRACE("seed " + std::to_string(seed));
     PointCloud cloud = testing::sample_cylinder(10000, 0.05, 5.0, seed);
     cloud.normals.clear();
-    expect_open_tube_at_1000_quads(cloud);
+    expect_open_tube(cloud);
   }
 }
 
@@ -667,11 +667,7 @@ TEST(TopologyGuard, ThinTubeEndLoopNotCappedByTheCleanUp) {
     SCOPED_TRACE("seed " + std::to_string(seed) + " at " + std::to_string(faces) + " quads");
     PointCloud cloud = testing::sample_cylinder(20000, 0.05, 10.0, seed);
     cloud.normals.clear();
-    QuadrangulateOptions options;
-    options.target_faces = faces;
-    StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
-    ASSERT_TRUE(r.is_ok()) << r.status().to_string();
-    expect_surface(*r, {1, 2, 0});
+    expect_open_tube(cloud, faces);
   }
 }
 
@@ -688,7 +684,7 @@ TEST(TopologyGuard, OutliersAtARimDoNotCapIt) {
     std::mt19937_64 rng(seed + 100);
     std::uniform_real_distribution<double> u(-1.0, 1.0);
     for (int i = 0; i < 400; ++i) cloud.positions.push_back(Vec3(0.5 * u(rng), 0.5 * u(rng), 2.0 * u(rng)));
-    expect_open_tube_at_1000_quads(cloud);
+    expect_open_tube(cloud);
   }
 }
 

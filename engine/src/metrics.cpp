@@ -417,6 +417,9 @@ int points_between_pieces(const Mesh& mesh, const std::vector<Vec3>& points, dou
     }
   }
   if (tris.empty() || points.empty()) return 0;
+  // Each triangle's piece, found here: UnionFind::find compresses paths (writes), so not in the loop below.
+  std::vector<int> tri_piece(tris.size());
+  for (std::size_t t = 0; t < tris.size(); ++t) tri_piece[t] = uf.find(tris[t][0]);
   StatusOr<KnnIndex> tree = KnnIndex::build(std::move(centroids));
   if (!tree.is_ok()) return 0;
   constexpr int kNearest = 48;
@@ -432,7 +435,7 @@ int points_between_pieces(const Mesh& mesh, const std::vector<Vec3>& points, dou
     for (int j = 0; j < found; ++j) {
       const auto& tri = tris[idx[j]];
       const double d = (closest_on_triangle(p, mesh.vertices[tri[0]], mesh.vertices[tri[1]], mesh.vertices[tri[2]]) - p).norm();
-      const int piece = uf.find(tri[0]);
+      const int piece = tri_piece[idx[j]];
       if (piece == first_piece) {
         first = std::min(first, d);
       } else if (d < first) {

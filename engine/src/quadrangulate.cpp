@@ -1044,6 +1044,9 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
                const std::string& refs, const std::string& tried) {
   const double scale = cloud.norm.scale, spacing = cloud.spacing(), sigma = cloud.sigma();
   const double n = static_cast<double>(cloud.index.size());
+  const std::string or_uniform = options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is";
+  const std::string not_kept = "the mesh does not keep the cloud's topology (" + refs + ") at any edge down to " +
+                               fixed(attempt.h * scale, 4) + " (tried " + tried + ")";
   std::string message;
   if (cloud.sampled_from > 0) {
     // More points of the same noise would be sampled down to as many again: only less noise helps.
@@ -1069,7 +1072,7 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
               "of its surfaces come closer to each other than the sampling resolves and its orientation "
               "crosses between them (parts that touch, or a gap about a point spacing across); separate "
               "the parts that touch, or sample the cloud more densely where its surfaces nearly meet" +
-              (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");
+              or_uniform;
   } else if (!covers_cloud(attempt)) {
     // The references read the surface without the parts the mesh leaves out: thin parts (handles,
     // tubes) a few point spacings across, which no edge this sampling allows resolves.
@@ -1078,21 +1081,19 @@ Status refusal(const PreparedCloud& cloud, const Attempt& attempt, const Quadran
               "point spacings across (thin handles or tubes) are thinner than this sampling resolves, and the " +
               "cloud's topology read at it (" + refs + ") may not be the surface's; sample the thin parts " +
               "about twice as densely (about " + std::to_string(static_cast<long long>(2 * n / 100 + 1) * 100) +
-              " points)" + (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");
+              " points)" + or_uniform;
   } else if (attempt.crease_points > 0) {
     // Faces meeting at an acute edge are closer than a sample spacing near it: the surrogate tears or
     // bridges the edge there (a cone of height 0.5 on its base, rim at 26.6 degrees, at 3000 quads).
-    message = "the mesh does not keep the cloud's topology (" + refs + ") at any edge down to " +
-              fixed(attempt.h * scale, 4) + " (tried " + tried + "): the surface has sharp edges where its " +
+    message = not_kept + ": the surface has sharp edges where its " +
               "faces meet at under " + std::to_string(static_cast<int>(kAcuteCreaseDeg)) + " degrees, or parts " +
               "closing in on each other at such an angle (" + std::to_string(attempt.crease_points) +
               " points near them), which the mesh tears open or bridges; round those edges" +
-              (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");
+              or_uniform;
   } else {
-    message = "the mesh does not keep the cloud's topology (" + refs + ") at any edge down to " +
-              fixed(attempt.h * scale, 4) + " (tried " + tried + "); sample the thin parts about twice " +
+    message = not_kept + "; sample the thin parts about twice " +
               "as densely (about " + std::to_string(static_cast<long long>(2 * n / 100 + 1) * 100) + " points)" +
-              (options.uniform_size ? "" : ", or ask for uniform_size to accept the mesh as it is");
+              or_uniform;
   }
   return Status(StatusCode::kDegenerateInput, "topology", message);
 }

@@ -187,15 +187,21 @@ TEST(TopologyGuard, ParallelSheetsTwoSpacingsApartMeshAsTwoSheets) {
   EXPECT_LT(r->diagnostics.quad_metrics.points_to_mesh_max.value_or(1e9), 3 * std::sqrt(1.0 / (n / 2)));
 }
 
+// Two sheets of 12000 points 2 spacings apart (seed 7), without normals, under Gaussian noise of
+// `noise` of the diagonal per coordinate.
+PointCloud noisy_sheets_12k(double noise) {
+  const int n = 12000;
+  PointCloud cloud = testing::sample_parallel_sheets(n, 1.0, 2.0 * std::sqrt(1.0 / (n / 2)), 7);
+  cloud.normals.clear();
+  testing::add_noise(cloud, noise, 8);
+  return cloud;
+}
+
 // The same under Gaussian noise of 0.22 point spacings per coordinate (0.002 of the diagonal, a
 // ninth of the gap): the offsets' clusters are no longer flat, but still more than 4 of their
 // deviations apart (gen_cloud's 12k sheets came apart at seeds 1-3 up to 0.0023, at 0.0026 on 2 of 3).
 TEST(TopologyGuard, NoisyParallelSheetsMeshAsTwoSheets) {
-  const int n = 12000;
-  PointCloud cloud = testing::sample_parallel_sheets(n, 1.0, 2.0 * std::sqrt(1.0 / (n / 2)), 7);
-  cloud.normals.clear();
-  testing::add_noise(cloud, 0.002, 8);
-  expect_topology_or_clear_failure(cloud, 5000, testing::parallel_sheets_topology(), true);
+  expect_topology_or_clear_failure(noisy_sheets_12k(0.002), 5000, testing::parallel_sheets_topology(), true);
 }
 
 // Two unit squares `gap` apart, each a jittered m x m grid (as a voxel-thinned scan samples them).
@@ -332,11 +338,7 @@ TEST(TopologyGuard, TouchingSpheresAreTwoSpheresFusedOrRefused) {
 // 1.5, they do not come apart, and main meshed them as one sheet with exit 0. Refused now, for their
 // straddling neighbourhoods. (At 0.005, 0.55 spacings, kurtosis 1.86, 31% straddle: still one sheet.)
 TEST(TopologyGuard, NoisierParallelSheetsAreNotMeshedAsOne) {
-  const int n = 12000;
-  PointCloud cloud = testing::sample_parallel_sheets(n, 1.0, 2.0 * std::sqrt(1.0 / (n / 2)), 7);
-  cloud.normals.clear();
-  testing::add_noise(cloud, 0.004, 8);
-  expect_topology_or_clear_failure(cloud, 5000, testing::parallel_sheets_topology(), false);
+  expect_topology_or_clear_failure(noisy_sheets_12k(0.004), 5000, testing::parallel_sheets_topology(), false);
 }
 
 TEST(TopologyGuard, SparseNoisyEllipsoidMeshesClosedOrFailsWithTheNoise) {

@@ -58,14 +58,16 @@ StatusOr<FieldHalfway> run_first_half(const PointCloud& cloud, const FieldOption
   // Only there: under noise two planes do not fit a neighbourhood better than one.
   const std::vector<CreaseFrame> creases = options.dense != nullptr ? acute_crease_frames(index) : std::vector<CreaseFrame>(n);
   r.crease.assign(n, 0);
+  bool any_crease = false;
   for (std::size_t i = 0; i < n; ++i) {
-    if (creases[i].own.squaredNorm() > 0) r.thin[i] = r.crease[i] = 1;
+    if (creases[i].own.squaredNorm() > 0) r.thin[i] = r.crease[i] = 1, any_crease = true;
   }
+  // Without crease points the propagation's agreement is the plain |n_i . n_j| (crease_agreement).
   QC_RETURN_IF_ERROR(orient_normals(pts, first, spacing, cloud.has_normals() ? cloud.normals : std::vector<Vec3>{},
                                     options.normals, normals, &r.orientation, progress,
-                                    options.dense != nullptr ? &r.thin : nullptr, &creases));
-  for (std::size_t i = 0; i < n; ++i) {
-    if (creases[i].own.squaredNorm() > 0) normals[i] = rounded_normal(creases[i], normals[i]);
+                                    options.dense != nullptr ? &r.thin : nullptr, any_crease ? &creases : nullptr));
+  for (std::size_t i = 0; any_crease && i < n; ++i) {
+    if (r.crease[i]) normals[i] = rounded_normal(creases[i], normals[i]);
   }
   find_orientation_seam(pts, first, nb, spacing, normals, r.crease, r.orientation);
   timed("normals");

@@ -362,15 +362,12 @@ void JobManager::begin_drain() {
 bool JobManager::drain(double grace_s, double requeue_wait_s) {
   begin_drain();
   std::unique_lock lock(mu_);
-  cv_.wait_until(lock, Clock::now() + secs(grace_s), [&] { return running_ == 0; });
-  if (running_ > 0) {
+  const bool clean = wait_out_runs(lock, cv_, running_, grace_s, requeue_wait_s, [&] {
     logger_.warn("grace period over: requeueing running jobs", {{"running", running_}});
     for (auto& [id, e] : jobs_) {
       if (e.progress) e.progress->cancel_for_requeue();
     }
-    cv_.wait_until(lock, Clock::now() + secs(requeue_wait_s), [&] { return running_ == 0; });
-  }
-  const bool clean = running_ == 0;
+  });
   lock.unlock();
   if (clean) stop();
   closing_ = true;

@@ -5,8 +5,11 @@
 // All functions are thread-safe.
 #pragma once
 
+#include <chrono>
+#include <condition_variable>
 #include <cstdint>
 #include <functional>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <vector>
@@ -90,5 +93,23 @@ class JobService {
   // Extra Prometheus lines for /metrics (role, stream length, ...); "" for the embedded default.
   virtual std::string extra_metrics() const { return ""; }
 };
+
+// The wait of a drain, the same for both backends: up to `grace_s` for `running` to reach 0; past
+// it `hand_back()` (called under `lock`) asks every run to stop for requeueing, and up to
+// `requeue_wait_s` more is given. `lock` holds the mutex that guards `running`; `cv` is notified
+// when it changes. True when no run is left.
+inline bool wait_out_runs(std::unique_lock<std::mutex>& lock, std::condition_variable& cv, const int& running,
+                          double grace_s, double requeue_wait_s, const std::function<void()>& hand_back) {
+  using Clock = std::chrono::steady_clock;
+  const auto after = [](double s) {
+    return Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s));
+  };
+  cv.wait_until(lock, after(grace_s), [&] { return running == 0; });
+  if (running > 0) {
+    hand_back();
+    cv.wait_until(lock, after(requeue_wait_s), [&] { return running == 0; });
+  }
+  return running == 0;
+}
 
 }  // namespace quadcloud::server

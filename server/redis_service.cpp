@@ -849,13 +849,10 @@ void RedisJobService::begin_drain() {
 bool RedisJobService::drain(double grace_s, double requeue_wait_s) {
   begin_drain();
   std::unique_lock lock(mu_);
-  cv_.wait_until(lock, Clock::now() + secs(grace_s), [&] { return running_ == 0; });
-  if (running_ > 0) {
+  const bool clean = wait_out_runs(lock, cv_, running_, grace_s, requeue_wait_s, [&] {
     logger_.warn("grace period over: handing running jobs back", {{"running", running_}});
     for (const auto& run : runs_) run->progress->cancel_for_requeue();
-    cv_.wait_until(lock, Clock::now() + secs(requeue_wait_s), [&] { return running_ == 0; });
-  }
-  const bool clean = running_ == 0;
+  });
   lock.unlock();
   if (clean) stop();
   closing_ = true;

@@ -308,6 +308,261 @@ case('cone_h1_40k', lambda: cone(40000, 1.0), SPH)
 case('cone_h0.5', lambda: cone(N, 0.5), SPH, note='26.6 degree rim')
 case('cone_open', lambda: cone(N, 1.0, base=False), (1, 1, 1))
 
+# 2026-12-26 (branch sweep4): clouds as scanners and users make them. Merged partial depth scans
+# (a list of clouds: one PLY a scan, all given to `quadcloud mesh`, which merges them) with
+# registration error and per-view noise, occlusion shadows; Gaussian and one-axis noise on genus 2
+# and 3; a 10x density step, striped and clustered sampling; open shapes; machined parts with sharp
+# rims; thin plates, a spike, a thin handle, thin tori; 2k-200k points. Spacing s = sqrt(area / n).
+def unit(v): v = np.asarray(v, float); return v / np.linalg.norm(v)
+def area_of(f, u0, u1, v0, v1, m=400):
+    h = 1e-5; u, v = np.meshgrid(np.linspace(u0, u1, m + 1)[:-1] + (u1 - u0) / (2 * m), np.linspace(v0, v1, m + 1)[:-1] + (v1 - v0) / (2 * m))
+    u = u.ravel(); v = v.ravel()
+    fu = (f(u + h, v) - f(u - h, v)) / (2 * h); fv = (f(u, v + h) - f(u, v - h)) / (2 * h)
+    return np.linalg.norm(np.cross(fu, fv), axis=1).sum() * (u1 - u0) * (v1 - v0) / m ** 2
+def param_n(f, u0, u1, v0, v1, n, seed=0):
+    """n points of f(u, v) uniform by area, with unit normals (f_u x f_v)."""
+    g = rng(seed); h = 1e-5
+    def d(u, v):
+        fu = (f(u + h, v) - f(u - h, v)) / (2 * h); fv = (f(u, v + h) - f(u, v - h)) / (2 * h)
+        return np.cross(fu, fv)
+    amax = 1.05 * np.linalg.norm(d(g.uniform(u0, u1, 20000), g.uniform(v0, v1, 20000)), axis=1).max()
+    P, Nn, got = [], [], 0
+    while got < n:
+        u = g.uniform(u0, u1, 4 * n); v = g.uniform(v0, v1, 4 * n); c = d(u, v); a = np.linalg.norm(c, axis=1)
+        k = g.uniform(0, amax, 4 * n) < a
+        P.append(f(u[k], v[k])); Nn.append(c[k] / a[k, None]); got += k.sum()
+    return np.concatenate(P)[:n], np.concatenate(Nn)[:n]
+def torus_sdf(p, c, R, a, axis=2):
+    q = p - c; ax = [0, 1, 2]; ax.remove(axis)
+    return np.hypot(np.hypot(q[:, ax[0]], q[:, ax[1]]) - R, q[:, axis]) - a
+def torus_chain(n, k, d=2.3, R=1.0, a=0.3, seed=0):
+    """k tori (R, a) in a row d apart, fused where they overlap: genus k (their union's surface)."""
+    cs = [np.array([(i - (k - 1) / 2) * d, 0, 0]) for i in range(k)]
+    P, Nn = [], []
+    for i, c in enumerate(cs):
+        p, nn = param_n(torus_f(R, a), 0, TAU, 0, TAU, int(1.4 * n / k) + 100, seed + i); p = p + c
+        keep = np.ones(len(p), bool)
+        for j, c2 in enumerate(cs):
+            if j != i: keep &= torus_sdf(p, c2, R, a) > 0
+        P.append(p[keep]); Nn.append(nn[keep])
+    P = np.concatenate(P); Nn = np.concatenate(Nn); idx = rng(seed + 50).permutation(len(P))[:n]
+    return P[idx], Nn[idx]
+def rot(axis, ang):
+    axis = unit(axis); K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * K @ K
+def scans(P, Nn, dirs, cell, reg=0.0, noise=0.0, max_deg=75.0, radius=1.0, seed=0):
+    """Depth scans of the dense cloud P (normals Nn) from the directions dirs (towards the scanner):
+    per cell of a cell x cell grid across the view the nearest point (a z-buffer: occlusion), kept
+    where the incidence is under max_deg; each scan then moved by a rigid registration error (a shift
+    of reg cells in a random direction and a rotation of reg cells at `radius`) and given noise of
+    `noise` cells along its view direction. Returns the list of scans."""
+    g = rng(seed); out = []; ctr = P.mean(0)
+    for d in dirs:
+        d = unit(d); e1 = unit(np.cross(d, [0.3, 0.5, 0.8] if abs(d[2]) > 0.9 else [0, 0, 1])); e2 = np.cross(d, e1)
+        key = np.floor(np.c_[P @ e1, P @ e2] / cell).astype(np.int64); order = np.argsort(-(P @ d))
+        _, first = np.unique(key[order], axis=0, return_index=True)
+        sel = order[first]; sel = sel[Nn[sel] @ d > np.cos(np.radians(max_deg))]
+        S = P[sel] + g.normal(scale=noise * cell, size=(len(sel), 1)) * d
+        if reg > 0:
+            Rm = rot(g.normal(size=3), reg * cell / radius); S = (S - ctr) @ Rm.T + ctr + reg * cell * unit(g.normal(size=3))
+        out.append(S)
+    return out
+TETRA = [(1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)]
+def sphere_n(n, seed=0):
+    P = sphere(n, seed=seed); return P, P.copy()
+def torus_n(n, R=1.0, a=0.4, seed=0):
+    return param_n(torus_f(R, a), 0, TAU, 0, TAU, n, seed)
+def faces_n(parts, n, seed=0):
+    """parts: (area, sampler(m, g) -> (P, N)); n points split by area."""
+    g = rng(seed); A = np.array([p[0] for p in parts]); m = g.multinomial(n, A / A.sum())
+    got = [p[1](k, g) for p, k in zip(parts, m) if k > 0]
+    return np.concatenate([a for a, _ in got]), np.concatenate([b for _, b in got])
+def rect(o, a, b):
+    o, a, b = (np.asarray(x, float) for x in (o, a, b)); nn = unit(np.cross(a, b))
+    return (np.linalg.norm(a) * np.linalg.norm(b), lambda m, g: (o + g.uniform(0, 1, (m, 1)) * a + g.uniform(0, 1, (m, 1)) * b, np.tile(nn, (m, 1))))
+def box_parts(lo, hi):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float); s = hi - lo; ex, ey, ez = np.diag(s)
+    return [rect(lo, ey, ex), rect(lo + ez, ex, ey), rect(lo, ex, ez), rect(lo + ey, ez, ex), rect(lo, ez, ey), rect(lo + ex, ey, ez)]
+def box_pocket(n, r=0.3, depth=1.0, seed=0):
+    """cube [-1,1]^3 with a blind round pocket (radius r, depth) in its top face: outward normals."""
+    def top(m, g):
+        q = g.uniform(-1, 1, (3 * m + 100, 2)); q = q[(q ** 2).sum(1) > r * r][:m]
+        return np.c_[q, np.ones(len(q))], np.tile([0, 0, 1.0], (len(q), 1))
+    def wall(m, g):
+        t = g.uniform(0, TAU, m); z = g.uniform(1 - depth, 1, m)
+        return np.c_[r * np.cos(t), r * np.sin(t), z], -np.c_[np.cos(t), np.sin(t), 0 * t]
+    def bottom(m, g):
+        t = g.uniform(0, TAU, m); rr = r * np.sqrt(g.uniform(0, 1, m))
+        return np.c_[rr * np.cos(t), rr * np.sin(t), np.full(m, 1 - depth)], np.tile([0, 0, 1.0], (m, 1))
+    parts = [p for i, p in enumerate(box_parts((-1, -1, -1), (1, 1, 1))) if i != 1]
+    return faces_n(parts + [(4 - np.pi * r * r, top), (TAU * r * depth, wall), (np.pi * r * r, bottom)], n, seed)
+def cube_hole(n, r=0.4, seed=0):
+    """cube [-1,1]^3 with a round through-hole of radius r along z: genus 1, 90 degree rims."""
+    def cap(zs):
+        def f(m, g):
+            q = g.uniform(-1, 1, (3 * m + 100, 2)); q = q[(q ** 2).sum(1) > r * r][:m]
+            return np.c_[q, np.full(len(q), zs)], np.tile([0, 0, np.sign(zs)], (len(q), 1))
+        return (4 - np.pi * r * r, f)
+    def wall(m, g):
+        t = g.uniform(0, TAU, m); return np.c_[r * np.cos(t), r * np.sin(t), g.uniform(-1, 1, m)], -np.c_[np.cos(t), np.sin(t), 0 * t]
+    sides = [p for i, p in enumerate(box_parts((-1, -1, -1), (1, 1, 1))) if i >= 2]
+    return faces_n(sides + [cap(-1.0), cap(1.0), (TAU * r * 2, wall)], n, seed)[0]
+def l_bracket(n, t=0.4, L=2.0, w=1.0, seed=0):
+    """An L-profile (legs L long, t thick) extruded w: a closed solid with 90 degree and 270 degree edges."""
+    V2 = np.array([(0, 0), (L, 0), (L, t), (t, t), (t, L), (0, L)], float)
+    tri2 = [(0, 1, 2), (0, 2, 3), (0, 3, 4), (0, 4, 5)]
+    V = np.concatenate([np.c_[V2, np.zeros(6)], np.c_[V2, np.full(6, w)]]); F = []
+    for a, b, c in tri2: F += [(a, c, b), (a + 6, b + 6, c + 6)]
+    for i in range(6):
+        j = (i + 1) % 6; F += [(i, j, j + 6), (i, j + 6, i + 6)]
+    return triangles(V, F, n, seed)
+def capped_cylinder(n, r=0.5, h=2.0, seed=0):
+    A = np.array([TAU * r * h, np.pi * r * r, np.pi * r * r]); m = rng(seed).multinomial(n, A / A.sum()); g = rng(seed + 1)
+    t = g.uniform(0, TAU, m[0]); side = np.c_[r * np.cos(t), r * np.sin(t), g.uniform(-h / 2, h / 2, m[0])]
+    caps = []
+    for k, zs in ((m[1], -h / 2), (m[2], h / 2)):
+        t = g.uniform(0, TAU, k); rr = r * np.sqrt(g.uniform(0, 1, k)); caps.append(np.c_[rr * np.cos(t), rr * np.sin(t), np.full(k, zs)])
+    return np.concatenate([side] + caps)
+def rounded_box(n, half=(1.0, 0.7, 0.5), rf=0.2, seed=0):
+    """A box of half-extents `half` whose 12 edges are filleted with radius rf (tangent-continuous)."""
+    h = np.asarray(half, float) - rf; g = rng(seed); parts = []
+    for ax in range(3):
+        o = [i for i in range(3) if i != ax]
+        parts.append((8 * h[o[0]] * h[o[1]], ('face', ax)))
+        parts.append((4 * 2 * h[ax] * np.pi / 2 * rf, ('edge', ax)))
+    parts.append((4 * np.pi * rf * rf, ('corner', 0)))
+    A = np.array([p[0] for p in parts]); m = g.multinomial(n, A / A.sum()); out = []
+    for (a, (kind, ax)), k in zip(parts, m):
+        o = [i for i in range(3) if i != ax]
+        if kind == 'face':
+            P = np.zeros((k, 3)); P[:, o[0]] = g.uniform(-h[o[0]], h[o[0]], k); P[:, o[1]] = g.uniform(-h[o[1]], h[o[1]], k)
+            P[:, ax] = np.where(g.uniform(0, 1, k) < 0.5, -1, 1) * (h[ax] + rf)
+        elif kind == 'edge':
+            t = g.uniform(0, np.pi / 2, k); s0 = np.where(g.uniform(0, 1, k) < 0.5, -1, 1); s1 = np.where(g.uniform(0, 1, k) < 0.5, -1, 1)
+            P = np.zeros((k, 3)); P[:, ax] = g.uniform(-h[ax], h[ax], k)
+            P[:, o[0]] = s0 * (h[o[0]] + rf * np.cos(t)); P[:, o[1]] = s1 * (h[o[1]] + rf * np.sin(t))
+        else:
+            d = sphere(k, seed=seed + 7); P = np.sign(d) * h + rf * d
+        out.append(P)
+    return np.concatenate(out)
+def plate(n, t, seed=0):
+    """a closed 2 x 2 x t plate (a box): the two big faces t apart."""
+    return box_surface(n, (1.0, 1.0, t / 2), seed)
+def sphere_spike(n, rb=0.06, L=1.0, seed=0):
+    """unit sphere with a cone spike (base radius rb, tip at 1 + L on +x): their union's surface."""
+    x0 = np.sqrt(1 - rb * rb); hL = 1 + L - x0; As = 4 * np.pi; Ac = np.pi * rb * np.hypot(rb, hL)
+    ns = int(n * As / (As + Ac)); P = sphere(int(ns * 1.01) + 10, seed=seed)
+    P = P[~((P[:, 0] > x0) & (np.hypot(P[:, 1], P[:, 2]) < rb * (1 + L - P[:, 0]) / hL))][:ns]
+    C = param(lambda u, v: xyz(x0 + v * hL, (1 - v) * rb * np.cos(u), (1 - v) * rb * np.sin(u)), 0, TAU, 0, 1, n - ns, seed + 1)
+    return np.concatenate([P, C[np.linalg.norm(C, axis=1) > 1]])
+def sphere_handle(n, a=0.06, seed=0):
+    """unit sphere with a handle: a torus (R 0.6, tube a) centred at (1.1, 0, 0) in the xz plane; the
+    union's surface, genus 1."""
+    c = np.array([1.1, 0, 0]); R = 0.6
+    At = 4 * np.pi ** 2 * R * a; nt = int(n * At / (At + 4 * np.pi)) ; ns = n - nt
+    S = sphere(int(ns * 1.1), seed=seed); S = S[torus_sdf(S, c, R, a, axis=1) > 0][:ns]
+    T, _ = param_n(torus_f(R, a), 0, TAU, 0, TAU, int(nt * 1.3), seed + 1); T = xyz(T[:, 0], T[:, 2], T[:, 1]) + c
+    T = T[np.linalg.norm(T, axis=1) > 1][:nt]
+    return np.concatenate([S, T])
+def heightfield(n, f, half=1.0, seed=0):
+    return param(lambda u, v: xyz(u, v, f(u, v)), -half, half, -half, half, n, seed)
+def disc_param(f, n, seed=0):
+    return param(lambda u, v: xyz(v * np.cos(u), v * np.sin(u), f(v * np.cos(u), v * np.sin(u))), 0, TAU, 0, 1, n, seed)
+def terrain(x, y):
+    return 0.15 * np.sin(3 * x) * np.cos(2 * y) + 0.25 * np.exp(-((x - 0.3) ** 2 + (y + 0.2) ** 2) / 0.05) + 0.1 * np.exp(-((x + 0.5) ** 2 + (y - 0.4) ** 2) / 0.02)
+def slot_sheet(n, width, L=0.8, seed=0):
+    """a 2 x 2 square with an interior slot (a hole) L long and `width` wide: chi 0, 2 loops."""
+    g = rng(seed); q = g.uniform(-1, 1, (2 * n, 2)); q = q[~((np.abs(q[:, 0]) < L / 2) & (np.abs(q[:, 1]) < width / 2))][:n]
+    return np.c_[q, 0.1 * np.sin(1.5 * q[:, 0]) * np.cos(q[:, 1])]
+def c_band(n, gap, r0=0.6, r1=1.0, seed=0):
+    """an annulus r0-r1 cut across by a gap `gap` wide (at y = 0, x > 0): a disc, chi 1, 1 loop."""
+    g = rng(seed); q = g.uniform(-1, 1, (3 * n, 2)); rr = np.hypot(q[:, 0], q[:, 1])
+    q = q[(rr > r0) & (rr < r1) & ~((q[:, 0] > 0) & (np.abs(q[:, 1]) < gap / 2))][:n]
+    return np.c_[q, 0 * q[:, 0]]
+def density_step(P, axis_val, ratio, seed=0):
+    """keep every point with axis_val < 0 and 1/ratio of the others: a sharp density step."""
+    return P[(axis_val < 0) | (rng(seed + 9).uniform(0, 1, len(P)) < 1.0 / ratio)]
+def stripes(P, coord, gap, width):
+    d = np.abs(coord - np.round(coord / gap) * gap); return P[d < width / 2]
+def clusters(P, n_centres, radius, seed=0):
+    """keep the points within `radius` of n_centres random points of P: clumps with gaps."""
+    g = rng(seed); C = P[g.choice(len(P), n_centres, replace=False)]; keep = np.zeros(len(P), bool)
+    for i in range(0, len(C), 256):
+        keep |= (((P[:, None, :] - C[None, i:i + 256]) ** 2).sum(-1) < radius * radius).any(1)
+    return P[keep]
+def noisy(P, sigma, seed=0, axis=None):
+    g = rng(seed)
+    if axis is None: return P + g.normal(scale=sigma, size=P.shape)
+    return P + g.normal(scale=sigma, size=(len(P), 1)) * unit(axis)
+SPC_T3 = np.sqrt(3 * 4 * np.pi ** 2 * 0.3 / 20000)     # genus-3 chain at 20k: about 0.0266 (overlaps removed: a bit less)
+SPC_DT = np.sqrt(4 * np.pi ** 2 * 0.4 * 2 / 20000)     # gen_cloud double torus: a rough figure (its two tori merged)
+SPC_SPH = np.sqrt(4 * np.pi / 20000)
+G2, G3 = (-2, 0, 1), (-4, 0, 1)
+# merged partial scans (several PLY files); the dense cloud scanned is 300k points, cell = the scan spacing
+SCELL = 0.025
+case('scan4_sphere_reg0.3', lambda: scans(*sphere_n(300000), TETRA, SCELL, reg=0.3, noise=0.1), SPH, note='4 depth scans (tetrahedron views, incidence < 75 deg), each moved 0.3 spacings; 4 PLY files')
+case('scan4_sphere_reg1', lambda: scans(*sphere_n(300000), TETRA, SCELL, reg=1.0, noise=0.1), SPH)
+case('scan4_sphere_reg2', lambda: scans(*sphere_n(300000), TETRA, SCELL, reg=2.0, noise=0.1), SPH, note='overlaps: layers up to ~4 spacings apart')
+case('scan3_sphere_reg1', lambda: scans(*sphere_n(300000), TETRA[:3], SCELL, reg=1.0, noise=0.1), (1, 1, 1), note='the 4th view missing: a hole round it')
+case('scan2_torus_reg1', lambda: scans(*torus_n(300000), [(0, 0, 1), (0, 0, -1)], SCELL, reg=1.0, noise=0.1), (0, 4, 2), note='from +z and -z: two annuli (the equators unseen)')
+case('scan6_pocket', lambda: scans(*box_pocket(400000), [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)], SCELL, reg=0.5, noise=0.1, radius=1.4), (2, 2, 2), note='cube with a blind pocket, 6 axis views: its walls unseen, its bottom a separate disc')
+case('scan8_torus_reg0', lambda: scans(*torus_n(400000), [(0, 0, 1), (0, 0, -1)] + [(np.cos(t), np.sin(t), 0.8) for t in (0.4, 2.0, 3.6, 5.2)] + [(np.cos(t), np.sin(t), -0.8) for t in (1.2, 2.8, 4.4, 6.0)], SCELL, reg=0.0, noise=0.1, radius=1.4), TOR, note='10 views registered exactly')
+case('scan8_torus_reg0.3', lambda: scans(*torus_n(400000), [(0, 0, 1), (0, 0, -1)] + [(np.cos(t), np.sin(t), 0.8) for t in (0.4, 2.0, 3.6, 5.2)] + [(np.cos(t), np.sin(t), -0.8) for t in (1.2, 2.8, 4.4, 6.0)], SCELL, reg=0.3, noise=0.1, radius=1.4), TOR)
+case('scan8_torus_reg1', lambda: scans(*torus_n(400000), [(0, 0, 1), (0, 0, -1)] + [(np.cos(t), np.sin(t), s) for t in (0.4, 2.0, 3.6, 5.2) for s in (0.8,)] + [(np.cos(t), np.sin(t), -0.8) for t in (1.2, 2.8, 4.4, 6.0)], SCELL, reg=1.0, noise=0.1, radius=1.4), TOR, note='10 views (+-z and 8 at 39 degrees elevation): all of it seen')
+case('scan14_g3_reg1', lambda: scans(*torus_chain(400000, 3), [(0, 0, 1), (0, 0, -1)] + [(np.cos(t), np.sin(t), s) for t in (0.4, 1.45, 2.5, 3.55, 4.6, 5.65) for s in (0.8, -0.8)], SCELL, reg=1.0, noise=0.1, radius=3.0), G3, faces=2000, note='14 views (+-z, 12 at +-39 degrees): all of it seen')
+# noise on genus 2 and 3
+case('g3', lambda: torus_chain(20000, 3)[0], G3, faces=1000)
+case('g3_noise0.25', lambda: noisy(torus_chain(20000, 3)[0], 0.25 * SPC_T3), G3)
+case('g3_noise0.5', lambda: noisy(torus_chain(20000, 3)[0], 0.5 * SPC_T3), G3)
+case('g3_noise1', lambda: noisy(torus_chain(20000, 3)[0], 1.0 * SPC_T3), G3)
+case('g3_noise1_z', lambda: noisy(torus_chain(20000, 3)[0], 1.0 * SPC_T3, axis=(0, 0, 1)), G3, note='noise along z only')
+case('g3_noise0.5_2k', lambda: noisy(torus_chain(2000, 3)[0], 0.5 * SPC_T3 * 10 ** 0.5), G3, faces=200)
+case('g3_5k', lambda: torus_chain(5000, 3)[0], G3, faces=250)
+case('g3_200k', lambda: torus_chain(200000, 3)[0], G3, faces=10000)
+case('g3_500q', lambda: torus_chain(20000, 3)[0], G3, faces=500)
+case('g3_2000q', lambda: torus_chain(20000, 3)[0], G3, faces=2000)
+case('dt_noise0.5', lambda: noisy(gen_cloud('double_torus', N), 0.5 * SPC_DT), G2)
+case('dt_noise1', lambda: noisy(gen_cloud('double_torus', N), 1.0 * SPC_DT), G2)
+case('dt_noise1_z', lambda: noisy(gen_cloud('double_torus', N), 1.0 * SPC_DT, axis=(0, 0, 1)), G2)
+# sampling
+case('sphere_step10', lambda: density_step(sphere(40000), sphere(40000)[:, 0], 10), SPH, note='x > 0 sampled 10x sparser')
+case('plane_step10', lambda: density_step(heightfield(40000, lambda x, y: 0.1 * np.sin(2 * x) * np.cos(y)), heightfield(40000, lambda x, y: 0.1 * np.sin(2 * x) * np.cos(y))[:, 0], 10), (1, 1, 1))
+case('terrain_stripes', lambda: stripes(heightfield(400000, terrain), heightfield(400000, terrain)[:, 1], 0.02, 0.0015), (1, 1, 1), note='scan lines y = k 0.02, ~0.0025 apart along a line')
+case('terrain_stripes_wide', lambda: stripes(heightfield(400000, terrain), heightfield(400000, terrain)[:, 1], 0.04, 0.0015), (1, 1, 1), note='lines 0.04 apart, 16x closer along')
+case('sphere_clusters', lambda: clusters(sphere(60000), 5000, 0.045), SPH, note='clumps of radius 0.045 round 5000 random centres: no empty disc over 3.0 spacings in radius')
+case('sphere_clusters_sparse', lambda: clusters(sphere(60000), 1500, 0.04), SPH, note='1500 clumps of radius 0.04: 45% covered, empty discs up to 6.1 spacings in radius (real holes of the data: any mesh)', any_mesh=True)
+# open shapes
+case('hemisphere', lambda: sphere(40000)[sphere(40000)[:, 2] > 0], (1, 1, 1))
+case('monkey_saddle', lambda: disc_param(lambda x, y: 0.5 * (x ** 3 - 3 * x * y * y), N), (1, 1, 1))
+case('terrain', lambda: heightfield(N, terrain), (1, 1, 1))
+case('half_cylinder', lambda: param(lambda u, v: xyz(np.cos(u), np.sin(u), v), 0, np.pi, -1.5, 1.5, N), (1, 1, 1))
+case('slot_sheet_4sp', lambda: slot_sheet(N, 4 * np.sqrt(4 / N)), (0, 2, 1), note='interior slot 4 spacings wide')
+case('slot_sheet_2sp', lambda: slot_sheet(N, 2 * np.sqrt(4 / N)), [(0, 2, 1), (1, 1, 1)], note='interior slot 2 spacings wide: under the few spacings a cloud resolves, closed or open both right')
+case('slot_sheet_8sp', lambda: slot_sheet(N, 8 * np.sqrt(4 / N)), (0, 2, 1))
+case('slot_sheet_4sp_4k', lambda: slot_sheet(N, 4 * np.sqrt(4 / N)), (0, 2, 1), faces=4000)
+case('c_band_gap6sp', lambda: c_band(N, 6 * np.sqrt(np.pi * 0.64 / N)), (1, 1, 1))
+case('c_band_gap10sp', lambda: c_band(N, 10 * np.sqrt(np.pi * 0.64 / N)), (1, 1, 1))
+case('c_band_gap3sp', lambda: c_band(N, 3 * np.sqrt(np.pi * 0.64 / N)), (1, 1, 1), note='an annulus cut by a gap of 3 spacings: a disc')
+case('c_band_gap1.5sp', lambda: c_band(N, 1.5 * np.sqrt(np.pi * 0.64 / N)), [(1, 1, 1), (0, 2, 1)], note='a gap of 1.5 spacings: cut or bridged both right')
+# machined
+case('cube_hole', lambda: cube_hole(N), TOR)
+case('cube_hole_500q', lambda: cube_hole(N), TOR, faces=500)
+case('cube_hole_2000q', lambda: cube_hole(N), TOR, faces=2000)
+case('cube_hole_5k', lambda: cube_hole(5000), TOR, faces=250)
+case('cube_hole_200k', lambda: cube_hole(200000), TOR, faces=10000)
+case('l_bracket', lambda: l_bracket(N), SPH)
+case('capped_cylinder', lambda: capped_cylinder(N), SPH)
+case('rounded_box', lambda: rounded_box(N), SPH)
+# thin parts
+case('plate_4sp', lambda: plate(40000, 4 * np.sqrt((8 + 8 * 0.05) / 40000)), SPH, faces=2000, note='2 x 2 plate 4 spacings thick')
+case('plate_6sp', lambda: plate(40000, 6 * np.sqrt((8 + 8 * 0.07) / 40000)), SPH, faces=2000)
+case('sphere_spike', lambda: sphere_spike(N), SPH, note='cone spike, base radius 0.06 (2.4 spacings), 1 long')
+case('sphere_handle', lambda: sphere_handle(N), TOR, note='handle tube radius 0.06 (~2.4 sphere spacings)')
+case('sphere_handle_a0.1', lambda: sphere_handle(N, 0.1), TOR)
+case('torus_a6sp', lambda: param(torus_f(1, 144 * np.pi ** 2 / 20000), 0, TAU, 0, TAU, N), TOR, note='minor radius 6 spacings (0.071)')
+case('torus_a10sp', lambda: param(torus_f(1, 400 * np.pi ** 2 / 20000), 0, TAU, 0, TAU, N), TOR, note='minor radius 10 spacings (0.197)')
+case('torus_a6sp_500q', lambda: param(torus_f(1, 144 * np.pi ** 2 / 20000), 0, TAU, 0, TAU, N), TOR, faces=500)
+
 rows = []
 if os.path.exists(OUT) and ONLY:
     rows = [r for r in json.load(open(OUT))['rows'] if r['shape'] not in ONLY]
@@ -315,12 +570,17 @@ for c in cases:
     if ONLY and c['name'] not in ONLY:
         continue
     P = c['fn']()
-    ply = f"{WORK}/{c['name']}.ply"; write_ply(ply, P)
+    if isinstance(P, list):  # several scans: one PLY each, merged by quadcloud
+        plys = [f"{WORK}/{c['name']}_scan{i}.ply" for i in range(len(P))]
+        for f, S in zip(plys, P): write_ply(f, S)
+        P = np.concatenate(P)
+    else:
+        plys = [f"{WORK}/{c['name']}.ply"]; write_ply(plys[0], P)
     obj = f"{WORK}/{c['name']}.obj"; dj = f"{WORK}/{c['name']}.json"
     for f in (obj, dj):
         if os.path.exists(f): os.remove(f)
     args = ['--faces', str(c['faces'])] + c['args']
-    cmd = [BIN, 'mesh', ply, '-o', obj, '--diagnostics', dj, '-q'] + args
+    cmd = [BIN, 'mesh', *plys, '-o', obj, '--diagnostics', dj, '-q'] + args
     t0 = time.time()
     try:
         p = subprocess.run(cmd, capture_output=True, text=True, timeout=60)

@@ -218,19 +218,22 @@ case('sphere_pairs_1e-3', lambda: pairs(sphere(N), 1e-3), SPH, note='every point
 
 # 2026-12-25 (coordinator): parametric surfaces sampled uniformly by area, polyhedra with acute
 # edges, depth scans. Wrong or refused on main f329592: the acute solids (refused as "too thin").
+def param_n(f, u0, u1, v0, v1, n, seed=0):
+    """n points of f(u, v) uniform by area, with unit normals (f_u x f_v)."""
+    g = rng(seed); h = 1e-5
+    def d(u, v):
+        fu = (f(u + h, v) - f(u - h, v)) / (2 * h); fv = (f(u, v + h) - f(u, v - h)) / (2 * h)
+        return np.cross(fu, fv)
+    amax = 1.05 * np.linalg.norm(d(g.uniform(u0, u1, 20000), g.uniform(v0, v1, 20000)), axis=1).max()
+    P, Nn, got = [], [], 0
+    while got < n:
+        u = g.uniform(u0, u1, 4 * n); v = g.uniform(v0, v1, 4 * n); c = d(u, v); a = np.linalg.norm(c, axis=1)
+        k = g.uniform(0, amax, 4 * n) < a
+        P.append(f(u[k], v[k])); Nn.append(c[k] / a[k, None]); got += k.sum()
+    return np.concatenate(P)[:n], np.concatenate(Nn)[:n]
 def param(f, u0, u1, v0, v1, n, seed=0):
     """n points on the surface f(u, v), uniform by area (rejection on |f_u x f_v|)."""
-    g = rng(seed); h = 1e-5
-    def area(u, v):
-        fu = (f(u + h, v) - f(u - h, v)) / (2 * h); fv = (f(u, v + h) - f(u, v - h)) / (2 * h)
-        return np.linalg.norm(np.cross(fu, fv), axis=1)
-    amax = 1.05 * area(g.uniform(u0, u1, 20000), g.uniform(v0, v1, 20000)).max()
-    out, got = [], 0
-    while got < n:
-        u = g.uniform(u0, u1, 4 * n); v = g.uniform(v0, v1, 4 * n)
-        k = g.uniform(0, amax, 4 * n) < area(u, v)
-        out.append(f(u[k], v[k])); got += k.sum()
-    return np.concatenate(out)[:n]
+    return param_n(f, u0, u1, v0, v1, n, seed)[0]
 def xyz(x, y, z): return np.stack([x, y, z], axis=1)
 def torus_f(R, a): return lambda u, v: xyz((R + a * np.cos(v)) * np.cos(u), (R + a * np.cos(v)) * np.sin(u), a * np.sin(v))
 def sphere_f(u, v): return xyz(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v))
@@ -314,24 +317,6 @@ case('cone_open', lambda: cone(N, 1.0, base=False), (1, 1, 1))
 # and 3; a 10x density step, striped and clustered sampling; open shapes; machined parts with sharp
 # rims; thin plates, a spike, a thin handle, thin tori; 2k-200k points. Spacing s = sqrt(area / n).
 def unit(v): v = np.asarray(v, float); return v / np.linalg.norm(v)
-def area_of(f, u0, u1, v0, v1, m=400):
-    h = 1e-5; u, v = np.meshgrid(np.linspace(u0, u1, m + 1)[:-1] + (u1 - u0) / (2 * m), np.linspace(v0, v1, m + 1)[:-1] + (v1 - v0) / (2 * m))
-    u = u.ravel(); v = v.ravel()
-    fu = (f(u + h, v) - f(u - h, v)) / (2 * h); fv = (f(u, v + h) - f(u, v - h)) / (2 * h)
-    return np.linalg.norm(np.cross(fu, fv), axis=1).sum() * (u1 - u0) * (v1 - v0) / m ** 2
-def param_n(f, u0, u1, v0, v1, n, seed=0):
-    """n points of f(u, v) uniform by area, with unit normals (f_u x f_v)."""
-    g = rng(seed); h = 1e-5
-    def d(u, v):
-        fu = (f(u + h, v) - f(u - h, v)) / (2 * h); fv = (f(u, v + h) - f(u, v - h)) / (2 * h)
-        return np.cross(fu, fv)
-    amax = 1.05 * np.linalg.norm(d(g.uniform(u0, u1, 20000), g.uniform(v0, v1, 20000)), axis=1).max()
-    P, Nn, got = [], [], 0
-    while got < n:
-        u = g.uniform(u0, u1, 4 * n); v = g.uniform(v0, v1, 4 * n); c = d(u, v); a = np.linalg.norm(c, axis=1)
-        k = g.uniform(0, amax, 4 * n) < a
-        P.append(f(u[k], v[k])); Nn.append(c[k] / a[k, None]); got += k.sum()
-    return np.concatenate(P)[:n], np.concatenate(Nn)[:n]
 def torus_sdf(p, c, R, a, axis=2):
     q = p - c; ax = [0, 1, 2]; ax.remove(axis)
     return np.hypot(np.hypot(q[:, ax[0]], q[:, ax[1]]) - R, q[:, axis]) - a

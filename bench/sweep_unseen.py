@@ -526,9 +526,12 @@ case('half_cylinder', lambda: param(lambda u, v: xyz(np.cos(u), np.sin(u), v), 0
 case('slot_sheet_4sp', lambda: slot_sheet(N, 4 * np.sqrt(4 / N)), (0, 2, 1), note='interior slot 4 spacings wide')
 case('slot_sheet_2sp', lambda: slot_sheet(N, 2 * np.sqrt(4 / N)), [(0, 2, 1), (1, 1, 1)], note='interior slot 2 spacings wide: under the few spacings a cloud resolves, closed or open both right')
 case('slot_sheet_8sp', lambda: slot_sheet(N, 8 * np.sqrt(4 / N)), (0, 2, 1))
+case('slot_sheet_6sp', lambda: slot_sheet(N, 6 * np.sqrt(4 / N)), (0, 2, 1))
+case('slot_sheet_8sp_80k', lambda: slot_sheet(80000, 8 * np.sqrt(4 / 80000)), (0, 2, 1), note='the 4-spacing slot of 20k (0.057 wide) at 80k points: 8 spacings, under one edge at 1000 quads')
 case('slot_sheet_4sp_4k', lambda: slot_sheet(N, 4 * np.sqrt(4 / N)), (0, 2, 1), faces=4000)
 case('c_band_gap6sp', lambda: c_band(N, 6 * np.sqrt(np.pi * 0.64 / N)), (1, 1, 1))
 case('c_band_gap10sp', lambda: c_band(N, 10 * np.sqrt(np.pi * 0.64 / N)), (1, 1, 1))
+case('c_band_gap4.5sp', lambda: c_band(N, 4.5 * np.sqrt(np.pi * 0.64 / N)), (1, 1, 1))
 case('c_band_gap3sp', lambda: c_band(N, 3 * np.sqrt(np.pi * 0.64 / N)), (1, 1, 1), note='an annulus cut by a gap of 3 spacings: a disc')
 case('c_band_gap1.5sp', lambda: c_band(N, 1.5 * np.sqrt(np.pi * 0.64 / N)), [(1, 1, 1), (0, 2, 1)], note='a gap of 1.5 spacings: cut or bridged both right')
 # machined

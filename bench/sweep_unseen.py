@@ -2,7 +2,9 @@
 """Sweep of inputs the other sweeps do not cover (bench/README.md, "2026-12-24, sweep of unseen
 inputs"): generated clouds (numpy; written as binary float32 PLY) at other scales and placements,
 uneven densities, scan lines, outliers, duplicates, grids, sharp and thin-walled boxes, a Moebius
-strip, touching spheres, small holes. Per case: `quadcloud mesh --faces N --diagnostics`, the exit
+strip, touching spheres, small holes; since 2026-12-26 scanner-like clouds (merged depth scans, given
+as several PLY files, one a scan, to one `quadcloud mesh`; noise on genus 2 and 3; density steps,
+stripes, clumps; open, machined and thin shapes). Per case: `quadcloud mesh --faces N --diagnostics`, the exit
 code, the mesh's chi / boundary loops / components against the surface's, faces, wall time.
 
   bench/sweep_unseen.py QUADCLOUD OUT.json [CASE ...]

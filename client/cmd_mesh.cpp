@@ -102,6 +102,10 @@ int run_mesh(int argc, char** argv) {
       ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--threads", options.threads, "worker threads, 0 = all cores")->capture_default_str()
       ->check(CLI::NonNegativeNumber);
+  bool no_register = false;
+  app.add_flag("--no-register", no_register,
+               "several scans: mesh them as given (else each scan is first moved rigidly onto the others, "
+               "point-to-plane ICP on their overlap)");
   app.add_flag("-q,--quiet", quiet, "no progress display");
   std::string stream_mode = "auto";
   int64_t max_kept = 0;
@@ -118,6 +122,7 @@ int run_mesh(int argc, char** argv) {
     return code == 0 ? kExitOk : kExitUsage;
   }
   options.graded_refinement = !uniform_refinement;
+  options.register_scans = !no_register;
   if (format_from_extension(out) == FileFormat::kUnknown || format_from_extension(out) == FileFormat::kXyz ||
       (!tri_out.empty() && (format_from_extension(tri_out) == FileFormat::kUnknown ||
                             format_from_extension(tri_out) == FileFormat::kXyz))) {

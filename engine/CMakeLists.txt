@@ -66,6 +66,7 @@ add_library(quadcloud_engine
   src/stage_diagnostics.cpp
   src/stages/estimate.cpp
   src/stages/sheets.cpp
+  src/stages/register_scans.cpp
   src/stages/working_cloud.cpp
   src/metrics.cpp
   src/stages/clean_mesh.cpp

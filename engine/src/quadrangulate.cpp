@@ -33,6 +33,7 @@
 #include "stages/field_pipeline.h"
 #include "stages/parameterize.h"
 #include "stages/size_field.h"
+#include "stages/register_scans.h"
 #include "stages/relax_quads.h"
 #include "stages/sheets.h"
 #include "stages/subsample.h"
@@ -276,6 +277,21 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   for (Vec3& p : cloud.positions) p = (p - norm.centre) / norm.scale;
   QC_RETURN_IF_ERROR(check_progress(progress, "clean", 1.0));
   clock.lap("clean");
+  // Several scans: registered to each other (or, turned off, only measured for the advice below).
+  std::optional<ScanRegistration> registration;
+  if (cloud.has_scan_index()) {
+    std::vector<Vec3> positions = options.register_scans ? std::vector<Vec3>() : cloud.positions;
+    std::vector<Vec3> normals;
+    QC_ASSIGN_OR_RETURN(registration, register_scans(options.register_scans ? cloud.positions : positions,
+                                                     options.register_scans ? cloud.normals : normals,
+                                                     cloud.scan_index, progress));
+    if (registration->scans.size() < 2) registration.reset();
+    if (registration && options.register_scans) {
+      report_registration(*registration, norm.scale, diag);
+      clock.lap("register");
+    }
+    cloud.scan_index.clear();
+  }
 
   QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(cloud.positions));
   SamplingEstimate sampling = estimate_sampling(index);
@@ -388,7 +404,8 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   }
   if (two_sheets) {
     // Meshing them as one would be a silent bad mesh.
-    const std::string message = two_sheets_message(noise, spacing, index.size(), norm.scale) + layers_note;
+    std::string message = two_sheets_message(noise, spacing, index.size(), norm.scale) + layers_note;
+    if (registration) message += misregistered_advice(*registration, options.register_scans, norm.scale);
     if (!options.uniform_size) return Status(StatusCode::kDegenerateInput, "topology", message);
     diag.warnings.push_back(message + "; uniform_size meshes them as one noisy surface");
     diag.counts["topology_mismatch"] = 1;

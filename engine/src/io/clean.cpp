@@ -19,6 +19,7 @@ CleaningReport clean_point_cloud(PointCloud& cloud) {
   report.points_in = static_cast<int64_t>(n);
   const bool normals = cloud.has_normals();
   const bool colors = cloud.has_colors();
+  const bool scans = cloud.has_scan_index();
   const std::vector<Vec3>& pos = cloud.positions;
 
   // Partitions of about 32k points by the top bits of the hash, each listing its points in file
@@ -116,6 +117,7 @@ CleaningReport clean_point_cloud(PointCloud& cloud) {
       cloud.positions[out] = cloud.positions[i];
       if (normals) cloud.normals[out] = cloud.normals[i];
       if (colors) cloud.colors[out] = cloud.colors[i];
+      if (scans) cloud.scan_index[out] = cloud.scan_index[i];
     }
     ++out;
   }
@@ -124,6 +126,8 @@ CleaningReport clean_point_cloud(PointCloud& cloud) {
   else cloud.normals.clear();
   if (colors) cloud.colors.resize(out);
   else cloud.colors.clear();
+  if (scans) cloud.scan_index.resize(out);
+  else cloud.scan_index.clear();
   report.points_out = static_cast<int64_t>(out);
   report.duplicates_merged = static_cast<int64_t>(finite - out);
   return report;

@@ -235,12 +235,23 @@ LoadedCloud merge_clouds(std::vector<LoadedCloud>&& parts) {
   merged.format = parts.front().format;
   merged.scans = 0;
   merged.cloud.positions.reserve(total);
+  int scans = 0;
+  for (const LoadedCloud& p : parts) scans += p.scans;
+  // Which scan each point came from (a part's own scans numbered on from those before it; a part of
+  // several scans that did not say which point is whose counts as its first).
+  if (scans > 1) merged.cloud.scan_index.reserve(total);
   CleaningReport parts_report;
   for (LoadedCloud& p : parts) {
     PointCloud& c = merged.cloud;
     c.positions.insert(c.positions.end(), p.cloud.positions.begin(), p.cloud.positions.end());
     if (normals) c.normals.insert(c.normals.end(), p.cloud.normals.begin(), p.cloud.normals.end());
     if (colors) c.colors.insert(c.colors.end(), p.cloud.colors.begin(), p.cloud.colors.end());
+    if (scans > 1) {
+      const uint32_t first = static_cast<uint32_t>(merged.scans);
+      for (std::size_t i = 0; i < p.cloud.size(); ++i) {
+        c.scan_index.push_back(first + (p.cloud.has_scan_index() ? p.cloud.scan_index[i] : 0));
+      }
+    }
     merged.scans += p.scans;
     merged.faces_in_file += p.faces_in_file;
     parts_report.points_in += p.cleaning.points_in;

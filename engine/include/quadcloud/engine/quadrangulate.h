@@ -37,6 +37,10 @@ struct QuadrangulateOptions {
   // integrable and the quads squarer. The fraction of the factor applied: 0 = none (the field over
   // the one target edge everywhere), 1 = all of it.
   double conformal_scale = 0;
+  // A cloud of several scans (PointCloud::scan_index): each scan is moved rigidly onto the others
+  // (point-to-plane ICP, stages/register_scans.h) before meshing, when that brings them closer. false:
+  // meshed as given.
+  bool register_scans = true;
 };
 
 struct QuadrangulateResult {

@@ -29,6 +29,7 @@ struct Scan {
   std::vector<Vec3> samples;          // local
   std::vector<Vec3> sample_normals;   // local, zero where no plane was fitted
   bool movable = false;
+  Vec3 view = Vec3::Zero();           // local: the side its normals face (orient_towards_view), or zero
   Pose pose;
 };
 
@@ -47,6 +48,41 @@ Vec3 plane_normal(const KnnIndex& index, const Vec3& q) {
   const int found = index.knn(q, kRegisterPlaneNeighbours, idx, d2, pts);
   if (found < 3) return Vec3::Zero();
   return points_pca(pts, found).axes.eigenvectors().col(0);
+}
+
+// A depth scan sees the faces turned towards it, from outside the object: its normals, turned to
+// the side of their principal axis that points from the cloud's centroid to the scan's, face the
+// viewer, and the two faces of a thin part seen from either side face apart (a pair across the part
+// is refused). A scan whose normals do not lie to one side of an axis (kRegisterOrientedShare; a scan
+// from all round) or whose centroid lies too near the cloud's along it (kRegisterViewOffset of its
+// radius: two views of a terrain from above) is left unoriented (pairs then agree up to sign).
+// `samples` and `centre` local to the scan.
+Vec3 orient_towards_view(const std::vector<Vec3>& samples, std::vector<Vec3>& normals, const Vec3& centre) {
+  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+  for (const Vec3& n : normals) scatter += n * n.transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+  eig.computeDirect(scatter);
+  Vec3 view = eig.eigenvectors().col(2);
+  std::size_t clear = 0, fitted = 0;
+  for (const Vec3& n : normals) {
+    if (n.isZero()) continue;
+    ++fitted;
+    clear += std::abs(n.dot(view)) > kRegisterViewCosine;
+  }
+  if (fitted == 0 || static_cast<double>(clear) < kRegisterOrientedShare * static_cast<double>(fitted)) return Vec3::Zero();
+  Vec3 own = Vec3::Zero();
+  for (const Vec3& p : samples) own += p;
+  own /= static_cast<double>(samples.size());
+  double radius = 0;
+  for (const Vec3& p : samples) radius += (p - own).squaredNorm();
+  radius = std::sqrt(radius / static_cast<double>(samples.size()));
+  const double offset = (own - centre).dot(view);
+  if (!(std::abs(offset) > kRegisterViewOffset * radius)) return Vec3::Zero();
+  if (offset < 0) view = -view;
+  for (Vec3& n : normals) {
+    if (n.dot(view) < 0) n = -n;
+  }
+  return view;
 }
 
 struct Pair {
@@ -85,7 +121,14 @@ struct Registrar {
       if (best_scan == scans.size()) return;
       const Pose& target = scans[best_scan].pose;
       const Vec3 n = target.r * plane_normal(indices[best_scan], best_q);
-      if (std::abs(n.dot(np)) < kRegisterNormalAgreement) return;
+      const Vec3 view = target.r * scans[best_scan].view;
+      if (!view.isZero() && !scans[s].view.isZero()) {
+        // Both scans oriented: the target's normal turned to its scan's view, and the two must face
+        // alike (not the two faces of a thin part).
+        if ((n.dot(view) < 0 ? -n : n).dot(np) < kRegisterNormalAgreement) return;
+      } else if (std::abs(n.dot(np)) < kRegisterNormalAgreement) {
+        return;
+      }
       const Vec3 d = p - target.apply(best_q);
       const double r = d.dot(n);
       if (d.squaredNorm() - r * r > max_in_plane * max_in_plane) return;
@@ -115,7 +158,7 @@ struct Registrar {
 
   // One point-to-plane step of scan s against the others (robust Tukey weights, its rotation about
   // its centroid); how far it moved its samples at most.
-  double step(std::size_t s, double spacing) {
+  double step(std::size_t s, double spacing, std::vector<double>& residuals) {
     Scan& scan = scans[s];
     std::vector<Pair> pairs;
     pairs_of(s, pairs);
@@ -126,6 +169,7 @@ struct Registrar {
       abs_r.push_back(std::abs(pair.r));
       c += pair.p;
     }
+    residuals.insert(residuals.end(), abs_r.begin(), abs_r.end());
     if (abs_r.size() < 20) return 0;
     c /= static_cast<double>(abs_r.size());
     double lever = 0;
@@ -148,8 +192,9 @@ struct Registrar {
       a += w * j * j.transpose();
       b += w * pair.r * j;
     }
-    // A ridge keeps what the pairs do not fix (a flat scan's slide in its plane) where it is.
-    const double ridge = 1e-6 * a.trace() / 6 + 1e-30;
+    // A ridge keeps what the pairs hardly fix (a flat scan's slide in its plane, a sphere's turn about
+    // its centre) where it is: at 1e-6 a sphere's 4 scans 0.3 cells off turned up to 2.0 degrees.
+    const double ridge = kRegisterRidge * a.trace() / 6 + 1e-30;
     const Eigen::Matrix<double, 6, 1> x = -(a + ridge * Eigen::Matrix<double, 6, 6>::Identity()).ldlt().solve(b);
     if (!x.allFinite()) return 0;
     const Vec3 omega = x.head<3>() / lever;
@@ -179,6 +224,9 @@ StatusOr<ScanRegistration> register_scans(std::vector<Vec3>& points, std::vector
     scans[k++].number = number;
   }
   for (std::size_t i = 0; i < points.size(); ++i) scans[slot[scan_index[i]]].members.push_back(static_cast<int32_t>(i));
+  Vec3 centre = Vec3::Zero();
+  for (const Vec3& p : points) centre += p;
+  centre /= static_cast<double>(points.size());
   std::vector<KnnIndex> indices;
   indices.reserve(scans.size());
   std::vector<double> spacings;
@@ -199,6 +247,7 @@ StatusOr<ScanRegistration> register_scans(std::vector<Vec3>& points, std::vector
       if (index.knn(scan.samples[i], 2, idx, d2) == 2) gaps[i] = std::sqrt(d2[1]);
     }, 64);
     if (scan.movable) spacings.push_back(median_of(std::move(gaps)));
+    scan.view = orient_towards_view(scan.samples, scan.sample_normals, centre);
     indices.push_back(std::move(index));
   }
   out.spacing = median_of(spacings);
@@ -208,14 +257,18 @@ StatusOr<ScanRegistration> register_scans(std::vector<Vec3>& points, std::vector
   std::vector<std::size_t> count_before, count_after;
   if (out.spacing > 0) {
     reg.measure(before, count_before, out.residual_before, out.pairs_before);
+    double last = 0;
     for (out.sweeps = 0; out.sweeps < kRegisterSweeps;) {
       double moved = 0;
+      std::vector<double> residuals;
       for (std::size_t s = 0; s < scans.size(); ++s) {
-        if (scans[s].movable) moved = std::max(moved, reg.step(s, out.spacing));
+        if (scans[s].movable) moved = std::max(moved, reg.step(s, out.spacing, residuals));
       }
       ++out.sweeps;
       QC_RETURN_IF_ERROR(check_progress(progress, "register", static_cast<double>(out.sweeps) / kRegisterSweeps));
-      if (moved < kRegisterSettled * out.spacing) break;
+      const double residual = median_of(std::move(residuals));
+      if (moved < kRegisterSettled * out.spacing || (out.sweeps > 1 && residual > kRegisterSweepGain * last)) break;
+      last = residual;
     }
     // The scans moved together (each towards the others): the mean displacement of the points is
     // taken out, so that the cloud stays where it was.

@@ -22,9 +22,13 @@ namespace quadcloud {
 
 // Points of each scan whose nearest point on the other scans is sought, per sweep.
 constexpr int kRegisterSamples = 4000;
-// Sweeps over the scans at most; fewer when no scan moved more than kRegisterSettled point spacings.
+// Sweeps over the scans at most; fewer when no scan moved more than kRegisterSettled point spacings,
+// or a sweep's pairs lie no closer than kRegisterSweepGain times the sweep's before (10 scans of a
+// torus 1 point spacing off: median 0.33, 0.18, 0.13, 0.10, 0.088, 0.082, 0.079, 0.078 spacings, then
+// under 1% a sweep; 14 of a genus-3 chain alike).
 constexpr int kRegisterSweeps = 12;
 constexpr double kRegisterSettled = 0.01;
+constexpr double kRegisterSweepGain = 0.98;
 // A pair is a point and the nearest point of another scan within this many point spacings (the
 // registration errors this fixes: up to 2-3 spacings), whose fitted normals agree within 30 degrees
 // and whose offset along the target's plane is under kRegisterInPlaneSpacings (else the point lies
@@ -32,8 +36,16 @@ constexpr double kRegisterSettled = 0.01;
 constexpr double kRegisterPairSpacings = 5.0;
 constexpr double kRegisterInPlaneSpacings = 2.0;
 constexpr double kRegisterNormalAgreement = 0.866;
+// A scan's normals face one way when this share of them lie over 0.2 (in cosine) off the plane
+// normal to their principal axis (a depth scan's, turned towards the viewer, all do).
+constexpr double kRegisterViewCosine = 0.2;
+constexpr double kRegisterOrientedShare = 0.9;
+constexpr double kRegisterViewOffset = 0.1;
 // Neighbours of a fitted plane, in the point's own scan.
 constexpr int kRegisterPlaneNeighbours = 12;
+// The step's ridge, relative to the mean of the normal matrix's diagonal (rotations scaled by the
+// scan's radius about its centroid).
+constexpr double kRegisterRidge = 1e-3;
 // Scans with fewer points than this are not moved (their points are targets for the others).
 constexpr std::size_t kRegisterMinScanPoints = 100;
 // The correction is applied when it lowers the median distance between the scans to under this

@@ -175,3 +175,6 @@ target_include_directories(stream_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 if(TARGET quadcloud)
   target_compile_definitions(stream_test PRIVATE QUADCLOUD_CLI="$<TARGET_FILE:quadcloud>")
 endif()
+# Several scans registered to each other before meshing (stages/register_scans.h).
+quadcloud_add_test(register_scans_test SOURCES engine/register_scans_test.cpp LIBS quadcloud_engine)
+target_include_directories(register_scans_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)

@@ -279,6 +279,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   clock.lap("clean");
   // Several scans: registered to each other (or, turned off, only measured for the advice below).
   std::optional<ScanRegistration> registration;
+  std::vector<uint32_t> scan_of;  // several scans: each point's, through the merges below
   if (cloud.has_scan_index()) {
     std::vector<Vec3> positions = options.register_scans ? std::vector<Vec3>() : cloud.positions;
     std::vector<Vec3> normals;
@@ -290,8 +291,17 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
       report_registration(*registration, norm.scale, diag);
       clock.lap("register");
     }
+    scan_of = std::move(cloud.scan_index);
     cloud.scan_index.clear();
   }
+  const auto keep_scans = [&scan_of](std::vector<int32_t> keep) {
+    if (scan_of.empty()) return;
+    std::sort(keep.begin(), keep.end());
+    std::vector<uint32_t> kept;
+    kept.reserve(keep.size());
+    for (int32_t i : keep) kept.push_back(scan_of[i]);
+    scan_of = std::move(kept);
+  };
 
   QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(cloud.positions));
   SamplingEstimate sampling = estimate_sampling(index);
@@ -301,6 +311,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     merge.max_normal_angle_deg = 180;
     QC_ASSIGN_OR_RETURN(std::vector<int32_t> keep, subsample_poisson(cloud, merge, progress));
     diag.counts["near_duplicates_merged"] = static_cast<double>(cloud.size() - keep.size());
+    keep_scans(keep);
     cloud = subset(cloud, std::move(keep));
     QC_RETURN_IF_ERROR(check_geometry(cloud));
     QC_ASSIGN_OR_RETURN(index, KnnIndex::build(cloud.positions));
@@ -315,6 +326,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     QC_ASSIGN_OR_RETURN(std::vector<int32_t> keep, subsample_poisson(cloud, merge, progress));
     diag.counts["near_pairs_merged"] = static_cast<double>(cloud.size() - keep.size());
     diag.counts["near_pairs_share"] = static_cast<double>(sampling.paired_probes) / static_cast<double>(sampling.probes);
+    keep_scans(keep);
     cloud = subset(cloud, std::move(keep));
     QC_RETURN_IF_ERROR(check_geometry(cloud));
     QC_ASSIGN_OR_RETURN(index, KnnIndex::build(cloud.positions));
@@ -377,7 +389,14 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     // and noise): this cloud is only measured against.
     const Clock::time_point split_start = Clock::now();
     QC_ASSIGN_OR_RETURN(SheetSplit split, split_sheets(index, progress));
-    if (split.sheets.size() >= 2) {
+    // Layers that each come from scans of their own: one surface seen twice, not sheets (refused
+    // below, with the scans' disagreement).
+    const bool scans_apart = scan_of.size() == index.size() && sheets_are_scans(split, scan_of);
+    if (scans_apart) {
+      two_sheets = true;
+      layers_note = "; each layer comes from scans of its own";
+    }
+    if (split.sheets.size() >= 2 && !scans_apart) {
       diag.warnings.push_back(sheets_split_message(noise, spacing, split, norm.scale));
       diag.counts["sheets_meshed"] = static_cast<double>(split.sheets.size());
       diag.counts["sheets_straddling_points"] = static_cast<double>(split.straddling_points);

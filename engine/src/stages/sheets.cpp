@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <map>
 #include <numeric>
 
 #include "parallel.h"
@@ -266,6 +267,26 @@ StatusOr<SheetSplit> split_sheets(const KnnIndex& index, Progress* progress) {
   }
   QC_RETURN_IF_ERROR(check_progress(progress, "sheets", 1.0));
   return split;
+}
+
+bool sheets_are_scans(const SheetSplit& split, const std::vector<uint32_t>& scan_of) {
+  if (split.sheets.size() < 2) return false;
+  std::vector<uint32_t> majority;
+  for (const std::vector<int32_t>& sheet : split.sheets) {
+    std::map<uint32_t, std::size_t> count;
+    for (int32_t i : sheet) {
+      if (static_cast<std::size_t>(i) >= scan_of.size()) return false;
+      ++count[scan_of[i]];
+    }
+    const auto best = std::max_element(count.begin(), count.end(),
+                                       [](const auto& a, const auto& b) { return a.second < b.second; });
+    if (best == count.end() || static_cast<double>(best->second) < kSheetScanShare * static_cast<double>(sheet.size())) {
+      return false;
+    }
+    if (std::find(majority.begin(), majority.end(), best->first) != majority.end()) return false;
+    majority.push_back(best->first);
+  }
+  return true;
 }
 
 }  // namespace quadcloud

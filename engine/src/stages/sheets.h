@@ -71,6 +71,12 @@ struct SheetSplit {
   std::size_t dropped_points = 0;            // points of smaller pieces with no sheet among their neighbours
 };
 
+// Sheets that each come (kSheetScanShare of their points) from scans of their own are one surface
+// seen twice by misregistered scans, not sheets (`scan_of`: each point's scan, PointCloud::scan_index);
+// two real sheets close together come from the same scans.
+constexpr double kSheetScanShare = 0.9;
+bool sheets_are_scans(const SheetSplit& split, const std::vector<uint32_t>& scan_of);
+
 // The sheets of the points of `index`: one entry (every point) when they do not come apart.
 StatusOr<SheetSplit> split_sheets(const KnnIndex& index, Progress* progress);
 

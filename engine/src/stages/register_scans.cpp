@@ -359,12 +359,12 @@ void report_registration(const ScanRegistration& registration, double scale, Dia
   diag.warnings.push_back(
       "the " + std::to_string(registration.scans.size()) + " scans disagreed by a median " +
       fmt(registration.residual_before * scale) + " (" + fmt(registration.residual_before / s) +
-      " point spacings) where they overlap, scan " + std::to_string(worst->scan) + " the most (" +
+      " of a scan's point spacing) where they overlap, scan " + std::to_string(worst->scan) + " the most (" +
       fmt(worst->residual_before * scale) + "); each was moved onto the others (rigid point-to-plane ICP, " +
       "the largest correction scan " + std::to_string(largest->scan) + "'s: " + fmt(largest->shift * scale) +
       " and " + fmt(largest->rotation_deg) + " degrees), after which they disagree by " +
       fmt(registration.residual_after * scale) + " (" + fmt(registration.residual_after / s) +
-      " point spacings); register them better for a sharper mesh");
+      " of a spacing); register them better for a sharper mesh");
 }
 
 std::string misregistered_advice(const ScanRegistration& registration, bool registered, double scale) {
@@ -373,7 +373,7 @@ std::string misregistered_advice(const ScanRegistration& registration, bool regi
                      "surface seen twice: sampling them more densely keeps the layers; register the scans";
   if (registration.pairs_before == 0) return text;
   text += ": they disagree by a median " + fmt(registration.residual_before * scale) + " (" +
-          fmt(registration.residual_before / registration.spacing) + " point spacings) where they overlap";
+          fmt(registration.residual_before / registration.spacing) + " of a scan's point spacing) where they overlap";
   if (!registered) return text + " (fine registration was turned off)";
   return text + (registration.applied ? ", " + fmt(registration.residual_after * scale) + " after the fine registration"
                                       : " and the fine registration did not bring them closer");

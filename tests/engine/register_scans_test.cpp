@@ -77,6 +77,15 @@ std::string describe(const StatusOr<QuadrangulateResult>& r) {
   return s;
 }
 
+// One manifold piece of Euler characteristic `chi` with `loops` boundary loops.
+void expect_one_piece(const QuadrangulateResult& r, int chi, int loops) {
+  const TopologyReport& t = r.diagnostics.quad_metrics.topology;
+  EXPECT_TRUE(t.manifold()) << describe(r);
+  EXPECT_EQ(t.components, 1) << describe(r);
+  EXPECT_EQ(t.boundary_loops, loops) << describe(r);
+  EXPECT_EQ(t.euler, chi) << describe(r);
+}
+
 // Two scans of a terrain (6000 points each, spacing about 0.026), the second 1 spacing off along z,
 // half a spacing along x and turned 0.3 degrees: refused as two sheets without the registration
 // (main's behaviour), one surface with it.
@@ -92,10 +101,7 @@ TEST(RegisterScans, TerrainScansOneSpacingOffMeshAsOneSurface) {
   options.target_faces = 400;
   const StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
   ASSERT_TRUE(r.is_ok()) << describe(r);
-  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
-  EXPECT_EQ(t.components, 1) << describe(r);
-  EXPECT_EQ(t.boundary_loops, 1) << describe(r);
-  EXPECT_EQ(t.euler, 1) << describe(r);
+  expect_one_piece(*r, 1, 1);
   const auto& counts = r->diagnostics.counts;
   EXPECT_EQ(counts.at("registration_applied"), 1) << describe(r);
   EXPECT_EQ(counts.at("registration_scans"), 2) << describe(r);
@@ -129,10 +135,7 @@ TEST(RegisterScans, SphereScansOneSpacingOffMeshAsOneSphere) {
   options.target_faces = 400;
   const StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
   ASSERT_TRUE(r.is_ok()) << describe(r);
-  const TopologyReport& t = r->diagnostics.quad_metrics.topology;
-  EXPECT_EQ(t.components, 1) << describe(r);
-  EXPECT_EQ(t.boundary_loops, 0) << describe(r);
-  EXPECT_EQ(t.euler, 2) << describe(r);
+  expect_one_piece(*r, 2, 0);
   EXPECT_EQ(r->diagnostics.counts.at("registration_applied"), 1) << describe(r);
 }
 

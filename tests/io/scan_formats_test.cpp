@@ -341,6 +341,14 @@ Vec3 ptx_world(const testing::PtxScan& s, const std::array<double, 7>& p) {
   return w;
 }
 
+// Each point numbered with its scan, in file order: 0 ... 0, 1 ... 1, ...
+void expect_scan_index(const PointCloud& cloud, uint32_t scans) {
+  ASSERT_TRUE(cloud.has_scan_index());
+  EXPECT_TRUE(std::is_sorted(cloud.scan_index.begin(), cloud.scan_index.end()));
+  EXPECT_EQ(cloud.scan_index.front(), 0u);
+  EXPECT_EQ(cloud.scan_index.back(), scans - 1);
+}
+
 TEST(Ptx, ScansPosedAndMerged) {
   const std::vector<testing::PtxScan> scans = {ptx_scan(4, 3, M_PI / 2, Vec3(10, 20, 30), 1),
                                                ptx_scan(2, 5, 0.3, Vec3(-1, 0, 2), 2)};
@@ -351,6 +359,7 @@ TEST(Ptx, ScansPosedAndMerged) {
     ASSERT_TRUE(r.is_ok()) << r.status().to_string();
     EXPECT_EQ(r->format, FileFormat::kPtx);
     EXPECT_EQ(r->scans, 2);
+    expect_scan_index(r->cloud, 2);
     EXPECT_TRUE(r->has_intensity);
     EXPECT_EQ(r->cloud.has_colors(), colors);
     std::vector<Vec3> want;
@@ -528,6 +537,7 @@ TEST(E57, TwoScansMergedWithTheirPoses) {
   auto r = read(testing::e57_file({a, b}));
   ASSERT_TRUE(r.is_ok()) << r.status().to_string();
   EXPECT_EQ(r->scans, 2);
+  expect_scan_index(r->cloud, 2);
   EXPECT_FALSE(r->cloud.has_colors());  // the second scan has none
   EXPECT_TRUE(r->has_intensity);
   expect_points(*r, truth.points);
@@ -617,6 +627,10 @@ TEST(ScanFormats, MergeClouds) {
   EXPECT_EQ(m.cleaning.duplicates_merged, 1);
   EXPECT_EQ(m.cleaning.points_out, 79);
   EXPECT_EQ(std::count(m.cloud.positions.begin(), m.cloud.positions.end(), shared), 1);
+  // The second part's two scans, not told apart by its reader, count as its first.
+  ASSERT_TRUE(m.cloud.has_scan_index());
+  EXPECT_EQ(std::count(m.cloud.scan_index.begin(), m.cloud.scan_index.end(), 0u), 50);
+  EXPECT_EQ(std::count(m.cloud.scan_index.begin(), m.cloud.scan_index.end(), 1u), 29);
 }
 
 TEST(ScanFormats, StanfordScanSet) {
@@ -632,6 +646,7 @@ TEST(ScanFormats, StanfordScanSet) {
   ASSERT_TRUE(r.is_ok()) << r.status().to_string();
   EXPECT_EQ(r->scans, 2);
   ASSERT_EQ(r->cloud.size(), 4u);
+  EXPECT_EQ(r->cloud.scan_index, (std::vector<uint32_t>{0, 0, 1, 1}));
   // p' = R(q)^T p + t: R^T turns (1, 0, 0) to (0, -1, 0).
   EXPECT_LT((r->cloud.positions[2] - Vec3(5, -1, 0)).norm(), 1e-5) << r->cloud.positions[2].transpose();
   EXPECT_LT((r->cloud.positions[3] - Vec3(5, 0, 2)).norm(), 1e-5);

@@ -364,14 +364,17 @@ struct Output {
   std::vector<Vec3> positions;
   std::vector<std::array<uint8_t, 3>> color_values;
   std::vector<float> intensities;
+  bool several = false;                // several scans: each point's number in scan_numbers
+  std::vector<uint32_t> scan_numbers;
   Status flush() {
     if (positions.empty()) return Status::ok();
     PointBatch b;
     b.positions = positions;
     if (colors) b.colors = color_values;
     if (intensity) b.intensities = intensities;
+    b.scans = scan_numbers;
     Status s = sink.add(b);
-    positions.clear(), color_values.clear(), intensities.clear();
+    positions.clear(), color_values.clear(), intensities.clear(), scan_numbers.clear();
     return s;
   }
 };
@@ -477,6 +480,7 @@ Status read_scan(PagedFile& file, const Scan& scan, int index, Output& out) {
         p = Vec3(r * std::cos(el) * std::cos(az), r * std::cos(el) * std::sin(az), r * std::sin(el));
       }
       out.positions.push_back(scan.rotation * p + scan.translation);
+      if (out.several) out.scan_numbers.push_back(static_cast<uint32_t>(index));
       if (out.colors) {
         std::array<uint8_t, 3> c{0, 0, 0};
         if (roles.color_invalid < 0 || value(roles.color_invalid) == 0) {
@@ -587,7 +591,7 @@ Status read_e57(std::span<const uint8_t> bytes, const ReadLimits& limits, PointS
   header.has_colors = colors;
   header.has_intensity = intensity;
   QC_RETURN_IF_ERROR(sink.begin(header));
-  Output out{sink, colors, intensity, {}, {}, {}};
+  Output out{sink, colors, intensity, {}, {}, {}, scans.size() > 1, {}};
   for (std::size_t i = 0; i < scans.size(); ++i) QC_RETURN_IF_ERROR(read_scan(file, scans[i], static_cast<int>(i), out));
   return out.flush();
 }

@@ -32,6 +32,7 @@ struct PointBatch {
   std::span<const Vec3> normals;
   std::span<const std::array<uint8_t, 3>> colors;
   std::span<const float> intensities;
+  std::span<const uint32_t> scans;  // of a file of several scans: each point's scan (0, 1, ...)
 };
 
 class PointSink {
@@ -56,6 +57,7 @@ class CollectingSink final : public PointSink {
     c.positions.insert(c.positions.end(), batch.positions.begin(), batch.positions.end());
     if (!batch.normals.empty()) c.normals.insert(c.normals.end(), batch.normals.begin(), batch.normals.end());
     if (!batch.colors.empty()) c.colors.insert(c.colors.end(), batch.colors.begin(), batch.colors.end());
+    if (!batch.scans.empty()) c.scan_index.insert(c.scan_index.end(), batch.scans.begin(), batch.scans.end());
     if (!batch.intensities.empty()) points_with_intensity_ += static_cast<int64_t>(batch.intensities.size());
     return Status::ok();
   }
@@ -66,6 +68,7 @@ class CollectingSink final : public PointSink {
     PointCloud& c = geometry_.cloud;
     if (c.normals.size() != c.positions.size()) c.normals.clear();
     if (c.colors.size() != c.positions.size()) c.colors.clear();
+    if (c.scan_index.size() != c.positions.size()) c.scan_index.clear();
     return std::move(geometry_);
   }
 

@@ -175,14 +175,16 @@ Status read_ptx(std::span<const uint8_t> bytes, const ReadLimits& limits, PointS
   std::vector<Vec3> positions;
   std::vector<std::array<uint8_t, 3>> colors;
   std::vector<float> intensities;
+  std::vector<uint32_t> scan_numbers;  // several scans: each point's
   auto flush = [&]() -> Status {
     if (positions.empty()) return Status::ok();
     PointBatch b;
     b.positions = positions;
     b.intensities = intensities;
     if (header.has_colors) b.colors = colors;
+    b.scans = scan_numbers;
     Status s = sink.add(b);
-    positions.clear(), colors.clear(), intensities.clear();
+    positions.clear(), colors.clear(), intensities.clear(), scan_numbers.clear();
     return s;
   };
   const int columns_needed = header.has_colors ? 7 : 4;
@@ -203,6 +205,7 @@ Status read_ptx(std::span<const uint8_t> bytes, const ReadLimits& limits, PointS
       for (int j = 0; j < 3; ++j) p[j] = v[0] * s.m[0][j] + v[1] * s.m[1][j] + v[2] * s.m[2][j] + s.m[3][j];
       positions.push_back(p);
       intensities.push_back(static_cast<float>(v[3]));
+      if (scans.size() > 1) scan_numbers.push_back(static_cast<uint32_t>(&s - scans.data()));
       if (header.has_colors) {
         std::array<uint8_t, 3> col;
         for (int a = 0; a < 3; ++a) {

@@ -30,6 +30,7 @@ struct Scan {
   std::vector<Vec3> sample_normals;   // local, zero where no plane was fitted
   bool movable = false;
   Vec3 view = Vec3::Zero();           // local: the side its normals face (orient_towards_view), or zero
+  BoundingBox box;                    // local
   Pose pose;
 };
 
@@ -112,7 +113,10 @@ struct Registrar {
         int32_t idx;
         double d2;
         Vec3 q;
-        if (indices[t].knn_within(scans[t].pose.to_local(p), 1, std::sqrt(best), &idx, &d2, &q) == 1 && d2 < best) {
+        const Vec3 local = scans[t].pose.to_local(p);
+        const BoundingBox& box = scans[t].box;
+        if (((box.min - local).cwiseMax(local - box.max)).maxCoeff() > max_distance) continue;  // far from scan t
+        if (indices[t].knn_within(local, 1, std::sqrt(best), &idx, &d2, &q) == 1 && d2 < best) {
           best = d2;
           best_scan = t;
           best_q = q;
@@ -192,10 +196,18 @@ struct Registrar {
       a += w * j * j.transpose();
       b += w * pair.r * j;
     }
-    // A ridge keeps what the pairs hardly fix (a flat scan's slide in its plane, a sphere's turn about
-    // its centre) where it is: at 1e-6 a sphere's 4 scans 0.3 cells off turned up to 2.0 degrees.
+    // A ridge towards the pose the scan came with keeps what the pairs hardly fix (a flat scan's slide
+    // in its plane, a sphere's turn about its centre) where it was: the correction so far, in the
+    // step's terms (its rotation scaled by the lever, the centroid's displacement), is pulled back.
+    // With a ridge on the step alone a sphere's 4 scans 2 cells off turned 13.6 degrees over 12
+    // sweeps (1e-3) or 2.0 degrees at 0.3 cells (1e-6).
     const double ridge = kRegisterRidge * a.trace() / 6 + 1e-30;
-    const Eigen::Matrix<double, 6, 1> x = -(a + ridge * Eigen::Matrix<double, 6, 6>::Identity()).ldlt().solve(b);
+    const Eigen::AngleAxisd turned(scan.pose.r);
+    Eigen::Matrix<double, 6, 1> so_far;
+    so_far.head<3>() = turned.angle() * turned.axis() * lever;
+    so_far.tail<3>() = c - scan.pose.to_local(c);
+    const Eigen::Matrix<double, 6, 1> x =
+        -(a + ridge * Eigen::Matrix<double, 6, 6>::Identity()).ldlt().solve(b + ridge * so_far);
     if (!x.allFinite()) return 0;
     const Vec3 omega = x.head<3>() / lever;
     const Vec3 tau = x.tail<3>();
@@ -234,6 +246,7 @@ StatusOr<ScanRegistration> register_scans(std::vector<Vec3>& points, std::vector
     std::vector<Vec3> own;
     own.reserve(scan.members.size());
     for (int32_t i : scan.members) own.push_back(points[i]);
+    scan.box = bounding_box(own);
     const std::size_t stride = std::max<std::size_t>(1, (own.size() + kRegisterSamples - 1) / kRegisterSamples);
     for (std::size_t i = 0; i < own.size(); i += stride) scan.samples.push_back(own[i]);
     QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(std::move(own)));

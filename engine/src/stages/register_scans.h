@@ -20,8 +20,9 @@
 
 namespace quadcloud {
 
-// Points of each scan whose nearest point on the other scans is sought, per sweep.
-constexpr int kRegisterSamples = 4000;
+// Points of each scan whose nearest point on the other scans is sought, per sweep (at 4000 the
+// sweep's cases came out alike, in about twice the time).
+constexpr int kRegisterSamples = 2000;
 // Sweeps over the scans at most; fewer when no scan moved more than kRegisterSettled point spacings,
 // or a sweep's pairs lie no closer than kRegisterSweepGain times the sweep's before (10 scans of a
 // torus 1 point spacing off: median 0.33, 0.18, 0.13, 0.10, 0.088, 0.082, 0.079, 0.078 spacings, then

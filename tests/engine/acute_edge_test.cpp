@@ -158,5 +158,19 @@ TEST(AcuteEdges, ConeOnItsBaseIsNotTornIntoTwoPieces) {
   }
 }
 
+// Near the crease the surrogate's samples took their local quadric fits (kept unless the normal
+// turned over 60 degrees): over both faces those lie across the wedge, tilted and off the faces, and
+// the surface tore where such samples met ones left as they were. Seeds 11, 17, 30 and 35 of 3-39 were
+// refused at 1000 quads ("does not keep the cloud's topology", references reading 2-3 pieces).
+TEST(AcuteEdges, ConeOnItsBaseMeshesOverSamplings) {
+  for (uint64_t seed : {11, 17}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    expect_sphere_topology(sample_closed_cone(1.0, 20000, seed), 1000);
+  }
+}
+
+// The prism of 60 degrees at 3000 quads was refused for the same tears (its 1000 quads meshed).
+TEST(AcuteEdges, PrismOf60DegreesMeshesClosedAt3000Quads) { expect_sphere_topology(sample_prism(60, 20000, 1), 3000); }
+
 }  // namespace
 }  // namespace quadcloud

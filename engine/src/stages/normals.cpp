@@ -229,9 +229,19 @@ double crease_agreement(const Vec3& na, const CreaseFrame* fa, const Vec3& nb, c
 
 namespace {
 
+// With crease frames, an edge that turns the normal by more than about 11 degrees (|agreement| under
+// this) and has an end without a frame is taken last, as an edge to a thin part. Where the frames
+// along an acute edge leave gaps (the working points there lie inside the wedge, or their two planes
+// fit too loosely) the points in them have fits across the wedge, turning a face's normal into the
+// other's the short way, 20-25 degrees a step: Hoppe's rule followed them and turned the cone's whole
+// base inward at 1000 quads on 6 of seeds 3-39 of its tests' sampling, which tore the surrogate where
+// the crease's refit normals met the base's (5 of them refused). Now each face is reached over its
+// own smooth points and the edge crossed where both ends have frames: 0 of 37 refused.
+constexpr double kCreaseUnframedMinAgreement = 0.98;
+
 // Propagates orientation over a maximum-|n_i . n_j| spanning tree of one component from `seed`.
 // At a point with a crease frame (acute_crease_frames) the sign is decided on its faces' normals
-// (crease_agreement), with that agreement's cost.
+// (crease_agreement), with that agreement's cost; see kCreaseUnframedMinAgreement.
 void propagate(const KnnGraph& graph, int32_t seed, std::vector<Vec3>& normals, std::vector<uint8_t>& done,
                std::vector<int32_t>& members, const std::vector<uint8_t>* last,
                const std::vector<CreaseFrame>* crease) {
@@ -248,8 +258,12 @@ void propagate(const KnnGraph& graph, int32_t seed, std::vector<Vec3>& normals, 
     for (int32_t e = graph.offsets[v]; e < graph.offsets[v + 1]; ++e) {
       const int32_t w = graph.neighbors[e];
       if (done[w]) continue;
-      const double penalty = last && ((*last)[v] || (*last)[w]) ? 1.0 : 0.0;
-      heap.push({1.0 - std::abs(agreement(v, w)) + penalty, {v, w}});
+      const double a = std::abs(agreement(v, w));
+      double penalty = last && ((*last)[v] || (*last)[w]) ? 1.0 : 0.0;
+      if (crease != nullptr && a < kCreaseUnframedMinAgreement && (frame(v) == nullptr || frame(w) == nullptr)) {
+        penalty += 1.0;
+      }
+      heap.push({1.0 - a + penalty, {v, w}});
     }
   };
   done[seed] = 1;

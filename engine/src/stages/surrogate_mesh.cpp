@@ -118,9 +118,6 @@ void clip_cell(Cell& cell, const Vec2& q, int32_t j, Cell& scratch) {
 constexpr int kLocalSpacingNeighbours = 6;
 constexpr double kSampleSpacingRatio = 1.3;
 constexpr double kMaxLocalScale = 3.0;
-// The surface fit's normal may turn this far from a sample's cloud normal (surrogate_mesh.cpp, the
-// denoising fit): on the cone of height 1 on its base disc the fits along the rim turned 90 degrees.
-constexpr double kFitMaxTurnDeg = 60;
 
 // Triangles of sample i's Delaunay umbrella in its tangent plane, counter-clockwise about its normal.
 // They are the corners of i's Voronoi cell among its (filtered, projected) neighbours; the corner's
@@ -784,15 +781,17 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnI
         .k = 10, .radius = options.fit_radius * s, .max_k = 64, .iterations = 2, .quadric = true};
     QC_ASSIGN_OR_RETURN(SurfaceFrames frames,
                         project_to_surface_frames(cloud_index, cloud.normals, pos, nrm, fit, progress));
-    // A fit whose normal turns more than kFitMaxTurnDeg from the sample's own is across a crease
-    // that one quadric does not follow (an acute edge: its plane lies across the wedge, its sign is
-    // a toss-up): the sample stays as it was, a cloud point with its normal.
-    const double min_cos = std::cos(radians(kFitMaxTurnDeg));
+    // Near an acute crease one quadric does not follow the surface: its fit over both faces lies
+    // across the wedge, its normal tilted (on the cone of height 1 on its base disc the rim's turned
+    // up to 90 degrees, its sign a toss-up) and its position off the faces, and the samples whose fit
+    // is taken and those whose is not tear apart where they meet. There a sample stays as it was, a
+    // cloud point with its normal (the crease's rounded one, refit_thin_parts): cones on their base
+    // torn or bridged at 1000 quads, seeds 3-39, 5 -> 2 (fits kept unless they turned over 60 degrees).
     const auto on_crease = [&](std::size_t i) {
       return options.crease != nullptr && (*options.crease)[samples[i]] != 0;
     };
     for (std::size_t i = 0; i < m; ++i) {
-      if (on_crease(i) && frames.normals[i].dot(nrm[i]) < min_cos) continue;
+      if (on_crease(i)) continue;
       pos[i] = frames.positions[i];
       nrm[i] = frames.normals[i];
     }

@@ -46,8 +46,8 @@ struct SurrogateOptions {
                                      // (with a compatible normal) is dropped
   int flip_passes = 4;               // passes of Delaunay edge flips to improve triangle shapes; 0 = none
   // Per cloud point, or null: near an acute crease (OrientedCloud::crease). There a sample keeps its
-  // own position and normal when the fit's normal turns more than 60 degrees from it (one quadric
-  // does not follow the crease), and a long loop may be filled as a slit (surrogate_mesh.cpp).
+  // own position and normal, not the fit's (one quadric does not follow the crease), and a long loop
+  // may be filled as a slit (surrogate_mesh.cpp).
   const std::vector<uint8_t>* crease = nullptr;
 };
 

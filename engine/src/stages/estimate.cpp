@@ -7,6 +7,7 @@
 #include <limits>
 #include <vector>
 
+#include "morton.h"
 #include "parallel.h"
 
 namespace quadcloud {
@@ -116,10 +117,16 @@ SamplingEstimate estimate_sampling(const KnnIndex& index) {
   std::vector<double> spacing;
   for (std::size_t i = 0; i < n; i += stride) spacing.push_back(0.0);
   std::vector<char> near(spacing.size(), 0), paired(spacing.size(), 0);
-  parallel_for(static_cast<int64_t>(spacing.size()), [&](int64_t j) {
+  // The probes queried in their Morton order: one after the other they visit neighbouring tree
+  // cells (in the input's order, a scanner's or a shuffled file's, they did not).
+  std::vector<Vec3> probes(spacing.size());
+  for (std::size_t j = 0; j < probes.size(); ++j) probes[j] = index.points()[j * stride];
+  const std::vector<int32_t> order = spatial_order(probes);
+  parallel_for(static_cast<int64_t>(spacing.size()), [&](int64_t q) {
+    const int64_t j = order[q];
     int32_t idx[7];
     double d2[7];
-    const int found = index.knn(index.points()[j * stride], 7, idx, d2);
+    const int found = index.knn(probes[j], 7, idx, d2);
     if (found > 1 && d2[1] < kNearDuplicate * kNearDuplicate) near[j] = 1;
     double sum = 0;
     for (int m = 1; m < found; ++m) sum += std::sqrt(d2[m]);

@@ -41,7 +41,11 @@ StatusOr<FieldHalfway> run_first_half(const PointCloud& cloud, const FieldOption
   auto timed = [&](const char* stage) { r.timings.push_back({stage, clock.lap()}); };
 
   QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(pts));
-  QC_ASSIGN_OR_RETURN(Neighborhoods nb, compute_neighborhoods(index, options.fit_k, progress));
+  // With options.dense the crease frames' kCreaseNeighbours nearest come from the same queries.
+  std::vector<int32_t> crease_nearest;
+  QC_ASSIGN_OR_RETURN(Neighborhoods nb, compute_neighborhoods(index, options.fit_k, progress,
+                                                              options.dense != nullptr ? kCreaseNeighbours : 0,
+                                                              &crease_nearest));
   std::vector<double> spacing = local_spacing(nb, 6);
   timed("neighborhoods");
 
@@ -56,7 +60,8 @@ StatusOr<FieldHalfway> run_first_half(const PointCloud& cloud, const FieldOption
   // Acute creases: their signs decided on their faces' normals; on a clean cloud their points are
   // refit like the thin parts' (transfer_normals: the full cloud's normals near them).
   // Only there: under noise two planes do not fit a neighbourhood better than one.
-  const std::vector<CreaseFrame> creases = options.dense != nullptr ? acute_crease_frames(index) : std::vector<CreaseFrame>(n);
+  const std::vector<CreaseFrame> creases = options.dense != nullptr ? acute_crease_frames(index, &crease_nearest) : std::vector<CreaseFrame>(n);
+  std::vector<int32_t>().swap(crease_nearest);
   r.crease.assign(n, 0);
   bool any_crease = false;
   for (std::size_t i = 0; i < n; ++i) {

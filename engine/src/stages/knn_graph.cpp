@@ -16,24 +16,39 @@ constexpr double kPi = 3.14159265358979323846;
 
 }  // namespace
 
-StatusOr<Neighborhoods> compute_neighborhoods(const KnnIndex& index, int k, Progress* progress) {
+StatusOr<Neighborhoods> compute_neighborhoods(const KnnIndex& index, int k, Progress* progress, int wide_k,
+                                              std::vector<int32_t>* wide) {
   const std::size_t n = index.size();
   if (k <= 0) return Status(StatusCode::kInvalidArgument, "neighborhoods", "k must be positive");
+  if (wide == nullptr || wide_k <= k) wide_k = 0;
+  if (wide_k > 0) wide->assign(n * wide_k, -1);
   Neighborhoods nb;
   nb.k = k;
   nb.indices.assign(n * k, -1);
   nb.sqdist.assign(n * k, 0.0);
   const std::vector<Vec3>& pts = index.points();
+  const std::vector<uint32_t>& order = index.spatial_order();  // the queries walk the tree's cells in turn
   constexpr int64_t kBlock = 1 << 15;
   for (int64_t start = 0; start < static_cast<int64_t>(n); start += kBlock) {
     QC_RETURN_IF_ERROR(check_progress(progress, "neighborhoods", static_cast<double>(start) / n));
     const int64_t end = std::min<int64_t>(n, start + kBlock);
     parallel_for_chunks(end - start, [&](int64_t b, int64_t e) {
-      std::vector<int32_t> idx(k + 1);
-      std::vector<double> d2(k + 1);
+      std::vector<int32_t> idx(std::max(k + 1, wide_k));
+      std::vector<double> d2(idx.size());
       for (int64_t t = b; t < e; ++t) {
-        const int64_t i = start + t;
-        const int count = index.knn(pts[i], k + 1, idx.data(), d2.data());
+        const int64_t i = order.empty() ? start + t : order[start + t];
+        int count = 0;
+        if (wide_k > 0) {
+          // The k + 1 nearest are the first k + 1 of the wide_k (both sorted by distance, ties by
+          // index) unless the (k+1)-th ties with the next: then which of them a query of k + 1 keeps
+          // depends on the tree's traversal, and it is asked.
+          count = index.knn(pts[i], wide_k, idx.data(), d2.data());
+          std::copy(idx.begin(), idx.begin() + count, wide->begin() + i * wide_k);
+          if (count > k + 1 && d2[k] == d2[k + 1]) count = index.knn(pts[i], k + 1, idx.data(), d2.data());
+          count = std::min(count, k + 1);
+        } else {
+          count = index.knn(pts[i], k + 1, idx.data(), d2.data());
+        }
         int w = 0;
         for (int c = 0; c < count && w < k; ++c) {
           if (idx[c] == i) continue;  // the point itself (a duplicate of it stays)

@@ -23,7 +23,11 @@ struct Neighborhoods {
 };
 
 // Queries all points of `index` in parallel. kCancelled through `progress` (stage "neighborhoods").
-StatusOr<Neighborhoods> compute_neighborhoods(const KnnIndex& index, int k, Progress* progress = nullptr);
+// With `wide` and `wide_k` > k: also each point's wide_k nearest, itself included, as index.knn()
+// gives them (N*wide_k indices, -1 padding short rows), from the same queries (the k nearest are
+// the first of the wide_k but where a tie of distances straddles the k-th, which is queried again).
+StatusOr<Neighborhoods> compute_neighborhoods(const KnnIndex& index, int k, Progress* progress = nullptr,
+                                              int wide_k = 0, std::vector<int32_t>* wide = nullptr);
 
 // Local sampling spacing per point: mean distance to its `m` nearest neighbours (units of the points).
 std::vector<double> local_spacing(const Neighborhoods& neighborhoods, int m = 6);

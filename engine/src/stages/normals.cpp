@@ -451,26 +451,42 @@ StatusOr<std::vector<Vec3>> estimate_normals(const std::vector<Vec3>& points, co
   return normals;
 }
 
-std::vector<CreaseFrame> acute_crease_frames(const KnnIndex& index) {
+std::vector<CreaseFrame> acute_crease_frames(const KnnIndex& index, const std::vector<int32_t>* nearest) {
   const std::vector<Vec3>& points = index.points();
   const std::size_t n = points.size();
+  if (nearest != nullptr && nearest->size() != n * kCreaseNeighbours) nearest = nullptr;
+  // The point's nearest (count), into idx (and pts); the queries walk the tree's spatial order.
+  const std::vector<uint32_t>& order = index.spatial_order();
+  const auto nearest_of = [&](int64_t i, int32_t* idx, Vec3* pts) {
+    if (nearest == nullptr) {
+      double d2[kCreaseNeighbours];
+      return index.knn(points[i], kCreaseNeighbours, idx, d2, pts);
+    }
+    const int32_t* row = nearest->data() + i * kCreaseNeighbours;
+    int count = 0;
+    for (; count < kCreaseNeighbours && row[count] >= 0; ++count) {
+      idx[count] = row[count];
+      if (pts != nullptr) pts[count] = points[row[count]];
+    }
+    return count;
+  };
   std::vector<CreaseFrame> out(n);
-  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+  parallel_for(static_cast<int64_t>(n), [&](int64_t q) {
+    const int64_t i = order.empty() ? q : order[q];
     int32_t idx[kCreaseNeighbours];
-    double d2[kCreaseNeighbours];
     Vec3 pts[kCreaseNeighbours];
-    const int count = index.knn(points[i], kCreaseNeighbours, idx, d2, pts);
+    const int count = nearest_of(i, idx, pts);
     const Crease crease = split_crease(pts, count);
     if (crease.acute) out[i] = crease.frame(crease.side(points[i]), points[i]);
   }, 256);
   // An edge is a band of crease points: one with fewer than kCreaseMinNeighbours others among its
   // nearest is a chance fit (a few on camelhead's curled ears).
   std::vector<uint8_t> keep(n, 0);
-  parallel_for(static_cast<int64_t>(n), [&](int64_t i) {
+  parallel_for(static_cast<int64_t>(n), [&](int64_t q) {
+    const int64_t i = order.empty() ? q : order[q];
     if (out[i].own.squaredNorm() == 0) return;
     int32_t idx[kCreaseNeighbours];
-    double d2[kCreaseNeighbours];
-    const int count = index.knn(points[i], kCreaseNeighbours, idx, d2);
+    const int count = nearest_of(i, idx, nullptr);
     int others = 0;
     for (int c = 0; c < count; ++c) others += idx[c] != i && out[idx[c]].own.squaredNorm() > 0;
     keep[i] = others >= kCreaseMinNeighbours;

@@ -71,7 +71,9 @@ struct CreaseFrame {
 Vec3 rounded_normal(const CreaseFrame& frame, const Vec3& oriented);
 constexpr int kCreaseNeighbours = 32;
 constexpr int kCreaseMinNeighbours = 8;
-std::vector<CreaseFrame> acute_crease_frames(const KnnIndex& index);
+// `nearest`: each point's kCreaseNeighbours nearest in `index` as index.knn() gives them (N rows,
+// -1 padding short ones; compute_neighborhoods' `wide`), else they are queried.
+std::vector<CreaseFrame> acute_crease_frames(const KnnIndex& index, const std::vector<int32_t>* nearest = nullptr);
 // How the normal nb at a point agrees with na at a neighbour, each point with its crease frame or
 // null: na . nb off creases; at a crease, b's normal (its own face's, signed like nb) against the
 // nearer of a's two faces' normals, signed like na (> 0: consistent; < 0: nb should be flipped).

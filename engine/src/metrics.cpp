@@ -23,6 +23,11 @@ constexpr std::size_t kMaxDistanceProbes = 50000;
 class UnionFind {
  public:
   explicit UnionFind(std::size_t n) : parent_(n) { std::iota(parent_.begin(), parent_.end(), 0); }
+  // n singletons again, keeping the storage.
+  void reset(std::size_t n) {
+    parent_.resize(n);
+    std::iota(parent_.begin(), parent_.end(), 0);
+  }
   int find(int x) {
     while (parent_[x] != x) x = parent_[x] = parent_[parent_[x]];
     return x;
@@ -55,8 +60,23 @@ std::vector<HalfEdge> sorted_half_edges(const Mesh& mesh) {
       h.push_back({std::min(a, b), std::max(a, b), a < b});
     }
   }
-  std::sort(h.begin(), h.end());
-  return h;
+  // Counted into runs by lo, each run (a vertex's few edges) sorted by hi: the order of std::sort,
+  // several times faster on a surrogate's half a million (the uses of an edge, next to each other,
+  // in some order either way: their users count them).
+  const std::size_t nv = mesh.vertices.size();
+  if (h.size() >= (std::size_t{1} << 31) ||
+      std::any_of(h.begin(), h.end(), [nv](const HalfEdge& e) { return e.lo < 0 || static_cast<std::size_t>(e.hi) >= nv; })) {
+    std::sort(h.begin(), h.end());
+    return h;
+  }
+  std::vector<uint32_t> start(nv + 1, 0);
+  for (const HalfEdge& e : h) ++start[e.lo + 1];
+  for (std::size_t v = 0; v < nv; ++v) start[v + 1] += start[v];
+  std::vector<uint32_t> fill(start.begin(), start.end() - 1);
+  std::vector<HalfEdge> sorted(h.size());
+  for (const HalfEdge& e : h) sorted[fill[e.lo]++] = e;
+  for (std::size_t v = 0; v < nv; ++v) std::sort(sorted.begin() + start[v], sorted.begin() + start[v + 1]);
+  return sorted;
 }
 
 bool face_valid(const Mesh& mesh, std::size_t f) {
@@ -87,6 +107,7 @@ int count_nonmanifold_vertices(const Mesh& mesh) {
   int bad = 0;
   std::vector<int32_t> ids;
   std::vector<int> degree;
+  UnionFind uf(0);  // each vertex's link, one allocation for all
   for (std::size_t v = 0; v < nv; ++v) {
     const int32_t b = offset[v], e = offset[v + 1];
     if (b == e) continue;
@@ -98,7 +119,7 @@ int count_nonmanifold_vertices(const Mesh& mesh) {
     std::sort(ids.begin(), ids.end());
     ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
     auto local = [&](int32_t x) { return static_cast<int>(std::lower_bound(ids.begin(), ids.end(), x) - ids.begin()); };
-    UnionFind uf(ids.size());
+    uf.reset(ids.size());
     degree.assign(ids.size(), 0);
     for (int32_t i = b; i < e; ++i) {
       int a = local(link[i].first), c = local(link[i].second);

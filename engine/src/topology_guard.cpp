@@ -235,6 +235,25 @@ bool ray_crosses(const Vec3& o, const Vec3& d, const Vec3& a, const Vec3& b, con
   return e2.dot(q) / det > t_min;
 }
 
+// Edge keys (a << 32 | b, both under nv) in increasing order, as std::sort gives them: counted into
+// runs by a, then each run (a vertex's few edges) sorted; several times faster than std::sort of the
+// surrogate's half a million.
+void sort_edge_keys(std::vector<uint64_t>& keys, std::size_t nv) {
+  if (keys.size() >= (std::size_t{1} << 32) || nv >= (std::size_t{1} << 32) ||
+      std::any_of(keys.begin(), keys.end(), [nv](uint64_t k) { return (k >> 32) >= nv; })) {
+    std::sort(keys.begin(), keys.end());
+    return;
+  }
+  std::vector<uint32_t> start(nv + 1, 0);
+  for (const uint64_t k : keys) ++start[(k >> 32) + 1];
+  for (std::size_t v = 0; v < nv; ++v) start[v + 1] += start[v];
+  std::vector<uint32_t> fill(start.begin(), start.end() - 1);
+  std::vector<uint64_t> sorted(keys.size());
+  for (const uint64_t k : keys) sorted[fill[k >> 32]++] = k;
+  for (std::size_t v = 0; v < nv; ++v) std::sort(sorted.begin() + start[v], sorted.begin() + start[v + 1]);
+  keys.swap(sorted);
+}
+
 // CloudTopology::crossed_facing of `mesh` (triangles); `real_boundary`: the vertices of its real
 // boundary loops (CloudTopology::boundary), whose pieces are not probed.
 double crossed_facing_share(const Mesh& mesh, double spacing, std::vector<Vec3> real_boundary) {
@@ -261,7 +280,7 @@ double crossed_facing_share(const Mesh& mesh, double spacing, std::vector<Vec3> 
       edges.push_back(key(face[i], face[(i + 1) % face.size()]));
     }
   }
-  std::sort(edges.begin(), edges.end());
+  sort_edge_keys(edges, nv);
   // A piece is probed when it is closed but for short loops (those counted as filled: a ray seldom
   // leaves through one): none of its edges on a real boundary loop, none with more than two faces.
   const auto less = [](const Vec3& a, const Vec3& b) {
@@ -423,7 +442,7 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
     const auto face = mesh.face(f);
     for (std::size_t i = 0; i < face.size(); ++i) directed.push_back(key(face[i], face[(i + 1) % face.size()]));
   }
-  std::sort(directed.begin(), directed.end());
+  sort_edge_keys(directed, mesh.vertices.size());
   directed.erase(std::unique(directed.begin(), directed.end()), directed.end());
   const std::size_t nv = mesh.vertices.size();
   std::vector<int32_t> next(nv, -1);

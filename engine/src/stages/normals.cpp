@@ -7,6 +7,7 @@
 #include <queue>
 #include <tuple>
 
+#include "morton.h"
 #include "parallel.h"
 
 namespace quadcloud {
@@ -619,7 +620,11 @@ std::vector<uint8_t> find_thin_points(const KnnIndex& dense, const std::vector<V
   // side (as far as the probe is), so for any side closer than the radius. That side must face along
   // the normal line (a slab, not the other face of a crease).
   constexpr int kFacingK = 10;
-  parallel_for(static_cast<int64_t>(nw), [&](int64_t w) {
+  // The points in their Morton order: one after the other, the probes visit neighbouring cells of
+  // the dense tree.
+  const std::vector<int32_t> order = spatial_order(points);
+  parallel_for(static_cast<int64_t>(nw), [&](int64_t k) {
+    const int32_t w = order[k];
     const Vec3& nn = normals[w];
     for (double sign : {1.0, -1.0}) {
       const Vec3 probe = points[w] + sign * (0.5 * options.radius) * nn;

@@ -443,6 +443,8 @@ struct Attempt {
   // out: of those, how many lie within kTornCreaseSpacings of two separate pieces of the result at
   // once (its pieces meet along the crease: the edge torn apart, not two surfaces).
   int torn_crease_points = 0;
+  // out: how the result's boundary loops follow the real loops of each reference (match_boundary_loops).
+  LoopMatch loops, fine_loops;
 };
 
 // A reference whose closed pieces do not each face one way (bounds_solids) is no reading of the
@@ -531,12 +533,20 @@ bool matches_references(const TopologyReport& t, const Attempt& attempt) {
                                      torn_reference_matches(t, *attempt.fine_reference)))) {
     return true;
   }
+  // A reading matches when its real loops are the result's too (match_boundary_loops): an end capped
+  // or a band torn across keeps the genus and the components.
+  const auto fine_matches = [&] { return topology_matches(t, *attempt.fine_reference) && attempt.fine_loops.ok(); };
   if (attempt.crease_points > 0 && usable(attempt.fine_reference) != nullptr) {
-    return t.components <= attempt.reference->components && topology_matches(t, *attempt.fine_reference);
+    return t.components <= attempt.reference->components && fine_matches();
   }
-  if (fine_reference_decides(attempt)) return topology_matches(t, *attempt.fine_reference);
+  if (fine_reference_decides(attempt)) return fine_matches();
+  // Where neither decides, a loop is real when either reading has it: a reading that counts a rim as
+  // a gap only lacks the evidence (a thin tube's fine reference read both ends as gaps where the
+  // coarse one read both real, and the mesh, both ends capped, matched the fine one).
   const CloudTopology* fine = usable(attempt.fine_reference);
-  return topology_matches(t, *attempt.reference) || (fine != nullptr && topology_matches(t, *fine));
+  const bool loops_kept = (usable(attempt.reference) == nullptr || attempt.loops.ok()) &&
+                          (fine == nullptr || attempt.fine_loops.ok());
+  return loops_kept && (topology_matches(t, *attempt.reference) || (fine != nullptr && topology_matches(t, *fine)));
 }
 
 // The target edge length h of a run (normalized units): from the options, or the guard's edge; never
@@ -730,6 +740,11 @@ StatusOr<std::optional<KnnIndex>> boundary_vertex_index(const SurrogateMesh& sur
   return std::optional<KnnIndex>(std::move(index));
 }
 
+// How near a mesh boundary vertex lies to a real boundary of `reference` when it follows it, at edge h.
+double loop_match_distance(const CloudTopology& reference, double h) {
+  return std::max(kBoundaryMatchInEdges * h, 2 * reference.spacing);
+}
+
 // What extraction left broken (a non-manifold edge or vertex, a hole by failed traces), repaired in
 // place (clean_mesh.h). A hole of any size is filled unless it follows both a real boundary of the
 // cloud (the long loops of its reference surrogate) and a boundary of the run's surrogate: the surface
@@ -752,7 +767,7 @@ StatusOr<CleanMeshReport> clean_quads(Mesh& quads, const SurrogateMesh& surrogat
     }
     return 2 * near >= static_cast<int>(loop.size());
   };
-  const double real_match = std::max(kBoundaryMatchInEdges * h, 2 * reference.spacing);
+  const double real_match = loop_match_distance(reference, h);
   CleanMeshOptions options;
   options.quads_only = pure_quad;
   // A hole along a real boundary stays open, small ones too (a tube at 100 quads, 9 edges around:
@@ -990,6 +1005,13 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   RelaxQuadsReport relaxed;
   QC_RETURN_IF_ERROR(relax_quads(result.quads, cloud.index, relax_options, &relaxed, progress));
   export_to(relaxed, diag);
+  QC_ASSIGN_OR_RETURN(const std::optional<KnnIndex> surrogate_rim, boundary_vertex_index(surrogate));
+  const auto follow_loops = [&](const CloudTopology& reference) {
+    return match_boundary_loops(result.quads, reference, surrogate_rim ? &*surrogate_rim : nullptr,
+                                loop_match_distance(reference, h));
+  };
+  attempt.loops = follow_loops(*attempt.reference);
+  std::vector<Vec3> normalized_quads = result.quads.vertices;  // for the fine reference's loops, once built
   for (Vec3& p : result.quads.vertices) p = cloud.norm.to_input(p);
   result.triangles = param::triangulate_polygons(result.quads);
   clock.lap("relax");
@@ -1017,12 +1039,17 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   // The fine reference only once a result differs from the coarse one, when the coarse one's
   // bridges change its reading or it is no reading, or along acute creases (matches_references).
   if (!attempt.fine_reference && (bridges_change_reading(*attempt.reference) || !bounds_solids(*attempt.reference) ||
-                                  attempt.crease_points > 0 ||
+                                  attempt.crease_points > 0 || !attempt.loops.ok() ||
                                   !topology_matches(diag.quad_metrics.topology, *attempt.reference))) {
     QC_ASSIGN_OR_RETURN(attempt.fine_reference, reference_topology(cloud, 0, h, surrogate, s, progress));
     clock.lap("cloud_topology_fine");
   }
-  if (attempt.fine_reference) export_fine_reference(*attempt.fine_reference, diag);
+  if (attempt.fine_reference) {
+    export_fine_reference(*attempt.fine_reference, diag);
+    std::swap(result.quads.vertices, normalized_quads);
+    attempt.fine_loops = follow_loops(*attempt.fine_reference);
+    std::swap(result.quads.vertices, normalized_quads);
+  }
   if (attempt.reference->torn_crease_points > 0) {
     diag.counts["reference_torn_crease_points"] = attempt.reference->torn_crease_points;
   }
@@ -1280,8 +1307,15 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
       first_h = attempt.h;
       first_faces = t.faces;
     }
+    // The result's loops against the readings' real ones (match_boundary_loops), when they differ.
+    const LoopMatch& loops = !attempt.loops.ok() ? attempt.loops : attempt.fine_loops;
+    const std::string loop_clause =
+        match || loops.ok() ? ""
+                   : ", " + (loops.lost > 0 ? std::to_string(loops.lost) + " of the cloud's boundary loops capped" : std::string()) +
+                         (loops.lost > 0 && loops.merged > 0 ? ", " : "") +
+                         (loops.merged > 0 ? std::to_string(loops.merged) + " joined to another (torn across)" : "");
     const std::string outcome = "edge " + fixed(attempt.h * scale, 4) + ": " + std::to_string(t.faces) +
-                                " faces, " + describe(t) + (covered ? "" : ", " + uncovered_clause(cloud, attempt)) +
+                                " faces, " + describe(t) + loop_clause + (covered ? "" : ", " + uncovered_clause(cloud, attempt)) +
                                 (follows ? "" : ", the points " + fixed(attempt.fit_rms / sigma, 3) + " noise sigmas from it (RMS)");
     tried += (tried.empty() ? "" : "; ") + outcome;
     diag.counts["topology_attempts"] = k;

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <optional>
 #include <utility>
 #include <vector>
 
@@ -168,7 +169,34 @@ double empty_disc_spacings(const KnnIndex& cloud, double global_spacing, const M
   return std::sqrt(empty2) / point_spacing;
 }
 
-// The loops of `surrogate` (short ones and those not one-sided in the cloud counted as filled).
+// Boundary half-edges of `mesh` (a -> b in a face, b -> a in none): the successor b of each vertex a
+// that starts one, else -1. On the surrogate (manifold, disk or half-disk fans) each boundary vertex
+// starts exactly one. The half-edges as sorted (a, b) keys: b -> a is a binary search. The successor
+// of a vertex that starts several boundary half-edges is its last in that order (the greatest b), as
+// a map assigned in key order would give.
+std::vector<int32_t> boundary_successors(const Mesh& mesh) {
+  std::vector<uint64_t> directed;
+  directed.reserve(mesh.face_indices.size());
+  const auto key = [](int32_t a, int32_t b) {
+    return (static_cast<uint64_t>(static_cast<uint32_t>(a)) << 32) | static_cast<uint32_t>(b);
+  };
+  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+    const auto face = mesh.face(f);
+    for (std::size_t i = 0; i < face.size(); ++i) directed.push_back(key(face[i], face[(i + 1) % face.size()]));
+  }
+  std::sort(directed.begin(), directed.end());
+  directed.erase(std::unique(directed.begin(), directed.end()), directed.end());
+  std::vector<int32_t> next(mesh.vertices.size(), -1);
+  for (const uint64_t e : directed) {
+    const int32_t a = static_cast<int32_t>(e >> 32);
+    const int32_t b = static_cast<int32_t>(e & 0xffffffffu);
+    if (!std::binary_search(directed.begin(), directed.end(), key(b, a))) next[a] = b;
+  }
+  return next;
+}
+
+// The loops of `surrogate` (short ones and those not one-sided in the cloud counted as filled); loops
+// are walked from their least start vertex up.
 CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud);
 
 // `surrogate` without its bridge faces (kBridgeAngleDeg), made manifold again (a vertex whose faces
@@ -409,29 +437,8 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
   c.euler = t.euler;
   c.spacing = spacing;
   c.vertices = t.vertices;
-  // Boundary half-edges (a -> b in a face, b -> a in none); on the surrogate (manifold, disk or
-  // half-disk fans) each boundary vertex starts exactly one.
-  // The half-edges as sorted (a, b) keys: b -> a is a binary search. `next` of a vertex that starts
-  // several boundary half-edges is its last in that order (the greatest b), as a map assigned in key
-  // order would give; loops are walked from their least start vertex up.
-  std::vector<uint64_t> directed;
-  directed.reserve(mesh.face_indices.size());
-  const auto key = [](int32_t a, int32_t b) {
-    return (static_cast<uint64_t>(static_cast<uint32_t>(a)) << 32) | static_cast<uint32_t>(b);
-  };
-  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
-    const auto face = mesh.face(f);
-    for (std::size_t i = 0; i < face.size(); ++i) directed.push_back(key(face[i], face[(i + 1) % face.size()]));
-  }
-  std::sort(directed.begin(), directed.end());
-  directed.erase(std::unique(directed.begin(), directed.end()), directed.end());
   const std::size_t nv = mesh.vertices.size();
-  std::vector<int32_t> next(nv, -1);
-  for (const uint64_t e : directed) {
-    const int32_t a = static_cast<int32_t>(e >> 32);
-    const int32_t b = static_cast<int32_t>(e & 0xffffffffu);
-    if (!std::binary_search(directed.begin(), directed.end(), key(b, a))) next[a] = b;
-  }
+  const std::vector<int32_t> next = boundary_successors(mesh);
   std::vector<char> seen(nv, 0);
   double global_spacing = -1;  // the cloud's point spacing, at the first loop
   for (std::size_t start = 0; start < nv; ++start) {
@@ -463,6 +470,7 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
       ++c.euler;
     } else {
       for (int32_t w : loop) c.boundary.push_back(mesh.vertices[w]);
+      c.boundary_loop_sizes.push_back(static_cast<int>(loop.size()));
     }
   }
   return c;
@@ -492,6 +500,64 @@ bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference
   const bool unbridged_valid = reference.components_unbridged == reference.components;
   return mesh.manifold() && mesh.components == reference.components &&
          (mesh_genus2 == ref_genus2 || (unbridged_valid && mesh_genus2 == unbridged_genus2));
+}
+
+LoopMatch match_boundary_loops(const Mesh& mesh, const CloudTopology& reference, const KnnIndex* surrogate_boundary,
+                               double tolerance) {
+  LoopMatch m;
+  if (reference.boundary_loop_sizes.empty()) return m;
+  // The mesh's boundary loops, walked from each unseen start.
+  const std::size_t nv = mesh.vertices.size();
+  const std::vector<int32_t> next = boundary_successors(mesh);
+  std::vector<int> loop_of(nv, -1);
+  std::vector<Vec3> points;
+  std::vector<int> point_loop;
+  int loops = 0;
+  for (std::size_t start = 0; start < nv; ++start) {
+    if (next[start] < 0 || loop_of[start] >= 0) continue;
+    for (int32_t v = static_cast<int32_t>(start); v >= 0 && loop_of[v] < 0; v = next[v]) {
+      loop_of[v] = loops;
+      points.push_back(mesh.vertices[v]);
+      point_loop.push_back(loops);
+    }
+    ++loops;
+  }
+  std::optional<KnnIndex> index;
+  if (!points.empty()) {
+    StatusOr<KnnIndex> built = KnnIndex::build(std::move(points));
+    if (built.is_ok()) index.emplace(std::move(*built));
+  }
+  const double t2 = tolerance * tolerance;
+  std::vector<int> claimed(static_cast<std::size_t>(loops), 0);
+  std::size_t first = 0;
+  for (const int size : reference.boundary_loop_sizes) {
+    const std::size_t end = first + static_cast<std::size_t>(size);
+    int on_surrogate = 0, near = 0;
+    std::vector<int> votes(static_cast<std::size_t>(loops), 0);
+    for (std::size_t i = first; i < end; ++i) {
+      const Vec3& p = reference.boundary[i];
+      int32_t nearest = 0;
+      double d2 = 0;
+      if (surrogate_boundary == nullptr ||
+          (surrogate_boundary->knn(p, 1, &nearest, &d2) == 1 && d2 <= t2)) {
+        ++on_surrogate;
+      }
+      if (index && index->knn(p, 1, &nearest, &d2) == 1 && d2 <= t2) {
+        ++near;
+        ++votes[static_cast<std::size_t>(point_loop[nearest])];
+      }
+    }
+    first = end;
+    if (2 * on_surrogate < size) continue;
+    ++m.followed;
+    if (2 * near < size) {
+      ++m.lost;
+      continue;
+    }
+    const std::size_t best = static_cast<std::size_t>(std::max_element(votes.begin(), votes.end()) - votes.begin());
+    if (claimed[best]++ > 0) ++m.merged;
+  }
+  return m;
 }
 
 bool bridges_change_reading(const CloudTopology& reference) {

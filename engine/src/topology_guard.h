@@ -41,6 +41,7 @@ struct CloudTopology {
   int euler = 0;                // with the short loops filled
   int short_loops = 0;          // loops counted as filled (short and around no empty disc, or not one-sided)
   std::vector<Vec3> boundary;   // vertices of the long loops (the real boundaries)
+  std::vector<int> boundary_loop_sizes;  // how many of `boundary`'s vertices each real loop has, in order
   double spacing = 0;  // sample spacing of the reference surrogate (units of the cloud)
   int vertices = 0;    // its vertices
   // The same without the bridges (kBridgeAngleDeg): faces across a gap the sampling cannot resolve.
@@ -121,6 +122,21 @@ CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const 
 // fills the others), and on raw scans the reference keeps scan holes as loops (bunny-merged: 6 loops
 // in both references, genus 0 like the mesh's one loop; comparing loops failed it after 4 runs).
 bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference);
+
+// How a mesh's boundary loops follow the real loops of a reference (CloudTopology::boundary): a real
+// loop the run's surrogate also has (most of its vertices within `tolerance` of a surrogate boundary
+// vertex; the mesh cannot follow a loop the surrogate closed, and clean_quads keeps a hole open only
+// along both) is lost when fewer than half of its vertices have a mesh boundary vertex within
+// `tolerance` (an end capped: the quads stopped short of a thin tube's rim and the clean-up filled
+// the end), and merged when most of its vertices are nearest the same mesh loop as another real
+// loop's (a band torn across: its two rims one loop). Either keeps the genus and the components.
+struct LoopMatch {
+  int followed = 0;  // real loops the surrogate has
+  int lost = 0, merged = 0;
+  bool ok() const { return lost == 0 && merged == 0; }
+};
+LoopMatch match_boundary_loops(const Mesh& mesh, const CloudTopology& reference, const KnnIndex* surrogate_boundary,
+                               double tolerance);
 
 // True when the bridges change `reference`'s reading (its components, loops or chi differ without
 // them): the sampling at its spacing does not tell a handle from a gap. The pretzel of 24000 points

@@ -673,6 +673,49 @@ TEST(TopologyGuard, ThinTubeEndLoopNotCappedByTheCleanUp) {
   }
 }
 
+// The guard compared genus and components only: a tube with one end capped (chi 1, 1 loop) has the
+// genus of the open tube (chi 0, 2 loops). Here both rims are real loops of the coarse reference and of
+// the run's surrogate, but the quads (4 edges around at 500 quads) stop short of one rim (seed 9, capped
+// by the clean-up) or of both (seed 12, chi 2; its fine reference read both rims as gaps and the mesh
+// matched it): each real loop the surrogate has must have a loop of the result near it
+// (match_boundary_loops), so the guard meshes finer. Both came out capped with exit 0 on main.
+TEST(TopologyGuard, ThinTubeWhoseQuadsStopShortOfARimIsMeshedFiner) {
+  for (uint64_t seed : {9, 12}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    PointCloud cloud = testing::sample_cylinder(20000, 0.05, 10.0, seed);
+    cloud.normals.clear();
+    expect_open_tube(cloud, 500);
+  }
+}
+
+// A flat annulus of radii 0.9 and 1.0, 5000 points uniform by area (no normals): at 500 quads its band is
+// 2.3 edges across and the mesh came out torn across it (chi 1, 1 loop for chi 0, 2 loops; seeds 2 and 3
+// of 1-8, and bench/sweep_unseen.py's narrow annulus at 5000 points), the genus kept. Both rims are real
+// loops of the references; the torn mesh's one loop follows both (merged, match_boundary_loops): meshed
+// finer, or refused where no finer edge is allowed.
+TEST(TopologyGuard, NarrowAnnulusIsNotTornAcrossItsBand) {
+  for (uint64_t seed : {2, 3}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> u01(0.0, 1.0);
+    PointCloud cloud;
+    for (int i = 0; i < 5000; ++i) {
+      const double phi = 2 * 3.14159265358979323846 * u01(rng);
+      const double r = std::sqrt(0.81 + u01(rng) * 0.19);
+      cloud.positions.push_back(Vec3(r * std::cos(phi), r * std::sin(phi), 0.0));
+    }
+    QuadrangulateOptions options;
+    options.target_faces = 500;
+    StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+    if (!r.is_ok()) {
+      EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
+      EXPECT_NE(r.status().message().find("torn across"), std::string::npos) << r.status().to_string();
+      continue;
+    }
+    expect_surface(*r, {1, 2, 0});
+  }
+}
+
 // Outliers uniform in the bounding box of a tube (2% here): where some lie near a rim the reference
 // takes them in and its rim loop detours through them; the outliers read as another sheet (their
 // nearest points lie on the tube, off their plane), the loop counted as a gap and the rim was capped

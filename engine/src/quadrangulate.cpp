@@ -533,16 +533,16 @@ bool matches_references(const TopologyReport& t, const Attempt& attempt) {
                                      torn_reference_matches(t, *attempt.fine_reference)))) {
     return true;
   }
-  // A reading matches when its real loops are the result's too (match_boundary_loops): an end capped
-  // or a band torn across keeps the genus and the components.
+  // A reading matches only when the result joins none of its real loops (match_boundary_loops): a band
+  // torn across keeps the genus and the components.
   const auto fine_matches = [&] { return topology_matches(t, *attempt.fine_reference) && attempt.fine_loops.ok(); };
   if (attempt.crease_points > 0 && usable(attempt.fine_reference) != nullptr) {
     return t.components <= attempt.reference->components && fine_matches();
   }
   if (fine_reference_decides(attempt)) return fine_matches();
-  // Where neither decides, a loop is real when either reading has it: a reading that counts a rim as
-  // a gap only lacks the evidence (a thin tube's fine reference read both ends as gaps where the
-  // coarse one read both real, and the mesh, both ends capped, matched the fine one).
+  // Where neither decides, a loop is real when either reading has it (a reading that counts a rim as a
+  // gap only lacks the evidence). Not where the fine one decides: pretzel 24000 at 1000 quads, whose
+  // bridged coarse reading has a real loop on the closed pretzel.
   const CloudTopology* fine = usable(attempt.fine_reference);
   const bool loops_kept = (usable(attempt.reference) == nullptr || attempt.loops.ok()) &&
                           (fine == nullptr || attempt.fine_loops.ok());
@@ -1008,7 +1008,7 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   QC_ASSIGN_OR_RETURN(const std::optional<KnnIndex> surrogate_rim, boundary_vertex_index(surrogate));
   const auto follow_loops = [&](const CloudTopology& reference) {
     return match_boundary_loops(result.quads, reference, surrogate_rim ? &*surrogate_rim : nullptr,
-                                loop_match_distance(reference, h));
+                                loop_match_distance(reference, h), h);
   };
   attempt.loops = follow_loops(*attempt.reference);
   std::vector<Vec3> normalized_quads = result.quads.vertices;  // for the fine reference's loops, once built
@@ -1310,10 +1310,7 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
     // The result's loops against the readings' real ones (match_boundary_loops), when they differ.
     const LoopMatch& loops = !attempt.loops.ok() ? attempt.loops : attempt.fine_loops;
     const std::string loop_clause =
-        match || loops.ok() ? ""
-                   : ", " + (loops.lost > 0 ? std::to_string(loops.lost) + " of the cloud's boundary loops capped" : std::string()) +
-                         (loops.lost > 0 && loops.merged > 0 ? ", " : "") +
-                         (loops.merged > 0 ? std::to_string(loops.merged) + " joined to another (torn across)" : "");
+        match || loops.ok() ? "" : ", " + std::to_string(loops.merged) + " of the cloud's boundary loops joined to another (torn across)";
     const std::string outcome = "edge " + fixed(attempt.h * scale, 4) + ": " + std::to_string(t.faces) +
                                 " faces, " + describe(t) + loop_clause + (covered ? "" : ", " + uncovered_clause(cloud, attempt)) +
                                 (follows ? "" : ", the points " + fixed(attempt.fit_rms / sigma, 3) + " noise sigmas from it (RMS)");

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <optional>
+#include <map>
 #include <utility>
 #include <vector>
 
@@ -503,7 +503,7 @@ bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference
 }
 
 LoopMatch match_boundary_loops(const Mesh& mesh, const CloudTopology& reference, const KnnIndex* surrogate_boundary,
-                               double tolerance) {
+                               double tolerance, double h) {
   LoopMatch m;
   if (reference.boundary_loop_sizes.empty()) return m;
   // The mesh's boundary loops, walked from each unseen start.
@@ -522,41 +522,49 @@ LoopMatch match_boundary_loops(const Mesh& mesh, const CloudTopology& reference,
     }
     ++loops;
   }
-  std::optional<KnnIndex> index;
-  if (!points.empty()) {
-    StatusOr<KnnIndex> built = KnnIndex::build(std::move(points));
-    if (built.is_ok()) index.emplace(std::move(*built));
+  // The real loops' vertices, each with its loop.
+  std::vector<int> ref_loop;
+  for (std::size_t r = 0; r < reference.boundary_loop_sizes.size(); ++r) {
+    ref_loop.insert(ref_loop.end(), static_cast<std::size_t>(reference.boundary_loop_sizes[r]), static_cast<int>(r));
   }
+  StatusOr<KnnIndex> ref_index = KnnIndex::build(std::vector<Vec3>(reference.boundary));
   const double t2 = tolerance * tolerance;
-  std::vector<int> claimed(static_cast<std::size_t>(loops), 0);
-  std::size_t first = 0;
-  for (const int size : reference.boundary_loop_sizes) {
-    const std::size_t end = first + static_cast<std::size_t>(size);
-    int on_surrogate = 0, near = 0;
-    std::vector<int> votes(static_cast<std::size_t>(loops), 0);
-    for (std::size_t i = first; i < end; ++i) {
-      const Vec3& p = reference.boundary[i];
+  // run[(mesh loop, real loop)]: the mesh loop's vertices whose nearest real boundary vertex (within
+  // the tolerance) is on that real loop.
+  std::map<std::pair<int, int>, int> run;
+  if (ref_index.is_ok()) {
+    for (std::size_t i = 0; i < points.size(); ++i) {
       int32_t nearest = 0;
       double d2 = 0;
-      if (surrogate_boundary == nullptr ||
-          (surrogate_boundary->knn(p, 1, &nearest, &d2) == 1 && d2 <= t2)) {
+      if (ref_index->knn(points[i], 1, &nearest, &d2) == 1 && d2 <= t2) ++run[{point_loop[i], ref_loop[nearest]}];
+    }
+  }
+  std::vector<std::vector<int>> follows(static_cast<std::size_t>(loops));  // long real loops each mesh loop runs along
+  std::vector<std::size_t> start(reference.boundary_loop_sizes.size() + 1, 0);
+  for (std::size_t r = 0; r < reference.boundary_loop_sizes.size(); ++r) {
+    const int size = reference.boundary_loop_sizes[r];
+    start[r + 1] = start[r] + static_cast<std::size_t>(size);
+    int on_surrogate = 0;
+    double length = 0;
+    for (std::size_t i = start[r]; i < start[r + 1]; ++i) {
+      const Vec3& p = reference.boundary[i];
+      length += (reference.boundary[i + 1 < start[r + 1] ? i + 1 : start[r]] - p).norm();
+      int32_t nearest = 0;
+      double d2 = 0;
+      if (surrogate_boundary == nullptr || (surrogate_boundary->knn(p, 1, &nearest, &d2) == 1 && d2 <= t2)) {
         ++on_surrogate;
       }
-      if (index && index->knn(p, 1, &nearest, &d2) == 1 && d2 <= t2) {
-        ++near;
-        ++votes[static_cast<std::size_t>(point_loop[nearest])];
-      }
     }
-    first = end;
-    if (2 * on_surrogate < size) continue;
+    if (2 * on_surrogate < size || length < kTornLoopMinTolerances * tolerance) continue;
     ++m.followed;
-    if (2 * near < size) {
-      ++m.lost;
-      continue;
+    // The mesh loops that run along it: kTornRunShare of its length in edges of their vertices or more.
+    for (int l = 0; l < loops; ++l) {
+      const auto it = run.find({l, static_cast<int>(r)});
+      if (it != run.end() && it->second >= kTornRunShare * length / h) follows[static_cast<std::size_t>(l)].push_back(static_cast<int>(r));
     }
-    const std::size_t best = static_cast<std::size_t>(std::max_element(votes.begin(), votes.end()) - votes.begin());
-    if (claimed[best]++ > 0) ++m.merged;
   }
+  // A mesh loop that runs along two long real loops joins them (a band torn across).
+  for (const std::vector<int>& along : follows) m.merged += std::max(0, static_cast<int>(along.size()) - 1);
   return m;
 }
 

@@ -123,20 +123,31 @@ CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const 
 // in both references, genus 0 like the mesh's one loop; comparing loops failed it after 4 runs).
 bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference);
 
-// How a mesh's boundary loops follow the real loops of a reference (CloudTopology::boundary): a real
-// loop the run's surrogate also has (most of its vertices within `tolerance` of a surrogate boundary
-// vertex; the mesh cannot follow a loop the surrogate closed, and clean_quads keeps a hole open only
-// along both) is lost when fewer than half of its vertices have a mesh boundary vertex within
-// `tolerance` (an end capped: the quads stopped short of a thin tube's rim and the clean-up filled
-// the end), and merged when most of its vertices are nearest the same mesh loop as another real
-// loop's (a band torn across: its two rims one loop). Either keeps the genus and the components.
+// Whether a mesh's boundary loops join real loops of a reference (CloudTopology::boundary): a band
+// torn across keeps the genus and the components, its two rims one loop (the narrow annulus r 0.9-1.0
+// of 5000 points at 500-2000 quads: chi 1, 1 loop for chi 0, 2 loops, exit 0). A real loop counts when
+// the run's surrogate also has it (most of its vertices within `tolerance` of a surrogate boundary
+// vertex) and it is at least kTornLoopMinTolerances tolerances long; a mesh loop runs along it when
+// at least kTornRunShare of its length in edges `h` of the mesh loop's vertices have their nearest
+// real boundary vertex (within `tolerance`) on it; a mesh loop that runs along two of them joins them.
+// The length floor: the raw bunny scans' ragged rims have real loops of 4-15 vertices (5-13
+// tolerances long) within a tolerance of the long rim loop, and their meshes' one rim loop passes
+// both (at 20 tolerances bun045 was refined from chi 2, 2 loops to chi 1, 3 loops). A minimum distance
+// between the joined loops does not tell a tear: a torn annulus' rims come within a tolerance of
+// each other where its band is sampled thinnest, which is where it tears.
+// Not counted: a real loop the mesh caps (thin tubes at 500 quads). Tried: capped when fewer than
+// half of its vertices have a mesh boundary vertex within `tolerance`; it refused 4 of the 6 raw
+// bunny scans main meshes, also only where the surface meets the loop's plane at over 45 degrees
+// (bench/README.md, 2026-12-26).
 struct LoopMatch {
-  int followed = 0;  // real loops the surrogate has
-  int lost = 0, merged = 0;
-  bool ok() const { return lost == 0 && merged == 0; }
+  int followed = 0;  // long real loops the surrogate has
+  int merged = 0;    // real loops joined to another
+  bool ok() const { return merged == 0; }
 };
+constexpr double kTornLoopMinTolerances = 50;
+constexpr double kTornRunShare = 0.3;
 LoopMatch match_boundary_loops(const Mesh& mesh, const CloudTopology& reference, const KnnIndex* surrogate_boundary,
-                               double tolerance);
+                               double tolerance, double h);
 
 // True when the bridges change `reference`'s reading (its components, loops or chi differ without
 // them): the sampling at its spacing does not tell a handle from a gap. The pretzel of 24000 points

@@ -673,26 +673,11 @@ TEST(TopologyGuard, ThinTubeEndLoopNotCappedByTheCleanUp) {
   }
 }
 
-// The guard compared genus and components only: a tube with one end capped (chi 1, 1 loop) has the
-// genus of the open tube (chi 0, 2 loops). Here both rims are real loops of the coarse reference and of
-// the run's surrogate, but the quads (4 edges around at 500 quads) stop short of one rim (seed 9, capped
-// by the clean-up) or of both (seed 12, chi 2; its fine reference read both rims as gaps and the mesh
-// matched it): each real loop the surrogate has must have a loop of the result near it
-// (match_boundary_loops), so the guard meshes finer. Both came out capped with exit 0 on main.
-TEST(TopologyGuard, ThinTubeWhoseQuadsStopShortOfARimIsMeshedFiner) {
-  for (uint64_t seed : {9, 12}) {
-    SCOPED_TRACE("seed " + std::to_string(seed));
-    PointCloud cloud = testing::sample_cylinder(20000, 0.05, 10.0, seed);
-    cloud.normals.clear();
-    expect_open_tube(cloud, 500);
-  }
-}
-
 // A flat annulus of radii 0.9 and 1.0, 5000 points uniform by area (no normals): at 500 quads its band is
-// 2.3 edges across and the mesh came out torn across it (chi 1, 1 loop for chi 0, 2 loops; seeds 2 and 3
-// of 1-8, and bench/sweep_unseen.py's narrow annulus at 5000 points), the genus kept. Both rims are real
-// loops of the references; the torn mesh's one loop follows both (merged, match_boundary_loops): meshed
-// finer, or refused where no finer edge is allowed.
+// 2.7 edges across and the mesh came out torn across it (chi 1, 1 loop for chi 0, 2 loops, the genus kept;
+// seeds 2, 3 and 6 of 1-8, and sweep3's narrow annulus at 5000 points). Both rims are real loops of the
+// reference; the torn mesh's one loop runs along both (match_boundary_loops): meshed finer, or refused
+// where no finer edge is allowed.
 TEST(TopologyGuard, NarrowAnnulusIsNotTornAcrossItsBand) {
   for (uint64_t seed : {2, 3}) {
     SCOPED_TRACE("seed " + std::to_string(seed));

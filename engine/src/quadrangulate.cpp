@@ -1249,12 +1249,8 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
   double first_h = 0;
   int first_faces = 0;
   bool fit_refined = false;  // a run was repeated because it did not follow the surface (kMaxFitInNoise)
-  for (int k = 1;; ++k) {
-    StatusOr<QuadrangulateResult> r = run(cloud, options, attempt, progress);
-    if (!r.is_ok()) return r;
-    Diagnostics& diag = r->diagnostics;
-    diag.total_seconds = seconds_since(start);
-    const TopologyReport& t = diag.quad_metrics.topology;
+  // The references as the reasons and warnings quote them.
+  const auto references = [&] {
     const CloudTopology& ref = *attempt.reference;
     const auto facing = [](const CloudTopology& r) {
       return bounds_solids(r) ? std::string()
@@ -1271,6 +1267,33 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
                                    : "; the coarse reading faces both ways, the fine one decides";
       }
     }
+    return refs;
+  };
+  for (int k = 1;; ++k) {
+    StatusOr<QuadrangulateResult> r = run(cloud, options, attempt, progress);
+    const bool finer_possible = attempt.h > h_floor * (1 + 1e-6) && k < kMaxAttempts;
+    if (!r.is_ok()) {
+      // An edge at which the parameterization yields no quad at all (a genus-3 cloud of 2000 points
+      // with noise of half a point spacing at 200 quads) is a try with no faces: finer, as for too few
+      // faces, or refused with the cloud's reason. Any other failure, or uniform_size, ends the run.
+      const Status& failed = r.status();
+      const bool no_quads = failed.code() == StatusCode::kDegenerateInput && failed.stage() == "extract_quads";
+      if (!no_quads || !attempt.reference || options.uniform_size) return r;
+      if (k == 1) {
+        attempt.noise_limited = cloud.noisy && attempt.h <= kMinEdgeInNoise * sigma * (1 + 1e-6);
+        first_h = attempt.h;
+      }
+      tried += (tried.empty() ? "" : "; ") + ("edge " + fixed(attempt.h * scale, 4) + ": no quads");
+      if (!finer_possible) return refusal(cloud, attempt, options, references(), tried);
+      earlier_seconds = seconds_since(start);
+      attempt.edge = std::max(attempt.h * kRefineFactor, h_floor);
+      attempt.noise_floor = kMinEdgeInNoiseRefined;
+      continue;
+    }
+    Diagnostics& diag = r->diagnostics;
+    diag.total_seconds = seconds_since(start);
+    const TopologyReport& t = diag.quad_metrics.topology;
+    const std::string refs = references();
     const bool enough = t.faces >= kMinFaces;
     const bool match = matches_references(t, attempt);
     if (k == 1) attempt.noise_limited = cloud.noisy && attempt.h <= kMinEdgeInNoise * sigma * (1 + 1e-6);
@@ -1302,7 +1325,6 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
       }
       return r;
     }
-    const bool finer_possible = attempt.h > h_floor * (1 + 1e-6) && k < kMaxAttempts;
     if (!covered) diag.counts["points_uncovered_share"] = attempt.uncovered;
     if (!follows) diag.counts["points_to_mesh_in_noise"] = attempt.fit_rms / sigma;
     fit_refined = fit_refined || !follows;

@@ -132,6 +132,24 @@ void expect_thin_pretzel_meshed_or_refused_uncovered(int points, int faces) {
 // -8, exit 0) with the handles' points, 8% of the cloud, off the mesh. Where the references are in
 // doubt the mesh must cover the cloud (quadrangulate.cpp, kMaxUncoveredShare): no edge the sampling
 // allows does, so it is refused, saying so.
+// An edge at which the parameterization yields no quad is a try with no faces, not the answer: a
+// torus of 2000 points at 10 quads (the first edge, 1.28, extracted none, and the run ended with
+// "extract_quads: no quads extracted") is meshed finer, a torus.
+TEST(TopologyGuard, AnEdgeWithNoQuadsIsATryNotTheAnswer) {
+  PointCloud torus = testing::sample_torus(2000, 1.0, 0.4, 1);
+  torus.normals.clear();
+  QuadrangulateOptions options;
+  options.target_faces = 10;
+  StatusOr<QuadrangulateResult> r = quadrangulate(torus, options);
+  ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+  expect_surface(*r, SurfaceTopology{1, 0, 0});
+  EXPECT_GE(r->diagnostics.counts.at("topology_attempts"), 2) << describe_result(*r);
+  const std::vector<std::string>& warnings = r->diagnostics.warnings;
+  EXPECT_TRUE(std::any_of(warnings.begin(), warnings.end(), [](const std::string& w) {
+    return w.find("no quads") != std::string::npos;
+  })) << describe_result(*r);
+}
+
 TEST(TopologyGuard, HandlesThinnerThanTheSamplingAreRefusedNotDropped) {
   expect_thin_pretzel_meshed_or_refused_uncovered(40000, 300);
 }

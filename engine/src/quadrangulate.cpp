@@ -755,8 +755,6 @@ StatusOr<CleanMeshReport> clean_quads(Mesh& quads, const SurrogateMesh& surrogat
   const double real_match = std::max(kBoundaryMatchInEdges * h, 2 * reference.spacing);
   CleanMeshOptions options;
   options.quads_only = pure_quad;
-  // Pieces smaller than the surrogate keeps are fragments of the extraction, not parts.
-  options.min_component_share = SurrogateOptions{}.min_component_share;
   // A hole along a real boundary stays open, small ones too (a tube at 100 quads, 9 edges around:
   // both ends were filled, chi 2 for 0).
   const auto on_real_boundary = [&](const std::vector<int32_t>& loop) {

@@ -52,9 +52,6 @@ void export_to(const ParamResult& param, Diagnostics& diag) {
 void export_to(const CleanMeshReport& cleaned, Diagnostics& diag) {
   diag.counts["clean_faces_removed"] = static_cast<double>(cleaned.faces_removed);
   diag.counts["clean_vertices_split"] = static_cast<double>(cleaned.vertices_split);
-  if (cleaned.small_component_faces_removed > 0) {
-    diag.counts["clean_small_component_faces_removed"] = static_cast<double>(cleaned.small_component_faces_removed);
-  }
   diag.counts["clean_holes_filled"] = static_cast<double>(cleaned.holes_filled);
   diag.counts["clean_large_holes_filled"] = static_cast<double>(cleaned.large_holes_filled);
   diag.counts["clean_hole_chord_splits"] = static_cast<double>(cleaned.hole_chord_splits);

@@ -250,35 +250,5 @@ TEST(CleanMesh, RemovesFinFacesAndSplitsBowties) {
   EXPECT_EQ(bowtie.vertices.size(), 6u);
 }
 
-TEST(CleanMesh, AQuadHangingByAVertexIsDroppedNotClosedIntoAPillow) {
-  // A closed torus grid and one more quad that shares a single vertex with it (as extraction leaves
-  // next to a failed trace). The vertex is split, the quad comes off, and its 4-edge boundary is a
-  // "small hole": filled, it became a closed two-face pillow, a second component of chi 2
-  // (camelhead). Under min_component_share it is dropped instead.
-  for (const double share : {0.0, 0.01}) {
-    Mesh m = torus_quads(24, 12);
-    const int32_t v = 5, base = static_cast<int32_t>(m.vertices.size());
-    const Vec3 p = m.vertices[v], out = p.normalized() * 0.05;
-    m.vertices.push_back(p + out + Vec3(0.05, 0, 0));
-    m.vertices.push_back(p + out + Vec3(0.05, 0.05, 0));
-    m.vertices.push_back(p + out + Vec3(0, 0.05, 0));
-    m.add_face({v, base, base + 1, base + 2});
-    CleanMeshOptions options;
-    options.min_component_share = share;
-    const CleanMeshReport r = clean_polygon_mesh(m, options);
-    const TopologyReport t = compute_topology(m);
-    if (share == 0) {
-      EXPECT_EQ(t.components, 2) << "without the share the pillow stays (the case this guards against)";
-      EXPECT_EQ(r.small_component_faces_removed, 0);
-    } else {
-      EXPECT_EQ(t.components, 1);
-      EXPECT_TRUE(t.closed());
-      EXPECT_EQ(t.euler, 0);
-      EXPECT_EQ(t.faces, 24 * 12);
-      EXPECT_EQ(r.small_component_faces_removed, 1);
-    }
-  }
-}
-
 }  // namespace
 }  // namespace quadcloud

@@ -71,30 +71,6 @@ int64_t remove_bad_faces(Mesh& mesh) {
   return removed;
 }
 
-// Drop the components (faces joined by shared vertices) of fewer than `share` of all faces.
-int64_t remove_small_components(Mesh& mesh, double share) {
-  const std::size_t faces = mesh.face_count();
-  std::vector<int32_t> parent(mesh.vertices.size());
-  for (std::size_t v = 0; v < parent.size(); ++v) parent[v] = static_cast<int32_t>(v);
-  const auto find = [&parent](int32_t v) {
-    while (parent[v] != v) v = parent[v] = parent[parent[v]];
-    return v;
-  };
-  for (std::size_t f = 0; f < faces; ++f) {
-    auto v = mesh.face(f);
-    for (std::size_t i = 1; i < v.size(); ++i) parent[find(v[i])] = find(v[0]);
-  }
-  std::vector<int32_t> size(parent.size(), 0);
-  for (std::size_t f = 0; f < faces; ++f) ++size[find(mesh.face(f)[0])];
-  std::vector<char> keep(faces, 1);
-  for (std::size_t f = 0; f < faces; ++f) {
-    keep[f] = static_cast<double>(size[find(mesh.face(f)[0])]) >= share * static_cast<double>(faces);
-  }
-  const auto removed = static_cast<int64_t>(std::count(keep.begin(), keep.end(), 0));
-  if (removed > 0) mesh = keep_faces(mesh, keep);
-  return removed;
-}
-
 // Give every face fan around a vertex its own copy of the vertex.
 int64_t split_nonmanifold_vertices(Mesh& mesh) {
   // Corners c = position in face_indices; corners at one vertex joined when their faces share an
@@ -607,7 +583,6 @@ CleanMeshReport clean_polygon_mesh(Mesh& mesh, const CleanMeshOptions& options) 
   CleanMeshReport report;
   report.faces_removed = remove_bad_faces(mesh);
   report.vertices_split = split_nonmanifold_vertices(mesh);
-  if (options.min_component_share > 0) report.small_component_faces_removed = remove_small_components(mesh, options.min_component_share);
   std::vector<char> filled;
   if (options.max_hole_edges >= 3) fill_small_holes(mesh, options, report, filled);
   // A fill can touch a loop vertex twice (figure-eight loops are skipped, but be sure), or add an

@@ -23,17 +23,11 @@ struct CleanMeshOptions {
   // When set, a loop of at most max_hole_edges stays open where it says so (a real boundary: the
   // open ends of a tube meshed at 9 edges around were filled as small holes).
   std::function<bool(const std::vector<int32_t>& loop)> keep_small_hole;
-  // Components (once non-manifold vertices are split) with fewer faces than this share of all are
-  // dropped before any hole is filled; 0 keeps every one. A quad that hung from the mesh by one
-  // vertex came off as a piece of its own, and its boundary, 4 edges, was filled as a small hole:
-  // a closed two-face "pillow", a second component of chi 2 (camelhead in some point orders).
-  double min_component_share = 0;
 };
 
 struct CleanMeshReport {
   int64_t faces_removed = 0;     // faces on non-manifold or doubly-directed edges, or degenerate
   int64_t vertices_split = 0;    // extra copies made for vertices with more than one face fan
-  int64_t small_component_faces_removed = 0;  // faces of the components under min_component_share
   int64_t holes_filled = 0;      // small boundary loops closed
   int64_t large_holes_filled = 0;  // longer loops closed on the caller's word (fill_large_hole)
   int64_t hole_faces_added = 0;  // faces that closed them

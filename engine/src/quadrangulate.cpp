@@ -1147,8 +1147,17 @@ StatusOr<QuadrangulateResult> graded_or_uniform(const PreparedCloud& cloud, cons
   StatusOr<QuadrangulateResult> g = run(cloud, options, graded, progress);
   if (!g.is_ok() && g.status().code() == StatusCode::kCancelled) return g;
   Diagnostics& udiag = uniform.diagnostics;
-  const int uniform_faces = udiag.quad_metrics.topology.faces;
-  if (!g.is_ok() || !keeps_topology(g->diagnostics.quad_metrics.topology, graded, cloud.sigma())) {
+  const TopologyReport& u = udiag.quad_metrics.topology;
+  const int uniform_faces = u.faces;
+  // The uniform run was accepted: a graded one with other pieces, loops or chi opened or closed
+  // something on its coarser parts, even where the references allow it (an open terrain on scan
+  // lines 16x closer along than across: a right uniform mesh of 1 loop, a graded one with a hole of 6
+  // edges, returned; sweep_unseen terrain_stripes_wide).
+  const auto same_surface = [&u](const TopologyReport& t) {
+    return t.components == u.components && t.boundary_loops == u.boundary_loops && t.euler == u.euler;
+  };
+  if (!g.is_ok() || !keeps_topology(g->diagnostics.quad_metrics.topology, graded, cloud.sigma()) ||
+      !same_surface(g->diagnostics.quad_metrics.topology)) {
     udiag.counts["graded_rejected"] = 1;
     udiag.warnings.push_back("a size field graded from edge " + fixed(attempt.h * scale, 4) + " to " +
                              fixed(first_h * scale, 4) + " did not keep the topology (" +

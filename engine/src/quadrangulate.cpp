@@ -479,6 +479,8 @@ struct Attempt {
   // out: of those, how many lie within kTornCreaseSpacings of two separate pieces of the result at
   // once (its pieces meet along the crease: the edge torn apart, not two surfaces).
   int torn_crease_points = 0;
+  // out: how the result's boundary loops follow the real loops of each reference (match_boundary_loops).
+  LoopMatch loops, fine_loops;
 };
 
 // A reference whose closed pieces do not each face one way (bounds_solids) is no reading of the
@@ -567,12 +569,20 @@ bool matches_references(const TopologyReport& t, const Attempt& attempt) {
                                      torn_reference_matches(t, *attempt.fine_reference)))) {
     return true;
   }
+  // A reading matches only when the result joins none of its real loops (match_boundary_loops): a band
+  // torn across keeps the genus and the components.
+  const auto fine_matches = [&] { return topology_matches(t, *attempt.fine_reference) && attempt.fine_loops.ok(); };
   if (attempt.crease_points > 0 && usable(attempt.fine_reference) != nullptr) {
-    return t.components <= attempt.reference->components && topology_matches(t, *attempt.fine_reference);
+    return t.components <= attempt.reference->components && fine_matches();
   }
-  if (fine_reference_decides(attempt)) return topology_matches(t, *attempt.fine_reference);
+  if (fine_reference_decides(attempt)) return fine_matches();
+  // Where neither decides, a loop is real when either reading has it (a reading that counts a rim as a
+  // gap only lacks the evidence). Not where the fine one decides: pretzel 24000 at 1000 quads, whose
+  // bridged coarse reading has a real loop on the closed pretzel.
   const CloudTopology* fine = usable(attempt.fine_reference);
-  return topology_matches(t, *attempt.reference) || (fine != nullptr && topology_matches(t, *fine));
+  const bool loops_kept = (usable(attempt.reference) == nullptr || attempt.loops.ok()) &&
+                          (fine == nullptr || attempt.fine_loops.ok());
+  return loops_kept && (topology_matches(t, *attempt.reference) || (fine != nullptr && topology_matches(t, *fine)));
 }
 
 // The target edge length h of a run (normalized units): from the options, or the guard's edge; never
@@ -766,6 +776,11 @@ StatusOr<std::optional<KnnIndex>> boundary_vertex_index(const SurrogateMesh& sur
   return std::optional<KnnIndex>(std::move(index));
 }
 
+// How near a mesh boundary vertex lies to a real boundary of `reference` when it follows it, at edge h.
+double loop_match_distance(const CloudTopology& reference, double h) {
+  return std::max(kBoundaryMatchInEdges * h, 2 * reference.spacing);
+}
+
 // What extraction left broken (a non-manifold edge or vertex, a hole by failed traces), repaired in
 // place (clean_mesh.h). A hole of any size is filled unless it follows both a real boundary of the
 // cloud (the long loops of its reference surrogate) and a boundary of the run's surrogate: the surface
@@ -788,7 +803,7 @@ StatusOr<CleanMeshReport> clean_quads(Mesh& quads, const SurrogateMesh& surrogat
     }
     return 2 * near >= static_cast<int>(loop.size());
   };
-  const double real_match = std::max(kBoundaryMatchInEdges * h, 2 * reference.spacing);
+  const double real_match = loop_match_distance(reference, h);
   CleanMeshOptions options;
   options.quads_only = pure_quad;
   // A hole along a real boundary stays open, small ones too (a tube at 100 quads, 9 edges around:
@@ -1026,6 +1041,13 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   RelaxQuadsReport relaxed;
   QC_RETURN_IF_ERROR(relax_quads(result.quads, cloud.index, relax_options, &relaxed, progress));
   export_to(relaxed, diag);
+  QC_ASSIGN_OR_RETURN(const std::optional<KnnIndex> surrogate_rim, boundary_vertex_index(surrogate));
+  const auto follow_loops = [&](const CloudTopology& reference) {
+    return match_boundary_loops(result.quads, reference, surrogate_rim ? &*surrogate_rim : nullptr,
+                                loop_match_distance(reference, h), h);
+  };
+  attempt.loops = follow_loops(*attempt.reference);
+  std::vector<Vec3> normalized_quads = result.quads.vertices;  // for the fine reference's loops, once built
   for (Vec3& p : result.quads.vertices) p = cloud.norm.to_input(p);
   result.triangles = param::triangulate_polygons(result.quads);
   clock.lap("relax");
@@ -1053,12 +1075,17 @@ StatusOr<QuadrangulateResult> run(const PreparedCloud& cloud, const Quadrangulat
   // The fine reference only once a result differs from the coarse one, when the coarse one's
   // bridges change its reading or it is no reading, or along acute creases (matches_references).
   if (!attempt.fine_reference && (bridges_change_reading(*attempt.reference) || !bounds_solids(*attempt.reference) ||
-                                  attempt.crease_points > 0 ||
+                                  attempt.crease_points > 0 || !attempt.loops.ok() ||
                                   !topology_matches(diag.quad_metrics.topology, *attempt.reference))) {
     QC_ASSIGN_OR_RETURN(attempt.fine_reference, reference_topology(cloud, 0, h, surrogate, s, progress));
     clock.lap("cloud_topology_fine");
   }
-  if (attempt.fine_reference) export_fine_reference(*attempt.fine_reference, diag);
+  if (attempt.fine_reference) {
+    export_fine_reference(*attempt.fine_reference, diag);
+    std::swap(result.quads.vertices, normalized_quads);
+    attempt.fine_loops = follow_loops(*attempt.fine_reference);
+    std::swap(result.quads.vertices, normalized_quads);
+  }
   if (attempt.reference->torn_crease_points > 0) {
     diag.counts["reference_torn_crease_points"] = attempt.reference->torn_crease_points;
   }
@@ -1156,8 +1183,17 @@ StatusOr<QuadrangulateResult> graded_or_uniform(const PreparedCloud& cloud, cons
   StatusOr<QuadrangulateResult> g = run(cloud, options, graded, progress);
   if (!g.is_ok() && g.status().code() == StatusCode::kCancelled) return g;
   Diagnostics& udiag = uniform.diagnostics;
-  const int uniform_faces = udiag.quad_metrics.topology.faces;
-  if (!g.is_ok() || !keeps_topology(g->diagnostics.quad_metrics.topology, graded, cloud.sigma())) {
+  const TopologyReport& u = udiag.quad_metrics.topology;
+  const int uniform_faces = u.faces;
+  // The uniform run was accepted: a graded one with other pieces, loops or chi opened or closed
+  // something on its coarser parts, even where the references allow it (an open terrain on scan
+  // lines 16x closer along than across: a right uniform mesh of 1 loop, a graded one with a hole of 6
+  // edges, returned; sweep_unseen terrain_stripes_wide).
+  const auto same_surface = [&u](const TopologyReport& t) {
+    return t.components == u.components && t.boundary_loops == u.boundary_loops && t.euler == u.euler;
+  };
+  if (!g.is_ok() || !keeps_topology(g->diagnostics.quad_metrics.topology, graded, cloud.sigma()) ||
+      !same_surface(g->diagnostics.quad_metrics.topology)) {
     udiag.counts["graded_rejected"] = 1;
     udiag.warnings.push_back("a size field graded from edge " + fixed(attempt.h * scale, 4) + " to " +
                              fixed(first_h * scale, 4) + " did not keep the topology (" +
@@ -1285,12 +1321,8 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
   double first_h = 0;
   int first_faces = 0;
   bool fit_refined = false;  // a run was repeated because it did not follow the surface (kMaxFitInNoise)
-  for (int k = 1;; ++k) {
-    StatusOr<QuadrangulateResult> r = run(cloud, options, attempt, progress);
-    if (!r.is_ok()) return r;
-    Diagnostics& diag = r->diagnostics;
-    diag.total_seconds = seconds_since(start);
-    const TopologyReport& t = diag.quad_metrics.topology;
+  // The references as the reasons and warnings quote them.
+  const auto references = [&] {
     const CloudTopology& ref = *attempt.reference;
     const auto facing = [](const CloudTopology& r) {
       return bounds_solids(r) ? std::string()
@@ -1307,6 +1339,33 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
                                    : "; the coarse reading faces both ways, the fine one decides";
       }
     }
+    return refs;
+  };
+  for (int k = 1;; ++k) {
+    StatusOr<QuadrangulateResult> r = run(cloud, options, attempt, progress);
+    const bool finer_possible = attempt.h > h_floor * (1 + 1e-6) && k < kMaxAttempts;
+    if (!r.is_ok()) {
+      // An edge at which the parameterization yields no quad at all (a genus-3 cloud of 2000 points
+      // with noise of half a point spacing at 200 quads) is a try with no faces: finer, as for too few
+      // faces, or refused with the cloud's reason. Any other failure, or uniform_size, ends the run.
+      const Status& failed = r.status();
+      const bool no_quads = failed.code() == StatusCode::kDegenerateInput && failed.stage() == "extract_quads";
+      if (!no_quads || !attempt.reference || options.uniform_size) return r;
+      if (k == 1) {
+        attempt.noise_limited = cloud.noisy && attempt.h <= kMinEdgeInNoise * sigma * (1 + 1e-6);
+        first_h = attempt.h;
+      }
+      tried += (tried.empty() ? "" : "; ") + ("edge " + fixed(attempt.h * scale, 4) + ": no quads");
+      if (!finer_possible) return refusal(cloud, attempt, options, references(), tried);
+      earlier_seconds = seconds_since(start);
+      attempt.edge = std::max(attempt.h * kRefineFactor, h_floor);
+      attempt.noise_floor = kMinEdgeInNoiseRefined;
+      continue;
+    }
+    Diagnostics& diag = r->diagnostics;
+    diag.total_seconds = seconds_since(start);
+    const TopologyReport& t = diag.quad_metrics.topology;
+    const std::string refs = references();
     const bool enough = t.faces >= kMinFaces;
     const bool match = matches_references(t, attempt);
     if (k == 1) attempt.noise_limited = cloud.noisy && attempt.h <= kMinEdgeInNoise * sigma * (1 + 1e-6);
@@ -1316,8 +1375,12 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
       first_h = attempt.h;
       first_faces = t.faces;
     }
+    // The result's loops against the readings' real ones (match_boundary_loops), when they differ.
+    const LoopMatch& loops = !attempt.loops.ok() ? attempt.loops : attempt.fine_loops;
+    const std::string loop_clause =
+        match || loops.ok() ? "" : ", " + std::to_string(loops.merged) + " of the cloud's boundary loops joined to another (torn across)";
     const std::string outcome = "edge " + fixed(attempt.h * scale, 4) + ": " + std::to_string(t.faces) +
-                                " faces, " + describe(t) + (covered ? "" : ", " + uncovered_clause(cloud, attempt)) +
+                                " faces, " + describe(t) + loop_clause + (covered ? "" : ", " + uncovered_clause(cloud, attempt)) +
                                 (follows ? "" : ", the points " + fixed(attempt.fit_rms / sigma, 3) + " noise sigmas from it (RMS)");
     tried += (tried.empty() ? "" : "; ") + outcome;
     diag.counts["topology_attempts"] = k;
@@ -1338,7 +1401,6 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
       }
       return r;
     }
-    const bool finer_possible = attempt.h > h_floor * (1 + 1e-6) && k < kMaxAttempts;
     if (!covered) diag.counts["points_uncovered_share"] = attempt.uncovered;
     if (!follows) diag.counts["points_to_mesh_in_noise"] = attempt.fit_rms / sigma;
     fit_refined = fit_refined || !follows;

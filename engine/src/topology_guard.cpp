@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <map>
 #include <utility>
 #include <vector>
 
@@ -168,7 +169,53 @@ double empty_disc_spacings(const KnnIndex& cloud, double global_spacing, const M
   return std::sqrt(empty2) / point_spacing;
 }
 
-// The loops of `surrogate` (short ones and those not one-sided in the cloud counted as filled).
+// Edge keys (a << 32 | b, both under nv) in increasing order, as std::sort gives them: counted into
+// runs by a, then each run (a vertex's few edges) sorted; several times faster than std::sort of the
+// surrogate's half a million.
+void sort_edge_keys(std::vector<uint64_t>& keys, std::size_t nv) {
+  if (keys.size() >= (std::size_t{1} << 32) || nv >= (std::size_t{1} << 32) ||
+      std::any_of(keys.begin(), keys.end(), [nv](uint64_t k) { return (k >> 32) >= nv; })) {
+    std::sort(keys.begin(), keys.end());
+    return;
+  }
+  std::vector<uint32_t> start(nv + 1, 0);
+  for (const uint64_t k : keys) ++start[(k >> 32) + 1];
+  for (std::size_t v = 0; v < nv; ++v) start[v + 1] += start[v];
+  std::vector<uint32_t> fill(start.begin(), start.end() - 1);
+  std::vector<uint64_t> sorted(keys.size());
+  for (const uint64_t k : keys) sorted[fill[k >> 32]++] = k;
+  for (std::size_t v = 0; v < nv; ++v) std::sort(sorted.begin() + start[v], sorted.begin() + start[v + 1]);
+  keys.swap(sorted);
+}
+
+// Boundary half-edges of `mesh` (a -> b in a face, b -> a in none): the successor b of each vertex a
+// that starts one, else -1. On the surrogate (manifold, disk or half-disk fans) each boundary vertex
+// starts exactly one. The half-edges as sorted (a, b) keys: b -> a is a binary search. The successor
+// of a vertex that starts several boundary half-edges is its last in that order (the greatest b), as
+// a map assigned in key order would give.
+std::vector<int32_t> boundary_successors(const Mesh& mesh) {
+  std::vector<uint64_t> directed;
+  directed.reserve(mesh.face_indices.size());
+  const auto key = [](int32_t a, int32_t b) {
+    return (static_cast<uint64_t>(static_cast<uint32_t>(a)) << 32) | static_cast<uint32_t>(b);
+  };
+  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+    const auto face = mesh.face(f);
+    for (std::size_t i = 0; i < face.size(); ++i) directed.push_back(key(face[i], face[(i + 1) % face.size()]));
+  }
+  sort_edge_keys(directed, mesh.vertices.size());
+  directed.erase(std::unique(directed.begin(), directed.end()), directed.end());
+  std::vector<int32_t> next(mesh.vertices.size(), -1);
+  for (const uint64_t e : directed) {
+    const int32_t a = static_cast<int32_t>(e >> 32);
+    const int32_t b = static_cast<int32_t>(e & 0xffffffffu);
+    if (!std::binary_search(directed.begin(), directed.end(), key(b, a))) next[a] = b;
+  }
+  return next;
+}
+
+// The loops of `surrogate` (short ones and those not one-sided in the cloud counted as filled); loops
+// are walked from their least start vertex up.
 CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud);
 
 // `surrogate` without its bridge faces (kBridgeAngleDeg), made manifold again (a vertex whose faces
@@ -261,7 +308,7 @@ double crossed_facing_share(const Mesh& mesh, double spacing, std::vector<Vec3> 
       edges.push_back(key(face[i], face[(i + 1) % face.size()]));
     }
   }
-  std::sort(edges.begin(), edges.end());
+  sort_edge_keys(edges, nv);
   // A piece is probed when it is closed but for short loops (those counted as filled: a ray seldom
   // leaves through one): none of its edges on a real boundary loop, none with more than two faces.
   const auto less = [](const Vec3& a, const Vec3& b) {
@@ -409,29 +456,8 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
   c.euler = t.euler;
   c.spacing = spacing;
   c.vertices = t.vertices;
-  // Boundary half-edges (a -> b in a face, b -> a in none); on the surrogate (manifold, disk or
-  // half-disk fans) each boundary vertex starts exactly one.
-  // The half-edges as sorted (a, b) keys: b -> a is a binary search. `next` of a vertex that starts
-  // several boundary half-edges is its last in that order (the greatest b), as a map assigned in key
-  // order would give; loops are walked from their least start vertex up.
-  std::vector<uint64_t> directed;
-  directed.reserve(mesh.face_indices.size());
-  const auto key = [](int32_t a, int32_t b) {
-    return (static_cast<uint64_t>(static_cast<uint32_t>(a)) << 32) | static_cast<uint32_t>(b);
-  };
-  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
-    const auto face = mesh.face(f);
-    for (std::size_t i = 0; i < face.size(); ++i) directed.push_back(key(face[i], face[(i + 1) % face.size()]));
-  }
-  std::sort(directed.begin(), directed.end());
-  directed.erase(std::unique(directed.begin(), directed.end()), directed.end());
   const std::size_t nv = mesh.vertices.size();
-  std::vector<int32_t> next(nv, -1);
-  for (const uint64_t e : directed) {
-    const int32_t a = static_cast<int32_t>(e >> 32);
-    const int32_t b = static_cast<int32_t>(e & 0xffffffffu);
-    if (!std::binary_search(directed.begin(), directed.end(), key(b, a))) next[a] = b;
-  }
+  const std::vector<int32_t> next = boundary_successors(mesh);
   std::vector<char> seen(nv, 0);
   double global_spacing = -1;  // the cloud's point spacing, at the first loop
   for (std::size_t start = 0; start < nv; ++start) {
@@ -463,6 +489,7 @@ CloudTopology loop_topology(const SurrogateMesh& surrogate, double spacing, cons
       ++c.euler;
     } else {
       for (int32_t w : loop) c.boundary.push_back(mesh.vertices[w]);
+      c.boundary_loop_sizes.push_back(static_cast<int>(loop.size()));
     }
   }
   return c;
@@ -492,6 +519,72 @@ bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference
   const bool unbridged_valid = reference.components_unbridged == reference.components;
   return mesh.manifold() && mesh.components == reference.components &&
          (mesh_genus2 == ref_genus2 || (unbridged_valid && mesh_genus2 == unbridged_genus2));
+}
+
+LoopMatch match_boundary_loops(const Mesh& mesh, const CloudTopology& reference, const KnnIndex* surrogate_boundary,
+                               double tolerance, double h) {
+  LoopMatch m;
+  if (reference.boundary_loop_sizes.empty()) return m;
+  // The mesh's boundary loops, walked from each unseen start.
+  const std::size_t nv = mesh.vertices.size();
+  const std::vector<int32_t> next = boundary_successors(mesh);
+  std::vector<int> loop_of(nv, -1);
+  std::vector<Vec3> points;
+  std::vector<int> point_loop;
+  int loops = 0;
+  for (std::size_t start = 0; start < nv; ++start) {
+    if (next[start] < 0 || loop_of[start] >= 0) continue;
+    for (int32_t v = static_cast<int32_t>(start); v >= 0 && loop_of[v] < 0; v = next[v]) {
+      loop_of[v] = loops;
+      points.push_back(mesh.vertices[v]);
+      point_loop.push_back(loops);
+    }
+    ++loops;
+  }
+  // The real loops' vertices, each with its loop.
+  std::vector<int> ref_loop;
+  for (std::size_t r = 0; r < reference.boundary_loop_sizes.size(); ++r) {
+    ref_loop.insert(ref_loop.end(), static_cast<std::size_t>(reference.boundary_loop_sizes[r]), static_cast<int>(r));
+  }
+  StatusOr<KnnIndex> ref_index = KnnIndex::build(std::vector<Vec3>(reference.boundary));
+  const double t2 = tolerance * tolerance;
+  // run[(mesh loop, real loop)]: the mesh loop's vertices whose nearest real boundary vertex (within
+  // the tolerance) is on that real loop.
+  std::map<std::pair<int, int>, int> run;
+  if (ref_index.is_ok()) {
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      int32_t nearest = 0;
+      double d2 = 0;
+      if (ref_index->knn(points[i], 1, &nearest, &d2) == 1 && d2 <= t2) ++run[{point_loop[i], ref_loop[nearest]}];
+    }
+  }
+  std::vector<std::vector<int>> follows(static_cast<std::size_t>(loops));  // long real loops each mesh loop runs along
+  std::vector<std::size_t> start(reference.boundary_loop_sizes.size() + 1, 0);
+  for (std::size_t r = 0; r < reference.boundary_loop_sizes.size(); ++r) {
+    const int size = reference.boundary_loop_sizes[r];
+    start[r + 1] = start[r] + static_cast<std::size_t>(size);
+    int on_surrogate = 0;
+    double length = 0;
+    for (std::size_t i = start[r]; i < start[r + 1]; ++i) {
+      const Vec3& p = reference.boundary[i];
+      length += (reference.boundary[i + 1 < start[r + 1] ? i + 1 : start[r]] - p).norm();
+      int32_t nearest = 0;
+      double d2 = 0;
+      if (surrogate_boundary == nullptr || (surrogate_boundary->knn(p, 1, &nearest, &d2) == 1 && d2 <= t2)) {
+        ++on_surrogate;
+      }
+    }
+    if (2 * on_surrogate < size || length < kTornLoopMinTolerances * tolerance) continue;
+    ++m.followed;
+    // The mesh loops that run along it: kTornRunShare of its length in edges of their vertices or more.
+    for (int l = 0; l < loops; ++l) {
+      const auto it = run.find({l, static_cast<int>(r)});
+      if (it != run.end() && it->second >= kTornRunShare * length / h) follows[static_cast<std::size_t>(l)].push_back(static_cast<int>(r));
+    }
+  }
+  // A mesh loop that runs along two long real loops joins them (a band torn across).
+  for (const std::vector<int>& along : follows) m.merged += std::max(0, static_cast<int>(along.size()) - 1);
+  return m;
 }
 
 bool bridges_change_reading(const CloudTopology& reference) {

@@ -132,6 +132,24 @@ void expect_thin_pretzel_meshed_or_refused_uncovered(int points, int faces) {
 // -8, exit 0) with the handles' points, 8% of the cloud, off the mesh. Where the references are in
 // doubt the mesh must cover the cloud (quadrangulate.cpp, kMaxUncoveredShare): no edge the sampling
 // allows does, so it is refused, saying so.
+// An edge at which the parameterization yields no quad is a try with no faces, not the answer: a
+// torus of 2000 points at 10 quads (the first edge, 1.28, extracted none, and the run ended with
+// "extract_quads: no quads extracted") is meshed finer, a torus.
+TEST(TopologyGuard, AnEdgeWithNoQuadsIsATryNotTheAnswer) {
+  PointCloud torus = testing::sample_torus(2000, 1.0, 0.4, 1);
+  torus.normals.clear();
+  QuadrangulateOptions options;
+  options.target_faces = 10;
+  StatusOr<QuadrangulateResult> r = quadrangulate(torus, options);
+  ASSERT_TRUE(r.is_ok()) << r.status().to_string();
+  expect_surface(*r, SurfaceTopology{1, 0, 0});
+  EXPECT_GE(r->diagnostics.counts.at("topology_attempts"), 2) << describe_result(*r);
+  const std::vector<std::string>& warnings = r->diagnostics.warnings;
+  EXPECT_TRUE(std::any_of(warnings.begin(), warnings.end(), [](const std::string& w) {
+    return w.find("no quads") != std::string::npos;
+  })) << describe_result(*r);
+}
+
 TEST(TopologyGuard, HandlesThinnerThanTheSamplingAreRefusedNotDropped) {
   expect_thin_pretzel_meshed_or_refused_uncovered(40000, 300);
 }
@@ -670,6 +688,34 @@ TEST(TopologyGuard, ThinTubeEndLoopNotCappedByTheCleanUp) {
     PointCloud cloud = testing::sample_cylinder(20000, 0.05, 10.0, seed);
     cloud.normals.clear();
     expect_open_tube(cloud, faces);
+  }
+}
+
+// A flat annulus of radii 0.9 and 1.0, 5000 points uniform by area (no normals): at 500 quads its band is
+// 2.7 edges across and the mesh came out torn across it (chi 1, 1 loop for chi 0, 2 loops, the genus kept;
+// seeds 2, 3 and 6 of 1-8, and sweep3's narrow annulus at 5000 points). Both rims are real loops of the
+// reference; the torn mesh's one loop runs along both (match_boundary_loops): meshed finer, or refused
+// where no finer edge is allowed.
+TEST(TopologyGuard, NarrowAnnulusIsNotTornAcrossItsBand) {
+  for (uint64_t seed : {2, 3}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> u01(0.0, 1.0);
+    PointCloud cloud;
+    for (int i = 0; i < 5000; ++i) {
+      const double phi = 2 * 3.14159265358979323846 * u01(rng);
+      const double r = std::sqrt(0.81 + u01(rng) * 0.19);
+      cloud.positions.push_back(Vec3(r * std::cos(phi), r * std::sin(phi), 0.0));
+    }
+    QuadrangulateOptions options;
+    options.target_faces = 500;
+    StatusOr<QuadrangulateResult> r = quadrangulate(cloud, options);
+    if (!r.is_ok()) {
+      EXPECT_EQ(r.status().code(), StatusCode::kDegenerateInput) << r.status().to_string();
+      EXPECT_NE(r.status().message().find("torn across"), std::string::npos) << r.status().to_string();
+      continue;
+    }
+    expect_surface(*r, {1, 2, 0});
   }
 }
 

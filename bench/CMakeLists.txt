@@ -14,3 +14,8 @@ endif()
 add_executable(parse_ply parse_ply.cpp)
 target_include_directories(parse_ply PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 target_link_libraries(parse_ply PRIVATE quadcloud_io)
+
+# estimate_noise() alone on an .xyz cloud (bench/README.md, "noise against curvature").
+add_executable(noise_probe noise_probe.cpp)
+target_include_directories(noise_probe PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+target_link_libraries(noise_probe PRIVATE quadcloud_engine)

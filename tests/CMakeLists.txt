@@ -97,6 +97,9 @@ target_include_directories(acute_edge_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/
 target_include_directories(pipeline_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 # quadrangulate() under failing allocations (this program replaces operator new).
 quadcloud_add_test(alloc_failure_test SOURCES engine/alloc_failure_test.cpp LIBS quadcloud_engine)
+# estimate_noise() against curvature (a sparse torus of small tube radius).
+quadcloud_add_test(estimate_noise_test SOURCES engine/estimate_noise_test.cpp LIBS quadcloud_engine)
+target_include_directories(estimate_noise_test PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 
 # The image and its runtime package list (no Docker engine here): the Dockerfile's stages, user and
 # health check parsed, and every shared library of the shipped binaries covered by

@@ -189,7 +189,7 @@ NoiseEstimate noise_at_scales(const KnnIndex& index, double ratio, bool& resolve
     });
     e.residual[s] = median(residual);
     e.radius[s] = median(radius);
-    e.kurtosis = median(kurtosis);
+    e.kurtosis = e.kurtosis_at[s] = median(kurtosis);
     resolved = e.residual[s] <= ratio * e.radius[s];
     if (resolved || k == static_cast<int>(n)) break;
   }
@@ -198,6 +198,19 @@ NoiseEstimate noise_at_scales(const KnnIndex& index, double ratio, bool& resolve
   const double k = static_cast<double>(std::min<std::size_t>(kNoiseScales[e.scale], n));
   e.area_per_point = 2 * 3.14159265358979323846 * e.radius[e.scale] * e.radius[e.scale] / k;
   return e;
+}
+
+// The first scale whose residual is the shape's curvature entering the fit (kNoiseBentStep), 0 if none.
+int bent_scale(const NoiseEstimate& e) {
+  double step_before = 0;
+  for (int s = 1; s < kNoiseScaleCount && e.radius[s] > 0; ++s) {
+    if (!(e.residual[s - 1] > 0)) return 0;
+    const double step = e.residual[s] / e.residual[s - 1];
+    const bool faster = s == 1 ? e.residual[0] <= kNoiseBentFirstRatio * e.radius[0] : step > step_before;
+    if (step > kNoiseBentStep && faster) return s;
+    step_before = step;
+  }
+  return 0;
 }
 
 }  // namespace
@@ -214,6 +227,21 @@ NoiseEstimate estimate_noise(const KnnIndex& index) {
   bool resolved = false;
   NoiseEstimate e = noise_at_scales(index, kNoiseResolvedRatio, resolved);
   if (resolved) return e;
+  if (const int bent = bent_scale(e); bent > 0) {
+    // A sample's wider neighbourhoods would bend the more: the scale before the curvature stands.
+    // The scale before holds some of it: a quadric's misfit of a tube grows as the radius^4 (its
+    // square as ^8), so the step's excess, carried back, comes off in quadrature (a higher power would
+    // take off less; at most kNoiseBentShare of the square).
+    e.scale = bent - 1;
+    const double r0 = e.residual[e.scale], r1 = e.residual[bent];
+    const double grow = std::pow(e.radius[bent] / e.radius[e.scale], 8) - 1;
+    const double bend = grow > 0 ? (r1 * r1 - r0 * r0) / grow : 0;
+    e.sigma = std::sqrt(r0 * r0 - std::min(bend, kNoiseBentShare * r0 * r0));
+    e.kurtosis = e.kurtosis_at[e.scale];
+    const double k = static_cast<double>(std::min<std::size_t>(kNoiseScales[e.scale], index.size()));
+    e.area_per_point = 2 * 3.14159265358979323846 * e.radius[e.scale] * e.radius[e.scale] / k;
+    return e;
+  }
   const NoiseEstimate whole = e;
   // Unresolved at the largest scale: under noise the k nearest points of a dense cloud lie within a
   // few sigmas (a blob, whose residual grows with its radius, not with the noise), so the same scales

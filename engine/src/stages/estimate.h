@@ -124,6 +124,19 @@ constexpr double kNoiseMinThinnedPoints = 2000;
 // underestimates it corrects: 0.035 for 0.05 at 100k points, 0.019 at 1M; the noisy ellipsoid at 20k,
 // 0.047 whole and 0.050 sampled, and sphere-noisy keep their whole-cloud estimate).
 constexpr double kNoiseSampleGain = 1.1;
+// Curvature, not noise: when no scale resolves the surface, a median residual that grows by more than
+// kNoiseBentStep from one scale to the next, faster than from the scale before (or at the second scale,
+// from a first one under kNoiseBentFirstRatio of its radius), is the shape entering the fit (the
+// neighbourhood wider than a thin tube's radius bends round it; a quadric misses it, and the residual
+// climbs with a high power of the radius), not the noise: the estimate is the scale before. Under noise
+// alone the residual climbs ever slower towards the noise as the neighbourhood outgrows it (a blob, of
+// ratio 0.5 at the first scale: steps 1.16-1.28 then slowing, on spheres, a torus and the noisy
+// ellipsoid of 20k-100k points, noise 2-3 spacings). Measured (bench/README.md, "noise against
+// curvature"): fused tori of tube radius 3 spacings, 2000-3000 points, noise 0.5 spacings, read
+// 3.3-4x the truth at the largest scale (steps 1.19-1.42, then 1.66-1.8).
+constexpr double kNoiseBentStep = 1.25;
+constexpr double kNoiseBentFirstRatio = 0.4;
+constexpr double kNoiseBentShare = 0.25;
 
 struct NoiseEstimate {
   double sigma = 0;  // units of the index's points
@@ -132,6 +145,7 @@ struct NoiseEstimate {
   double radius[kNoiseScaleCount] = {};
   double area_per_point = 0;  // surface area per point implied by the radius at the scale used
   double kurtosis = 3;        // median kurtosis of the fit's residuals at the scale used (normal: 3)
+  double kurtosis_at[kNoiseScaleCount] = {3, 3, 3, 3, 3};  // per scale
   double thinning = 1;        // the estimate is of one point in this many (kNoiseThinning's powers)
 };
 

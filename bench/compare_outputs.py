@@ -80,7 +80,8 @@ CASES = {
     "noisy-ellipsoid": (("gen", "noisy_ellipsoid", 3000, []), ["--faces", "1000"]),
     # No edge keeps the plate's 16 holes at 100 quads: refused with what was tried.
     "holey-plate-100": (("gen", "holey_plate", 24000, []), ["--faces", "100"]),
-    # A sparse noisy torus: refused with the noise and the points it would need.
+    # A sparse noisy torus: refused with the noise and the points it would need until its noise was
+    # read right (2026-12-26, branch noise: 0.183 for 0.081 -> 0.083); now meshed finer than asked.
     "torus-sparse-noisy": (("gen", "torus", 3000, ["--noise", "0.02"]), ["--faces", "1000"]),
     # One worker: stages 4-6 run on the main thread, not beside stage 7.
     "torus-1-thread": (("gen", "torus", 20000, []), ["--threads", "1"]),

@@ -97,8 +97,8 @@ constexpr double kSurrogateFitInNoise = 4.5;
 // residual is a tiny fraction of the spacing; but under noise comparable to the neighbourhood's radius
 // the PCA plane is ill-determined (the neighbourhood is a blob, the fit follows the noise) and the
 // residual underestimates. So the scales grow until the median residual is small against the median
-// in-plane radius of the neighbourhood: the first such scale gives the estimate (the largest if none
-// does). Measured ratios: clean clouds 0.00-0.03 at k = 24; noise of 1-2 spacings 0.42-0.52 at 24,
+// in-plane radius of the neighbourhood: the first such scale gives the estimate (if none does: the
+// scale before the residual bends, kNoiseBentStep; else a sample's, kNoiseThinning). Measured ratios: clean clouds 0.00-0.03 at k = 24; noise of 1-2 spacings 0.42-0.52 at 24,
 // 0.18-0.33 at 192, 0.25 at 384, where the estimate is within 3% of the true sigma.
 constexpr std::size_t kNoiseProbes = 3000;
 constexpr std::size_t kNoiseProbeNeighbours = 3000 * 48;  // probes * k at the larger scales

@@ -1147,8 +1147,17 @@ StatusOr<QuadrangulateResult> graded_or_uniform(const PreparedCloud& cloud, cons
   StatusOr<QuadrangulateResult> g = run(cloud, options, graded, progress);
   if (!g.is_ok() && g.status().code() == StatusCode::kCancelled) return g;
   Diagnostics& udiag = uniform.diagnostics;
-  const int uniform_faces = udiag.quad_metrics.topology.faces;
-  if (!g.is_ok() || !keeps_topology(g->diagnostics.quad_metrics.topology, graded, cloud.sigma())) {
+  const TopologyReport& u = udiag.quad_metrics.topology;
+  const int uniform_faces = u.faces;
+  // The uniform run was accepted: a graded one with other pieces, loops or chi opened or closed
+  // something on its coarser parts, even where the references allow it (an open terrain on scan
+  // lines 16x closer along than across: a right uniform mesh of 1 loop, a graded one with a hole of 6
+  // edges, returned; sweep_unseen terrain_stripes_wide).
+  const auto same_surface = [&u](const TopologyReport& t) {
+    return t.components == u.components && t.boundary_loops == u.boundary_loops && t.euler == u.euler;
+  };
+  if (!g.is_ok() || !keeps_topology(g->diagnostics.quad_metrics.topology, graded, cloud.sigma()) ||
+      !same_surface(g->diagnostics.quad_metrics.topology)) {
     udiag.counts["graded_rejected"] = 1;
     udiag.warnings.push_back("a size field graded from edge " + fixed(attempt.h * scale, 4) + " to " +
                              fixed(first_h * scale, 4) + " did not keep the topology (" +
@@ -1276,12 +1285,8 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
   double first_h = 0;
   int first_faces = 0;
   bool fit_refined = false;  // a run was repeated because it did not follow the surface (kMaxFitInNoise)
-  for (int k = 1;; ++k) {
-    StatusOr<QuadrangulateResult> r = run(cloud, options, attempt, progress);
-    if (!r.is_ok()) return r;
-    Diagnostics& diag = r->diagnostics;
-    diag.total_seconds = seconds_since(start);
-    const TopologyReport& t = diag.quad_metrics.topology;
+  // The references as the reasons and warnings quote them.
+  const auto references = [&] {
     const CloudTopology& ref = *attempt.reference;
     const auto facing = [](const CloudTopology& r) {
       return bounds_solids(r) ? std::string()
@@ -1298,6 +1303,33 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
                                    : "; the coarse reading faces both ways, the fine one decides";
       }
     }
+    return refs;
+  };
+  for (int k = 1;; ++k) {
+    StatusOr<QuadrangulateResult> r = run(cloud, options, attempt, progress);
+    const bool finer_possible = attempt.h > h_floor * (1 + 1e-6) && k < kMaxAttempts;
+    if (!r.is_ok()) {
+      // An edge at which the parameterization yields no quad at all (a genus-3 cloud of 2000 points
+      // with noise of half a point spacing at 200 quads) is a try with no faces: finer, as for too few
+      // faces, or refused with the cloud's reason. Any other failure, or uniform_size, ends the run.
+      const Status& failed = r.status();
+      const bool no_quads = failed.code() == StatusCode::kDegenerateInput && failed.stage() == "extract_quads";
+      if (!no_quads || !attempt.reference || options.uniform_size) return r;
+      if (k == 1) {
+        attempt.noise_limited = cloud.noisy && attempt.h <= kMinEdgeInNoise * sigma * (1 + 1e-6);
+        first_h = attempt.h;
+      }
+      tried += (tried.empty() ? "" : "; ") + ("edge " + fixed(attempt.h * scale, 4) + ": no quads");
+      if (!finer_possible) return refusal(cloud, attempt, options, references(), tried);
+      earlier_seconds = seconds_since(start);
+      attempt.edge = std::max(attempt.h * kRefineFactor, h_floor);
+      attempt.noise_floor = kMinEdgeInNoiseRefined;
+      continue;
+    }
+    Diagnostics& diag = r->diagnostics;
+    diag.total_seconds = seconds_since(start);
+    const TopologyReport& t = diag.quad_metrics.topology;
+    const std::string refs = references();
     const bool enough = t.faces >= kMinFaces;
     const bool match = matches_references(t, attempt);
     if (k == 1) attempt.noise_limited = cloud.noisy && attempt.h <= kMinEdgeInNoise * sigma * (1 + 1e-6);
@@ -1333,7 +1365,6 @@ StatusOr<QuadrangulateResult> run_guarded(const PointCloud& input, const Quadran
       }
       return r;
     }
-    const bool finer_possible = attempt.h > h_floor * (1 + 1e-6) && k < kMaxAttempts;
     if (!covered) diag.counts["points_uncovered_share"] = attempt.uncovered;
     if (!follows) diag.counts["points_to_mesh_in_noise"] = attempt.fit_rms / sigma;
     fit_refined = fit_refined || !follows;

@@ -20,6 +20,9 @@ void export_to(const SurrogateMesh& surrogate, Diagnostics& diag) {
   diag.counts["surrogate_holes_filled"] = static_cast<double>(surrogate.holes_filled);
   diag.counts["surrogate_nonmanifold_fixes"] = static_cast<double>(surrogate.nonmanifold_fixes);
   diag.counts["surrogate_components_dropped"] = static_cast<double>(surrogate.components_dropped);
+  if (surrogate.small_pieces_kept > 0) {
+    diag.counts["surrogate_small_pieces_kept"] = static_cast<double>(surrogate.small_pieces_kept);
+  }
   diag.counts["surrogate_holes_left_open"] = static_cast<double>(surrogate.holes_uncovered);
   diag.counts["surrogate_holes_unfillable"] = static_cast<double>(surrogate.holes_unfillable);
   diag.counts["surrogate_samples_merged"] = static_cast<double>(surrogate.samples_merged);

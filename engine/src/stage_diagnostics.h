@@ -18,8 +18,8 @@ namespace quadcloud {
 void export_to(const FieldResult& field, Diagnostics& diag);
 
 // Stage 7: "surrogate_vertices", "_faces", "_holes_filled", "_nonmanifold_fixes",
-// "_components_dropped", "_holes_left_open", "_holes_unfillable", "_samples_merged", and the
-// surrogate's topology: "surrogate_euler", "_boundary_loops", "_components".
+// "_components_dropped", "_holes_left_open", "_holes_unfillable", "_samples_merged",
+// "_small_pieces_kept" (when any: SurrogateOptions::min_piece_area), and the surrogate's topology: "surrogate_euler", "_boundary_loops", "_components".
 void export_to(const SurrogateMesh& surrogate, Diagnostics& diag);
 
 // Stages 7-9 on the surrogate: their timings and warnings, "singularities_plus", "_minus",

@@ -200,6 +200,46 @@ TEST(Quadrangulate, ScatteredOutliersDoNotChangeTheSizeOrTheTopology) {
   EXPECT_LT(q.angle_rms_deviation_deg, 10.0) << describe(q);
 }
 
+// A closed surface and, beside it, a separate flat disc of a few hundred points at the same density
+// (a blind pocket's bottom whose walls the scans did not see: bench/README.md, "small separate
+// pieces"). The disc is about 1% of the cloud, under the surrogate's min_component_share: it is kept
+// as a piece of surface (min_piece_area, _samples) and meshed as its own component, chi 3 (sphere +
+// disc), 1 loop, 2 pieces. Before, it was dropped: one piece, its points 0.07-0.08 from the mesh.
+TEST(Quadrangulate, ASmallSeparatePieceOfSurfaceIsMeshedAsItsOwnComponent) {
+  std::mt19937_64 rng(31);
+  std::uniform_real_distribution<double> u(-1, 1), turn(0, 2 * M_PI), unit(0, 1);
+  const auto add_disc = [&](PointCloud& cloud, int n, double radius, double z) {
+    for (int i = 0; i < n; ++i) {
+      const double t = turn(rng), r = radius * std::sqrt(unit(rng));
+      cloud.positions.emplace_back(r * std::cos(t), r * std::sin(t), z);
+    }
+  };
+  PointCloud box;  // the closed cube [-1, 1]^3, 40000 points, and a disc of 400 0.3 above its top
+  for (int i = 0; i < 40000; ++i) {
+    Vec3 p(u(rng), u(rng), u(rng));
+    p[i % 3] = i % 2 == 0 ? 1.0 : -1.0;
+    box.positions.push_back(p);
+  }
+  add_disc(box, 400, 0.27, 1.3);
+  PointCloud sphere = testing::sample_sphere(30000, 1.0, 32);  // and a disc of 300 0.25 off the sphere
+  sphere.normals.clear();
+  add_disc(sphere, 300, 0.2, 1.25);
+  for (const PointCloud* cloud : {&box, &sphere}) {
+    QuadrangulateOptions options;
+    options.target_faces = 1000;
+    QuadrangulateResult r = mesh_or_die(*cloud, options);
+    const MeshMetrics& q = r.diagnostics.quad_metrics;
+    const TopologyReport& t = q.topology;
+    EXPECT_EQ(t.components, 2) << describe(q);
+    EXPECT_EQ(t.euler, 3) << describe(q);
+    EXPECT_EQ(t.boundary_loops, 1) << describe(q);
+    EXPECT_EQ(t.nonmanifold_edges + t.nonmanifold_vertices, 0) << describe(q);
+    ASSERT_TRUE(q.points_to_mesh_max.has_value());
+    EXPECT_LT(*q.points_to_mesh_max, 0.04) << describe(q);  // the disc's points too
+    EXPECT_EQ(r.diagnostics.counts["surrogate_components"], 2);
+  }
+}
+
 // Every point three times, 1e-7 apart (overlapping registered scans, re-exported points): merged to
 // one each, then meshed like the plain cloud.
 TEST(Quadrangulate, NearDuplicatePointsAreMerged) {

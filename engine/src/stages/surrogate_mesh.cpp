@@ -524,29 +524,84 @@ int face_components(const TriangleSet& set, std::vector<int>& component) {
   return count;
 }
 
-// Remove components with fewer than `min_share` of all faces; returns {components, faces} removed.
-std::pair<int64_t, int64_t> drop_small_components(TriangleSet& set, double min_share) {
+// Remove components with fewer than `min_share` of all faces, unless they are pieces of surface
+// (SurrogateOptions::min_piece_area, _samples, max_piece_face_area, min_piece_gap).
+struct ComponentDrop {
+  int64_t components = 0, faces = 0;  // removed
+  int64_t kept = 0;                   // under the share, kept as pieces of surface
+};
+StatusOr<ComponentDrop> drop_small_components(TriangleSet& set, const std::vector<Vec3>& pos,
+                                              const SurrogateOptions& options) {
   std::vector<int> component;
   const int count = face_components(set, component);
   std::vector<int64_t> size(count, 0);
-  for (int c : component) {
-    if (c >= 0) ++size[c];
+  std::vector<double> area(count, 0);
+  for (std::size_t f = 0; f < component.size(); ++f) {
+    const int c = component[f];
+    if (c < 0) continue;
+    ++size[c];
+    const Tri& t = set.face(static_cast<int32_t>(f));
+    area[c] += 0.5 * (pos[t[1]] - pos[t[0]]).cross(pos[t[2]] - pos[t[0]]).norm();
   }
   const int64_t largest = count > 0 ? *std::max_element(size.begin(), size.end()) : 0;
-  const double limit = min_share * static_cast<double>(set.alive_count());
-  std::vector<char> drop(count, 0);
-  int64_t dropped = 0, faces = 0;
+  const double limit = options.min_component_share * static_cast<double>(set.alive_count());
+  std::vector<int> vertex_component(set.vertex_count(), -1);
+  std::vector<int64_t> samples(count, 0);
+  for (std::size_t v = 0; v < set.vertex_count(); ++v) {
+    const std::vector<int32_t>& faces = set.faces_at(static_cast<int32_t>(v));
+    if (faces.empty()) continue;
+    vertex_component[v] = component[faces.front()];
+    ++samples[vertex_component[v]];
+  }
+  const double s2 = options.spacing * options.spacing;
+  std::vector<char> drop(count, 0), candidate(count, 0);
+  bool any_candidate = false;
   for (int c = 0; c < count; ++c) {
-    if (size[c] < limit && size[c] < largest) {
-      drop[c] = 1;
-      ++dropped;
-      faces += size[c];
+    if (size[c] >= limit || size[c] >= largest) continue;
+    drop[c] = 1;
+    candidate[c] = area[c] >= options.min_piece_area * s2 && samples[c] >= options.min_piece_samples &&
+                   area[c] <= options.max_piece_face_area * s2 * static_cast<double>(size[c]);
+    any_candidate = any_candidate || candidate[c];
+  }
+  // A piece within min_piece_gap of another component is a part of it torn off at this spacing (a
+  // thin handle's, a tube's): dropped, as the share rule does.
+  if (any_candidate) {
+    std::vector<Vec3> used;
+    std::vector<int> used_component;
+    for (std::size_t v = 0; v < set.vertex_count(); ++v) {
+      if (vertex_component[v] < 0) continue;
+      used.push_back(pos[v]);
+      used_component.push_back(vertex_component[v]);
     }
+    QC_ASSIGN_OR_RETURN(const KnnIndex index, KnnIndex::build(used));
+    std::vector<int32_t> near;
+    for (std::size_t i = 0; i < used.size(); ++i) {
+      const int c = used_component[i];
+      if (!candidate[c]) continue;
+      index.radius(used[i], options.min_piece_gap * options.spacing, near);
+      for (int32_t j : near) {
+        if (used_component[j] != c) {
+          candidate[c] = 0;
+          break;
+        }
+      }
+    }
+  }
+  ComponentDrop out;
+  for (int c = 0; c < count; ++c) {
+    if (!drop[c]) continue;
+    if (candidate[c]) {
+      drop[c] = 0;
+      ++out.kept;
+      continue;
+    }
+    ++out.components;
+    out.faces += size[c];
   }
   for (std::size_t f = 0; f < component.size(); ++f) {
     if (component[f] >= 0 && drop[component[f]]) set.remove(static_cast<int32_t>(f));
   }
-  return {dropped, faces};
+  return out;
 }
 
 double corner_angle(const Vec3& at, const Vec3& a, const Vec3& b) {
@@ -697,7 +752,8 @@ Status check_options(const PointCloud& cloud, const std::vector<int32_t>& sample
   }
   if (!(o.neighbour_radius > 0) || !(o.max_circumradius > 0) || o.max_neighbours < 3 || o.min_votes < 1 ||
       o.min_votes > 3 || !(o.max_hole_perimeter >= 0) || !(o.max_hole_gap >= 0) || !(o.max_hole_cap >= 0) || !(o.fit_radius >= 0) ||
-      !(o.min_separation >= 0) || !(o.min_component_share >= 0) || o.flip_passes < 0) {
+      !(o.min_separation >= 0) || !(o.min_component_share >= 0) || !(o.min_piece_area >= 0) ||
+      o.min_piece_samples < 0 || !(o.max_piece_face_area >= 0) || !(o.min_piece_gap >= 0) || o.flip_passes < 0) {
     return Status(StatusCode::kInvalidArgument, kStage, "invalid surrogate options");
   }
   for (int32_t i : samples) {
@@ -831,9 +887,10 @@ StatusOr<SurrogateMesh> build_surrogate_mesh(const PointCloud& cloud, const KnnI
     for (std::size_t i = 0; i < m; ++i) crease[i] = (*options.crease)[samples[i]];
   }
   close_holes(set, pos, nrm, crease, scale, cloud_index, options, out);
-  const auto [components, faces] = drop_small_components(set, options.min_component_share);
-  out.components_dropped = components;
-  out.faces_in_dropped_components = faces;
+  QC_ASSIGN_OR_RETURN(const ComponentDrop drop, drop_small_components(set, pos, options));
+  out.components_dropped = drop.components;
+  out.faces_in_dropped_components = drop.faces;
+  out.small_pieces_kept = drop.kept;
   QC_RETURN_IF_ERROR(check_progress(progress, kStage, 0.8));
 
   out.edge_flips = flip_edges(set, pos, nrm, options.flip_passes);

@@ -38,7 +38,18 @@ struct SurrogateOptions {
   double max_regrow_perimeter = 12;  // units of s: a loop up to this length with no valid fill (it would fold)
                                      // loses the faces along it and is tried again (longer ones too when a
                                      // folding fill would be covered by the cloud)
-  double min_component_share = 0.01; // components with fewer faces than this share of all are dropped
+  double min_component_share = 0.01; // components with fewer faces than this share of all are dropped,
+                                     // unless they are pieces of surface (both of the next two):
+  double min_piece_area = 16;        // units of s^2: at least this area (4 quads at the edge 2 s of the run),
+  int min_piece_samples = 20;        // at least this many samples (vertices, a surface fit's worth),
+  double max_piece_face_area = 1.2;  // units of s^2: faces of at most this mean area (sampled at s: a
+                                     // surface's are 0.7-0.85 s^2; outliers' spread over sparse points,
+                                     // 1.6-12 s^2 in the sweep's *_out1 and *_out5 clouds),
+  double min_piece_gap = 2;          // units of s: and no closer than this to another component (parts
+                                     // of thin handles torn off at coarse spacings lie 0.5-1 s from the
+                                     // rest; separate pieces in the tests 3.8 s and more). A separate
+                                     // disc of a few hundred points (a pocket's bottom whose walls were
+                                     // not seen) is surface, a clump of stray points is not
   double fit_radius = 1.5;           // units of s: each sample is moved onto a local surface fit over the cloud
                                      // points this close (surface_projection.h) and takes the fit's normal,
                                      // oriented along the cloud's; denoises both. 0 = use them as they are
@@ -72,6 +83,7 @@ struct SurrogateMesh {
                                   // against the normals or repeat an edge
   int64_t edge_flips = 0;         // Delaunay flips done
   int64_t components_dropped = 0; // small components removed
+  int64_t small_pieces_kept = 0;  // components under min_component_share kept as pieces of surface
   int64_t faces_in_dropped_components = 0;
   int64_t samples_merged = 0;     // samples dropped by min_separation after the surface fit
   int64_t samples_unused = 0;     // samples no kept face uses (not vertices of `mesh`)

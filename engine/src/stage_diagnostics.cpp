@@ -77,12 +77,18 @@ void export_reference(const CloudTopology& reference, double scale, Diagnostics&
   diag.counts["cloud_short_loops_filled"] = reference.short_loops;
   diag.counts["cloud_bridge_faces"] = reference.bridge_faces;
   diag.counts["cloud_euler_unbridged"] = reference.euler_unbridged;
+  diag.counts["cloud_components_unbridged"] = reference.components_unbridged;
+  diag.counts["cloud_unbridged_fragment_share"] = reference.unbridged_fragment_share;
 }
 
 void export_fine_reference(const CloudTopology& reference, Diagnostics& diag) {
   diag.counts["cloud_fine_components"] = reference.components;
   diag.counts["cloud_fine_boundary_loops"] = reference.boundary_loops;
   diag.counts["cloud_fine_euler"] = reference.euler;
+  diag.counts["cloud_fine_bridge_faces"] = reference.bridge_faces;
+  diag.counts["cloud_fine_euler_unbridged"] = reference.euler_unbridged;
+  diag.counts["cloud_fine_components_unbridged"] = reference.components_unbridged;
+  diag.counts["cloud_fine_unbridged_fragment_share"] = reference.unbridged_fragment_share;
 }
 
 }  // namespace quadcloud

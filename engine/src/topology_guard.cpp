@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <utility>
 #include <vector>
@@ -427,6 +428,42 @@ double uncovered_share(const SurrogateMesh& surrogate, double spacing, const Knn
 
 }  // namespace
 
+namespace {
+
+// The share of `mesh`'s face vertices outside its `kept` largest pieces (by vertices; pieces joined
+// through vertices or edges).
+double fragment_share(const Mesh& mesh, int kept) {
+  std::vector<int32_t> parent(mesh.vertices.size());
+  for (std::size_t v = 0; v < parent.size(); ++v) parent[v] = static_cast<int32_t>(v);
+  const auto find = [&](int32_t v) {
+    while (parent[v] != v) v = parent[v] = parent[parent[v]];
+    return v;
+  };
+  std::vector<char> used(parent.size(), 0);
+  for (std::size_t f = 0; f < mesh.face_count(); ++f) {
+    const auto face = mesh.face(f);
+    for (int32_t v : face) {
+      used[v] = 1;
+      parent[find(v)] = find(face[0]);
+    }
+  }
+  std::map<int32_t, int> sizes;
+  int total = 0;
+  for (std::size_t v = 0; v < parent.size(); ++v) {
+    if (!used[v]) continue;
+    ++sizes[find(static_cast<int32_t>(v))];
+    ++total;
+  }
+  std::vector<int> by_size;
+  for (const auto& [root, n] : sizes) by_size.push_back(n);
+  std::sort(by_size.begin(), by_size.end(), std::greater<int>());
+  int rest = 0;
+  for (std::size_t i = static_cast<std::size_t>(std::max(kept, 0)); i < by_size.size(); ++i) rest += by_size[i];
+  return total > 0 ? static_cast<double>(rest) / total : 0.0;
+}
+
+}  // namespace
+
 CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const KnnIndex* cloud) {
   CloudTopology c = loop_topology(surrogate, spacing, cloud);
   if (cloud != nullptr) c.uncovered = uncovered_share(surrogate, spacing, *cloud);
@@ -441,6 +478,7 @@ CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const 
     c.components_unbridged = u.components;
     c.boundary_loops_unbridged = u.boundary_loops;
     c.euler_unbridged = u.euler;
+    if (u.components > c.components) c.unbridged_fragment_share = fragment_share(unbridged.mesh, c.components);
   }
   return c;
 }
@@ -516,7 +554,10 @@ bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference
       2 * reference.components_unbridged - reference.euler_unbridged - reference.boundary_loops_unbridged;
   // Bridges join sheets of one piece: an unbridged reference with other components is no reading of
   // the cloud (bridges cut off a part), only one with fewer handles is.
-  const bool unbridged_valid = reference.components_unbridged == reference.components;
+  // ... but for fragments the bridges alone joined (kMaxBridgeFragmentShare).
+  const bool unbridged_valid =
+      reference.components_unbridged == reference.components ||
+      (reference.components_unbridged > reference.components && reference.unbridged_fragment_share <= kMaxBridgeFragmentShare);
   return mesh.manifold() && mesh.components == reference.components &&
          (mesh_genus2 == ref_genus2 || (unbridged_valid && mesh_genus2 == unbridged_genus2));
 }

@@ -47,6 +47,9 @@ struct CloudTopology {
   // The same without the bridges (kBridgeAngleDeg): faces across a gap the sampling cannot resolve.
   int bridge_faces = 0;
   int components_unbridged = 0, boundary_loops_unbridged = 0, euler_unbridged = 0;
+  // When the unbridged surrogate has more pieces than the bridged one: the share of its vertices
+  // outside its `components` largest pieces (the fragments the bridges alone joined), else 0.
+  double unbridged_fragment_share = 0;
   // The share of the cloud's points on a sampled sheet (kCoverDenseNeighbours within a spacing) that
   // lie farther than kCoverSpacings spacings from every vertex of the surrogate (with `cloud` only):
   // parts of the cloud the reading leaves out.
@@ -74,6 +77,14 @@ struct CloudTopology {
 // the same components). camelhead: at 75 degrees 46 bridges, one handle left; at 65 both handles
 // gone; at 55 the unbridged reference falls into 3 pieces (then it is not used).
 constexpr double kBridgeAngleDeg = 65;
+// An unbridged reading in more pieces than the bridged one is a reading of the cloud (its genus, the
+// sum over its pieces) when the pieces beyond the bridged reading's count hold at most this share of
+// its vertices: fragments of a curl whose only joins were bridges, not a part the bridges held on.
+// camelhead in 8 random orders of its points (bench/order_check.py): the fine reference read chi -5
+// to -1 (genus 1-3) with its 92-113 bridges and, in 7 of 8, chi 3 or 5 in 2 or 3 pieces without
+// them: genus 0, the cloud's, the extra pieces closed fragments of the ear; the same points in the
+// file's order read genus 0 in one piece without the bridges (bench/README.md, 2026-12-26).
+constexpr double kMaxBridgeFragmentShare = 0.01;
 
 // The topology of a surrogate of `oriented` (unit oriented normals) at `options.spacing`.
 // Errors: those of subsample_poisson and build_surrogate_mesh.

@@ -476,8 +476,10 @@ TEST(TopologyGuard, UniformSizeKeepsTheAskedEdgeAndWarns) {
 // (normals turning with it), open along its other three sides: a disk. `bridged` adds a tube of
 // faces straight across the gap through a square hole in each sheet, as a surrogate does where the
 // sampling cannot tell the sheets apart: one handle more, of faces across their vertices' normals.
-SurrogateMesh thin_slab(bool bridged) {
-  constexpr int N = 12, kFold = 4;
+// `fragment`: the tube's middle third faces its axis (normals across the gap, as where a curl's two
+// sides meet), so that without the bridges it is a piece apart. `N`: the sheets' size in spacings.
+SurrogateMesh thin_slab(bool bridged, bool fragment = false, int N = 12) {
+  constexpr int kFold = 4;
   constexpr double gap = 0.8;
   SurrogateMesh s;
   auto vertex = [&](const Vec3& p, const Vec3& n) {
@@ -522,15 +524,30 @@ SurrogateMesh thin_slab(bool bridged) {
     for (int a = 0; a < 2; ++a) ring.push_back({2, 4 + a});
     for (int a = 0; a < 2; ++a) ring.push_back({2 - a, 6});
     for (int a = 0; a < 2; ++a) ring.push_back({0, 6 - a});
-    for (std::size_t r = 0; r < ring.size(); ++r) {
-      const auto [dx0, y0] = ring[r];
-      const auto [dx1, y1] = ring[(r + 1) % ring.size()];
-      const int32_t a0 = column[lower_hole + dx0][y0], a1 = column[lower_hole + dx1][y1];
-      const int32_t b0 = column[upper_hole + 2 - dx0][y0], b1 = column[upper_hole + 2 - dx1][y1];
-      // The tunnel's side faces its axis (x = 5, y = 5): the outside of the slab.
-      const Vec3 axis(5, 5, s.mesh.vertices[a0].z());
-      triangle(a0, a1, b1, axis - s.mesh.vertices[a0]);
-      triangle(a0, b1, b0, axis - s.mesh.vertices[a0]);
+    // The tube's rings from the lower sheet up: the holes' own, and with `fragment` two between them
+    // at a third and two thirds of the gap whose normals point to the axis (x = 5, y = 5).
+    std::vector<std::vector<int32_t>> rings(2);
+    for (const auto& [dx, y] : ring) {
+      rings[0].push_back(column[lower_hole + dx][y]);
+      rings[1].push_back(column[upper_hole + 2 - dx][y]);
+    }
+    for (int m = fragment ? 2 : 0; m >= 1; --m) {
+      std::vector<int32_t> middle;
+      for (int32_t v : rings[0]) {
+        const Vec3 p(s.mesh.vertices[v].x(), s.mesh.vertices[v].y(), gap * m / 3);
+        middle.push_back(vertex(p, (Vec3(5, 5, p.z()) - p).normalized()));
+      }
+      rings.insert(rings.begin() + 1, middle);
+    }
+    for (std::size_t k = 0; k + 1 < rings.size(); ++k) {
+      for (std::size_t r = 0; r < ring.size(); ++r) {
+        const std::size_t q = (r + 1) % ring.size();
+        const int32_t a0 = rings[k][r], a1 = rings[k][q], b0 = rings[k + 1][r], b1 = rings[k + 1][q];
+        // The tunnel's side faces its axis: the outside of the slab.
+        const Vec3 axis(5, 5, s.mesh.vertices[a0].z());
+        triangle(a0, a1, b1, axis - s.mesh.vertices[a0]);
+        triangle(a0, b1, b0, axis - s.mesh.vertices[a0]);
+      }
     }
   }
   return s;
@@ -566,6 +583,34 @@ TEST(TopologyGuard, BridgesAcrossAGapTheSamplingCannotResolveAreNoHandles) {
   EXPECT_FALSE(topology_matches(report(-3, 1, 1), bridged));
   EXPECT_FALSE(topology_matches(report(2, 2, 2), bridged));
   EXPECT_FALSE(topology_matches(report(-1, 1, 1), plain));
+}
+
+// Removing the bridges may cut off a fragment (camelhead in random orders of its points: the fine
+// reference read chi -5 to -1 with its bridges, chi 3 or 5 in 2 or 3 pieces without them, the extra
+// pieces 0.06-0.19% of its vertices): the unbridged reading, its genus summed over its pieces, is a
+// reading when those pieces are fragments (kMaxBridgeFragmentShare), not when they are a part.
+TEST(TopologyGuard, FragmentsTheBridgesAloneJoinedLeaveTheUnbridgedReading) {
+  const CloudTopology large = topology_of(thin_slab(true, true, 40), 1.0);
+  EXPECT_EQ(large.euler, -1) << describe(large);  // a disk with one handle
+  EXPECT_EQ(large.boundary_loops, 1);
+  EXPECT_EQ(large.components, 1);
+  EXPECT_EQ(large.bridge_faces, 32);  // the tube's lower and upper thirds
+  // Without them: the disk and the tube's middle third, its two short loops filled (a sphere).
+  EXPECT_EQ(large.euler_unbridged, 3);
+  EXPECT_EQ(large.boundary_loops_unbridged, 1);
+  EXPECT_EQ(large.components_unbridged, 2);
+  EXPECT_GT(large.unbridged_fragment_share, 0);
+  EXPECT_LE(large.unbridged_fragment_share, kMaxBridgeFragmentShare);
+  EXPECT_TRUE(topology_matches(report(1, 1, 1), large));   // the disk it is
+  EXPECT_TRUE(topology_matches(report(-1, 1, 1), large));  // the bridged reading
+  EXPECT_FALSE(topology_matches(report(3, 1, 2), large));  // the fragment is no piece of the cloud
+  EXPECT_FALSE(topology_matches(report(-3, 1, 1), large));
+  // On the small slab the same 16 vertices are 4% of the reference's: a part, not a fragment.
+  const CloudTopology small = topology_of(thin_slab(true, true), 1.0);
+  EXPECT_EQ(small.components_unbridged, 2) << describe(small);
+  EXPECT_GT(small.unbridged_fragment_share, kMaxBridgeFragmentShare);
+  EXPECT_FALSE(topology_matches(report(1, 1, 1), small));
+  EXPECT_TRUE(topology_matches(report(-1, 1, 1), small));
 }
 
 // camelhead's curled ear (1.6 point spacings thick) is bridged into two handles in both references;

@@ -508,6 +508,14 @@ bool torn_reference_matches(const TopologyReport& t, const CloudTopology& refere
          2 * t.components - t.euler - t.boundary_loops ==
              2 * reference.components - reference.euler - reference.boundary_loops;
 }
+// Whether the fine reference's unbridged reading may leave out fragments (topology_matches'
+// `fragments`): where the coarse reading has at least its handles. Coarser, a gap of the sampling is
+// bridged more often and a thin handle resolved less: camelhead's ear read genus 1-5 at the coarse
+// spacing for 0-3 at the fine one in 8 orders; holey-plate-1000's through-holes 13 for 16, and
+// pretzel-seed7-300's tubes 0 for 3, handles the fine reading keeps with its bridges.
+bool fine_fragments_read(const Attempt& attempt) {
+  return attempt.fine_reference && attempt.reference->genus() >= attempt.fine_reference->genus();
+}
 bool matches_references(const TopologyReport& t, const Attempt& attempt) {
   if (references_undecided(attempt)) return false;
   // Pieces that meet along an acute crease are its faces come apart (a cone on its base, seed 14 of
@@ -535,7 +543,8 @@ bool matches_references(const TopologyReport& t, const Attempt& attempt) {
   }
   // A reading matches only when the result joins none of its real loops (match_boundary_loops): a band
   // torn across keeps the genus and the components.
-  const auto fine_matches = [&] { return topology_matches(t, *attempt.fine_reference) && attempt.fine_loops.ok(); };
+  const bool fragments = fine_fragments_read(attempt);
+  const auto fine_matches = [&] { return topology_matches(t, *attempt.fine_reference, fragments) && attempt.fine_loops.ok(); };
   if (attempt.crease_points > 0 && usable(attempt.fine_reference) != nullptr) {
     return t.components <= attempt.reference->components && fine_matches();
   }
@@ -546,7 +555,7 @@ bool matches_references(const TopologyReport& t, const Attempt& attempt) {
   const CloudTopology* fine = usable(attempt.fine_reference);
   const bool loops_kept = (usable(attempt.reference) == nullptr || attempt.loops.ok()) &&
                           (fine == nullptr || attempt.fine_loops.ok());
-  return loops_kept && (topology_matches(t, *attempt.reference) || (fine != nullptr && topology_matches(t, *fine)));
+  return loops_kept && (topology_matches(t, *attempt.reference) || (fine != nullptr && topology_matches(t, *fine, fragments)));
 }
 
 // The target edge length h of a run (normalized units): from the options, or the guard's edge; never

@@ -547,7 +547,7 @@ StatusOr<CloudTopology> estimate_cloud_topology(const PointCloud& oriented, cons
   return topology;
 }
 
-bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference) {
+bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference, bool fragments) {
   const int mesh_genus2 = 2 * mesh.components - mesh.euler - mesh.boundary_loops;
   const int ref_genus2 = 2 * reference.components - reference.euler - reference.boundary_loops;
   const int unbridged_genus2 =
@@ -557,7 +557,8 @@ bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference
   // ... but for fragments the bridges alone joined (kMaxBridgeFragmentShare).
   const bool unbridged_valid =
       reference.components_unbridged == reference.components ||
-      (reference.components_unbridged > reference.components && reference.unbridged_fragment_share <= kMaxBridgeFragmentShare);
+      (fragments && reference.components_unbridged > reference.components &&
+       reference.unbridged_fragment_share <= kMaxBridgeFragmentShare);
   return mesh.manifold() && mesh.components == reference.components &&
          (mesh_genus2 == ref_genus2 || (unbridged_valid && mesh_genus2 == unbridged_genus2));
 }

@@ -77,13 +77,17 @@ struct CloudTopology {
 // the same components). camelhead: at 75 degrees 46 bridges, one handle left; at 65 both handles
 // gone; at 55 the unbridged reference falls into 3 pieces (then it is not used).
 constexpr double kBridgeAngleDeg = 65;
-// An unbridged reading in more pieces than the bridged one is a reading of the cloud (its genus, the
-// sum over its pieces) when the pieces beyond the bridged reading's count hold at most this share of
-// its vertices: fragments of a curl whose only joins were bridges, not a part the bridges held on.
-// camelhead in 8 random orders of its points (bench/order_check.py): the fine reference read chi -5
-// to -1 (genus 1-3) with its 92-113 bridges and, in 7 of 8, chi 3 or 5 in 2 or 3 pieces without
-// them: genus 0, the cloud's, the extra pieces closed fragments of the ear; the same points in the
-// file's order read genus 0 in one piece without the bridges (bench/README.md, 2026-12-26).
+// An unbridged reading in more pieces than the bridged one can be a reading of the cloud (its genus
+// the sum over its pieces; topology_matches' `fragments`) when the pieces beyond the bridged
+// reading's count hold at most this share of its vertices: fragments of a curl whose only joins
+// were bridges. camelhead in 8 random orders of its points (bench/order_check.py): the fine
+// reference read chi -5 to -1 (genus 1-3) with its 92-113 bridges and, in 7 of 8, chi 3 or 5 in 2 or
+// 3 pieces without them (genus 0, the cloud's; the extra pieces 0.06-0.19% of its vertices, closed
+// fragments of the ear); in the file's order genus 0 in one piece without them. Not a test by
+// itself: holey-plate-1000's fine reference (genus 16, right) reads genus 15 in 2 pieces without its
+// bridges, the extra piece 0.05% (a through-hole's wall cut off), so quadrangulate.cpp reads
+// fragments only where the coarser reading has at least the fine one's handles (bench/README.md,
+// 2026-12-26, camelhead's references over point orders).
 constexpr double kMaxBridgeFragmentShare = 0.01;
 
 // The topology of a surrogate of `oriented` (unit oriented normals) at `options.spacing`.
@@ -132,7 +136,9 @@ CloudTopology topology_of(const SurrogateMesh& surrogate, double spacing, const 
 // compared: the mesh's loops are those that follow the reference's real boundaries (the clean-up
 // fills the others), and on raw scans the reference keeps scan holes as loops (bunny-merged: 6 loops
 // in both references, genus 0 like the mesh's one loop; comparing loops failed it after 4 runs).
-bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference);
+// With `fragments`, also the unbridged reading in more pieces when they are fragments
+// (kMaxBridgeFragmentShare), its genus summed over its pieces, the mesh in the bridged one's pieces.
+bool topology_matches(const TopologyReport& mesh, const CloudTopology& reference, bool fragments = false);
 
 // Whether a mesh's boundary loops join real loops of a reference (CloudTopology::boundary): a band
 // torn across keeps the genus and the components, its two rims one loop (the narrow annulus r 0.9-1.0

@@ -588,7 +588,8 @@ TEST(TopologyGuard, BridgesAcrossAGapTheSamplingCannotResolveAreNoHandles) {
 // Removing the bridges may cut off a fragment (camelhead in random orders of its points: the fine
 // reference read chi -5 to -1 with its bridges, chi 3 or 5 in 2 or 3 pieces without them, the extra
 // pieces 0.06-0.19% of its vertices): the unbridged reading, its genus summed over its pieces, is a
-// reading when those pieces are fragments (kMaxBridgeFragmentShare), not when they are a part.
+// reading when asked for (`fragments`) and those pieces are fragments (kMaxBridgeFragmentShare), not
+// when they are a part.
 TEST(TopologyGuard, FragmentsTheBridgesAloneJoinedLeaveTheUnbridgedReading) {
   const CloudTopology large = topology_of(thin_slab(true, true, 40), 1.0);
   EXPECT_EQ(large.euler, -1) << describe(large);  // a disk with one handle
@@ -601,16 +602,17 @@ TEST(TopologyGuard, FragmentsTheBridgesAloneJoinedLeaveTheUnbridgedReading) {
   EXPECT_EQ(large.components_unbridged, 2);
   EXPECT_GT(large.unbridged_fragment_share, 0);
   EXPECT_LE(large.unbridged_fragment_share, kMaxBridgeFragmentShare);
-  EXPECT_TRUE(topology_matches(report(1, 1, 1), large));   // the disk it is
-  EXPECT_TRUE(topology_matches(report(-1, 1, 1), large));  // the bridged reading
-  EXPECT_FALSE(topology_matches(report(3, 1, 2), large));  // the fragment is no piece of the cloud
-  EXPECT_FALSE(topology_matches(report(-3, 1, 1), large));
+  EXPECT_TRUE(topology_matches(report(1, 1, 1), large, true));  // the disk it is
+  EXPECT_FALSE(topology_matches(report(1, 1, 1), large));       // not unless asked
+  EXPECT_TRUE(topology_matches(report(-1, 1, 1), large, true));  // the bridged reading
+  EXPECT_FALSE(topology_matches(report(3, 1, 2), large, true));  // the fragment is no piece of the cloud
+  EXPECT_FALSE(topology_matches(report(-3, 1, 1), large, true));
   // On the small slab the same 16 vertices are 4% of the reference's: a part, not a fragment.
   const CloudTopology small = topology_of(thin_slab(true, true), 1.0);
   EXPECT_EQ(small.components_unbridged, 2) << describe(small);
   EXPECT_GT(small.unbridged_fragment_share, kMaxBridgeFragmentShare);
-  EXPECT_FALSE(topology_matches(report(1, 1, 1), small));
-  EXPECT_TRUE(topology_matches(report(-1, 1, 1), small));
+  EXPECT_FALSE(topology_matches(report(1, 1, 1), small, true));
+  EXPECT_TRUE(topology_matches(report(-1, 1, 1), small, true));
 }
 
 // camelhead's curled ear (1.6 point spacings thick) is bridged into two handles in both references;

@@ -33,6 +33,7 @@
 #include "stages/field_pipeline.h"
 #include "stages/parameterize.h"
 #include "stages/size_field.h"
+#include "stages/register_scans.h"
 #include "stages/relax_quads.h"
 #include "stages/sheets.h"
 #include "stages/subsample.h"
@@ -276,6 +277,31 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   for (Vec3& p : cloud.positions) p = (p - norm.centre) / norm.scale;
   QC_RETURN_IF_ERROR(check_progress(progress, "clean", 1.0));
   clock.lap("clean");
+  // Several scans: registered to each other (or, turned off, only measured for the advice below).
+  std::optional<ScanRegistration> registration;
+  std::vector<uint32_t> scan_of;  // several scans: each point's, through the merges below
+  if (cloud.has_scan_index()) {
+    std::vector<Vec3> positions = options.register_scans ? std::vector<Vec3>() : cloud.positions;
+    std::vector<Vec3> normals;
+    QC_ASSIGN_OR_RETURN(registration, register_scans(options.register_scans ? cloud.positions : positions,
+                                                     options.register_scans ? cloud.normals : normals,
+                                                     cloud.scan_index, progress));
+    if (registration->scans.size() < 2) registration.reset();
+    if (registration && options.register_scans) {
+      report_registration(*registration, norm.scale, diag);
+      clock.lap("register");
+    }
+    scan_of = std::move(cloud.scan_index);
+    cloud.scan_index.clear();
+  }
+  const auto keep_scans = [&scan_of](std::vector<int32_t> keep) {
+    if (scan_of.empty()) return;
+    std::sort(keep.begin(), keep.end());
+    std::vector<uint32_t> kept;
+    kept.reserve(keep.size());
+    for (int32_t i : keep) kept.push_back(scan_of[i]);
+    scan_of = std::move(kept);
+  };
 
   QC_ASSIGN_OR_RETURN(KnnIndex index, KnnIndex::build(cloud.positions));
   SamplingEstimate sampling = estimate_sampling(index);
@@ -285,6 +311,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     merge.max_normal_angle_deg = 180;
     QC_ASSIGN_OR_RETURN(std::vector<int32_t> keep, subsample_poisson(cloud, merge, progress));
     diag.counts["near_duplicates_merged"] = static_cast<double>(cloud.size() - keep.size());
+    keep_scans(keep);
     cloud = subset(cloud, std::move(keep));
     QC_RETURN_IF_ERROR(check_geometry(cloud));
     QC_ASSIGN_OR_RETURN(index, KnnIndex::build(cloud.positions));
@@ -299,6 +326,7 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     QC_ASSIGN_OR_RETURN(std::vector<int32_t> keep, subsample_poisson(cloud, merge, progress));
     diag.counts["near_pairs_merged"] = static_cast<double>(cloud.size() - keep.size());
     diag.counts["near_pairs_share"] = static_cast<double>(sampling.paired_probes) / static_cast<double>(sampling.probes);
+    keep_scans(keep);
     cloud = subset(cloud, std::move(keep));
     QC_RETURN_IF_ERROR(check_geometry(cloud));
     QC_ASSIGN_OR_RETURN(index, KnnIndex::build(cloud.positions));
@@ -361,7 +389,14 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
     // and noise): this cloud is only measured against.
     const Clock::time_point split_start = Clock::now();
     QC_ASSIGN_OR_RETURN(SheetSplit split, split_sheets(index, progress));
-    if (split.sheets.size() >= 2) {
+    // Layers that each come from scans of their own: one surface seen twice, not sheets (refused
+    // below, with the scans' disagreement).
+    const bool scans_apart = scan_of.size() == index.size() && sheets_are_scans(split, scan_of);
+    if (scans_apart) {
+      two_sheets = true;
+      layers_note = "; each layer comes from scans of its own";
+    }
+    if (split.sheets.size() >= 2 && !scans_apart) {
       diag.warnings.push_back(sheets_split_message(noise, spacing, split, norm.scale));
       diag.counts["sheets_meshed"] = static_cast<double>(split.sheets.size());
       diag.counts["sheets_straddling_points"] = static_cast<double>(split.straddling_points);
@@ -388,7 +423,8 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   }
   if (two_sheets) {
     // Meshing them as one would be a silent bad mesh.
-    const std::string message = two_sheets_message(noise, spacing, index.size(), norm.scale) + layers_note;
+    std::string message = two_sheets_message(noise, spacing, index.size(), norm.scale) + layers_note;
+    if (registration) message += misregistered_advice(*registration, options.register_scans, norm.scale);
     if (!options.uniform_size) return Status(StatusCode::kDegenerateInput, "topology", message);
     diag.warnings.push_back(message + "; uniform_size meshes them as one noisy surface");
     diag.counts["topology_mismatch"] = 1;
@@ -1156,8 +1192,17 @@ StatusOr<QuadrangulateResult> graded_or_uniform(const PreparedCloud& cloud, cons
   StatusOr<QuadrangulateResult> g = run(cloud, options, graded, progress);
   if (!g.is_ok() && g.status().code() == StatusCode::kCancelled) return g;
   Diagnostics& udiag = uniform.diagnostics;
-  const int uniform_faces = udiag.quad_metrics.topology.faces;
-  if (!g.is_ok() || !keeps_topology(g->diagnostics.quad_metrics.topology, graded, cloud.sigma())) {
+  const TopologyReport& u = udiag.quad_metrics.topology;
+  const int uniform_faces = u.faces;
+  // The uniform run was accepted: a graded one with other pieces, loops or chi opened or closed
+  // something on its coarser parts, even where the references allow it (an open terrain on scan
+  // lines 16x closer along than across: a right uniform mesh of 1 loop, a graded one with a hole of 6
+  // edges, returned; sweep_unseen terrain_stripes_wide).
+  const auto same_surface = [&u](const TopologyReport& t) {
+    return t.components == u.components && t.boundary_loops == u.boundary_loops && t.euler == u.euler;
+  };
+  if (!g.is_ok() || !keeps_topology(g->diagnostics.quad_metrics.topology, graded, cloud.sigma()) ||
+      !same_surface(g->diagnostics.quad_metrics.topology)) {
     udiag.counts["graded_rejected"] = 1;
     udiag.warnings.push_back("a size field graded from edge " + fixed(attempt.h * scale, 4) + " to " +
                              fixed(first_h * scale, 4) + " did not keep the topology (" +

@@ -136,13 +136,14 @@ int run_submit(int argc, char** argv) {
   std::string file, key, format;
   double edge_length = -1, alignment = -1, conformal_scale = -1;
   int target_faces = 0;
-  bool pure_quad = false, uniform_size = false, uniform_refinement = false, print_json = false;
+  bool pure_quad = false, uniform_size = false, uniform_refinement = false, no_register = false, print_json = false;
   app.add_option("file", file, "point cloud file (.ply or .drc)")->required();
   app.add_option("--faces,--target-faces", target_faces, "wanted number of quads (as in quadcloud mesh)");
   app.add_option("--edge-length", edge_length, "wanted edge length in input units (overrides --target-faces)");
   app.add_flag("--pure-quad", pure_quad, "every face a quad");
   app.add_flag("--uniform-size", uniform_size, "keep the asked edge length even where it loses the cloud's topology");
   app.add_flag("--uniform-refinement", uniform_refinement, "where the engine meshes finer, use the finer edge everywhere");
+  app.add_flag("--no-register", no_register, "mesh the scans of a PTX or E57 file as given, not registered to each other");
   app.add_option("--alignment", alignment, "principal-direction alignment weight, 0..10");
   app.add_option("--conformal-scale", conformal_scale, "0..1: let the edge follow the conformal factor (squarer quads)");
   app.add_option("--format", format, "default result format: ply, obj or draco");
@@ -163,6 +164,7 @@ int run_submit(int argc, char** argv) {
   if (pure_quad) add("pure_quad", "true");
   if (uniform_size) add("uniform_size", "true");
   if (uniform_refinement) add("graded_refinement", "false");
+  if (no_register) add("register_scans", "false");
   if (alignment >= 0) add("alignment", std::to_string(alignment));
   if (conformal_scale >= 0) add("conformal_scale", std::to_string(conformal_scale));
   if (!format.empty()) add("format", format);

@@ -143,6 +143,7 @@ QuadrangulateOptions JobOptions::to_engine() const {
   o.uniform_size = uniform_size;
   o.conformal_scale = conformal_scale;
   o.graded_refinement = graded_refinement;
+  o.register_scans = register_scans;
   // No thread policy here: the server decides how many threads a job gets (--threads-per-job).
   return o;
 }
@@ -180,6 +181,8 @@ Status apply_job_option(JobOptions& options, std::string_view key, std::string_v
     return set_number_in(options.alignment, 0, 10, "[0, 10]");
   } else if (key == "graded_refinement") {
     return set_flag(options.graded_refinement);
+  } else if (key == "register_scans") {
+    return set_flag(options.register_scans);
   } else if (key == "conformal_scale") {
     return set_number_in(options.conformal_scale, 0, 1, "[0, 1]");
   } else if (key == "format") {
@@ -187,7 +190,7 @@ Status apply_job_option(JobOptions& options, std::string_view key, std::string_v
     if (!v) return invalid(k, "must be ply, obj or draco, got '" + std::string(value) + "'");
     options.format = *v;
   } else {
-    return invalid(k, "unknown option (known: target_edge_length, target_faces, pure_quad, uniform_size, graded_refinement, alignment, conformal_scale, format)");
+    return invalid(k, "unknown option (known: target_edge_length, target_faces, pure_quad, uniform_size, graded_refinement, register_scans, alignment, conformal_scale, format)");
   }
   return Status::ok();
 }
@@ -227,6 +230,7 @@ json to_json(const JobOptions& o) {
               {"alignment", o.alignment},
               {"conformal_scale", o.conformal_scale},
               {"graded_refinement", o.graded_refinement},
+              {"register_scans", o.register_scans},
               {"format", mesh_format_name(o.format)}};
 }
 

@@ -528,6 +528,17 @@ TEST(Wire, GradedRefinementOptionReachesTheEngine) {
   EXPECT_FALSE(back->graded_refinement);
 }
 
+TEST(Wire, RegisterScansOptionReachesTheEngine) {
+  EXPECT_TRUE(proto::parse_job_options({}).value().to_engine().register_scans);
+  auto options = proto::parse_job_options({{"register_scans", "false"}});
+  ASSERT_TRUE(options.is_ok()) << options.status().to_string();
+  EXPECT_FALSE(options->to_engine().register_scans);
+  EXPECT_FALSE(proto::parse_job_options({{"register_scans", "maybe"}}).is_ok());
+  auto back = proto::parse_job_options_json(proto::to_json(*options).dump(), proto::JobOptions{});
+  ASSERT_TRUE(back.is_ok()) << back.status().to_string();
+  EXPECT_FALSE(back->register_scans);
+}
+
 TEST(Wire, OptionsAndRecordRoundTrip) {
   auto options = proto::parse_job_options({{"target_faces", "800"}, {"pure_quad", "true"}, {"format", "drc"}});
   ASSERT_TRUE(options.is_ok()) << options.status().to_string();

@@ -51,6 +51,7 @@ struct JobOptions {
   bool uniform_size = false;            // keep the asked edge even where it loses the cloud's topology
   double conformal_scale = 0;           // 0 .. 1, how far the edge may follow the conformal factor
   bool graded_refinement = true;        // refine only near thin parts (false: the finer edge everywhere)
+  bool register_scans = true;           // a file of several scans (PTX, E57): register them to each other first
   MeshFormat format = MeshFormat::kPly; // default format of GET .../result
 
   QuadrangulateOptions to_engine() const;

@@ -281,11 +281,8 @@ StatusOr<PreparedCloud> prepare_cloud(const PointCloud& input, const InputSummar
   std::optional<ScanRegistration> registration;
   std::vector<uint32_t> scan_of;  // several scans: each point's, through the merges below
   if (cloud.has_scan_index()) {
-    std::vector<Vec3> positions = options.register_scans ? std::vector<Vec3>() : cloud.positions;
-    std::vector<Vec3> normals;
-    QC_ASSIGN_OR_RETURN(registration, register_scans(options.register_scans ? cloud.positions : positions,
-                                                     options.register_scans ? cloud.normals : normals,
-                                                     cloud.scan_index, progress));
+    QC_ASSIGN_OR_RETURN(registration, register_scans(cloud.positions, cloud.normals, cloud.scan_index, progress,
+                                                     options.register_scans));
     if (registration->scans.size() < 2) registration.reset();
     if (registration && options.register_scans) {
       report_registration(*registration, norm.scale, diag);

@@ -24,13 +24,13 @@ PointsPca points_pca(const Vec3* pts, int k) {
   return pca;
 }
 
-namespace {
-
 double median(std::vector<double> v) {
   if (v.empty()) return 0;
   std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
   return v[v.size() / 2];
 }
+
+namespace {
 
 // RMS residual of the quadric height fit over pts[0..k) and their RMS distance from the fit's axis.
 void quadric_residual(const Vec3* pts, int k, double& residual, double& radius, double& kurtosis) {

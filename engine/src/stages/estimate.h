@@ -7,6 +7,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include <Eigen/Eigenvalues>
 
@@ -17,6 +18,9 @@
 namespace quadcloud {
 
 constexpr int kMinPoints = 10;
+
+// The middle value of `v` (the upper one of an even count; 0 when empty).
+double median(std::vector<double> v);
 
 // The centre of pts[0..k) and the eigen-decomposition of their scatter about it (eigenvalues
 // ascending: axes.eigenvectors().col(0) is the normal of the points' plane). k >= 1.

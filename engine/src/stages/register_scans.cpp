@@ -34,13 +34,6 @@ struct Scan {
   Pose pose;
 };
 
-double median_of(std::vector<double> v) {
-  if (v.empty()) return 0;
-  const std::size_t mid = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(mid), v.end());
-  return v[mid];
-}
-
 // The normal of the plane through the nearest points of `q` in one scan (zero when too few).
 Vec3 plane_normal(const KnnIndex& index, const Vec3& q) {
   int32_t idx[kRegisterPlaneNeighbours];
@@ -154,10 +147,10 @@ struct Registrar {
       }
       counts[s] = mine.size();
       every.insert(every.end(), mine.begin(), mine.end());
-      per_scan[s] = median_of(std::move(mine));
+      per_scan[s] = median(std::move(mine));
     }
     total = every.size();
-    all = median_of(std::move(every));
+    all = median(std::move(every));
   }
 
   // One point-to-plane step of scan s against the others (robust Tukey weights, its rotation about
@@ -182,7 +175,7 @@ struct Registrar {
     }
     lever = std::sqrt(lever / static_cast<double>(abs_r.size()));
     if (!(lever > 0)) return 0;
-    const double sigma = std::max(1.4826 * median_of(abs_r), 0.05 * spacing);
+    const double sigma = std::max(1.4826 * median(abs_r), 0.05 * spacing);
     const double cutoff = 4.685 * sigma;
     Eigen::Matrix<double, 6, 6> a = Eigen::Matrix<double, 6, 6>::Zero();
     Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
@@ -223,7 +216,8 @@ struct Registrar {
 }  // namespace
 
 StatusOr<ScanRegistration> register_scans(std::vector<Vec3>& points, std::vector<Vec3>& normals,
-                                          const std::vector<uint32_t>& scan_index, Progress* progress) {
+                                          const std::vector<uint32_t>& scan_index, Progress* progress,
+                                          bool apply) {
   ScanRegistration out;
   if (scan_index.size() != points.size()) return out;
   std::map<uint32_t, std::size_t> slot;
@@ -259,11 +253,11 @@ StatusOr<ScanRegistration> register_scans(std::vector<Vec3>& points, std::vector
       double d2[2];
       if (index.knn(scan.samples[i], 2, idx, d2) == 2) gaps[i] = std::sqrt(d2[1]);
     }, 64);
-    if (scan.movable) spacings.push_back(median_of(std::move(gaps)));
+    if (scan.movable) spacings.push_back(median(std::move(gaps)));
     scan.view = orient_towards_view(scan.samples, scan.sample_normals, centre);
     indices.push_back(std::move(index));
   }
-  out.spacing = median_of(spacings);
+  out.spacing = median(spacings);
   Registrar reg{scans, indices, kRegisterPairSpacings * out.spacing, kRegisterInPlaneSpacings * out.spacing};
   out.scans.resize(scans.size());
   std::vector<double> before, after;
@@ -279,7 +273,7 @@ StatusOr<ScanRegistration> register_scans(std::vector<Vec3>& points, std::vector
       }
       ++out.sweeps;
       QC_RETURN_IF_ERROR(check_progress(progress, "register", static_cast<double>(out.sweeps) / kRegisterSweeps));
-      const double residual = median_of(std::move(residuals));
+      const double residual = median(std::move(residuals));
       if (moved < kRegisterSettled * out.spacing || (out.sweeps > 1 && residual > kRegisterSweepGain * last)) break;
       last = residual;
     }
@@ -300,7 +294,7 @@ StatusOr<ScanRegistration> register_scans(std::vector<Vec3>& points, std::vector
     count_before.assign(scans.size(), 0);
     count_after = count_before;
   }
-  out.applied = out.pairs_before > 0 && out.residual_after < kRegisterMinGain * out.residual_before;
+  out.applied = apply && out.pairs_before > 0 && out.residual_after < kRegisterMinGain * out.residual_before;
   for (std::size_t s = 0; s < scans.size(); ++s) {
     const Scan& scan = scans[s];
     ScanCorrection& c = out.scans[s];

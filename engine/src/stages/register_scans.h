@@ -75,8 +75,10 @@ struct ScanRegistration {
 
 // Registers the scans of `points` (scan_index[i] says whose point i is) to each other, in place (and
 // `normals`, when not empty, turned alike), when that lowers their disagreement (kRegisterMinGain).
+// `apply` false: only measured (the disagreement before and after), the points left as given.
 StatusOr<ScanRegistration> register_scans(std::vector<Vec3>& points, std::vector<Vec3>& normals,
-                                          const std::vector<uint32_t>& scan_index, Progress* progress);
+                                          const std::vector<uint32_t>& scan_index, Progress* progress,
+                                          bool apply = true);
 
 // Its figures as diagnostics counts (registration_*, per scan registration_scan_N_*) and, when it
 // was applied, a warning naming the scans that disagreed and by how much (`scale`: input units per
